@@ -1,0 +1,13 @@
+//! Geometry shared by every stage: pinhole cameras in OpenCV axes (x right, y down, z forward),
+//! projection and unprojection with z-depth, pixel rays, and the scene normalisation of
+//! DESIGN.md §2 (extent E = 1.1 x max camera-centre distance from the mean).
+//!
+//! Convention: the continuous pixel coordinate of the centre of pixel (col, row) is
+//! (col + 0.5, row + 0.5), as in COLMAP and the 2DGS CUDA rasteriser.
+
+mod camera;
+mod normalize;
+
+pub use camera::{Camera, Split};
+pub use normalize::{scene_extent, Normalization};
+pub use glam::{DMat3, DMat4, DQuat, DVec2, DVec3, DVec4};

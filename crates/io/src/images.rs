@@ -1,0 +1,104 @@
+//! 8-bit RGB PNG images held as f32 in [0, 1], row-major HxWx3.
+
+use crate::atomic;
+use crate::error::{Error, Result};
+use std::path::Path;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct RgbImage {
+    pub width: usize,
+    pub height: usize,
+    /// Row-major, 3 channels interleaved, values in [0, 1].
+    pub data: Vec<f32>,
+}
+
+impl RgbImage {
+    pub fn new(width: usize, height: usize) -> RgbImage {
+        RgbImage { width, height, data: vec![0.0; width * height * 3] }
+    }
+
+    pub fn get(&self, x: usize, y: usize) -> [f32; 3] {
+        let i = (y * self.width + x) * 3;
+        [self.data[i], self.data[i + 1], self.data[i + 2]]
+    }
+
+    pub fn set(&mut self, x: usize, y: usize, c: [f32; 3]) {
+        let i = (y * self.width + x) * 3;
+        self.data[i..i + 3].copy_from_slice(&c);
+    }
+
+    fn to_u8(&self) -> Vec<u8> {
+        self.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect()
+    }
+
+    /// Reads an 8-bit RGB(A) PNG (alpha is dropped). `size` (width, height) is checked when given.
+    pub fn read(path: &Path, size: Option<(usize, usize)>) -> Result<RgbImage> {
+        let img = image::open(path).map_err(|e| Error::new(path, format!("cannot read image: {e}")))?;
+        let rgb = img.to_rgb8();
+        let (w, h) = (rgb.width() as usize, rgb.height() as usize);
+        if let Some((ew, eh)) = size {
+            if (w, h) != (ew, eh) {
+                return Err(Error::new(path, format!("image is {w}x{h} but the camera is {ew}x{eh}")));
+            }
+        }
+        Ok(RgbImage { width: w, height: h, data: rgb.into_raw().into_iter().map(|v| v as f32 / 255.0).collect() })
+    }
+
+    /// Writes an 8-bit RGB PNG atomically.
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let buf = image::RgbImage::from_raw(self.width as u32, self.height as u32, self.to_u8()).expect("buffer size");
+        let mut bytes = Vec::new();
+        buf.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
+            .map_err(|e| Error::new(path, e.to_string()))?;
+        atomic::write_bytes(path, &bytes)
+    }
+}
+
+/// Reads an 8-bit grey PNG as a boolean mask (value > 127).
+pub fn read_mask(path: &Path, size: Option<(usize, usize)>) -> Result<Vec<bool>> {
+    let img = image::open(path).map_err(|e| Error::new(path, format!("cannot read image: {e}")))?;
+    let g = img.to_luma8();
+    let (w, h) = (g.width() as usize, g.height() as usize);
+    if let Some((ew, eh)) = size {
+        if (w, h) != (ew, eh) {
+            return Err(Error::new(path, format!("mask is {w}x{h} but the camera is {ew}x{eh}")));
+        }
+    }
+    Ok(g.into_raw().into_iter().map(|v| v > 127).collect())
+}
+
+/// Writes a boolean mask as an 8-bit grey PNG (255 = true).
+pub fn write_mask(path: &Path, width: usize, height: usize, mask: &[bool]) -> Result<()> {
+    let buf = image::GrayImage::from_raw(width as u32, height as u32, mask.iter().map(|&m| if m { 255 } else { 0 }).collect())
+        .expect("buffer size");
+    let mut bytes = Vec::new();
+    buf.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .map_err(|e| Error::new(path, e.to_string()))?;
+    atomic::write_bytes(path, &bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn png_round_trip_quantises_to_8_bit() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("x.png");
+        let mut im = RgbImage::new(5, 4);
+        im.set(2, 3, [1.0, 0.5, 0.2]);
+        im.write(&p).unwrap();
+        let r = RgbImage::read(&p, Some((5, 4))).unwrap();
+        for (a, b) in r.data.iter().zip(&im.data) {
+            assert!((a - b).abs() <= 0.5 / 255.0 + 1e-6);
+        }
+        let e = RgbImage::read(&p, Some((4, 4))).unwrap_err().to_string();
+        assert!(e.contains("x.png") && e.contains("5x4"), "{e}");
+        std::fs::write(&p, &b"\x89PNG\r\n\x1a\n trunc"[..]).unwrap();
+        assert!(RgbImage::read(&p, None).unwrap_err().to_string().contains("cannot read image"));
+        let m = d.path().join("m.png");
+        let mask = vec![true, false, false, true, true, false];
+        write_mask(&m, 3, 2, &mask).unwrap();
+        assert_eq!(read_mask(&m, Some((3, 2))).unwrap(), mask);
+    }
+}

@@ -1,0 +1,166 @@
+//! Importers from common capture formats into the scene directory of DESIGN.md §8.
+//! Imported scenes are static (one frame) unless the source carries per-image time.
+
+pub mod colmap;
+pub mod llff;
+pub mod nerfstudio;
+
+use crate::error::{Error, Result};
+use crate::images::RgbImage;
+use crate::scene::{write_scene_json, CameraJson, Layout, MonoKind, SceneJson};
+use std::path::Path;
+use uf_geom::Camera;
+
+/// Background used when an RGBA source image is flattened to RGB.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Background {
+    White,
+    Black,
+}
+
+/// Reads an image, compositing alpha onto `bg`.
+pub fn read_flattened(path: &Path, bg: Background) -> Result<RgbImage> {
+    let img = image::open(path).map_err(|e| Error::new(path, format!("cannot read image: {e}")))?;
+    let rgba = img.to_rgba32f();
+    let b = if bg == Background::White { 1.0 } else { 0.0 };
+    let (w, h) = (rgba.width() as usize, rgba.height() as usize);
+    let data = rgba.pixels().flat_map(|p| {
+        let a = p[3];
+        [p[0] * a + b * (1.0 - a), p[1] * a + b * (1.0 - a), p[2] * a + b * (1.0 - a)]
+    });
+    Ok(RgbImage { width: w, height: h, data: data.collect() })
+}
+
+/// One imported view: its camera, source image path and frame index.
+pub struct ImportedView {
+    pub camera: Camera,
+    pub image: std::path::PathBuf,
+    pub frame: usize,
+}
+
+/// Writes a scene directory from imported views (`frames` frames per camera, camera list in
+/// first-seen order) with the given extra scene.json keys.
+pub fn write_scene(
+    out: &Path,
+    views: &[ImportedView],
+    frames: usize,
+    fps: f64,
+    bg: Background,
+    extra: serde_json::Map<String, serde_json::Value>,
+) -> Result<SceneJson> {
+    let layout = Layout { root: out.to_path_buf() };
+    let mut cams: Vec<CameraJson> = Vec::new();
+    for v in views {
+        if !cams.iter().any(|c| c.name == v.camera.name) {
+            cams.push(CameraJson::from_camera(&v.camera));
+        }
+        let img = read_flattened(&v.image, bg)?;
+        if (img.width, img.height) != (v.camera.width, v.camera.height) {
+            return Err(Error::new(&v.image, format!("image is {}x{} but its camera says {}x{}", img.width, img.height, v.camera.width, v.camera.height)));
+        }
+        img.write(&layout.image(&v.camera.name, v.frame))?;
+    }
+    let json = SceneJson { version: 1, frames, fps, mono_kind: MonoKind::Disparity, cameras: cams, extra };
+    write_scene_json(out, &json)?;
+    Ok(json)
+}
+
+/// Summary an importer prints.
+#[derive(Debug, Default)]
+pub struct ImportReport {
+    pub cameras: usize,
+    pub frames: usize,
+    pub points: usize,
+    pub notes: Vec<String>,
+}
+
+/// `unifusion import --nerfstudio <transforms.json>`.
+pub fn import_nerfstudio(transforms: &Path, out: &Path, bg: Background) -> Result<ImportReport> {
+    let (views, frames) = nerfstudio::read(transforms)?;
+    let mut extra = serde_json::Map::new();
+    extra.insert("source".into(), format!("nerfstudio:{}", transforms.display()).into());
+    let json = write_scene(out, &views, frames, 30.0, bg, extra)?;
+    Ok(ImportReport { cameras: json.cameras.len(), frames, points: 0, notes: vec![] })
+}
+
+/// Image files in a folder, sorted by name (LLFF's ordering).
+fn sorted_images(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::new(dir, format!("cannot list images: {e}")))?;
+    let mut v: Vec<_> = rd
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().map(|e| matches!(e.to_string_lossy().to_lowercase().as_str(), "png" | "jpg" | "jpeg")).unwrap_or(false))
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+/// `unifusion import --colmap <sparse dir> --images <dir> [--llff poses_bounds.npy]`.
+/// Poses come from images.bin/txt, else from LLFF poses_bounds.npy (given, or found two levels
+/// above the sparse dir). Intrinsics are rescaled to the size of the images found. Every
+/// `test_every`-th image (0 = none) goes to the test split. Sparse points are written to
+/// reference/points.ply.
+pub fn import_colmap(sparse: &Path, images: &Path, llff_path: Option<&Path>, out: &Path, test_every: usize) -> Result<ImportReport> {
+    let model = colmap::read_model(sparse)?;
+    let mut notes = Vec::new();
+    for c in model.cameras.values() {
+        notes.push(format!("COLMAP camera {}: {} {}x{} params {:?}", c.id, c.model, c.width, c.height, c.params));
+        let (_, dropped) = c.pinhole().map_err(|m| Error::new(sparse, m))?;
+        if dropped {
+            notes.push(format!("camera {}: distortion parameters ignored (undistort the images with COLMAP for exact results)", c.id));
+        }
+    }
+    let split_of = |i: usize| if test_every > 0 && i % test_every == 0 { uf_geom::Split::Test } else { uf_geom::Split::Train };
+    let cam_from = |cc: &colmap::ColmapCamera, name: String, c2w: uf_geom::DMat4, img: &Path, i: usize| -> Result<Camera> {
+        let (iw, ih) = image::image_dimensions(img).map_err(|e| Error::new(img, format!("cannot read image: {e}")))?;
+        let ((fx, fy, cx, cy), _) = cc.pinhole().map_err(|m| Error::new(sparse, m))?;
+        let (sx, sy) = (iw as f64 / cc.width as f64, ih as f64 / cc.height as f64);
+        Ok(Camera { name, split: split_of(i), width: iw as usize, height: ih as usize, fx: fx * sx, fy: fy * sy, cx: cx * sx, cy: cy * sy, camera_to_world: c2w })
+    };
+    let mut views = Vec::new();
+    if !model.images.is_empty() {
+        let mut ims = model.images.clone();
+        ims.sort_by(|a, b| a.name.cmp(&b.name));
+        for (i, im) in ims.iter().enumerate() {
+            let p = images.join(&im.name);
+            if !p.is_file() {
+                return Err(Error::new(&p, format!("image '{}' listed in the COLMAP model is missing", im.name)));
+            }
+            let stem = Path::new(&im.name).file_stem().unwrap().to_string_lossy().replace(['/', '\\'], "_");
+            let cam = cam_from(&model.cameras[&im.camera_id], stem, im.camera_to_world(), &p, i)?;
+            views.push(ImportedView { camera: cam, image: p, frame: 0 });
+        }
+    } else {
+        let guess = sparse.parent().and_then(|p| p.parent()).map(|p| p.join("poses_bounds.npy"));
+        let lp = llff_path.map(Path::to_path_buf).or(guess.filter(|p| p.is_file())).ok_or_else(|| {
+            Error::new(sparse, "the COLMAP model has no images.bin/images.txt; give poses with --llff <poses_bounds.npy>")
+        })?;
+        let poses = llff::read_poses_bounds(&lp)?;
+        let files = sorted_images(images)?;
+        if files.len() != poses.len() {
+            return Err(Error::new(&lp, format!("{} poses but {} images in {}", poses.len(), files.len(), images.display())));
+        }
+        if model.cameras.len() != 1 {
+            notes.push("several COLMAP cameras with LLFF poses: using the first camera's intrinsics".into());
+        }
+        let cc = model.cameras.values().next().unwrap();
+        notes.push(format!("poses from {}", lp.display()));
+        for (i, (pose, f)) in poses.iter().zip(&files).enumerate() {
+            let stem = f.file_stem().unwrap().to_string_lossy().into_owned();
+            let cam = cam_from(cc, stem, pose.camera_to_world, f, i)?;
+            views.push(ImportedView { camera: cam, image: f.clone(), frame: 0 });
+        }
+    }
+    let mut extra = serde_json::Map::new();
+    extra.insert("source".into(), format!("colmap:{}", sparse.display()).into());
+    if !model.points.is_empty() {
+        let pc = crate::ply::PointCloud {
+            positions: model.points.iter().map(|p| [p.xyz[0] as f32, p.xyz[1] as f32, p.xyz[2] as f32]).collect(),
+            colors: model.points.iter().map(|p| p.rgb).collect(),
+        };
+        pc.write(&out.join("reference/points.ply"))?;
+        extra.insert("reference_points".into(), "reference/points.ply".into());
+    }
+    let json = write_scene(out, &views, 1, 1.0, Background::White, extra)?;
+    Ok(ImportReport { cameras: json.cameras.len(), frames: 1, points: model.points.len(), notes })
+}

@@ -1,0 +1,18 @@
+//! Reading and writing everything on disk: the scene directory of DESIGN.md §8 (validated into
+//! typed structures), npy arrays, PNG images, PLY point clouds, and importers from nerfstudio /
+//! Blender `transforms.json`, COLMAP (text and binary) and LLFF `poses_bounds.npy`.
+//!
+//! Every failure on user data is an [`Error`] whose message is one line naming the file and the
+//! problem. Writes go through [`atomic`] (temporary file, then rename).
+
+pub mod arrays;
+pub mod atomic;
+mod error;
+pub mod images;
+pub mod import;
+pub mod ply;
+pub mod scene;
+
+pub use error::{Error, Result};
+pub use images::RgbImage;
+pub use scene::{MonoKind, Scene, SceneJson};

@@ -1,0 +1,394 @@
+//! The scene directory of DESIGN.md §8 and its validation.
+//!
+//! `Scene::open` parses scene.json and checks every referenced file once (existence, sizes,
+//! dtype and shape, finiteness, frame contiguity) so that later stages can trust what they read.
+
+use crate::arrays;
+use crate::atomic;
+use crate::error::{Error, Result};
+use crate::images::{self, RgbImage};
+use ndarray::{Array2, Array3};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use uf_geom::{Camera, DMat4, Split};
+
+/// What the monocular prior holds (scene.json `"mono_kind"`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MonoKind {
+    /// Relative inverse depth (Depth Anything V2 style): unknown scale and shift.
+    Disparity,
+    /// Relative depth: unknown scale and shift.
+    Depth,
+}
+
+/// One camera in scene.json.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CameraJson {
+    pub name: String,
+    pub split: Split,
+    pub width: usize,
+    pub height: usize,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// 4x4 row-major, OpenCV axes.
+    pub camera_to_world: [[f64; 4]; 4],
+}
+
+impl CameraJson {
+    pub fn to_camera(&self) -> Camera {
+        let m = self.camera_to_world;
+        Camera {
+            name: self.name.clone(),
+            split: self.split,
+            width: self.width,
+            height: self.height,
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+            camera_to_world: DMat4::from_cols_array_2d(&m).transpose(),
+        }
+    }
+
+    pub fn from_camera(c: &Camera) -> CameraJson {
+        CameraJson {
+            name: c.name.clone(),
+            split: c.split,
+            width: c.width,
+            height: c.height,
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+            camera_to_world: c.camera_to_world.transpose().to_cols_array_2d(),
+        }
+    }
+}
+
+/// scene.json. Unknown keys are kept (`extra`) so tools can extend the file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneJson {
+    pub version: u32,
+    pub frames: usize,
+    pub fps: f64,
+    pub mono_kind: MonoKind,
+    pub cameras: Vec<CameraJson>,
+    #[serde(flatten)]
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+/// Zero-padded 5-digit frame name.
+pub fn frame_name(frame: usize) -> String {
+    format!("{frame:05}")
+}
+
+/// Paths inside a scene directory.
+#[derive(Clone, Debug)]
+pub struct Layout {
+    pub root: PathBuf,
+}
+
+impl Layout {
+    pub fn scene_json(&self) -> PathBuf {
+        self.root.join("scene.json")
+    }
+    pub fn image(&self, cam: &str, f: usize) -> PathBuf {
+        self.root.join("images").join(cam).join(format!("{}.png", frame_name(f)))
+    }
+    pub fn mono(&self, cam: &str, f: usize) -> PathBuf {
+        self.root.join("mono").join(cam).join(format!("{}.npy", frame_name(f)))
+    }
+    pub fn reference(&self, cam: &str, f: usize) -> PathBuf {
+        self.root.join("reference").join(cam).join(format!("{}.npy", frame_name(f)))
+    }
+    pub fn reference_conf(&self, cam: &str, f: usize) -> PathBuf {
+        self.root.join("reference").join(cam).join(format!("{}.conf.npy", frame_name(f)))
+    }
+    pub fn gt_depth(&self, cam: &str, f: usize) -> PathBuf {
+        self.root.join("gt/depth").join(cam).join(format!("{}.npy", frame_name(f)))
+    }
+    pub fn gt_flow(&self, cam: &str, f: usize) -> PathBuf {
+        self.root.join("gt/flow").join(cam).join(format!("{}.npy", frame_name(f)))
+    }
+    pub fn gt_mask(&self, cam: &str, f: usize) -> PathBuf {
+        self.root.join("gt/mask").join(cam).join(format!("{}.png", frame_name(f)))
+    }
+    /// Optional sparse reference points (scene.json `"reference_points"`, relative path).
+    pub fn reference_points(&self, rel: &str) -> PathBuf {
+        self.root.join(rel)
+    }
+}
+
+/// Reference geometry of one (camera, frame): z-depth (0 = none) and confidence in [0, 1].
+#[derive(Clone, Debug)]
+pub struct Reference {
+    pub depth: Array2<f32>,
+    pub conf: Array2<f32>,
+}
+
+/// A validated scene.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub layout: Layout,
+    pub json: SceneJson,
+    pub cameras: Vec<Camera>,
+}
+
+fn read_scene_json(path: &Path) -> Result<SceneJson> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::new(path, format!("cannot read: {e}")))?;
+    serde_json::from_str(&text).map_err(|e| Error::new(path, format!("invalid scene.json: {e}")))
+}
+
+fn check_cameras(path: &Path, j: &SceneJson) -> Result<()> {
+    if j.version != 1 {
+        return Err(Error::new(path, format!("unsupported version {} (expected 1)", j.version)));
+    }
+    if j.frames == 0 {
+        return Err(Error::new(path, "\"frames\" must be at least 1"));
+    }
+    if !(j.fps.is_finite() && j.fps > 0.0) {
+        return Err(Error::new(path, format!("\"fps\" must be positive, got {}", j.fps)));
+    }
+    let mut names = std::collections::HashSet::new();
+    for c in &j.cameras {
+        let who = format!("camera '{}'", c.name);
+        if c.name.is_empty() || c.name.contains(['/', '\\']) || c.name.starts_with('.') {
+            return Err(Error::new(path, format!("{who}: name must be non-empty, without '/' and not start with '.'")));
+        }
+        if !names.insert(c.name.as_str()) {
+            return Err(Error::new(path, format!("{who}: duplicated camera name")));
+        }
+        if c.width == 0 || c.height == 0 {
+            return Err(Error::new(path, format!("{who}: width and height must be positive")));
+        }
+        if !(c.fx.is_finite() && c.fx > 0.0 && c.fy.is_finite() && c.fy > 0.0) {
+            return Err(Error::new(path, format!("{who}: fx and fy must be positive and finite (fx={}, fy={})", c.fx, c.fy)));
+        }
+        if !(c.cx.is_finite() && c.cy.is_finite()) {
+            return Err(Error::new(path, format!("{who}: cx and cy must be finite")));
+        }
+        if !c.to_camera().pose_is_rigid(1e-4) {
+            return Err(Error::new(path, format!("{who}: camera_to_world is not a finite rigid transform (rotation must be orthonormal, det +1, last row 0 0 0 1)")));
+        }
+    }
+    let n_train = j.cameras.iter().filter(|c| c.split == Split::Train).count();
+    if n_train < 2 {
+        return Err(Error::new(path, format!("needs at least two training cameras, found {n_train}")));
+    }
+    Ok(())
+}
+
+/// Checks that a per-camera folder holds exactly frames 0..n (no gaps, no extras).
+fn check_frames_contiguous(dir: &Path, ext: &str, frames: usize) -> Result<()> {
+    let Ok(rd) = std::fs::read_dir(dir) else { return Ok(()) };
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(stem) = name.strip_suffix(ext) else { continue };
+        if stem.contains('.') {
+            continue; // e.g. 00000.conf.npy
+        }
+        match stem.parse::<usize>() {
+            Ok(f) if f < frames && stem.len() == 5 => {}
+            Ok(f) => {
+                return Err(Error::new(dir.join(&name), format!("frame {f} is outside the scene's {frames} frames (scene.json \"frames\" disagrees with the files)")))
+            }
+            Err(_) => {}
+        }
+    }
+    Ok(())
+}
+
+impl Scene {
+    /// Opens and fully validates a scene directory.
+    pub fn open(dir: &Path) -> Result<Scene> {
+        let layout = Layout { root: dir.to_path_buf() };
+        let jp = layout.scene_json();
+        if !dir.is_dir() {
+            return Err(Error::new(dir, "scene directory does not exist"));
+        }
+        let json = read_scene_json(&jp)?;
+        check_cameras(&jp, &json)?;
+        let cameras = json.cameras.iter().map(|c| c.to_camera()).collect();
+        let scene = Scene { layout, json, cameras };
+        scene.validate_files()?;
+        Ok(scene)
+    }
+
+    pub fn frames(&self) -> usize {
+        self.json.frames
+    }
+
+    pub fn mono_kind(&self) -> MonoKind {
+        self.json.mono_kind
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.layout.root
+    }
+
+    /// Indices of cameras in a split.
+    pub fn split_indices(&self, split: Split) -> Vec<usize> {
+        (0..self.cameras.len()).filter(|&i| self.cameras[i].split == split).collect()
+    }
+
+    pub fn train_indices(&self) -> Vec<usize> {
+        self.split_indices(Split::Train)
+    }
+
+    pub fn camera_index(&self, name: &str) -> Option<usize> {
+        self.cameras.iter().position(|c| c.name == name)
+    }
+
+    /// Whether the scene carries monocular priors (a `mono/` folder). When it does, every
+    /// training camera must have one for every frame.
+    pub fn has_mono(&self) -> bool {
+        self.layout.root.join("mono").is_dir()
+    }
+
+    /// Fails with a pointer to the first missing prior when the scene has none.
+    pub fn require_mono(&self) -> Result<()> {
+        if self.has_mono() {
+            return Ok(());
+        }
+        let c = &self.cameras[self.train_indices()[0]];
+        Err(Error::new(self.layout.mono(&c.name, 0), "missing monocular prior (the scene has no mono/ folder)"))
+    }
+
+    fn validate_files(&self) -> Result<()> {
+        let l = &self.layout;
+        let n = self.frames();
+        for c in &self.cameras {
+            let size = (c.width, c.height);
+            let shape = (c.height, c.width);
+            check_frames_contiguous(&l.root.join("images").join(&c.name), ".png", n)?;
+            check_frames_contiguous(&l.root.join("mono").join(&c.name), ".npy", n)?;
+            for f in 0..n {
+                let ip = l.image(&c.name, f);
+                if !ip.is_file() {
+                    return Err(Error::new(&ip, "missing image"));
+                }
+                let (w, h) = image::image_dimensions(&ip).map_err(|e| Error::new(&ip, format!("cannot read image: {e}")))?;
+                if (w as usize, h as usize) != size {
+                    return Err(Error::new(&ip, format!("image is {w}x{h} but the camera is {}x{}", c.width, c.height)));
+                }
+                let mp = l.mono(&c.name, f);
+                if (c.split == Split::Train && self.has_mono()) || mp.exists() {
+                    if !mp.is_file() {
+                        return Err(Error::new(&mp, "missing monocular prior"));
+                    }
+                    let m = arrays::read_f32_2d(&mp, Some(shape))?;
+                    arrays::check_finite(&mp, m.as_slice().unwrap())?;
+                    if self.json.mono_kind == MonoKind::Depth && m.iter().any(|&v| v < 0.0) {
+                        return Err(Error::new(&mp, "negative value in a depth prior"));
+                    }
+                }
+                self.validate_optional(c, f)?;
+            }
+        }
+        if let Some(rel) = self.reference_points_rel() {
+            let p = l.reference_points(&rel);
+            crate::ply::PointCloud::read(&p)?;
+        }
+        Ok(())
+    }
+
+    fn validate_optional(&self, c: &Camera, f: usize) -> Result<()> {
+        let l = &self.layout;
+        let shape = (c.height, c.width);
+        let rp = l.reference(&c.name, f);
+        if rp.exists() {
+            let r = arrays::read_f32_2d(&rp, Some(shape))?;
+            arrays::check_finite(&rp, r.as_slice().unwrap())?;
+            if r.iter().any(|&v| v < 0.0) {
+                return Err(Error::new(&rp, "negative reference depth (0 marks no reference)"));
+            }
+            let cp = l.reference_conf(&c.name, f);
+            if cp.exists() {
+                let k = arrays::read_f32_2d(&cp, Some(shape))?;
+                arrays::check_finite(&cp, k.as_slice().unwrap())?;
+                if k.iter().any(|&v| !(0.0..=1.0).contains(&v)) {
+                    return Err(Error::new(&cp, "confidence outside [0, 1]"));
+                }
+            }
+        }
+        let gp = l.gt_depth(&c.name, f);
+        if gp.exists() {
+            let g = arrays::read_f32_2d(&gp, Some(shape))?;
+            arrays::check_finite(&gp, g.as_slice().unwrap())?;
+        }
+        let fp = l.gt_flow(&c.name, f);
+        if fp.exists() {
+            arrays::read_f32_3d(&fp, Some((c.height, c.width, 2)))?;
+        }
+        let mp = l.gt_mask(&c.name, f);
+        if mp.exists() {
+            images::read_mask(&mp, Some((c.width, c.height)))?;
+        }
+        Ok(())
+    }
+
+    fn reference_points_rel(&self) -> Option<String> {
+        self.json.extra.get("reference_points").and_then(|v| v.as_str()).map(str::to_string)
+    }
+
+    pub fn image(&self, cam: usize, f: usize) -> Result<RgbImage> {
+        let c = &self.cameras[cam];
+        RgbImage::read(&self.layout.image(&c.name, f), Some((c.width, c.height)))
+    }
+
+    pub fn mono(&self, cam: usize, f: usize) -> Result<Array2<f32>> {
+        let c = &self.cameras[cam];
+        arrays::read_f32_2d(&self.layout.mono(&c.name, f), Some((c.height, c.width)))
+    }
+
+    /// Dense reference depth and confidence (confidence 1 where the file is absent), if present.
+    pub fn reference(&self, cam: usize, f: usize) -> Result<Option<Reference>> {
+        let c = &self.cameras[cam];
+        let p = self.layout.reference(&c.name, f);
+        if !p.exists() {
+            return Ok(None);
+        }
+        let depth = arrays::read_f32_2d(&p, Some((c.height, c.width)))?;
+        let cp = self.layout.reference_conf(&c.name, f);
+        let conf = if cp.exists() {
+            arrays::read_f32_2d(&cp, Some((c.height, c.width)))?
+        } else {
+            depth.mapv(|d| if d > 0.0 { 1.0 } else { 0.0 })
+        };
+        Ok(Some(Reference { depth, conf }))
+    }
+
+    /// Sparse reference points (scene.json "reference_points"), if any.
+    pub fn reference_points(&self) -> Result<Option<crate::ply::PointCloud>> {
+        match self.reference_points_rel() {
+            Some(rel) => crate::ply::PointCloud::read(&self.layout.reference_points(&rel)).map(Some),
+            None => Ok(None),
+        }
+    }
+
+    pub fn gt_depth(&self, cam: usize, f: usize) -> Result<Option<Array2<f32>>> {
+        let c = &self.cameras[cam];
+        let p = self.layout.gt_depth(&c.name, f);
+        p.exists().then(|| arrays::read_f32_2d(&p, Some((c.height, c.width)))).transpose()
+    }
+
+    pub fn gt_flow(&self, cam: usize, f: usize) -> Result<Option<Array3<f32>>> {
+        let c = &self.cameras[cam];
+        let p = self.layout.gt_flow(&c.name, f);
+        p.exists().then(|| arrays::read_f32_3d(&p, Some((c.height, c.width, 2)))).transpose()
+    }
+
+    pub fn gt_mask(&self, cam: usize, f: usize) -> Result<Option<Vec<bool>>> {
+        let c = &self.cameras[cam];
+        let p = self.layout.gt_mask(&c.name, f);
+        p.exists().then(|| images::read_mask(&p, Some((c.width, c.height)))).transpose()
+    }
+}
+
+/// Writes scene.json atomically.
+pub fn write_scene_json(dir: &Path, json: &SceneJson) -> Result<()> {
+    atomic::write_json(&dir.join("scene.json"), json)
+}
