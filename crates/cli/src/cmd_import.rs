@@ -1,0 +1,78 @@
+//! `unifusion import` (nerfstudio / COLMAP / LLFF into a scene directory) and `unifusion check`.
+
+use anyhow::{bail, Result};
+use std::path::PathBuf;
+use uf_io::import::{self, Background};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A nerfstudio / Blender transforms.json (OpenGL camera axes). For transforms_train.json the
+    /// sibling transforms_val/test.json become the test split.
+    #[arg(long, conflicts_with = "colmap")]
+    nerfstudio: Option<PathBuf>,
+    /// A COLMAP sparse model directory (cameras, images, points3D as .bin or .txt).
+    #[arg(long, requires = "images")]
+    colmap: Option<PathBuf>,
+    /// Image folder for --colmap.
+    #[arg(long)]
+    images: Option<PathBuf>,
+    /// LLFF poses_bounds.npy, used when the COLMAP model has no images file.
+    #[arg(long)]
+    llff: Option<PathBuf>,
+    /// Put every N-th image in the test split (COLMAP/LLFF; 0 = none; LLFF convention is 8).
+    #[arg(long, default_value_t = 0)]
+    test_every: usize,
+    /// Background for RGBA images.
+    #[arg(long, default_value = "white", value_parser = ["white", "black"])]
+    background: String,
+    /// Output scene directory.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let bg = if a.background == "black" { Background::Black } else { Background::White };
+    let rep = match (&a.nerfstudio, &a.colmap) {
+        (Some(t), None) => import::import_nerfstudio(t, &a.out, bg)?,
+        (None, Some(s)) => import::import_colmap(s, a.images.as_deref().unwrap(), a.llff.as_deref(), &a.out, a.test_every)?,
+        _ => bail!("give --nerfstudio <transforms.json> or --colmap <sparse dir> --images <dir>"),
+    };
+    for n in &rep.notes {
+        println!("note: {n}");
+    }
+    // Re-open to validate what was written.
+    let scene = uf_io::Scene::open(&a.out)?;
+    println!(
+        "wrote {}: {} cameras ({} train), {} frame(s), {} sparse points",
+        a.out.display(),
+        rep.cameras,
+        scene.train_indices().len(),
+        rep.frames,
+        rep.points
+    );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct CheckArgs {
+    /// Scene directory.
+    #[arg(long)]
+    scene: PathBuf,
+}
+
+pub fn check(a: CheckArgs) -> Result<()> {
+    let s = uf_io::Scene::open(&a.scene)?;
+    let (e, _) = uf_geom::scene_extent(&s.cameras);
+    println!(
+        "{}: ok, {} cameras ({} train), {} frames at {} fps, mono {:?}{}, extent {:.3}",
+        a.scene.display(),
+        s.cameras.len(),
+        s.train_indices().len(),
+        s.frames(),
+        s.json.fps,
+        s.mono_kind(),
+        if s.has_mono() { "" } else { " (absent)" },
+        e
+    );
+    Ok(())
+}
