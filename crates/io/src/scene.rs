@@ -258,41 +258,44 @@ impl Scene {
     }
 
     fn validate_files(&self) -> Result<()> {
+        use rayon::prelude::*;
         let l = &self.layout;
         let n = self.frames();
         for c in &self.cameras {
-            let size = (c.width, c.height);
-            let shape = (c.height, c.width);
             check_frames_contiguous(&l.root.join("images").join(&c.name), ".png", n)?;
             check_frames_contiguous(&l.root.join("mono").join(&c.name), ".npy", n)?;
-            for f in 0..n {
-                let ip = l.image(&c.name, f);
-                if !ip.is_file() {
-                    return Err(Error::new(&ip, "missing image"));
-                }
-                let (w, h) = image::image_dimensions(&ip).map_err(|e| Error::new(&ip, format!("cannot read image: {e}")))?;
-                if (w as usize, h as usize) != size {
-                    return Err(Error::new(&ip, format!("image is {w}x{h} but the camera is {}x{}", c.width, c.height)));
-                }
-                let mp = l.mono(&c.name, f);
-                if (c.split == Split::Train && self.has_mono()) || mp.exists() {
-                    if !mp.is_file() {
-                        return Err(Error::new(&mp, "missing monocular prior"));
-                    }
-                    let m = arrays::read_f32_2d(&mp, Some(shape))?;
-                    arrays::check_finite(&mp, m.as_slice().unwrap())?;
-                    if self.json.mono_kind == MonoKind::Depth && m.iter().any(|&v| v < 0.0) {
-                        return Err(Error::new(&mp, "negative value in a depth prior"));
-                    }
-                }
-                self.validate_optional(c, f)?;
-            }
         }
+        // Every file is decoded once, in parallel; the first error in (camera, frame) order wins
+        // so the message does not depend on thread timing.
+        let jobs: Vec<(usize, usize)> = (0..self.cameras.len()).flat_map(|c| (0..n).map(move |f| (c, f))).collect();
+        let results: Vec<Result<()>> = jobs.par_iter().map(|&(c, f)| self.validate_view(&self.cameras[c], f)).collect();
+        results.into_iter().collect::<Result<Vec<()>>>()?;
         if let Some(rel) = self.reference_points_rel() {
             let p = l.reference_points(&rel);
             crate::ply::PointCloud::read(&p)?;
         }
         Ok(())
+    }
+
+    fn validate_view(&self, c: &Camera, f: usize) -> Result<()> {
+        let l = &self.layout;
+        let ip = l.image(&c.name, f);
+        if !ip.is_file() {
+            return Err(Error::new(&ip, "missing image"));
+        }
+        RgbImage::read(&ip, Some((c.width, c.height)))?;
+        let mp = l.mono(&c.name, f);
+        if (c.split == Split::Train && self.has_mono()) || mp.exists() {
+            if !mp.is_file() {
+                return Err(Error::new(&mp, "missing monocular prior"));
+            }
+            let m = arrays::read_f32_2d(&mp, Some((c.height, c.width)))?;
+            arrays::check_finite(&mp, m.as_slice().unwrap())?;
+            if self.json.mono_kind == MonoKind::Depth && m.iter().any(|&v| v < 0.0) {
+                return Err(Error::new(&mp, "negative value in a depth prior"));
+            }
+        }
+        self.validate_optional(c, f)
     }
 
     fn validate_optional(&self, c: &Camera, f: usize) -> Result<()> {

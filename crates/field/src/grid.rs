@@ -1,0 +1,307 @@
+//! Feature grids: multi-resolution 2-D grids (bilinear, border padding, pixel-centre
+//! convention of grid_sample with align_corners=False; levels concatenated) and 1-D grids
+//! (linear, end points on the first and last cells). Backward scatters into the grid values
+//! through per-chunk accumulators reduced in a fixed order, and optionally returns the gradient
+//! with respect to the query coordinates.
+
+use crate::real::Real;
+use crate::BLOCK;
+use rand::Rng;
+use rayon::prelude::*;
+
+const CHUNKS: usize = 16;
+
+/// One bilinear tap: four cell indices and weights, plus d(weights)/dx and /dy factors.
+#[derive(Clone, Copy)]
+struct Tap {
+    idx: [usize; 4],
+    w: [f64; 4],
+    /// Fractions (fx, fy) and whether each axis was clamped (no coordinate gradient).
+    f: (f64, f64),
+    live: (bool, bool),
+}
+
+fn tap2(u: f64, v: f64, w: usize, h: usize) -> Tap {
+    let clampc = |c: f64, n: usize| -> (f64, bool) {
+        let hi = (n - 1) as f64;
+        if c <= 0.0 {
+            (0.0, false)
+        } else if c >= hi {
+            (hi, false)
+        } else {
+            (c, true)
+        }
+    };
+    let (x, lx) = clampc(u * w as f64 - 0.5, w);
+    let (y, ly) = clampc(v * h as f64 - 0.5, h);
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+    Tap {
+        idx: [y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1],
+        w: [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy],
+        f: (fx, fy),
+        live: (lx, ly),
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Level {
+    pub w: usize,
+    pub h: usize,
+    pub offset: usize,
+}
+
+/// Multi-resolution 2-D grid with `c` channels per level; output n x (levels * c).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MultiGrid2D<T> {
+    pub levels: Vec<Level>,
+    pub c: usize,
+    /// Level by level, each h x w x c.
+    pub data: Vec<T>,
+}
+
+impl<T: Real> MultiGrid2D<T> {
+    /// Levels of the given sizes, values uniform in [-init, init] (MAtCha: 1e-4).
+    pub fn new(sizes: &[(usize, usize)], c: usize, init: f64, rng: &mut impl Rng) -> MultiGrid2D<T> {
+        let mut levels = Vec::new();
+        let mut off = 0;
+        for &(w, h) in sizes {
+            let (w, h) = (w.max(2), h.max(2));
+            levels.push(Level { w, h, offset: off });
+            off += w * h * c;
+        }
+        let data = (0..off).map(|_| T::from_f64(rng.gen_range(-init..=init))).collect();
+        MultiGrid2D { levels, c, data }
+    }
+
+    pub fn n_out(&self) -> usize {
+        self.levels.len() * self.c
+    }
+
+    /// uv: n x 2 in [0, 1] (image-normalised); out: n x n_out.
+    pub fn forward(&self, uv: &[T], out: &mut [T]) {
+        let no = self.n_out();
+        let c = self.c;
+        out.par_chunks_mut(BLOCK * no).enumerate().for_each(|(bi, o)| {
+            for (r, orow) in o.chunks_mut(no).enumerate() {
+                let p = bi * BLOCK + r;
+                let (u, v) = (uv[2 * p].to_f64(), uv[2 * p + 1].to_f64());
+                for (li, lv) in self.levels.iter().enumerate() {
+                    let t = tap2(u, v, lv.w, lv.h);
+                    for ch in 0..c {
+                        let mut s = 0.0;
+                        for k in 0..4 {
+                            s += t.w[k] * self.data[lv.offset + t.idx[k] * c + ch].to_f64();
+                        }
+                        orow[li * c + ch] = T::from_f64(s);
+                    }
+                }
+            }
+        });
+    }
+
+    /// Accumulates dL/d(data) into `grad` (same length as data); writes dL/d(uv) when given.
+    pub fn backward(&self, uv: &[T], dout: &[T], grad: &mut [T], duv: Option<&mut [T]>) {
+        let no = self.n_out();
+        let n = uv.len() / 2;
+        let c = self.c;
+        let per = n.div_ceil(CHUNKS).max(1);
+        let mut accs: Vec<Vec<T>> = (0..CHUNKS).map(|_| vec![T::ZERO; self.data.len()]).collect();
+        accs.par_iter_mut().enumerate().for_each(|(ci, acc)| {
+            for p in ci * per..((ci + 1) * per).min(n) {
+                let (u, v) = (uv[2 * p].to_f64(), uv[2 * p + 1].to_f64());
+                for (li, lv) in self.levels.iter().enumerate() {
+                    let t = tap2(u, v, lv.w, lv.h);
+                    for ch in 0..c {
+                        let g = dout[p * no + li * c + ch];
+                        for k in 0..4 {
+                            acc[lv.offset + t.idx[k] * c + ch] += T::from_f64(t.w[k]) * g;
+                        }
+                    }
+                }
+            }
+        });
+        for acc in &accs {
+            for (g, &a) in grad.iter_mut().zip(acc) {
+                *g += a;
+            }
+        }
+        if let Some(duv) = duv {
+            duv.par_chunks_mut(2).enumerate().for_each(|(p, d)| {
+                let (u, v) = (uv[2 * p].to_f64(), uv[2 * p + 1].to_f64());
+                let (mut gu, mut gv) = (0.0, 0.0);
+                for (li, lv) in self.levels.iter().enumerate() {
+                    let t = tap2(u, v, lv.w, lv.h);
+                    let (fx, fy) = t.f;
+                    for ch in 0..c {
+                        let g = dout[p * no + li * c + ch].to_f64();
+                        let val = |k: usize| self.data[lv.offset + t.idx[k] * c + ch].to_f64();
+                        let (a, b, cc, dd) = (val(0), val(1), val(2), val(3));
+                        if t.live.0 {
+                            gu += g * ((b - a) * (1.0 - fy) + (dd - cc) * fy) * lv.w as f64;
+                        }
+                        if t.live.1 {
+                            gv += g * ((cc - a) * (1.0 - fx) + (dd - b) * fx) * lv.h as f64;
+                        }
+                    }
+                }
+                d[0] = T::from_f64(gu);
+                d[1] = T::from_f64(gv);
+            });
+        }
+    }
+}
+
+/// 1-D grid of n cells x c channels; u in [0, 1] maps to cell u * (n - 1), clamped.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grid1D<T> {
+    pub n: usize,
+    pub c: usize,
+    pub data: Vec<T>,
+}
+
+fn tap1(u: f64, n: usize) -> (usize, usize, f64, bool) {
+    let x = u * (n - 1) as f64;
+    if x <= 0.0 {
+        return (0, 0, 0.0, false);
+    }
+    if x >= (n - 1) as f64 {
+        return (n - 1, n - 1, 0.0, false);
+    }
+    let i = x.floor() as usize;
+    (i, i + 1, x - i as f64, true)
+}
+
+impl<T: Real> Grid1D<T> {
+    pub fn new(n: usize, c: usize, init: f64, rng: &mut impl Rng) -> Grid1D<T> {
+        Grid1D { n: n.max(2), c, data: (0..n.max(2) * c).map(|_| T::from_f64(rng.gen_range(-init..=init))).collect() }
+    }
+
+    /// Adds the features at u (n values) into out (n x c), so it can be summed with a 2-D
+    /// encoding of the same width.
+    pub fn forward_add(&self, u: &[T], out: &mut [T]) {
+        let c = self.c;
+        out.par_chunks_mut(BLOCK * c).enumerate().for_each(|(bi, o)| {
+            for (r, orow) in o.chunks_mut(c).enumerate() {
+                let (i0, i1, f, _) = tap1(u[bi * BLOCK + r].to_f64(), self.n);
+                for ch in 0..c {
+                    let v = (1.0 - f) * self.data[i0 * c + ch].to_f64() + f * self.data[i1 * c + ch].to_f64();
+                    orow[ch] += T::from_f64(v);
+                }
+            }
+        });
+    }
+
+    /// Accumulates dL/d(data); writes dL/du when given.
+    pub fn backward(&self, u: &[T], dout: &[T], grad: &mut [T], du: Option<&mut [T]>) {
+        let c = self.c;
+        // Small grid: a sequential scatter is cheap and deterministic.
+        for (p, &uu) in u.iter().enumerate() {
+            let (i0, i1, f, _) = tap1(uu.to_f64(), self.n);
+            for ch in 0..c {
+                let g = dout[p * c + ch];
+                grad[i0 * c + ch] += T::from_f64(1.0 - f) * g;
+                grad[i1 * c + ch] += T::from_f64(f) * g;
+            }
+        }
+        if let Some(du) = du {
+            du.par_iter_mut().enumerate().for_each(|(p, d)| {
+                let (i0, i1, _, live) = tap1(u[p].to_f64(), self.n);
+                let mut s = 0.0;
+                if live {
+                    for ch in 0..c {
+                        s += dout[p * c + ch].to_f64() * (self.data[i1 * c + ch].to_f64() - self.data[i0 * c + ch].to_f64()) * (self.n - 1) as f64;
+                    }
+                }
+                *d = T::from_f64(s);
+            });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn grid2d_gradients_match_finite_differences() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
+        let g: MultiGrid2D<f64> = MultiGrid2D::new(&[(3, 2), (7, 5)], 3, 1.0, &mut rng);
+        let n = 300;
+        // Includes points outside [0, 1] (border padding) and near cell edges.
+        // The offset keeps samples off cell boundaries, where the interpolant has kinks.
+        let uv: Vec<f64> = (0..2 * n).map(|i| ((i * 7919) % 1200) as f64 / 1000.0 - 0.1 + 1.234e-4).collect();
+        let wts: Vec<f64> = (0..n * g.n_out()).map(|i| ((i * 31) % 17) as f64 / 17.0 - 0.5).collect();
+        let loss = |g: &MultiGrid2D<f64>, uv: &[f64]| {
+            let mut o = vec![0.0; n * g.n_out()];
+            g.forward(uv, &mut o);
+            o.iter().zip(&wts).map(|(a, b)| a * b).sum::<f64>()
+        };
+        let mut grad = vec![0.0; g.data.len()];
+        let mut duv = vec![0.0; 2 * n];
+        g.backward(&uv, &wts, &mut grad, Some(&mut duv));
+        let h = 1e-6;
+        for i in (0..g.data.len()).step_by(5) {
+            let mut p = g.clone();
+            p.data[i] += h;
+            let mut q = g.clone();
+            q.data[i] -= h;
+            let fd = (loss(&p, &uv) - loss(&q, &uv)) / (2.0 * h);
+            assert!((fd - grad[i]).abs() < 1e-4 * fd.abs().max(1.0), "data[{i}] {fd} vs {}", grad[i]);
+        }
+        for i in 0..2 * n {
+            let mut p = uv.clone();
+            p[i] += h;
+            let mut q = uv.clone();
+            q[i] -= h;
+            let fd = (loss(&g, &p) - loss(&g, &q)) / (2.0 * h);
+            assert!((fd - duv[i]).abs() < 1e-4 * fd.abs().max(1.0), "uv[{i}]={} {fd} vs {}", uv[i], duv[i]);
+        }
+    }
+
+    #[test]
+    fn grid2d_interpolates_pixel_centres_exactly() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(2);
+        let g: MultiGrid2D<f64> = MultiGrid2D::new(&[(4, 3)], 1, 1.0, &mut rng);
+        // Cell (x=2, y=1) has its centre at u = 2.5/4, v = 1.5/3.
+        let mut o = [0.0];
+        g.forward(&[2.5 / 4.0, 1.5 / 3.0], &mut o);
+        assert!((o[0] - g.data[4 + 2]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn grid1d_gradients_match_finite_differences() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(4);
+        let g: Grid1D<f64> = Grid1D::new(9, 4, 1.0, &mut rng);
+        let n = 100;
+        let u: Vec<f64> = (0..n).map(|i| i as f64 / 90.0 - 0.03).collect();
+        let wts: Vec<f64> = (0..n * 4).map(|i| ((i * 13) % 7) as f64 - 3.0).collect();
+        let loss = |g: &Grid1D<f64>, u: &[f64]| {
+            let mut o = vec![0.5; n * 4];
+            g.forward_add(u, &mut o);
+            o.iter().zip(&wts).map(|(a, b)| a * b).sum::<f64>()
+        };
+        let mut grad = vec![0.0; g.data.len()];
+        let mut du = vec![0.0; n];
+        g.backward(&u, &wts, &mut grad, Some(&mut du));
+        let h = 1e-6;
+        for i in 0..g.data.len() {
+            let mut p = g.clone();
+            p.data[i] += h;
+            let mut q = g.clone();
+            q.data[i] -= h;
+            let fd = (loss(&p, &u) - loss(&q, &u)) / (2.0 * h);
+            assert!((fd - grad[i]).abs() < 1e-4 * fd.abs().max(1.0));
+        }
+        for i in 0..n {
+            let mut p = u.clone();
+            p[i] += h;
+            let mut q = u.clone();
+            q[i] -= h;
+            let fd = (loss(&g, &p) - loss(&g, &q)) / (2.0 * h);
+            assert!((fd - du[i]).abs() < 1e-4 * fd.abs().max(1.0), "u[{i}]={} {fd} vs {}", u[i], du[i]);
+        }
+    }
+}

@@ -1,0 +1,99 @@
+//! Scalar abstraction over f32 / f64 with a strided GEMM from `matrixmultiply`.
+
+use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
+
+pub trait Real:
+    Copy
+    + Send
+    + Sync
+    + Default
+    + PartialOrd
+    + std::fmt::Debug
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+    + std::iter::Sum
+    + 'static
+{
+    const ZERO: Self;
+    const ONE: Self;
+    fn from_f64(v: f64) -> Self;
+    fn to_f64(self) -> f64;
+    fn sqrt(self) -> Self;
+    fn max(self, o: Self) -> Self;
+    fn min(self, o: Self) -> Self;
+    /// C = alpha * A B + beta * C, with A m x k, B k x n, C m x n, arbitrary (row, col) strides.
+    #[allow(clippy::too_many_arguments)]
+    fn gemm(m: usize, k: usize, n: usize, alpha: Self, a: &[Self], rsa: isize, csa: isize, b: &[Self], rsb: isize, csb: isize, beta: Self, c: &mut [Self], rsc: isize, csc: isize);
+}
+
+fn check_extent(len: usize, rows: usize, cols: usize, rs: isize, cs: isize) {
+    if rows == 0 || cols == 0 {
+        return;
+    }
+    let last = (rows as isize - 1) * rs + (cols as isize - 1) * cs;
+    assert!(rs >= 0 && cs >= 0 && (last as usize) < len, "GEMM operand out of bounds");
+}
+
+macro_rules! impl_real {
+    ($t:ty, $f:ident) => {
+        impl Real for $t {
+            const ZERO: Self = 0.0;
+            const ONE: Self = 1.0;
+            fn from_f64(v: f64) -> Self {
+                v as $t
+            }
+            fn to_f64(self) -> f64 {
+                self as f64
+            }
+            fn sqrt(self) -> Self {
+                <$t>::sqrt(self)
+            }
+            fn max(self, o: Self) -> Self {
+                <$t>::max(self, o)
+            }
+            fn min(self, o: Self) -> Self {
+                <$t>::min(self, o)
+            }
+            fn gemm(m: usize, k: usize, n: usize, alpha: Self, a: &[Self], rsa: isize, csa: isize, b: &[Self], rsb: isize, csb: isize, beta: Self, c: &mut [Self], rsc: isize, csc: isize) {
+                check_extent(a.len(), m, k, rsa, csa);
+                check_extent(b.len(), k, n, rsb, csb);
+                check_extent(c.len(), m, n, rsc, csc);
+                if m == 0 || n == 0 {
+                    return;
+                }
+                // SAFETY: the extents of all three operands were checked above.
+                unsafe { matrixmultiply::$f(m, k, n, alpha, a.as_ptr(), rsa, csa, b.as_ptr(), rsb, csb, beta, c.as_mut_ptr(), rsc, csc) }
+            }
+        }
+    };
+}
+
+impl_real!(f32, sgemm);
+impl_real!(f64, dgemm);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gemm_matches_naive_with_transposed_strides() {
+        let (m, k, n) = (5, 7, 3);
+        let a: Vec<f64> = (0..m * k).map(|i| (i as f64 * 0.37).sin()).collect();
+        let b: Vec<f64> = (0..n * k).map(|i| (i as f64 * 0.11).cos()).collect(); // stored n x k
+        let mut c = vec![1.0; m * n];
+        // C = 2 A B^T + 0.5 C
+        f64::gemm(m, k, n, 2.0, &a, k as isize, 1, &b, 1, k as isize, 0.5, &mut c, n as isize, 1);
+        for i in 0..m {
+            for j in 0..n {
+                let want: f64 = 2.0 * (0..k).map(|p| a[i * k + p] * b[j * k + p]).sum::<f64>() + 0.5;
+                assert!((c[i * n + j] - want).abs() < 1e-12);
+            }
+        }
+    }
+}
