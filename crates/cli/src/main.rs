@@ -1,6 +1,7 @@
 //! The `unifusion` command line: one subcommand per pipeline step (DESIGN.md §8). Errors on
 //! user data print one line naming the file and the problem and exit with status 1.
 
+mod cmd_bench;
 mod cmd_import;
 mod cmd_synth;
 mod progress;
@@ -22,6 +23,8 @@ enum Cmd {
     Import(cmd_import::Args),
     /// Load and validate a scene directory; prints a summary.
     Check(cmd_import::CheckArgs),
+    /// Speed benchmarks (field).
+    Bench(cmd_bench::Args),
 }
 
 fn main() {
@@ -30,6 +33,7 @@ fn main() {
         Cmd::Synth(a) => cmd_synth::run(a),
         Cmd::Import(a) => cmd_import::run(a),
         Cmd::Check(a) => cmd_import::check(a),
+        Cmd::Bench(a) => cmd_bench::run(a),
     };
     if let Err(e) = res {
         // One line: the cause chain joined, newlines removed.

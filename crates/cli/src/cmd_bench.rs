@@ -1,0 +1,117 @@
+//! `unifusion bench ...`: speed benchmarks that print figures (never timed unit tests).
+
+use anyhow::{bail, Result};
+use rand::{Rng, SeedableRng};
+use std::time::Instant;
+use uf_field::{Adam, AdamConfig, Grid1D, Mlp, MlpCache, MultiGrid2D, ResFieldConfig, Schedule};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// What to measure: field (one Stage 1 field training step).
+    what: String,
+    /// Point counts to run (comma separated).
+    #[arg(long, default_value = "65536,262144", value_delimiter = ',')]
+    points: Vec<usize>,
+    /// Timed steps per size (after 2 warm-up steps).
+    #[arg(long, default_value_t = 10)]
+    steps: usize,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    match a.what.as_str() {
+        "field" => bench_field(&a),
+        w => bail!("unknown benchmark '{w}' (field)"),
+    }
+}
+
+/// GFLOP/s of sgemm on a large product, one product per thread in parallel (the MLP runs one
+/// single-threaded GEMM per block on every core, so this is its ceiling).
+fn gemm_peak() -> f64 {
+    let n = 512;
+    let threads = rayon::current_num_threads();
+    let a = vec![1.0f32; n * n];
+    let b = vec![0.5f32; n * n];
+    let reps = 6;
+    let t0 = Instant::now();
+    rayon::broadcast(|_| {
+        let mut c = vec![0.0f32; n * n];
+        for _ in 0..reps {
+            <f32 as uf_field::Real>::gemm(n, n, n, 1.0, &a, n as isize, 1, &b, n as isize, 1, 0.0, &mut c, n as isize, 1);
+        }
+        std::hint::black_box(&c);
+    });
+    let s = t0.elapsed().as_secs_f64();
+    2.0 * (n * n * n) as f64 * reps as f64 * threads as f64 / s / 1e9
+}
+
+fn bench_field(a: &Args) -> Result<()> {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+    // Stage 1 field of a 160x120 view: 4 levels at [0.05, 0.1, 0.2, 0.4] x (H, W), 8 channels
+    // (MAtCha), a 60-bin depth grid (UniFusion code), 32-64-64-64-1 MLP with rank-8 ResField.
+    let (w, h) = (160.0, 120.0);
+    let sizes: Vec<(usize, usize)> = [0.05, 0.1, 0.2, 0.4].iter().map(|s: &f64| ((s * w) as usize, (s * h) as usize)).collect();
+    let grid: MultiGrid2D<f32> = MultiGrid2D::new(&sizes, 8, 1e-4, &mut rng);
+    let zgrid: Grid1D<f32> = Grid1D::new(60, 32, 1e-4, &mut rng);
+    let frames = 2;
+    let cfg = ResFieldConfig { rank: 8, frames, layers: vec![1, 2] };
+    let mut mlp: Mlp<f32> = Mlp::new(&[32, 64, 64, 64, 1], Some(&cfg), &mut rng);
+    let mut grid = grid;
+    let mut zgrid = zgrid;
+    let peak = gemm_peak();
+    println!("bench field: threads={} gemm_peak_gflops={peak:.1}", rayon::current_num_threads());
+    for &n in &a.points {
+        let uv: Vec<f32> = (0..2 * n).map(|_| rng.gen()).collect();
+        let u: Vec<f32> = (0..n).map(|_| rng.gen()).collect();
+        let target: Vec<f32> = (0..n).map(|_| rng.gen::<f32>() - 0.5).collect();
+        let mut feat = vec![0.0f32; n * 32];
+        let mut dfeat = vec![0.0f32; n * 32];
+        let mut dy = vec![0.0f32; n];
+        let mut cache = MlpCache::default();
+        let mut g = mlp.zero_grad();
+        let mut gg = vec![0.0f32; grid.data.len()];
+        let mut gz = vec![0.0f32; zgrid.data.len()];
+        let mut adam = Adam::new(AdamConfig { beta1: 0.9, beta2: 0.999, eps: 1e-15, lr: vec![1e-3, 1e-2], schedule: vec![Schedule::Constant; 2] });
+        let mut mlp_time = 0.0;
+        let mut total = 0.0;
+        for it in 0..a.steps + 2 {
+            let t0 = Instant::now();
+            grid.forward(&uv, &mut feat);
+            zgrid.forward_add(&u, &mut feat);
+            g.zero();
+            gg.iter_mut().for_each(|v| *v = 0.0);
+            gz.iter_mut().for_each(|v| *v = 0.0);
+            let per = n / frames;
+            let mut tm = 0.0;
+            for f in 0..frames {
+                let r = f * per..if f + 1 == frames { n } else { (f + 1) * per };
+                let m = r.len();
+                let x = &feat[r.start * 32..r.end * 32];
+                let tm0 = Instant::now();
+                let y = mlp.forward(x, m, f, &mut cache);
+                for (i, d) in dy[r.clone()].iter_mut().enumerate() {
+                    *d = 2.0 * (y[i] - target[r.start + i]) / n as f32;
+                }
+                mlp.backward(x, &dy[r.clone()], &mut cache, &mut g, Some(&mut dfeat[r.start * 32..r.end * 32]));
+                tm += tm0.elapsed().as_secs_f64();
+            }
+            grid.backward(&uv, &dfeat, &mut gg, None);
+            zgrid.backward(&u, &dfeat, &mut gz, None);
+            let mut ts = mlp.tensors(&g);
+            ts.push((&mut grid.data, &gg, 1));
+            ts.push((&mut zgrid.data, &gz, 1));
+            adam.update(&mut ts, 1.0);
+            if it >= 2 {
+                total += t0.elapsed().as_secs_f64();
+                mlp_time += tm;
+            }
+        }
+        let ms = 1e3 * total / a.steps as f64;
+        let gflops = mlp.flops_per_point() * n as f64 * a.steps as f64 / mlp_time / 1e9;
+        println!(
+            "field points={n} frames={frames} ms_per_step={ms:.2} mlp_ms={:.2} mlp_gflops={gflops:.1} ({:.0}% of gemm peak)",
+            1e3 * mlp_time / a.steps as f64,
+            100.0 * gflops / peak
+        );
+    }
+    Ok(())
+}
