@@ -7,6 +7,7 @@
 
 mod camera;
 mod normalize;
+pub mod sampling;
 
 pub use camera::{Camera, Split};
 pub use normalize::{scene_extent, Normalization};

@@ -1,0 +1,10 @@
+//! Metric functions used by every stage's reports and by `unifusion eval` (paper §4 and
+//! appendix): depth AbsRel and delta < 1.25, the direct alignment metrics (cross-view
+//! reprojection consistency, flow-warped depth error, depth-order violation rate), and image
+//! metrics (PSNR, SSIM).
+
+pub mod depth;
+pub mod image;
+
+pub use depth::{abs_rel_delta, flow_warped_error, order_violation_rate, reprojection_consistency, DepthStats, View};
+pub use image::{psnr, ssim};
