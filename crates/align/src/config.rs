@@ -1,0 +1,210 @@
+//! Stage 1 settings. Defaults follow the paper (§3, appendix "Losses"); values the paper does
+//! not give come from the public code, as DESIGN.md §2 lists them. Every preset is a named
+//! set of overrides; `--config <toml>` and flags override a preset.
+
+use serde::{Deserialize, Serialize};
+
+/// How time enters the per-view field (paper Table 4 ablations).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Temporal {
+    /// (a) per-frame MAtCha: an independent field per (view, frame).
+    PerFrame,
+    /// (b) one field per view with a Fourier time embedding as extra MLP input.
+    TimeEmbedding,
+    /// (c)-(e) one field per view with ResField residual weights (paper eq. 5-7).
+    ResField,
+}
+
+/// Which scale-and-shift-invariant loss (paper eq. 9-10 vs the public code).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SsiKind {
+    /// Median / mean-absolute-deviation normalisation of both maps, L1 (paper eq. 9-10).
+    MedianMad,
+    /// Least-squares scale/shift of the prediction onto the initial depth, then L1 (public code).
+    LeastSquares,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AlignConfig {
+    pub iterations: usize,
+    /// Timestamps per iteration, each with all its views (public code: 2).
+    pub frames_per_iter: usize,
+    /// Gradient accumulation steps per Adam update (public code: 2).
+    pub accumulation: usize,
+    pub temporal: Temporal,
+    /// ResField rank R (paper: 8; public code: 4).
+    pub rank: usize,
+    /// Hidden layer widths (paper: 3 x 64; public code: 5 x 256).
+    pub hidden: Vec<usize>,
+    /// Whether the output layer also carries a residual (public code: every layer).
+    pub resfield_on_output: bool,
+    /// Multi-resolution chart encoding levels as fractions of (H, W) (MAtCha).
+    pub grid_levels: Vec<f64>,
+    pub grid_channels: usize,
+    /// Depth-encoding bins (MAtCha 30, UniFusion code 60).
+    pub depth_bins: usize,
+    /// Scene extent after normalisation (MAtCha: 5).
+    pub target_extent: f64,
+    /// Loss weights (paper eq. 11 / appendix: 4, 5, 5, 1).
+    pub w_struct: f64,
+    pub w_match: f64,
+    pub w_order: f64,
+    pub w_ssi: f64,
+    pub ssi: SsiKind,
+    /// Confidence regulariser alpha of L_fit (MAtCha: 0.2).
+    pub fit_alpha: f64,
+    /// Weight L_fit by the reference confidence as well as the learned one.
+    pub fit_use_ref_conf: bool,
+    /// Structure terms inside L_struct.
+    pub w_normal: f64,
+    pub w_curvature: f64,
+    /// Depth-gradient L1 term (named in the paper, off in the public code).
+    pub w_depth_grad: f64,
+    /// Regularisers: L2 of spatial encodings, TV of the depth encoding.
+    pub w_enc_l2: f64,
+    pub w_depth_tv: f64,
+    /// Match threshold |z_j(P) - D_j| < match_tol * E when building correspondences.
+    pub match_tol: f64,
+    /// At most this many correspondences per (frame, view pair).
+    pub max_matches: usize,
+    /// Learning rates (public code: 1e-2 encodings, 1e-3 MLP / ResField / confidence),
+    /// cosine decay to lr_final; Adam eps 1e-15.
+    pub lr_encoding: f64,
+    pub lr_mlp: f64,
+    pub lr_final: f64,
+    pub adam_eps: f64,
+    pub seed: u64,
+    /// Write a checkpoint every N iterations (0 = never).
+    pub checkpoint_every: usize,
+    /// Loss curve sampling interval.
+    pub log_every: usize,
+}
+
+impl Default for AlignConfig {
+    fn default() -> Self {
+        AlignConfig {
+            iterations: 10_000,
+            frames_per_iter: 2,
+            accumulation: 1,
+            temporal: Temporal::ResField,
+            rank: 8,
+            hidden: vec![64, 64, 64],
+            resfield_on_output: false,
+            grid_levels: vec![0.05, 0.1, 0.2, 0.4],
+            grid_channels: 8,
+            depth_bins: 60,
+            target_extent: 5.0,
+            w_struct: 4.0,
+            w_match: 5.0,
+            w_order: 5.0,
+            w_ssi: 1.0,
+            ssi: SsiKind::MedianMad,
+            fit_alpha: 0.2,
+            fit_use_ref_conf: true,
+            w_normal: 1.0,
+            w_curvature: 1.0,
+            w_depth_grad: 0.0,
+            w_enc_l2: 1e-2,
+            w_depth_tv: 1e-2,
+            match_tol: 0.05,
+            max_matches: 4000,
+            lr_encoding: 1e-2,
+            lr_mlp: 1e-3,
+            lr_final: 5e-6,
+            adam_eps: 1e-15,
+            seed: 0,
+            checkpoint_every: 500,
+            log_every: 10,
+        }
+    }
+}
+
+/// Names accepted by `--preset`.
+pub const PRESETS: [&str; 8] = ["paper", "fast", "official", "ablation-a", "ablation-b", "ablation-c", "ablation-d", "ablation-e"];
+
+impl AlignConfig {
+    pub fn preset(name: &str) -> Option<AlignConfig> {
+        let mut c = AlignConfig::default();
+        match name {
+            "paper" | "ablation-e" => {}
+            // Same losses and model as the paper, fewer iterations (fits the 5-minute budget on
+            // the default synth scene; see docs/BENCHMARKS.md).
+            "fast" => c.iterations = 1200,
+            "official" => {
+                c.iterations = 5000;
+                c.accumulation = 2;
+                c.rank = 4;
+                c.w_ssi = 2.0;
+                c.w_order = 25.0;
+                c.hidden = vec![256; 5];
+                c.resfield_on_output = true;
+                c.ssi = SsiKind::LeastSquares;
+            }
+            "ablation-a" => {
+                c.temporal = Temporal::PerFrame;
+                c.w_order = 0.0;
+                c.w_ssi = 0.0;
+            }
+            "ablation-b" => {
+                c.temporal = Temporal::TimeEmbedding;
+                c.w_order = 0.0;
+                c.w_ssi = 0.0;
+            }
+            "ablation-c" => {
+                c.w_order = 0.0;
+                c.w_ssi = 0.0;
+            }
+            "ablation-d" => c.w_ssi = 0.0,
+            _ => return None,
+        }
+        Some(c)
+    }
+
+    /// Applies a TOML file of overrides on top of `self`.
+    pub fn with_toml(&self, text: &str) -> Result<AlignConfig, String> {
+        let mut base = toml::Value::try_from(self).map_err(|e| e.to_string())?;
+        let over: toml::Value = toml::from_str(text).map_err(|e| e.to_string())?;
+        if let (Some(b), Some(o)) = (base.as_table_mut(), over.as_table()) {
+            for (k, v) in o {
+                b.insert(k.clone(), v.clone());
+            }
+        }
+        base.try_into().map_err(|e: toml::de::Error| e.to_string())
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if self.iterations == 0 || self.frames_per_iter == 0 || self.accumulation == 0 {
+            return Err("iterations, frames_per_iter and accumulation must be positive".into());
+        }
+        if self.hidden.is_empty() || self.grid_levels.is_empty() || self.grid_channels == 0 || self.depth_bins < 2 {
+            return Err("model sizes must be positive".into());
+        }
+        for (n, v) in [("w_struct", self.w_struct), ("w_match", self.w_match), ("w_order", self.w_order), ("w_ssi", self.w_ssi), ("lr_mlp", self.lr_mlp), ("lr_encoding", self.lr_encoding)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{n} must be finite and non-negative"));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_and_toml_overrides() {
+        for p in PRESETS {
+            AlignConfig::preset(p).unwrap().validate().unwrap();
+        }
+        let paper = AlignConfig::preset("paper").unwrap();
+        assert_eq!((paper.w_struct, paper.w_match, paper.w_order, paper.w_ssi, paper.rank, paper.iterations), (4.0, 5.0, 5.0, 1.0, 8, 10_000));
+        let c = paper.with_toml("iterations = 7\nw_order = 2.5\n").unwrap();
+        assert_eq!((c.iterations, c.w_order, c.rank), (7, 2.5, 8));
+        assert!(paper.with_toml("no_such_field = 1").is_err());
+        assert!(AlignConfig::preset("nope").is_none());
+    }
+}

@@ -1,0 +1,174 @@
+//! Inputs of Stage 1 in the normalised scene (E = target extent): per-(view, frame) reference
+//! depth with confidence (dense maps, or sparse points splatted with a z-buffer), and the
+//! closed-form affine initialisation of the monocular prior (DESIGN.md §2): weighted least
+//! squares in disparity space (1/z_ref = a + b disp) or depth space, with guards.
+
+use uf_geom::Camera;
+use uf_io::MonoKind;
+
+/// Depth clamp for the initial depth, in normalised units.
+pub const MIN_DEPTH: f64 = 0.01;
+
+/// Result of one affine fit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Affine {
+    pub a: f64,
+    pub b: f64,
+    /// Reference pixels used.
+    pub n: usize,
+    /// True when the full fit was degenerate and a scale-only fit was used.
+    pub scale_only: bool,
+}
+
+/// Weighted least squares of target = a + b x over the given samples; falls back to a
+/// scale-only fit (a = 0) when the system is degenerate or gives a non-positive slope.
+fn wls(xs: &[f64], ys: &[f64], ws: &[f64]) -> Option<(f64, f64, bool)> {
+    let (mut sw, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for ((&x, &y), &w) in xs.iter().zip(ys).zip(ws) {
+        sw += w;
+        sx += w * x;
+        sy += w * y;
+        sxx += w * x * x;
+        sxy += w * x * y;
+    }
+    if sw <= 0.0 {
+        return None;
+    }
+    let den = sw * sxx - sx * sx;
+    if den.abs() > 1e-12 * sw * sxx.max(1e-300) {
+        let b = (sw * sxy - sx * sy) / den;
+        let a = (sy - b * sx) / sw;
+        if b > 0.0 && a.is_finite() && b.is_finite() {
+            return Some((a, b, false));
+        }
+    }
+    if sxx > 0.0 {
+        let b = sxy / sxx;
+        if b > 0.0 && b.is_finite() {
+            return Some((0.0, b, true));
+        }
+    }
+    None
+}
+
+/// Fits the prior to the reference and returns the initial depth map (normalised units).
+/// `dref` is 0 where there is no reference; `wref` the confidence weights.
+pub fn affine_init(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64], max_depth: f64) -> Option<(Vec<f64>, Affine)> {
+    // Guard: zero (or negative) disparity becomes half the smallest positive value.
+    let min_pos = mono.iter().filter(|&&v| v > 0.0).fold(f64::INFINITY, |m, &v| m.min(v as f64));
+    if !min_pos.is_finite() {
+        return None;
+    }
+    let m: Vec<f64> = mono.iter().map(|&v| if v > 0.0 { v as f64 } else { 0.5 * min_pos }).collect();
+    let (mut xs, mut ys, mut ws) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..m.len() {
+        if dref[i] > MIN_DEPTH && wref[i] > 0.0 {
+            xs.push(m[i]);
+            ys.push(if kind == MonoKind::Disparity { 1.0 / dref[i] } else { dref[i] });
+            ws.push(wref[i]);
+        }
+    }
+    if xs.len() < 10 {
+        return None;
+    }
+    let (a, b, scale_only) = wls(&xs, &ys, &ws)?;
+    let depth = m
+        .iter()
+        .map(|&x| {
+            let v = a + b * x;
+            let z = if kind == MonoKind::Disparity { if v > 1.0 / max_depth { 1.0 / v } else { max_depth } } else { v };
+            z.clamp(MIN_DEPTH, max_depth)
+        })
+        .collect();
+    Some((depth, Affine { a, b, n: xs.len(), scale_only }))
+}
+
+/// Splats sparse world points into a camera with a z-buffer: per-pixel nearest depth, 0 where
+/// no point lands.
+pub fn splat_points(cam: &Camera, points: &[[f64; 3]]) -> Vec<f64> {
+    let (w, h) = (cam.width, cam.height);
+    let mut d = vec![0.0; w * h];
+    for p in points {
+        if let Some((uv, z)) = cam.project(glam::DVec3::from_array(*p)) {
+            if cam.contains(uv) {
+                let i = (uv.y as usize).min(h - 1) * w + (uv.x as usize).min(w - 1);
+                if d[i] == 0.0 || z < d[i] {
+                    d[i] = z;
+                }
+            }
+        }
+    }
+    d
+}
+
+/// Quantiles of a set of depths at probabilities i / (n - 1), i = 0..n.
+pub fn quantiles(values: &[f64], n: usize) -> Vec<f64> {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    v.sort_by(|a, b| a.total_cmp(b));
+    if v.is_empty() {
+        return vec![0.0; n];
+    }
+    (0..n).map(|i| v[((i as f64 / (n - 1) as f64) * (v.len() - 1) as f64).round() as usize]).collect()
+}
+
+/// Quantile-normalised coordinate in [0, 1]: u = (i + (d - q_i) / (q_{i+1} - q_i)) / (n - 1)
+/// for q_i <= d < q_{i+1} (DESIGN.md §2), clamped at the ends.
+pub fn quantile_coord(q: &[f64], d: f64) -> f64 {
+    let n = q.len();
+    if d <= q[0] {
+        return 0.0;
+    }
+    if d >= q[n - 1] {
+        return 1.0;
+    }
+    let i = q.partition_point(|&x| x <= d) - 1;
+    let span = q[i + 1] - q[i];
+    let f = if span > 0.0 { (d - q[i]) / span } else { 0.0 };
+    (i as f64 + f) / (n - 1) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn affine_fit_recovers_an_exact_disparity_map_and_guards() {
+        // Reference depth z, prior disparity = 3 / z + 0.2 (unknown scale and shift).
+        let z: Vec<f64> = (0..200).map(|i| 1.0 + i as f64 * 0.05).collect();
+        let mono: Vec<f32> = z.iter().map(|z| (3.0 / z + 0.2) as f32).collect();
+        let w = vec![1.0; 200];
+        let (d, fit) = affine_init(&mono, MonoKind::Disparity, &z, &w, 100.0).unwrap();
+        assert!(!fit.scale_only && fit.n == 200);
+        for (a, b) in d.iter().zip(&z) {
+            assert!((a - b).abs() < 1e-4 * b, "{a} vs {b}");
+        }
+        // Depth priors are fitted in depth space.
+        let mono_d: Vec<f32> = z.iter().map(|z| (0.5 * z + 1.0) as f32).collect();
+        let (d, _) = affine_init(&mono_d, MonoKind::Depth, &z, &w, 100.0).unwrap();
+        assert!(d.iter().zip(&z).all(|(a, b)| (a - b).abs() < 1e-4));
+        // All-zero reference: no fit.
+        assert!(affine_init(&mono, MonoKind::Disparity, &vec![0.0; 200], &w, 100.0).is_none());
+        // Constant prior: degenerate, scale-only fallback, finite output.
+        let flat = vec![0.5f32; 200];
+        let (d, fit) = affine_init(&flat, MonoKind::Disparity, &z, &w, 100.0).unwrap();
+        assert!(fit.scale_only && d.iter().all(|v| v.is_finite() && *v > 0.0));
+        // Zero disparity (sky) maps to a finite far depth.
+        let mut m2 = mono.clone();
+        m2[5] = 0.0;
+        let (d, _) = affine_init(&m2, MonoKind::Disparity, &z, &w, 100.0).unwrap();
+        assert!(d[5].is_finite() && d[5] > d[4]);
+    }
+
+    #[test]
+    fn quantile_coordinates_are_monotone_and_hit_the_knots() {
+        let v: Vec<f64> = (0..1000).map(|i| (i as f64 / 100.0).exp()).collect();
+        let q = quantiles(&v, 11);
+        assert!((quantile_coord(&q, q[3]) - 0.3).abs() < 1e-12);
+        let mut prev = -1.0;
+        for x in &v {
+            let u = quantile_coord(&q, *x);
+            assert!(u >= prev && (0.0..=1.0).contains(&u));
+            prev = u;
+        }
+    }
+}

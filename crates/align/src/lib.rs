@@ -1,0 +1,12 @@
+//! Stage 1: unified spatio-temporal depth alignment (paper §3.1-3.2, DESIGN.md §2).
+//! Scene -> normalisation -> per-(view, frame) affine initialisation -> per-view neural
+//! fields (spatial + depth encodings, deformation MLP with ResField temporal residuals) whose
+//! offsets along the rays are optimised jointly over all views and frames with the fit,
+//! structure, matching, depth-order, SSI and regularisation losses -> aligned depth,
+//! confidence, fused point clouds and metrics.
+
+pub mod config;
+pub mod init;
+pub mod losses;
+
+pub use config::{AlignConfig, SsiKind, Temporal};

@@ -1,0 +1,107 @@
+//! L_order, the multi-view depth-order hinge (paper eq. 8): view k's deformed depth is
+//! unprojected, reprojected into view j at the same time, and
+//! max(0, (d_j(u') - z_{j<-k}) / d_j(u')) penalises points lying in front of j's recorded
+//! surface. d_j is sampled bilinearly, so gradients flow into both views (through the
+//! sampled values and through the sample position u').
+
+use super::ViewGeom;
+use glam::DVec3;
+use rayon::prelude::*;
+use uf_geom::sampling::Bilinear;
+
+/// Gradient contributions of one ordered pair: (pixel of k, dL/dD_k) and (pixel of j, dL/dD_j).
+type PairGrad = (f64, Vec<(usize, f64)>, Vec<(usize, f64)>);
+
+fn pair(k: &ViewGeom, j: &ViewGeom, dk: &[f64], dj: &[f64]) -> PairGrad {
+    let rj = j.cam.rotation().transpose();
+    let a = rj * (k.cam.center() - j.cam.center());
+    let (fx, fy, cx, cy) = (j.cam.fx, j.cam.fy, j.cam.cx, j.cam.cy);
+    let (mut loss, mut gk, mut gj) = (0.0, Vec::new(), Vec::new());
+    for i in 0..k.len() {
+        let z_k = dk[i];
+        if z_k <= 0.0 {
+            continue;
+        }
+        let b: DVec3 = rj * k.rays_world[i];
+        let p = a + b * z_k;
+        if p.z <= 1e-6 {
+            continue;
+        }
+        let (u, v) = (fx * p.x / p.z + cx, fy * p.y / p.z + cy);
+        let Some(t) = Bilinear::at(u, v, j.cam.width, j.cam.height) else { continue };
+        let dhat = t.sample(dj);
+        if dhat <= 1e-9 {
+            continue;
+        }
+        let h = (dhat - p.z) / dhat;
+        if h <= 0.0 {
+            continue;
+        }
+        loss += h;
+        let dh_dz = -1.0 / dhat;
+        let dh_dd = p.z / (dhat * dhat);
+        let (gu, gv) = t.grad_uv(dj);
+        let du = fx * (b.x * p.z - p.x * b.z) / (p.z * p.z);
+        let dv = fy * (b.y * p.z - p.y * b.z) / (p.z * p.z);
+        gk.push((i, dh_dz * b.z + dh_dd * (gu * du + gv * dv)));
+        for q in 0..4 {
+            gj.push((t.idx[q], dh_dd * t.w[q]));
+        }
+    }
+    (loss, gk, gj)
+}
+
+/// L_order over all ordered pairs of `views` (one time step), normalised by the number of
+/// ordered pairs and pixels. Returns weight * loss; adds weight * gradients into `grads`.
+pub fn order(views: &[&ViewGeom], depths: &[&[f64]], weight: f64, grads: &mut [&mut [f64]]) -> f64 {
+    let nv = views.len();
+    let pairs: Vec<(usize, usize)> = (0..nv).flat_map(|k| (0..nv).filter(move |&j| j != k).map(move |j| (k, j))).collect();
+    if pairs.is_empty() {
+        return 0.0;
+    }
+    let npix: usize = views.iter().map(|v| v.len()).sum::<usize>() / nv;
+    let norm = 1.0 / (pairs.len() * npix) as f64;
+    let results: Vec<PairGrad> = pairs.par_iter().map(|&(k, j)| pair(views[k], views[j], depths[k], depths[j])).collect();
+    let mut loss = 0.0;
+    // Ordered reduction: the same result for any thread count.
+    for (&(k, j), (l, gk, gj)) in pairs.iter().zip(results) {
+        loss += l;
+        for (i, g) in gk {
+            grads[k][i] += weight * norm * g;
+        }
+        for (i, g) in gj {
+            grads[j][i] += weight * norm * g;
+        }
+    }
+    weight * norm * loss
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::losses::fd;
+    use uf_geom::{Camera, Split};
+
+    pub fn two_views() -> (ViewGeom, ViewGeom) {
+        let c0 = Camera::look_at("a", Split::Train, 14, 10, 60.0, DVec3::new(0.0, -3.0, 1.0), DVec3::ZERO, DVec3::Z);
+        let c1 = Camera::look_at("b", Split::Train, 14, 10, 60.0, DVec3::new(2.0, -2.2, 1.2), DVec3::ZERO, DVec3::Z);
+        (ViewGeom::new(&c0), ViewGeom::new(&c1))
+    }
+
+    #[test]
+    fn order_gradients_through_both_views() {
+        let (a, b) = two_views();
+        let n = a.len();
+        let da = fd::bumpy(14, 10, 0.4);
+        // View b's surface a bit farther in places, so that some of a's points violate.
+        let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
+        let f = |da: &[f64], db: &[f64]| order(&[&a, &b], &[da, db], 1.5, &mut [&mut vec![0.0; n], &mut vec![0.0; n]]);
+        let (mut ga, mut gb) = (vec![0.0; n], vec![0.0; n]);
+        let l = order(&[&a, &b], &[&da, &db], 1.5, &mut [&mut ga, &mut gb]);
+        assert!(l > 0.0, "test needs violations");
+        let idx: Vec<usize> = (0..n).collect();
+        fd::check("dA", &da, &ga, &idx, |x| f(x, &db));
+        fd::check("dB", &db, &gb, &idx, |x| f(&da, x));
+        assert!(gb.iter().any(|&g| g != 0.0) && ga.iter().any(|&g| g != 0.0));
+    }
+}
