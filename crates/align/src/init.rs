@@ -51,15 +51,16 @@ fn wls(xs: &[f64], ys: &[f64], ws: &[f64]) -> Option<(f64, f64, bool)> {
     None
 }
 
-/// Fits the prior to the reference and returns the initial depth map (normalised units).
-/// `dref` is 0 where there is no reference; `wref` the confidence weights.
-pub fn affine_init(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64], max_depth: f64) -> Option<(Vec<f64>, Affine)> {
+fn sanitise(mono: &[f32]) -> Option<Vec<f64>> {
     // Guard: zero (or negative) disparity becomes half the smallest positive value.
     let min_pos = mono.iter().filter(|&&v| v > 0.0).fold(f64::INFINITY, |m, &v| m.min(v as f64));
-    if !min_pos.is_finite() {
-        return None;
-    }
-    let m: Vec<f64> = mono.iter().map(|&v| if v > 0.0 { v as f64 } else { 0.5 * min_pos }).collect();
+    min_pos.is_finite().then(|| mono.iter().map(|&v| if v > 0.0 { v as f64 } else { 0.5 * min_pos }).collect())
+}
+
+/// Fits the prior to the reference (weighted by `wref`; `dref` is 0 where there is none).
+/// None when fewer than 10 reference pixels or no positive fit exists.
+pub fn fit_affine(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64]) -> Option<Affine> {
+    let m = sanitise(mono)?;
     let (mut xs, mut ys, mut ws) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..m.len() {
         if dref[i] > MIN_DEPTH && wref[i] > 0.0 {
@@ -72,15 +73,25 @@ pub fn affine_init(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64], max
         return None;
     }
     let (a, b, scale_only) = wls(&xs, &ys, &ws)?;
-    let depth = m
-        .iter()
+    Some(Affine { a, b, n: xs.len(), scale_only })
+}
+
+/// Applies a fit: depth = 1 / (a + b disp) (or a + b depth), clamped to [MIN_DEPTH, max_depth].
+pub fn apply_affine(mono: &[f32], kind: MonoKind, f: &Affine, max_depth: f64) -> Vec<f64> {
+    let m = sanitise(mono).unwrap_or_else(|| vec![1.0; mono.len()]);
+    m.iter()
         .map(|&x| {
-            let v = a + b * x;
+            let v = f.a + f.b * x;
             let z = if kind == MonoKind::Disparity { if v > 1.0 / max_depth { 1.0 / v } else { max_depth } } else { v };
             z.clamp(MIN_DEPTH, max_depth)
         })
-        .collect();
-    Some((depth, Affine { a, b, n: xs.len(), scale_only }))
+        .collect()
+}
+
+/// Fit and apply in one go.
+pub fn affine_init(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64], max_depth: f64) -> Option<(Vec<f64>, Affine)> {
+    let f = fit_affine(mono, kind, dref, wref)?;
+    Some((apply_affine(mono, kind, &f, max_depth), f))
 }
 
 /// Splats sparse world points into a camera with a z-buffer: per-pixel nearest depth, 0 where

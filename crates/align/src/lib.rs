@@ -10,3 +10,10 @@ pub mod init;
 pub mod losses;
 
 pub use config::{AlignConfig, SsiKind, Temporal};
+pub mod model;
+pub mod optimize;
+pub mod problem;
+
+pub use optimize::{LossParts, State};
+pub use problem::Problem;
+pub mod report;

@@ -1,6 +1,7 @@
 //! The `unifusion` command line: one subcommand per pipeline step (DESIGN.md §8). Errors on
 //! user data print one line naming the file and the problem and exit with status 1.
 
+mod cmd_align;
 mod cmd_bench;
 mod cmd_import;
 mod cmd_synth;
@@ -21,6 +22,8 @@ enum Cmd {
     Synth(cmd_synth::Args),
     /// Convert a nerfstudio/Blender or COLMAP capture into a scene directory.
     Import(cmd_import::Args),
+    /// Stage 1: align the monocular depth across views and time.
+    Align(cmd_align::Args),
     /// Load and validate a scene directory; prints a summary.
     Check(cmd_import::CheckArgs),
     /// Speed benchmarks (field).
@@ -33,6 +36,7 @@ fn main() {
         Cmd::Synth(a) => cmd_synth::run(a),
         Cmd::Import(a) => cmd_import::run(a),
         Cmd::Check(a) => cmd_import::check(a),
+        Cmd::Align(a) => cmd_align::run(a),
         Cmd::Bench(a) => cmd_bench::run(a),
     };
     if let Err(e) = res {

@@ -2,6 +2,7 @@
 //! UniFusion code; log-linear exponential decay, as 3DGS position learning rates).
 
 use crate::real::Real;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -71,9 +72,9 @@ impl Adam {
         self.step += 1;
         let t = self.step as f64;
         let (bc1, bc2) = (1.0 - cfg.beta1.powf(t), 1.0 - cfg.beta2.powf(t));
-        for (k, (p, g, group)) in tensors.iter_mut().enumerate() {
-            let lr = cfg.schedule[*group].lr(cfg.lr[*group], self.step - 1);
-            let (m, v) = (&mut self.m[k], &mut self.v[k]);
+        let step = self.step;
+        tensors.par_iter_mut().zip(self.m.par_iter_mut()).zip(self.v.par_iter_mut()).enumerate().for_each(|(k, (((p, g, group), m), v))| {
+            let lr = cfg.schedule[*group].lr(cfg.lr[*group], step - 1);
             assert_eq!(m.len(), p.len(), "optimizer state does not match tensor {k}");
             for i in 0..p.len() {
                 let gi = g[i].to_f64() * grad_scale;
@@ -82,7 +83,7 @@ impl Adam {
                 let upd = lr * (m[i] / bc1) / ((v[i] / bc2).sqrt() + cfg.eps);
                 p[i] -= T::from_f64(upd);
             }
-        }
+        });
     }
 }
 

@@ -45,7 +45,7 @@ fn tap2(u: f64, v: f64, w: usize, h: usize) -> Tap {
     }
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Level {
     pub w: usize,
     pub h: usize,
@@ -53,7 +53,7 @@ pub struct Level {
 }
 
 /// Multi-resolution 2-D grid with `c` channels per level; output n x (levels * c).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MultiGrid2D<T> {
     pub levels: Vec<Level>,
     pub c: usize,
@@ -154,7 +154,7 @@ impl<T: Real> MultiGrid2D<T> {
 }
 
 /// 1-D grid of n cells x c channels; u in [0, 1] maps to cell u * (n - 1), clamped.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Grid1D<T> {
     pub n: usize,
     pub c: usize,

@@ -12,7 +12,7 @@ use rayon::prelude::*;
 pub const PLANES: [(usize, usize); 6] = [(0, 1), (0, 2), (1, 2), (0, 3), (1, 3), (2, 3)];
 const CHUNKS: usize = 16;
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HexPlane<T> {
     pub c: usize,
     /// Per scale: (spatial resolution, temporal resolution).

@@ -10,7 +10,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 
 /// Which layers carry ResField residuals and with what rank.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ResFieldConfig {
     /// Rank R of the factorisation (paper: 8; public code: 4).
     pub rank: usize,
@@ -20,7 +20,7 @@ pub struct ResFieldConfig {
     pub layers: Vec<usize>,
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Res<T> {
     pub rank: usize,
     pub frames: usize,
@@ -30,7 +30,7 @@ pub struct Res<T> {
     pub m: Vec<T>,
 }
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Mlp<T> {
     /// [in, hidden..., out].
     pub dims: Vec<usize>,
@@ -41,7 +41,7 @@ pub struct Mlp<T> {
 }
 
 /// Gradients with the parameters' shapes (c and m zero-sized where a layer has no residual).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MlpGrad<T> {
     pub w: Vec<Vec<T>>,
     pub b: Vec<Vec<T>>,

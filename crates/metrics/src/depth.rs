@@ -95,6 +95,17 @@ pub fn order_violation_rate(views: &[View], tol: f64) -> f64 {
     bad as f64 / n.max(1) as f64
 }
 
+/// Bilinear in inverse depth (exact on planes) where the four taps agree within 5 %, else
+/// the nearest tap (no blending across depth edges).
+fn edge_aware_sample(t: &Bilinear, d: &[f32]) -> f64 {
+    let v = t.idx.map(|i| d[i] as f64);
+    let (lo, hi) = v.iter().fold((f64::INFINITY, 0.0f64), |(l, h), &x| (l.min(x), h.max(x)));
+    if lo <= 0.0 || hi > 1.05 * lo {
+        return d[t.nearest()] as f64;
+    }
+    1.0 / (0..4).map(|k| t.w[k] / v[k]).sum::<f64>()
+}
+
 /// Mean L1 pixel error of the forward-backward correspondence induced by the depths: a pixel
 /// of k goes to j with k's depth, comes back with j's depth (sampled bilinearly), and lands at
 /// some pixel of k; evaluated on the given covisible pixel lists (from ground truth, so
@@ -112,7 +123,7 @@ pub fn reprojection_consistency(pairs: &[(usize, usize, Vec<(usize, DVec2)>)], c
                 n += 1;
                 continue;
             };
-            let back = Bilinear::at(uv.x, uv.y, cj.width, cj.height).map(|t| t.sample(depths[*j])).filter(|&d| d > 0.0);
+            let back = Bilinear::at(uv.x, uv.y, cj.width, cj.height).map(|t| edge_aware_sample(&t, depths[*j])).filter(|&d| d > 0.0);
             n += 1;
             match back.and_then(|d| ck.project(cj.unproject(uv, d))) {
                 Some((ub, _)) => s += (ub.x - u0.x).abs() + (ub.y - u0.y).abs(),
@@ -195,7 +206,8 @@ mod tests {
         let pairs = vec![(0, 1, covisible(&views[0], &views[1]))];
         assert!(pairs[0].2.len() > 100);
         let e = reprojection_consistency(&pairs, &[&cams[0], &cams[1]], &[&d[0], &d[1]]);
-        assert!(e < 0.05, "{e}");
+        // Exact up to pixels where the 5 % edge test falls back to the nearest tap.
+        assert!(e < 0.1, "{e}");
         // Pushing view b's surface 20 % farther makes a's points lie in front of it.
         let (_, d2) = plane_views(1.2);
         let views2 = [View { cam: &cams[0], depth: &d[0] }, View { cam: &cams[1], depth: &d2[1] }];

@@ -1,0 +1,161 @@
+//! Everything Stage 1 precomputes from a scene: the normalised training cameras and their
+//! rays, per-(view, frame) charts (reference depth and weights, affine-initialised depth D0,
+//! quantile coordinates of D0), and the cross-view correspondences of L_match.
+
+use crate::config::AlignConfig;
+use crate::init::{apply_affine, fit_affine, quantile_coord, quantiles, splat_points, Affine};
+use crate::losses::matching::{build, Matches};
+use crate::losses::ViewGeom;
+use rayon::prelude::*;
+use uf_geom::{Camera, Normalization};
+use uf_io::{Error, Scene};
+
+/// One (view, frame) depth map to align.
+#[derive(Clone, Debug)]
+pub struct Chart {
+    pub view: usize,
+    pub frame: usize,
+    /// Affine-initialised depth (normalised units).
+    pub d0: Vec<f64>,
+    /// Reference depth (normalised units, 0 = none) and weights.
+    pub dref: Vec<f64>,
+    pub wref: Vec<f64>,
+    /// Quantile coordinate of D0 for the depth encoding.
+    pub zq: Vec<f32>,
+    pub affine: Affine,
+    /// Set when this chart's fit was borrowed from another frame.
+    pub fallback: Option<String>,
+}
+
+pub struct Problem {
+    pub cfg: AlignConfig,
+    /// Scene camera index of each training view.
+    pub scene_views: Vec<usize>,
+    /// Original (un-normalised) cameras of the training views.
+    pub cams: Vec<Camera>,
+    pub norm: Normalization,
+    pub views: Vec<ViewGeom>,
+    pub frames: usize,
+    /// charts[view * frames + frame].
+    pub charts: Vec<Chart>,
+    /// Per view: normalised pixel coordinates (n x 2) and 1 / |ray|.
+    pub uv: Vec<Vec<f32>>,
+    pub inv_rnorm: Vec<Vec<f64>>,
+    /// Per frame: correspondences between all ordered view pairs.
+    pub matches: Vec<Vec<Matches>>,
+    pub notes: Vec<String>,
+}
+
+impl Problem {
+    pub fn chart(&self, view: usize, frame: usize) -> &Chart {
+        &self.charts[view * self.frames + frame]
+    }
+
+    pub fn extent(&self) -> f64 {
+        self.cfg.target_extent
+    }
+
+    /// Builds the problem; errors name the file or camera at fault.
+    pub fn new(scene: &Scene, cfg: &AlignConfig) -> Result<Problem, Error> {
+        scene.require_mono()?;
+        let scene_views = scene.train_indices();
+        let cams: Vec<Camera> = scene_views.iter().map(|&i| scene.cameras[i].clone()).collect();
+        let norm = Normalization::fit(&cams, cfg.target_extent);
+        let views: Vec<ViewGeom> = cams.iter().map(|c| ViewGeom::new(&norm.apply_camera(c))).collect();
+        let frames = scene.frames();
+        let max_depth = 20.0 * cfg.target_extent;
+        let sparse: Option<Vec<[f64; 3]>> = scene.reference_points()?.map(|pc| {
+            pc.positions.iter().map(|p| norm.apply_point(glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)).to_array()).collect()
+        });
+        let jobs: Vec<(usize, usize)> = (0..views.len()).flat_map(|v| (0..frames).map(move |f| (v, f))).collect();
+        // Reference and fit per chart (in parallel; files are read here).
+        let pre: Vec<Result<(Vec<f32>, Vec<f64>, Vec<f64>, Option<Affine>), Error>> = jobs
+            .par_iter()
+            .map(|&(v, f)| {
+                let sc = scene_views[v];
+                let mono = scene.mono(sc, f)?;
+                let mono: Vec<f32> = mono.iter().copied().collect();
+                let (dref, wref) = match scene.reference(sc, f)? {
+                    Some(r) => (
+                        r.depth.iter().map(|&z| if z > 0.0 { norm.apply_depth(z as f64) } else { 0.0 }).collect::<Vec<f64>>(),
+                        r.conf.iter().map(|&c| c as f64).collect::<Vec<f64>>(),
+                    ),
+                    None => match &sparse {
+                        Some(pts) => {
+                            let d = splat_points(&views[v].cam, pts);
+                            let w = d.iter().map(|&z| if z > 0.0 { 1.0 } else { 0.0 }).collect();
+                            (d, w)
+                        }
+                        None => (vec![0.0; mono.len()], vec![0.0; mono.len()]),
+                    },
+                };
+                let fit = fit_affine(&mono, scene.mono_kind(), &dref, &wref);
+                Ok((mono, dref, wref, fit))
+            })
+            .collect();
+        let pre: Vec<_> = pre.into_iter().collect::<Result<_, _>>()?;
+        let mut notes = Vec::new();
+        let mut charts = Vec::with_capacity(jobs.len());
+        for (&(v, f), (mono, dref, wref, fit)) in jobs.iter().zip(&pre) {
+            // Fallback: a frame without usable reference borrows the nearest frame's fit.
+            let (affine, fallback) = match fit {
+                Some(a) => (*a, None),
+                None => {
+                    let near = (0..frames)
+                        .filter_map(|g| pre[v * frames + g].3.map(|a| (g.abs_diff(f), g, a)))
+                        .min_by_key(|x| (x.0, x.1))
+                        .ok_or_else(|| {
+                            let c = &scene.cameras[scene_views[v]];
+                            Error::new(scene.layout.reference(&c.name, f), format!("camera '{}' has no usable reference geometry in any frame (all-zero or missing reference)", c.name))
+                        })?;
+                    let msg = format!("camera '{}' frame {f}: no usable reference, using the affine fit of frame {}", cams[v].name, near.1);
+                    notes.push(msg.clone());
+                    (near.2, Some(msg))
+                }
+            };
+            let d0 = apply_affine(mono, scene.mono_kind(), &affine, max_depth);
+            charts.push(Chart { view: v, frame: f, d0, dref: dref.clone(), wref: wref.clone(), zq: Vec::new(), affine, fallback });
+        }
+        // Depth-encoding coordinates from the quantiles of each view's D0 over all frames.
+        for v in 0..views.len() {
+            let all: Vec<f64> = (0..frames).flat_map(|f| charts[v * frames + f].d0.iter().copied()).collect();
+            let q = quantiles(&all, cfg.depth_bins);
+            for f in 0..frames {
+                let c = &mut charts[v * frames + f];
+                c.zq = c.d0.iter().map(|&d| quantile_coord(&q, d) as f32).collect();
+            }
+        }
+        let uv: Vec<Vec<f32>> = views
+            .iter()
+            .map(|g| {
+                let (w, h) = (g.cam.width, g.cam.height);
+                (0..w * h).flat_map(|i| [((i % w) as f32 + 0.5) / w as f32, ((i / w) as f32 + 0.5) / h as f32]).collect()
+            })
+            .collect();
+        let inv_rnorm = views.iter().map(|g| g.rays.iter().map(|r| 1.0 / r.length()).collect()).collect();
+        let tol = cfg.match_tol * cfg.target_extent;
+        let nv = views.len();
+        let matches: Vec<Vec<Matches>> = (0..frames)
+            .into_par_iter()
+            .map(|f| {
+                let mut sets = Vec::new();
+                for i in 0..nv {
+                    for j in 0..nv {
+                        if i != j {
+                            let pix = build(&views[i], &views[j], &charts[i * frames + f].dref, &charts[j * frames + f].dref, tol, cfg.max_matches);
+                            sets.push(Matches { i, j, pix });
+                        }
+                    }
+                }
+                sets
+            })
+            .collect();
+        for v in 0..nv {
+            let n: usize = matches.iter().flatten().filter(|m| m.i == v || m.j == v).map(|m| m.pix.len()).sum();
+            if n == 0 {
+                notes.push(format!("camera '{}' has no correspondences with any other camera (no overlap in the reference geometry); L_match ignores it", cams[v].name));
+            }
+        }
+        Ok(Problem { cfg: cfg.clone(), scene_views, cams, norm, views, frames, charts, uv, inv_rnorm, matches, notes })
+    }
+}

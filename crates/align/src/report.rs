@@ -1,0 +1,172 @@
+//! Stage 1 outputs (DESIGN.md §8): aligned depth and confidence per (camera, frame) in scene
+//! units, a fused coloured point cloud per frame, and metrics.json with the loss curve and,
+//! when the scene has ground truth, depth and direct alignment metrics for the affine
+//! initialisation and for the aligned depth.
+
+use crate::optimize::State;
+use crate::problem::Problem;
+use serde::Serialize;
+use std::path::Path;
+use uf_io::{arrays, ply::PointCloud, Error, Scene};
+use uf_metrics::{abs_rel_delta, depth::covisible, flow_warped_error, order_violation_rate, reprojection_consistency, DepthStats, View};
+
+/// Relative tolerance of the depth-order violation rate (DESIGN.md §4).
+pub const ORDER_TOL: f64 = 0.02;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct GtMetrics {
+    pub abs_rel: f64,
+    pub delta1: f64,
+    /// Static-pixel AbsRel / dynamic-pixel AbsRel (dynamic mask).
+    pub abs_rel_static: f64,
+    pub abs_rel_dynamic: f64,
+    pub order_violation: f64,
+    pub reprojection_px: f64,
+    pub flow_warped: f64,
+    /// Flow-warped error on static pixels only: temporal flicker.
+    pub flicker: f64,
+}
+
+/// Metrics of a set of depth maps (scene units, chart order of `p`) against ground truth.
+pub fn gt_metrics(scene: &Scene, p: &Problem, depths: &[Vec<f32>]) -> Result<Option<GtMetrics>, Error> {
+    let nv = p.views.len();
+    let t = p.frames;
+    let mut gts = Vec::new();
+    let mut masks = Vec::new();
+    for v in 0..nv {
+        for f in 0..t {
+            match scene.gt_depth(p.scene_views[v], f)? {
+                Some(g) => gts.push(g.iter().copied().collect::<Vec<f32>>()),
+                None => return Ok(None),
+            }
+            masks.push(scene.gt_mask(p.scene_views[v], f)?);
+        }
+    }
+    let (mut pr, mut gt, mut prs, mut gs, mut prd, mut gd) = (vec![], vec![], vec![], vec![], vec![], vec![]);
+    for (ci, d) in depths.iter().enumerate() {
+        pr.extend_from_slice(d);
+        gt.extend_from_slice(&gts[ci]);
+        if let Some(m) = &masks[ci] {
+            for (i, &dy) in m.iter().enumerate() {
+                if dy {
+                    prd.push(d[i]);
+                    gd.push(gts[ci][i]);
+                } else {
+                    prs.push(d[i]);
+                    gs.push(gts[ci][i]);
+                }
+            }
+        }
+    }
+    let all: DepthStats = abs_rel_delta(&pr, &gt);
+    let (mut viol, mut rep) = (0.0, 0.0);
+    for f in 0..t {
+        let views: Vec<View> = (0..nv).map(|v| View { cam: &p.cams[v], depth: &depths[v * t + f] }).collect();
+        viol += order_violation_rate(&views, ORDER_TOL);
+        let gviews: Vec<View> = (0..nv).map(|v| View { cam: &p.cams[v], depth: &gts[v * t + f] }).collect();
+        let mut pairs = Vec::new();
+        for a in 0..nv {
+            for b in 0..nv {
+                if a != b {
+                    let px: Vec<_> = covisible(&gviews[a], &gviews[b]).into_iter().step_by(3).collect();
+                    pairs.push((a, b, px));
+                }
+            }
+        }
+        let cams: Vec<&uf_geom::Camera> = p.cams.iter().collect();
+        let ds: Vec<&[f32]> = (0..nv).map(|v| depths[v * t + f].as_slice()).collect();
+        rep += reprojection_consistency(&pairs, &cams, &ds);
+    }
+    let (mut fw, mut fwn, mut fl, mut fln) = (0.0, 0usize, 0.0, 0usize);
+    for v in 0..nv {
+        for f in 0..t.saturating_sub(1) {
+            let Some(flow) = scene.gt_flow(p.scene_views[v], f)? else { continue };
+            let flow: Vec<f32> = flow.iter().copied().collect();
+            let (w, h) = (p.cams[v].width, p.cams[v].height);
+            let (a, b) = (v * t + f, v * t + f + 1);
+            let (e, n) = flow_warped_error(&depths[a], &depths[b], &gts[a], &gts[b], &flow, w, h, None);
+            fw += e * n as f64;
+            fwn += n;
+            if let Some(m) = &masks[a] {
+                let stat: Vec<bool> = m.iter().map(|&d| !d).collect();
+                let (e, n) = flow_warped_error(&depths[a], &depths[b], &gts[a], &gts[b], &flow, w, h, Some(&stat));
+                fl += e * n as f64;
+                fln += n;
+            }
+        }
+    }
+    Ok(Some(GtMetrics {
+        abs_rel: all.abs_rel,
+        delta1: all.delta1,
+        abs_rel_static: abs_rel_delta(&prs, &gs).abs_rel,
+        abs_rel_dynamic: abs_rel_delta(&prd, &gd).abs_rel,
+        order_violation: viol / t as f64,
+        reprojection_px: rep / t as f64,
+        flow_warped: fw / fwn.max(1) as f64,
+        flicker: fl / fln.max(1) as f64,
+    }))
+}
+
+/// Converts normalised depths to scene units as f32 (finite, positive).
+pub fn to_scene_units(p: &Problem, d: &[f64]) -> Vec<f32> {
+    d.iter().map(|&z| (z / p.norm.scale).clamp(1e-6, 1e6) as f32).collect()
+}
+
+#[derive(Serialize)]
+pub struct Metrics<'a> {
+    pub preset: &'a str,
+    pub config: &'a crate::AlignConfig,
+    pub iterations: usize,
+    pub seconds: f64,
+    pub seconds_per_iter: f64,
+    pub notes: &'a [String],
+    pub init: Option<GtMetrics>,
+    pub aligned: Option<GtMetrics>,
+    pub final_loss: Option<&'a crate::optimize::LogRow>,
+    pub loss_curve: &'a [crate::optimize::LogRow],
+}
+
+/// Writes depth/, confidence/, points/ and metrics.json.
+pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, preset: &str, seconds: f64) -> Result<(Option<GtMetrics>, Option<GtMetrics>), Error> {
+    let res = state.results(p);
+    let aligned: Vec<Vec<f32>> = res.iter().map(|(d, _)| to_scene_units(p, d)).collect();
+    let init: Vec<Vec<f32>> = p.charts.iter().map(|c| to_scene_units(p, &c.d0)).collect();
+    let t = p.frames;
+    for (ci, c) in p.charts.iter().enumerate() {
+        let cam = &p.cams[c.view];
+        let (w, h) = (cam.width, cam.height);
+        arrays::write_f32_2d(&out.join("depth").join(&cam.name).join(format!("{:05}.npy", c.frame)), &arrays::from_vec(h, w, aligned[ci].clone()))?;
+        arrays::write_f32_2d(&out.join("confidence").join(&cam.name).join(format!("{:05}.npy", c.frame)), &arrays::from_vec(h, w, res[ci].1.clone()))?;
+    }
+    for f in 0..t {
+        let mut pc = PointCloud::default();
+        for v in 0..p.views.len() {
+            let cam = &p.cams[v];
+            let img = scene.image(p.scene_views[v], f)?;
+            let d = &aligned[v * t + f];
+            for (i, &z) in d.iter().enumerate() {
+                let q = cam.unproject_pixel(i % cam.width, i / cam.width, z as f64);
+                pc.positions.push([q.x as f32, q.y as f32, q.z as f32]);
+                let c = img.get(i % cam.width, i / cam.width);
+                pc.colors.push(c.map(|v| (v * 255.0).round() as u8));
+            }
+        }
+        pc.write(&out.join("points").join(format!("{f:05}.ply")))?;
+    }
+    let gi = gt_metrics(scene, p, &init)?;
+    let ga = gt_metrics(scene, p, &aligned)?;
+    let m = Metrics {
+        preset,
+        config: &p.cfg,
+        iterations: state.iter,
+        seconds,
+        seconds_per_iter: seconds / state.iter.max(1) as f64,
+        notes: &p.notes,
+        init: gi.clone(),
+        aligned: ga.clone(),
+        final_loss: state.curve.last(),
+        loss_curve: &state.curve,
+    };
+    uf_io::atomic::write_json(&out.join("metrics.json"), &m)?;
+    Ok((gi, ga))
+}

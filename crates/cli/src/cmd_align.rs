@@ -1,0 +1,96 @@
+//! `unifusion align`: Stage 1, unified spatio-temporal depth alignment.
+
+use anyhow::{bail, Context, Result};
+use std::path::PathBuf;
+use uf_align::{config::PRESETS, AlignConfig, Problem, State};
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[arg(long)]
+    scene: PathBuf,
+    /// Output directory (depth/, confidence/, points/, metrics.json).
+    #[arg(long)]
+    out: PathBuf,
+    /// paper (default), fast, official, ablation-a ... ablation-e.
+    #[arg(long, default_value = "paper")]
+    preset: String,
+    /// TOML file of config overrides (field names as in metrics.json "config").
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[arg(long)]
+    iters: Option<usize>,
+    #[arg(long)]
+    seed: Option<u64>,
+    #[arg(long)]
+    frames_per_iter: Option<usize>,
+    #[arg(long)]
+    rank: Option<usize>,
+    #[arg(long)]
+    w_order: Option<f64>,
+    #[arg(long)]
+    w_ssi: Option<f64>,
+    #[arg(long)]
+    w_match: Option<f64>,
+    #[arg(long)]
+    w_struct: Option<f64>,
+}
+
+pub fn config_from(a: &Args) -> Result<AlignConfig> {
+    let Some(mut cfg) = AlignConfig::preset(&a.preset) else { bail!("unknown preset '{}' (one of {})", a.preset, PRESETS.join(", ")) };
+    if let Some(p) = &a.config {
+        let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+        cfg = cfg.with_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    }
+    if let Some(v) = a.iters {
+        cfg.iterations = v;
+    }
+    if let Some(v) = a.seed {
+        cfg.seed = v;
+    }
+    if let Some(v) = a.frames_per_iter {
+        cfg.frames_per_iter = v;
+    }
+    if let Some(v) = a.rank {
+        cfg.rank = v;
+    }
+    for (dst, v) in [(&mut cfg.w_order, a.w_order), (&mut cfg.w_ssi, a.w_ssi), (&mut cfg.w_match, a.w_match), (&mut cfg.w_struct, a.w_struct)] {
+        if let Some(v) = v {
+            *dst = v;
+        }
+    }
+    cfg.validate().map_err(anyhow::Error::msg)?;
+    Ok(cfg)
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let cfg = config_from(&a)?;
+    let scene = uf_io::Scene::open(&a.scene)?;
+    let t0 = std::time::Instant::now();
+    let problem = Problem::new(&scene, &cfg)?;
+    for n in &problem.notes {
+        eprintln!("note: {n}");
+    }
+    let mut state = State::new(&problem);
+    let pb = crate::progress::bar(cfg.iterations as u64, "align");
+    state.run(
+        &problem,
+        &mut |s, lp| {
+            pb.set_position(s.iter as u64);
+            if s.iter % 10 == 0 {
+                pb.set_message(format!("loss {:.4} (fit {:.3} order {:.4})", lp.total(), lp.fit, lp.order));
+            }
+        },
+        &mut |_| {},
+    );
+    pb.finish_and_clear();
+    let secs = t0.elapsed().as_secs_f64();
+    let (gi, ga) = uf_align::report::write_outputs(&scene, &problem, &state, &a.out, &a.preset, secs)?;
+    println!("aligned {} views x {} frames in {secs:.1} s ({} iterations) -> {}", problem.views.len(), problem.frames, state.iter, a.out.display());
+    if let (Some(i), Some(g)) = (gi, ga) {
+        println!(
+            "AbsRel {:.4} -> {:.4}, delta<1.25 {:.3} -> {:.3}, order violations {:.2}% -> {:.2}%, reprojection {:.2} -> {:.2} px, flicker {:.4} -> {:.4}",
+            i.abs_rel, g.abs_rel, i.delta1, g.delta1, 100.0 * i.order_violation, 100.0 * g.order_violation, i.reprojection_px, g.reprojection_px, i.flicker, g.flicker
+        );
+    }
+    Ok(())
+}
