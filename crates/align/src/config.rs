@@ -130,9 +130,13 @@ impl AlignConfig {
         let mut c = AlignConfig::default();
         match name {
             "paper" | "ablation-e" => {}
-            // Same losses and model as the paper, fewer iterations (fits the 5-minute budget on
-            // the default synth scene; see docs/BENCHMARKS.md).
-            "fast" => c.iterations = 1200,
+            // The paper's model and losses with fewer iterations (the 5-minute budget on the
+            // default synth scene) and the public code's depth-order weight of 25, which
+            // compensates for the shorter schedule (docs/BENCHMARKS.md).
+            "fast" => {
+                c.iterations = 1500;
+                c.w_order = 25.0;
+            }
             "official" => {
                 c.iterations = 5000;
                 c.accumulation = 2;

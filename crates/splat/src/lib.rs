@@ -1,0 +1,13 @@
+//! Differentiable 2D Gaussian splatting on the CPU (DESIGN.md §3): surfels with position,
+//! quaternion, two log-scales, logit opacity and SH colour up to degree 3; a tile-based
+//! forward rasteriser (colour, alpha, expected and median depth, normals, distortion) and a
+//! hand-written backward for every parameter and output; the 3DGS/2DGS PLY layout.
+
+pub mod gaussians;
+pub mod project;
+pub mod raster;
+pub mod sh;
+
+pub use gaussians::Gaussians;
+pub use project::ParamGrad;
+pub use raster::{backward, render, Render, RenderGrad, Settings};

@@ -1,0 +1,321 @@
+//! Tile-based forward and backward rasterisation of 2D Gaussian surfels (DESIGN.md §3):
+//! 16x16 tiles, per-tile stable sort by camera-space centre depth, ray-splat intersection in
+//! the splat's local frame, low-pass floor, alpha = min(0.99, o exp(-rho/2)), skip
+//! alpha < 1/255, stop before transmittance would fall below 1e-4. Accumulated per pixel:
+//! colour (+ background), alpha, sum of w z, sum of w n, and the two moments of the 2DGS
+//! distortion. Backward walks each pixel's contributors back to front; per-splat gradients
+//! are summed per tile and reduced in tile order (no data races, deterministic).
+
+use crate::gaussians::Gaussians;
+use crate::project::{project, project_backward, vcross, vdot, ParamGrad, Proj, ProjGrad, RCam, ALPHA_MIN};
+use rayon::prelude::*;
+use uf_geom::Camera;
+
+pub const TILE: usize = 16;
+const T_MIN: f64 = 1e-4;
+/// Near / far of the 2DGS distortion depth mapping.
+const DIST_NEAR: f64 = 0.2;
+const DIST_FAR: f64 = 100.0;
+
+/// Accumulated channels: r g b, W (alpha), sum w z, sum w n (3), S1 = sum w m, S2 = sum w m^2.
+pub const CH: usize = 10;
+
+#[derive(Clone, Debug)]
+pub struct Settings {
+    pub background: [f64; 3],
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings { background: [0.0; 3] }
+    }
+}
+
+/// Forward result; per-pixel maps row-major.
+#[derive(Clone, Debug, Default)]
+pub struct Render {
+    pub width: usize,
+    pub height: usize,
+    /// Colour including background, clipped to [0, 1], h x w x 3.
+    pub rgb: Vec<f64>,
+    pub alpha: Vec<f64>,
+    /// Sum over contributors of w z (expected depth = depth_sum / alpha).
+    pub depth_sum: Vec<f64>,
+    /// Median depth (0 where nothing was hit).
+    pub median: Vec<f64>,
+    /// Sum over contributors of w n (world-space normals facing the camera), h x w x 3.
+    pub normal_sum: Vec<f64>,
+    /// 2DGS depth distortion sum_ij w_i w_j (m_i - m_j)^2 / 2... = W S2 - S1^2.
+    pub distortion: Vec<f64>,
+    // Saved for backward.
+    acc: Vec<[f64; CH]>,
+    final_t: Vec<f64>,
+    last: Vec<u32>,
+    median_idx: Vec<u32>,
+    proj: Vec<Proj>,
+    tiles: Vec<Vec<u32>>,
+    bg: [f64; 3],
+}
+
+/// Gradients of a loss with respect to the render outputs (same shapes; empty = zero).
+#[derive(Clone, Debug, Default)]
+pub struct RenderGrad {
+    pub rgb: Vec<f64>,
+    pub alpha: Vec<f64>,
+    pub depth_sum: Vec<f64>,
+    pub median: Vec<f64>,
+    pub normal_sum: Vec<f64>,
+    pub distortion: Vec<f64>,
+}
+
+fn dist_m(z: f64) -> (f64, f64) {
+    let k = DIST_FAR / (DIST_FAR - DIST_NEAR);
+    (k * (1.0 - DIST_NEAR / z), k * DIST_NEAR / (z * z))
+}
+
+/// Per-pixel evaluation of one splat: alpha, rho terms and the contributed depth.
+struct Hit {
+    alpha: f64,
+    /// Unclamped o exp(-rho/2) < 0.99.
+    live: bool,
+    use3d: bool,
+    u: f64,
+    v: f64,
+    z: f64,
+    g: f64,
+}
+
+#[inline]
+fn hit(p: &Proj, x: f64, y: f64) -> Hit {
+    let t = &p.t;
+    let hu = [x * t[2][0] - t[0][0], x * t[2][1] - t[0][1], x * t[2][2] - t[0][2]];
+    let hv = [y * t[2][0] - t[1][0], y * t[2][1] - t[1][1], y * t[2][2] - t[1][2]];
+    let q = vcross(hu, hv);
+    let (u, v, rho3d) = if q[2].abs() > 1e-12 {
+        let (u, v) = (q[0] / q[2], q[1] / q[2]);
+        (u, v, u * u + v * v)
+    } else {
+        (0.0, 0.0, f64::INFINITY)
+    };
+    let (dx, dy) = (x - p.c2d[0], y - p.c2d[1]);
+    let rho2d = 2.0 * (dx * dx + dy * dy);
+    let use3d = rho3d <= rho2d;
+    let rho = if use3d { rho3d } else { rho2d };
+    let g = (-0.5 * rho).exp();
+    let a = p.alpha0 * g;
+    let z = if use3d { t[2][0] * u + t[2][1] * v + t[2][2] } else { t[2][2] };
+    Hit { alpha: a.min(0.99), live: a < 0.99, use3d, u, v, z, g }
+}
+
+fn bin(proj: &[Proj], w: usize, h: usize) -> Vec<Vec<u32>> {
+    let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
+    let mut tiles: Vec<Vec<u32>> = vec![Vec::new(); tw * th];
+    for (i, p) in proj.iter().enumerate() {
+        if !p.visible {
+            continue;
+        }
+        let [x0, x1, y0, y1] = p.bbox;
+        for ty in y0 / TILE..=(y1 - 1) / TILE {
+            for tx in x0 / TILE..=(x1 - 1) / TILE {
+                tiles[ty * tw + tx].push(i as u32);
+            }
+        }
+    }
+    tiles.par_iter_mut().for_each(|l| l.sort_by(|&a, &b| proj[a as usize].depth.total_cmp(&proj[b as usize].depth).then(a.cmp(&b))));
+    tiles
+}
+
+/// Renders all splats seen by `cam`.
+pub fn render(g: &Gaussians, cam: &Camera, s: &Settings) -> Render {
+    let rc = RCam::new(cam);
+    let (w, h) = (cam.width, cam.height);
+    let proj: Vec<Proj> = (0..g.len()).into_par_iter().map(|i| project(g, i, &rc)).collect();
+    let tiles = bin(&proj, w, h);
+    let tw = w.div_ceil(TILE);
+    let per_tile: Vec<Vec<(usize, [f64; CH], f64, u32, u32, f64)>> = tiles
+        .par_iter()
+        .enumerate()
+        .map(|(ti, list)| {
+            let (tx, ty) = (ti % tw, ti / tw);
+            let mut out = Vec::with_capacity(TILE * TILE);
+            for py in ty * TILE..((ty + 1) * TILE).min(h) {
+                for px in tx * TILE..((tx + 1) * TILE).min(w) {
+                    let (x, y) = (px as f64 + 0.5, py as f64 + 0.5);
+                    let mut acc = [0.0; CH];
+                    let mut t = 1.0;
+                    let (mut last, mut med_idx, mut med) = (0u32, u32::MAX, 0.0);
+                    for (k, &si) in list.iter().enumerate() {
+                        let p = &proj[si as usize];
+                        let hh = hit(p, x, y);
+                        if hh.alpha < ALPHA_MIN {
+                            continue;
+                        }
+                        let test_t = t * (1.0 - hh.alpha);
+                        if test_t < T_MIN {
+                            break;
+                        }
+                        let wgt = hh.alpha * t;
+                        let (m, _) = dist_m(hh.z);
+                        let f = [p.color[0], p.color[1], p.color[2], 1.0, hh.z, p.normal[0], p.normal[1], p.normal[2], m, m * m];
+                        for c in 0..CH {
+                            acc[c] += wgt * f[c];
+                        }
+                        if t > 0.5 {
+                            med = hh.z;
+                            med_idx = k as u32;
+                        }
+                        last = k as u32 + 1;
+                        t = test_t;
+                    }
+                    out.push((py * w + px, acc, t, last, med_idx, med));
+                }
+            }
+            out
+        })
+        .collect();
+    let n = w * h;
+    let mut r = Render {
+        width: w,
+        height: h,
+        rgb: vec![0.0; 3 * n],
+        alpha: vec![0.0; n],
+        depth_sum: vec![0.0; n],
+        median: vec![0.0; n],
+        normal_sum: vec![0.0; 3 * n],
+        distortion: vec![0.0; n],
+        acc: vec![[0.0; CH]; n],
+        final_t: vec![1.0; n],
+        last: vec![0; n],
+        median_idx: vec![u32::MAX; n],
+        proj,
+        tiles,
+        bg: s.background,
+    };
+    for tile in per_tile {
+        for (i, acc, t, last, mi, med) in tile {
+            for c in 0..3 {
+                r.rgb[3 * i + c] = (acc[c] + t * s.background[c]).clamp(0.0, 1.0);
+                r.normal_sum[3 * i + c] = acc[5 + c];
+            }
+            r.alpha[i] = acc[3];
+            r.depth_sum[i] = acc[4];
+            r.median[i] = med;
+            r.distortion[i] = acc[3] * acc[9] - acc[8] * acc[8];
+            r.acc[i] = acc;
+            r.final_t[i] = t;
+            r.last[i] = last;
+            r.median_idx[i] = mi;
+        }
+    }
+    r
+}
+
+/// Back-propagates output gradients to the splat parameters.
+pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec<ParamGrad> {
+    let rc = RCam::new(cam);
+    let (w, h) = (r.width, r.height);
+    let tw = w.div_ceil(TILE);
+    let get = |v: &Vec<f64>, i: usize| if v.is_empty() { 0.0 } else { v[i] };
+    let per_tile: Vec<Vec<ProjGrad>> = r
+        .tiles
+        .par_iter()
+        .enumerate()
+        .map(|(ti, list)| {
+            let mut grads = vec![ProjGrad::default(); list.len()];
+            let (tx, ty) = (ti % tw, ti / tw);
+            for py in ty * TILE..((ty + 1) * TILE).min(h) {
+                for px in tx * TILE..((tx + 1) * TILE).min(w) {
+                    let i = py * w + px;
+                    let (x, y) = (px as f64 + 0.5, py as f64 + 0.5);
+                    let acc = &r.acc[i];
+                    // Channel gradients; colour clipped to [0, 1] passes no gradient.
+                    let mut gc = [0.0; CH];
+                    for c in 0..3 {
+                        let v = acc[c] + r.final_t[i] * r.bg[c];
+                        if (0.0..=1.0).contains(&v) && !dr.rgb.is_empty() {
+                            gc[c] = dr.rgb[3 * i + c];
+                        }
+                        gc[5 + c] = get(&dr.normal_sum, 3 * i + c);
+                    }
+                    let gd = get(&dr.distortion, i);
+                    gc[3] = get(&dr.alpha, i) + gd * acc[9];
+                    gc[4] = get(&dr.depth_sum, i);
+                    gc[8] = -2.0 * acc[8] * gd;
+                    gc[9] = acc[3] * gd;
+                    let gmed = get(&dr.median, i);
+                    if gc.iter().all(|&v| v == 0.0) && gmed == 0.0 {
+                        continue;
+                    }
+                    let mut t = r.final_t[i];
+                    let mut suffix = [0.0; CH];
+                    for c in 0..3 {
+                        suffix[c] = t * r.bg[c];
+                    }
+                    for k in (0..r.last[i] as usize).rev() {
+                        let p = &r.proj[list[k] as usize];
+                        let hh = hit(p, x, y);
+                        if hh.alpha < ALPHA_MIN {
+                            continue;
+                        }
+                        let t_before = t / (1.0 - hh.alpha);
+                        let wgt = hh.alpha * t_before;
+                        let (m, dm) = dist_m(hh.z);
+                        let f = [p.color[0], p.color[1], p.color[2], 1.0, hh.z, p.normal[0], p.normal[1], p.normal[2], m, m * m];
+                        let mut dalpha = 0.0;
+                        for c in 0..CH {
+                            dalpha += gc[c] * (t_before * f[c] - suffix[c] / (1.0 - hh.alpha));
+                            suffix[c] += wgt * f[c];
+                        }
+                        let pg = &mut grads[k];
+                        for c in 0..3 {
+                            pg.color[c] += wgt * gc[c];
+                            pg.normal[c] += wgt * gc[5 + c];
+                        }
+                        let mut dz = wgt * (gc[4] + gc[8] * dm + gc[9] * 2.0 * m * dm);
+                        if r.median_idx[i] == k as u32 {
+                            dz += gmed;
+                        }
+                        let mut drho = 0.0;
+                        if hh.live {
+                            pg.alpha0 += dalpha * hh.g;
+                            drho = -0.5 * hh.alpha * dalpha;
+                        }
+                        if hh.use3d {
+                            let tt = &p.t;
+                            let du = 2.0 * hh.u * drho + dz * tt[2][0];
+                            let dv = 2.0 * hh.v * drho + dz * tt[2][1];
+                            pg.t[2][0] += dz * hh.u;
+                            pg.t[2][1] += dz * hh.v;
+                            pg.t[2][2] += dz;
+                            let hu = [x * tt[2][0] - tt[0][0], x * tt[2][1] - tt[0][1], x * tt[2][2] - tt[0][2]];
+                            let hv = [y * tt[2][0] - tt[1][0], y * tt[2][1] - tt[1][1], y * tt[2][2] - tt[1][2]];
+                            let q = vcross(hu, hv);
+                            let dq = [du / q[2], dv / q[2], -(du * q[0] + dv * q[1]) / (q[2] * q[2])];
+                            let dhu = vcross(hv, dq);
+                            let dhv = vcross(dq, hu);
+                            for c in 0..3 {
+                                pg.t[2][c] += x * dhu[c] + y * dhv[c];
+                                pg.t[0][c] -= dhu[c];
+                                pg.t[1][c] -= dhv[c];
+                            }
+                        } else {
+                            pg.c2d[0] += drho * -4.0 * (x - p.c2d[0]);
+                            pg.c2d[1] += drho * -4.0 * (y - p.c2d[1]);
+                            pg.t[2][2] += dz;
+                        }
+                        let _ = vdot;
+                        t = t_before;
+                    }
+                }
+            }
+            grads
+        })
+        .collect();
+    let mut sum = vec![ProjGrad::default(); g.len()];
+    for (list, grads) in r.tiles.iter().zip(&per_tile) {
+        for (&si, pg) in list.iter().zip(grads) {
+            sum[si as usize].add(pg);
+        }
+    }
+    (0..g.len()).into_par_iter().map(|i| project_backward(g, i, &rc, &r.proj[i], &sum[i])).collect()
+}
