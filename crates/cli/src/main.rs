@@ -3,8 +3,11 @@
 
 mod cmd_align;
 mod cmd_bench;
+mod cmd_demo;
+mod cmd_report;
 mod cmd_import;
 mod cmd_synth;
+mod cmd_train;
 mod progress;
 
 use clap::{Parser, Subcommand};
@@ -24,10 +27,38 @@ enum Cmd {
     Import(cmd_import::Args),
     /// Stage 1: align the monocular depth across views and time.
     Align(cmd_align::Args),
+    /// Stage 2: train the deformable 2DGS model.
+    Train(cmd_train::TrainArgs),
+    /// Render a trained model from scene cameras, or a static Gaussian PLY from a camera.json.
+    Render(cmd_train::RenderArgs),
+    /// Export the deformed Gaussians at one frame as a standard PLY.
+    Export(cmd_train::ExportArgs),
     /// Load and validate a scene directory; prints a summary.
     Check(cmd_import::CheckArgs),
+    /// The whole pipeline on the built-in scene: synth, align, train (with and without aligned
+    /// depth), evaluate, report.
+    Demo(cmd_demo::Args),
+    /// Write the HTML report of a run directory.
+    Report(cmd_report::Args),
     /// Speed benchmarks (field).
     Bench(cmd_bench::Args),
+}
+
+/// Parsers for one subcommand's arguments, so that `demo` can chain the others.
+#[derive(Parser)]
+struct SynthOnly {
+    #[command(flatten)]
+    a: cmd_synth::Args,
+}
+#[derive(Parser)]
+struct AlignOnly {
+    #[command(flatten)]
+    a: cmd_align::Args,
+}
+#[derive(Parser)]
+struct TrainOnly {
+    #[command(flatten)]
+    a: cmd_train::TrainArgs,
 }
 
 fn main() {
@@ -37,7 +68,12 @@ fn main() {
         Cmd::Import(a) => cmd_import::run(a),
         Cmd::Check(a) => cmd_import::check(a),
         Cmd::Align(a) => cmd_align::run(a),
+        Cmd::Train(a) => cmd_train::run_train(&a).map(|_| ()),
+        Cmd::Render(a) => cmd_train::run_render(a),
+        Cmd::Export(a) => cmd_train::run_export(a),
         Cmd::Bench(a) => cmd_bench::run(a),
+        Cmd::Demo(a) => cmd_demo::run(a),
+        Cmd::Report(a) => cmd_report::run(a),
     };
     if let Err(e) = res {
         // One line: the cause chain joined, newlines removed.

@@ -1,0 +1,202 @@
+//! `unifusion train`, `unifusion render` and `unifusion export`: Stage 2.
+
+use anyhow::{bail, Context, Result};
+use std::path::{Path, PathBuf};
+use uf_recon::eval::{render_and_score, SplitMetrics};
+use uf_recon::model_io::{self, Model};
+use uf_recon::{train, DepthSource, TrainConfig};
+
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    #[arg(long)]
+    pub scene: PathBuf,
+    /// Stage 1 output directory, or `none` (the paper's Def-2DGS baseline).
+    #[arg(long)]
+    pub depth: String,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub iters: Option<usize>,
+    /// Hold out frames with index % N == 1 (the paper's Ego-Exo4D protocol uses 3).
+    #[arg(long)]
+    pub holdout_frame_stride: Option<usize>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// TOML overrides of the training config.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// white or black background.
+    #[arg(long, default_value = "black", value_parser = ["white", "black"])]
+    pub background: String,
+}
+
+#[derive(serde::Serialize)]
+pub struct TrainReport {
+    pub seconds: f64,
+    pub ms_per_iter: f64,
+    pub splats: usize,
+    pub novel_view: SplitMetrics,
+    pub novel_time: Option<SplitMetrics>,
+    pub train_views: SplitMetrics,
+}
+
+pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
+    let mut cfg = TrainConfig::default();
+    if let Some(p) = &a.config {
+        let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+        cfg = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    }
+    if let Some(v) = a.iters {
+        cfg.iterations = v;
+    }
+    if let Some(v) = a.holdout_frame_stride {
+        cfg.holdout_frame_stride = v;
+    }
+    if let Some(v) = a.seed {
+        cfg.seed = v;
+    }
+    cfg.background = if a.background == "white" { [1.0; 3] } else { [0.0; 3] };
+    if cfg.iterations == 0 {
+        bail!("--iters must be positive");
+    }
+    let scene = uf_io::Scene::open(&a.scene)?;
+    let depth_dir = PathBuf::from(&a.depth);
+    let src = if a.depth == "none" {
+        DepthSource::None
+    } else {
+        if !depth_dir.join("depth").is_dir() {
+            bail!("{}: not an alignment output (no depth/ folder)", depth_dir.display());
+        }
+        DepthSource::Aligned(&depth_dir)
+    };
+    let t0 = std::time::Instant::now();
+    let pb = crate::progress::bar(cfg.iterations as u64, "train");
+    let tr = train(&scene, src, &cfg, &mut |it, loss, n| {
+        pb.set_position(it as u64);
+        if it % 10 == 0 {
+            pb.set_message(format!("loss {loss:.4}, {n} splats"));
+        }
+    })?;
+    pb.finish_and_clear();
+    let secs = t0.elapsed().as_secs_f64();
+    model_io::save(&tr, scene.frames(), &a.out)?;
+    let model = Model::load(&a.out)?;
+    let frames = scene.frames();
+    let test_pairs: Vec<(usize, usize)> = scene.split_indices(uf_geom::Split::Test).into_iter().flat_map(|c| (0..frames).map(move |f| (c, f))).collect();
+    let train_frames = uf_recon::train::train_frames(&cfg, frames);
+    let held: Vec<(usize, usize)> = scene.train_indices().into_iter().flat_map(|c| (0..frames).filter(|f| !train_frames.contains(f)).map(move |f| (c, f))).collect::<Vec<_>>();
+    let train_pairs: Vec<(usize, usize)> = scene.train_indices().into_iter().flat_map(|c| train_frames.iter().map(move |&f| (c, f))).collect();
+    let rep = TrainReport {
+        seconds: secs,
+        ms_per_iter: 1e3 * secs / tr.iter.max(1) as f64,
+        splats: tr.gauss.len(),
+        novel_view: render_and_score(&scene, &model, &test_pairs, cfg.background, Some(&a.out.join("renders/test")))?,
+        novel_time: if held.is_empty() { None } else { Some(render_and_score(&scene, &model, &held, cfg.background, None)?) },
+        train_views: render_and_score(&scene, &model, &train_pairs, cfg.background, None)?,
+    };
+    uf_io::atomic::write_json(&a.out.join("metrics.json"), &rep)?;
+    println!(
+        "trained {} splats in {secs:.1} s ({:.0} ms/iter); held-out cameras: PSNR {:.2} SSIM {:.3} depth AbsRel {}; train views PSNR {:.2}",
+        rep.splats,
+        rep.ms_per_iter,
+        rep.novel_view.psnr,
+        rep.novel_view.ssim,
+        rep.novel_view.depth_abs_rel.map(|v| format!("{v:.4}")).unwrap_or("n/a".into()),
+        rep.train_views.psnr
+    );
+    Ok(rep)
+}
+
+#[derive(clap::Args)]
+pub struct RenderArgs {
+    /// A static Gaussian PLY (with --camera).
+    #[arg(long, conflicts_with = "model")]
+    ply: Option<PathBuf>,
+    /// camera.json holding one camera object as in scene.json.
+    #[arg(long, requires = "ply")]
+    camera: Option<PathBuf>,
+    /// A trained model directory (with --scene).
+    #[arg(long, requires = "scene")]
+    model: Option<PathBuf>,
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    #[arg(long, default_value = "test", value_parser = ["test", "train"])]
+    split: String,
+    /// Frames to render (comma separated; default all).
+    #[arg(long, value_delimiter = ',')]
+    frames: Option<Vec<usize>>,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value = "black", value_parser = ["white", "black"])]
+    background: String,
+}
+
+fn write_static(g: &uf_splat::Gaussians, cam: &uf_geom::Camera, out: &Path, bg: [f64; 3]) -> Result<()> {
+    let r = uf_splat::render(g, cam, &uf_splat::Settings { background: bg });
+    let (w, h) = (cam.width, cam.height);
+    let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+    let img = uf_io::RgbImage { width: w, height: h, data: f(&r.rgb) };
+    img.write(&out.join("rgb.png"))?;
+    uf_io::arrays::write_f32_3d(&out.join("rgb.npy"), &ndarray::Array3::from_shape_vec((h, w, 3), f(&r.rgb)).unwrap())?;
+    uf_io::arrays::write_f32_2d(&out.join("alpha.npy"), &uf_io::arrays::from_vec(h, w, f(&r.alpha)))?;
+    let depth: Vec<f32> = r.depth_sum.iter().zip(&r.alpha).map(|(&d, &a)| if a > 1e-3 { (d / a) as f32 } else { 0.0 }).collect();
+    uf_io::arrays::write_f32_2d(&out.join("depth.npy"), &uf_io::arrays::from_vec(h, w, depth))?;
+    uf_io::arrays::write_f32_2d(&out.join("median_depth.npy"), &uf_io::arrays::from_vec(h, w, f(&r.median)))?;
+    let normal: Vec<f32> = (0..w * h)
+        .flat_map(|i| {
+            let n = [r.normal_sum[3 * i], r.normal_sum[3 * i + 1], r.normal_sum[3 * i + 2]];
+            let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-12);
+            n.map(|v| (v / l) as f32)
+        })
+        .collect();
+    uf_io::arrays::write_f32_3d(&out.join("normal.npy"), &ndarray::Array3::from_shape_vec((h, w, 3), normal).unwrap())?;
+    Ok(())
+}
+
+pub fn run_render(a: RenderArgs) -> Result<()> {
+    let bg = if a.background == "white" { [1.0; 3] } else { [0.0; 3] };
+    if let (Some(ply), Some(cp)) = (&a.ply, &a.camera) {
+        let g = uf_splat::Gaussians::read_ply(ply)?;
+        let text = std::fs::read_to_string(cp).with_context(|| format!("{}: cannot read", cp.display()))?;
+        let cj: uf_io::scene::CameraJson = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: invalid camera: {e}", cp.display()))?;
+        let cam = cj.to_camera();
+        if !(cam.fx > 0.0 && cam.fy > 0.0 && cam.width > 0 && cam.height > 0 && cam.pose_is_rigid(1e-4)) {
+            bail!("{}: camera must have positive fx, fy, size and a rigid camera_to_world", cp.display());
+        }
+        write_static(&g, &cam, &a.out, bg)?;
+        println!("rendered {} splats -> {}", g.len(), a.out.display());
+        return Ok(());
+    }
+    let (Some(md), Some(sd)) = (&a.model, &a.scene) else { bail!("give --ply <file> --camera <camera.json>, or --model <dir> --scene <dir>") };
+    let scene = uf_io::Scene::open(sd)?;
+    let model = Model::load(md)?;
+    let split = if a.split == "train" { uf_geom::Split::Train } else { uf_geom::Split::Test };
+    let frames: Vec<usize> = a.frames.clone().unwrap_or_else(|| (0..scene.frames()).collect());
+    if let Some(f) = frames.iter().find(|&&f| f >= scene.frames()) {
+        bail!("frame {f} is outside the scene's {} frames", scene.frames());
+    }
+    let pairs: Vec<(usize, usize)> = frames.iter().flat_map(|&f| scene.split_indices(split).into_iter().map(move |c| (c, f))).collect();
+    let m = render_and_score(&scene, &model, &pairs, bg, Some(&a.out))?;
+    println!("rendered {} images -> {} (PSNR {:.2}, SSIM {:.3})", m.images, a.out.display(), m.psnr, m.ssim);
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct ExportArgs {
+    #[arg(long)]
+    model: PathBuf,
+    #[arg(long)]
+    frame: usize,
+    /// Output PLY (default <model>/frames/<frame>.ply).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+pub fn run_export(a: ExportArgs) -> Result<()> {
+    let model = Model::load(&a.model)?;
+    let g = model.at(a.frame);
+    let out = a.out.unwrap_or_else(|| a.model.join("frames").join(format!("{:05}.ply", a.frame)));
+    g.write_ply(&out)?;
+    println!("wrote {} splats at frame {} -> {}", g.len(), a.frame, out.display());
+    Ok(())
+}

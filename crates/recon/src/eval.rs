@@ -1,0 +1,56 @@
+//! Rendering a trained model from scene cameras and scoring it against ground truth:
+//! PSNR / SSIM on images, AbsRel of the rendered expected depth, for novel views (test
+//! cameras) and novel times (held-out frames of training cameras).
+
+use crate::model_io::Model;
+use serde::Serialize;
+use std::path::Path;
+use uf_io::{arrays, Error, RgbImage, Scene};
+use uf_metrics::{abs_rel_delta, psnr, ssim};
+use uf_splat::{render, Settings};
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SplitMetrics {
+    pub images: usize,
+    pub psnr: f64,
+    pub ssim: f64,
+    pub depth_abs_rel: Option<f64>,
+}
+
+/// Renders (camera, frame) pairs; writes `<out>/<camera>/<frame>.png` and `.depth.npy`
+/// when `out` is given; returns metrics over the pairs that have ground truth.
+pub fn render_and_score(scene: &Scene, model: &Model, pairs: &[(usize, usize)], bg: [f64; 3], out: Option<&Path>) -> Result<SplitMetrics, Error> {
+    let mut m = SplitMetrics::default();
+    let (mut ps, mut ss, mut ds, mut dn) = (0.0, 0.0, 0.0, 0usize);
+    let mut last_frame = usize::MAX;
+    let mut g = model.gauss.clone();
+    for &(c, f) in pairs {
+        if f != last_frame {
+            g = model.at(f);
+            last_frame = f;
+        }
+        let cam = &scene.cameras[c];
+        let r = render(&g, cam, &Settings { background: bg });
+        let img = RgbImage { width: cam.width, height: cam.height, data: r.rgb.iter().map(|&v| v as f32).collect() };
+        let depth: Vec<f32> = r.depth_sum.iter().zip(&r.alpha).map(|(&d, &a)| if a > 1e-3 { (d / a) as f32 } else { 0.0 }).collect();
+        if let Some(dir) = out {
+            img.write(&dir.join(&cam.name).join(format!("{f:05}.png")))?;
+            arrays::write_f32_2d(&dir.join(&cam.name).join(format!("{f:05}.depth.npy")), &arrays::from_vec(cam.height, cam.width, depth.clone()))?;
+        }
+        let gt = scene.image(c, f)?;
+        ps += psnr(&img.data, &gt.data);
+        ss += ssim(&img.data, &gt.data, cam.width, cam.height, 3);
+        m.images += 1;
+        if let Some(gd) = scene.gt_depth(c, f)? {
+            let gd: Vec<f32> = gd.iter().copied().collect();
+            ds += abs_rel_delta(&depth, &gd).abs_rel;
+            dn += 1;
+        }
+    }
+    if m.images > 0 {
+        m.psnr = ps / m.images as f64;
+        m.ssim = ss / m.images as f64;
+    }
+    m.depth_abs_rel = (dn > 0).then(|| ds / dn as f64);
+    Ok(m)
+}

@@ -1,0 +1,69 @@
+//! Initial canonical Gaussians: from the aligned depth of the training cameras at the
+//! canonical (first training) frame, from the scene's reference geometry, or at random.
+
+use rand::Rng;
+use uf_geom::{Camera, DVec3};
+use uf_io::RgbImage;
+use uf_splat::Gaussians;
+
+/// Inverse sigmoid of the initial opacity 0.1 (3DGS).
+pub const INIT_OPACITY_LOGIT: f64 = -2.1972245773362196;
+
+/// Quaternion (w, x, y, z) rotating +z onto `n`.
+pub fn quat_from_normal(n: DVec3) -> [f64; 4] {
+    let n = n.normalize_or(DVec3::Z);
+    let d = DVec3::Z.dot(n);
+    if d < -0.999999 {
+        return [0.0, 1.0, 0.0, 0.0];
+    }
+    let a = DVec3::Z.cross(n);
+    let q = [1.0 + d, a.x, a.y, a.z];
+    let l = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    q.map(|v| v / l)
+}
+
+/// One splat per `stride`-th pixel with depth > 0: position on the surface, oriented by the
+/// depth-map normal, sized to the pixel footprint, coloured from the image.
+pub fn from_depth(g: &mut Gaussians, cam: &Camera, depth: &[f32], img: &RgbImage, stride: usize) {
+    let (w, h) = (cam.width, cam.height);
+    let p = |x: usize, y: usize| cam.unproject_pixel(x, y, depth[y * w + x] as f64);
+    for y in (1..h - 1).step_by(stride) {
+        for x in (1..w - 1).step_by(stride) {
+            let z = depth[y * w + x] as f64;
+            if !(z > 0.0 && z.is_finite()) {
+                continue;
+            }
+            let c = p(x, y);
+            let tx = p(x + 1, y) - p(x - 1, y);
+            let ty = p(x, y + 1) - p(x, y - 1);
+            let n = tx.cross(ty);
+            let s = (z / cam.fx * stride as f64 * 0.6).max(1e-4).ln();
+            let col = img.get(x, y);
+            g.push(c.to_array(), quat_from_normal(n), [s, s], INIT_OPACITY_LOGIT, [col[0] as f64, col[1] as f64, col[2] as f64]);
+        }
+    }
+}
+
+/// `n` random splats inside a box, random orientation, grey.
+pub fn random(g: &mut Gaussians, lo: DVec3, hi: DVec3, n: usize, scale: f64, rng: &mut impl Rng) {
+    for _ in 0..n {
+        let p = DVec3::new(rng.gen_range(lo.x..hi.x), rng.gen_range(lo.y..hi.y), rng.gen_range(lo.z..hi.z));
+        let q = [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)];
+        g.push(p.to_array(), q, [scale.ln(), scale.ln()], INIT_OPACITY_LOGIT, [0.5, 0.5, 0.5]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quaternion_rotates_z_onto_the_normal() {
+        for n in [DVec3::new(0.3, -0.2, 0.9), DVec3::X, -DVec3::Z, DVec3::new(-1.0, 2.0, -0.5)] {
+            let q = quat_from_normal(n);
+            let r = uf_splat::project::rotation(q);
+            let z = DVec3::new(r[0][2], r[1][2], r[2][2]);
+            assert!((z - n.normalize()).length() < 1e-9, "{n:?}");
+        }
+    }
+}

@@ -1,0 +1,181 @@
+//! The 4D model (paper appendix A.1, 4DGaussians): canonical 2D Gaussians deformed over time
+//! by a HexPlane field over normalised (x, y, z, t) and an MLP head giving delta position,
+//! delta rotation (quaternion) and delta log-scale; opacity and colour are time-invariant.
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+use uf_field::{HexPlane, Mlp, MlpCache, MlpGrad};
+use uf_splat::{Gaussians, ParamGrad};
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Deformation {
+    pub planes: HexPlane<f64>,
+    pub mlp: Mlp<f64>,
+    /// Axis-aligned box that maps positions to [0, 1]^3.
+    pub lo: [f64; 3],
+    pub hi: [f64; 3],
+    pub frames: usize,
+}
+
+/// Outputs per splat: delta mean (3), delta quaternion (4), delta log-scale (2).
+pub const DOUT: usize = 9;
+
+impl Deformation {
+    pub fn new(lo: [f64; 3], hi: [f64; 3], frames: usize, rng: &mut impl Rng) -> Deformation {
+        let rt = frames.max(2);
+        let planes = HexPlane::new(8, &[(24, rt), (48, rt)], rng);
+        let mut mlp = Mlp::new(&[planes.n_out(), 64, 64, DOUT], None, rng);
+        // Start from the identity deformation.
+        mlp.w.last_mut().unwrap().iter_mut().for_each(|v| *v = 0.0);
+        Deformation { planes, mlp, lo, hi, frames }
+    }
+
+    fn coords(&self, g: &Gaussians, frame: usize) -> Vec<f64> {
+        let t = if self.frames > 1 { frame as f64 / (self.frames - 1) as f64 } else { 0.0 };
+        g.mean
+            .iter()
+            .flat_map(|m| {
+                let c = [0, 1, 2].map(|k| ((m[k] - self.lo[k]) / (self.hi[k] - self.lo[k])).clamp(0.0, 1.0));
+                [c[0], c[1], c[2], t]
+            })
+            .collect()
+    }
+
+    /// Deformed Gaussians at `frame` plus what backward needs.
+    pub fn apply(&self, g: &Gaussians, frame: usize, cache: &mut DeformCache) -> Gaussians {
+        let n = g.len();
+        cache.coords = self.coords(g, frame);
+        cache.feat.resize(n * self.planes.n_out(), 0.0);
+        self.planes.forward(&cache.coords, &mut cache.feat);
+        let out = self.mlp.forward(&cache.feat, n, 0, &mut cache.mlp).to_vec();
+        let mut d = g.clone();
+        for i in 0..n {
+            let o = &out[i * DOUT..(i + 1) * DOUT];
+            for k in 0..3 {
+                d.mean[i][k] += o[k];
+            }
+            for k in 0..4 {
+                d.quat[i][k] += o[3 + k];
+            }
+            for k in 0..2 {
+                d.log_scale[i][k] += o[7 + k];
+            }
+        }
+        d
+    }
+
+    /// Given gradients w.r.t. the deformed splats, accumulates the deformation gradients and
+    /// returns the gradients w.r.t. the canonical splats (identity path plus the path through
+    /// the HexPlane coordinates).
+    pub fn backward(&self, g: &Gaussians, dg: &[ParamGrad], cache: &mut DeformCache, grad: &mut DeformGrad) -> Vec<ParamGrad> {
+        let n = g.len();
+        let dout: Vec<f64> = dg
+            .iter()
+            .flat_map(|p| {
+                let mut o = [0.0; DOUT];
+                o[..3].copy_from_slice(&p.mean);
+                o[3..7].copy_from_slice(&p.quat);
+                o[7..].copy_from_slice(&p.log_scale);
+                o
+            })
+            .collect();
+        let mut dfeat = vec![0.0; n * self.planes.n_out()];
+        self.mlp.backward(&cache.feat, &dout, &mut cache.mlp, &mut grad.mlp, Some(&mut dfeat));
+        let mut dc = vec![0.0; 4 * n];
+        self.planes.backward(&cache.coords, &dfeat, &mut grad.planes, Some(&mut dc));
+        let mut out = dg.to_vec();
+        for i in 0..n {
+            for k in 0..3 {
+                let span = self.hi[k] - self.lo[k];
+                let c = (g.mean[i][k] - self.lo[k]) / span;
+                if c > 0.0 && c < 1.0 {
+                    out[i].mean[k] += dc[4 * i + k] / span;
+                }
+            }
+        }
+        out
+    }
+
+    pub fn zero_grad(&self) -> DeformGrad {
+        DeformGrad { planes: vec![0.0; self.planes.data.len()], mlp: self.mlp.zero_grad() }
+    }
+}
+
+#[derive(Default)]
+pub struct DeformCache {
+    coords: Vec<f64>,
+    feat: Vec<f64>,
+    mlp: MlpCache<f64>,
+}
+
+pub struct DeformGrad {
+    pub planes: Vec<f64>,
+    pub mlp: MlpGrad<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn deformation_gradients_match_finite_differences() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(4);
+        let mut d = Deformation::new([-1.0; 3], [1.0; 3], 5, &mut rng);
+        // A non-trivial field: random last layer and perturbed planes.
+        for v in d.mlp.w.last_mut().unwrap().iter_mut() {
+            *v = rng.gen_range(-0.5..0.5);
+        }
+        let mut g = Gaussians { sh_degree: 0, ..Default::default() };
+        for _ in 0..6 {
+            g.push([rng.gen_range(-0.9..0.9), rng.gen_range(-0.9..0.9), rng.gen_range(-0.9..0.9)], [1.0, 0.1, 0.2, 0.0], [-1.0, -1.2], 0.5, [0.5; 3]);
+        }
+        // L = sum of weights * deformed parameters.
+        let wts: Vec<f64> = (0..6 * DOUT).map(|i| ((i * 31 % 17) as f64 / 17.0) - 0.5).collect();
+        let lossf = |d: &Deformation, g: &Gaussians| {
+            let mut c = DeformCache::default();
+            let o = d.apply(g, 3, &mut c);
+            (0..6).map(|i| {
+                let w = &wts[i * DOUT..];
+                (0..3).map(|k| w[k] * o.mean[i][k]).sum::<f64>() + (0..4).map(|k| w[3 + k] * o.quat[i][k]).sum::<f64>() + (0..2).map(|k| w[7 + k] * o.log_scale[i][k]).sum::<f64>()
+            }).sum::<f64>()
+        };
+        let dg: Vec<ParamGrad> = (0..6).map(|i| {
+            let w = &wts[i * DOUT..];
+            ParamGrad { mean: [w[0], w[1], w[2]], quat: [w[3], w[4], w[5], w[6]], log_scale: [w[7], w[8]], ..Default::default() }
+        }).collect();
+        let mut c = DeformCache::default();
+        d.apply(&g, 3, &mut c);
+        let mut gr = d.zero_grad();
+        let canon = d.backward(&g, &dg, &mut c, &mut gr);
+        let h = 1e-6;
+        for i in 0..6 {
+            for k in 0..3 {
+                let mut p = g.clone();
+                p.mean[i][k] += h;
+                let mut m = g.clone();
+                m.mean[i][k] -= h;
+                let fd = (lossf(&d, &p) - lossf(&d, &m)) / (2.0 * h);
+                assert!((fd - canon[i].mean[k]).abs() < 1e-5 * fd.abs().max(1.0), "mean[{i}][{k}] {fd} vs {}", canon[i].mean[k]);
+            }
+        }
+        for j in (0..d.planes.data.len()).step_by(97) {
+            let mut p = d.clone();
+            p.planes.data[j] += h;
+            let mut m = d.clone();
+            m.planes.data[j] -= h;
+            let fd = (lossf(&p, &g) - lossf(&m, &g)) / (2.0 * h);
+            assert!((fd - gr.planes[j]).abs() < 1e-5 * fd.abs().max(1.0), "plane[{j}] {fd} vs {}", gr.planes[j]);
+        }
+        for l in 0..d.mlp.w.len() {
+            for j in [0, d.mlp.w[l].len() / 3] {
+                let mut p = d.clone();
+                p.mlp.w[l][j] += h;
+                let mut m = d.clone();
+                m.mlp.w[l][j] -= h;
+                let fd = (lossf(&p, &g) - lossf(&m, &g)) / (2.0 * h);
+                assert!((fd - gr.mlp.w[l][j]).abs() < 1e-5 * fd.abs().max(1.0), "w[{l}][{j}]");
+            }
+        }
+    }
+}

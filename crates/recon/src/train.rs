@@ -1,0 +1,373 @@
+//! Stage 2 training (paper §3.3, appendix A.1; DESIGN.md §3): a static coarse stage, then the
+//! deformation stage; photometric (1 - 0.2) L1 + 0.2 D-SSIM, confidence-weighted depth
+//! supervision by the aligned depth with a decaying weight (MAtCha-style schedule),
+//! optional 2DGS distortion; densification (clone / split) and pruning with the optimizer
+//! state following the splats; 3DGS learning rates scaled by the scene extent.
+
+use crate::init;
+use crate::loss::{depth_l1, photometric};
+use crate::model::{DeformCache, Deformation};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use uf_field::{Adam, AdamConfig, Schedule};
+use uf_geom::{Camera, DVec3};
+use uf_io::{Error, RgbImage, Scene};
+use uf_splat::{backward, render, Gaussians, ParamGrad, RenderGrad, Settings};
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    pub iterations: usize,
+    /// Fraction of iterations in the static coarse stage (4DGaussians' coarse stage).
+    pub coarse_fraction: f64,
+    /// D-SSIM weight (3DGS: 0.2).
+    pub lambda_dssim: f64,
+    /// Depth supervision weight at the start and at the end (exponential decay).
+    pub depth_weight: f64,
+    pub depth_weight_final: f64,
+    /// 2DGS distortion weight (0 = off).
+    pub distortion_weight: f64,
+    /// Pixel stride of the initialisation from depth.
+    pub init_stride: usize,
+    /// Splats of the random initialisation (`--depth none` without reference geometry).
+    pub random_init: usize,
+    pub max_sh_degree: usize,
+    /// Raise the SH degree every N iterations (3DGS: 1000).
+    pub sh_interval: usize,
+    pub densify_from: usize,
+    pub densify_until_fraction: f64,
+    pub densify_every: usize,
+    /// Fraction of splats (by accumulated positional gradient) cloned or split per round.
+    pub densify_fraction: f64,
+    pub max_splats: usize,
+    pub prune_opacity: f64,
+    /// Split instead of clone when the larger scale exceeds this fraction of the extent
+    /// (3DGS percent_dense 0.01).
+    pub percent_dense: f64,
+    /// 3DGS learning rates; positions are scaled by the scene extent.
+    pub lr_position: f64,
+    pub lr_position_final: f64,
+    pub lr_rotation: f64,
+    pub lr_scaling: f64,
+    pub lr_opacity: f64,
+    pub lr_sh: f64,
+    /// 4DGaussians: grid 1.6e-3, deformation MLP 1.6e-4.
+    pub lr_grid: f64,
+    pub lr_deform: f64,
+    pub background: [f64; 3],
+    pub seed: u64,
+    /// Hold out every frame with index % stride == 1 (0 = none).
+    pub holdout_frame_stride: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            iterations: 3000,
+            coarse_fraction: 0.2,
+            lambda_dssim: 0.2,
+            depth_weight: 1.0,
+            depth_weight_final: 0.05,
+            distortion_weight: 0.0,
+            init_stride: 2,
+            random_init: 20_000,
+            max_sh_degree: 1,
+            sh_interval: 1000,
+            densify_from: 200,
+            densify_until_fraction: 0.6,
+            densify_every: 100,
+            densify_fraction: 0.05,
+            max_splats: 60_000,
+            prune_opacity: 0.005,
+            percent_dense: 0.01,
+            lr_position: 1.6e-4,
+            lr_position_final: 1.6e-6,
+            lr_rotation: 1e-3,
+            lr_scaling: 5e-3,
+            lr_opacity: 5e-2,
+            lr_sh: 2.5e-3,
+            lr_grid: 1.6e-3,
+            lr_deform: 1.6e-4,
+            background: [0.0; 3],
+            seed: 0,
+            holdout_frame_stride: 0,
+        }
+    }
+}
+
+/// Where the depth supervision comes from.
+pub enum DepthSource<'a> {
+    /// A Stage 1 output directory (depth/, confidence/).
+    Aligned(&'a Path),
+    None,
+}
+
+pub struct Trainer {
+    pub cfg: TrainConfig,
+    pub gauss: Gaussians,
+    pub deform: Deformation,
+    pub adam: Adam,
+    pub iter: usize,
+    pub rng: Pcg64,
+    pub curve: Vec<(usize, f64)>,
+    grad_accum: Vec<f64>,
+    grad_count: Vec<f64>,
+    extent: f64,
+}
+
+/// Training views: (camera index, frame) pairs of the training cameras and frames.
+pub fn train_frames(cfg: &TrainConfig, frames: usize) -> Vec<usize> {
+    (0..frames).filter(|f| cfg.holdout_frame_stride == 0 || f % cfg.holdout_frame_stride != 1).collect()
+}
+
+struct Target {
+    cam: usize,
+    frame: usize,
+    image: RgbImage,
+    depth: Option<(Vec<f32>, Vec<f32>)>,
+}
+
+fn load_depth(dir: &Path, cam: &Camera, f: usize) -> Result<(Vec<f32>, Vec<f32>), Error> {
+    let d = uf_io::arrays::read_f32_2d(&dir.join("depth").join(&cam.name).join(format!("{f:05}.npy")), Some((cam.height, cam.width)))?;
+    let cp = dir.join("confidence").join(&cam.name).join(format!("{f:05}.npy"));
+    let c = if cp.exists() { uf_io::arrays::read_f32_2d(&cp, Some((cam.height, cam.width)))?.iter().copied().collect() } else { vec![1.0; d.len()] };
+    Ok((d.iter().copied().collect(), c))
+}
+
+/// Trains on `scene`; calls `progress(iter, loss, splats)` every step.
+pub fn train(scene: &Scene, depth: DepthSource, cfg: &TrainConfig, progress: &mut dyn FnMut(usize, f64, usize)) -> Result<Trainer, Error> {
+    let mut rng = Pcg64::seed_from_u64(cfg.seed);
+    let cams = scene.train_indices();
+    let frames = train_frames(cfg, scene.frames());
+    if frames.is_empty() {
+        return Err(Error::new(scene.root(), "no training frames left after the hold-out"));
+    }
+    let (extent, center) = uf_geom::scene_extent(&cams.iter().map(|&c| scene.cameras[c].clone()).collect::<Vec<_>>());
+    let mut targets = Vec::new();
+    for &c in &cams {
+        for &f in &frames {
+            let d = match &depth {
+                DepthSource::Aligned(dir) => Some(load_depth(dir, &scene.cameras[c], f)?),
+                DepthSource::None => None,
+            };
+            targets.push(Target { cam: c, frame: f, image: scene.image(c, f)?, depth: d });
+        }
+    }
+    let mut g = Gaussians { sh_degree: 0, ..Default::default() };
+    let f0 = frames[0];
+    for &c in &cams {
+        let cam = &scene.cameras[c];
+        let img = scene.image(c, f0)?;
+        match &depth {
+            DepthSource::Aligned(dir) => init::from_depth(&mut g, cam, &load_depth(dir, cam, f0)?.0, &img, cfg.init_stride),
+            DepthSource::None => {
+                if let Some(r) = scene.reference(c, f0)? {
+                    let d: Vec<f32> = r.depth.iter().copied().collect();
+                    init::from_depth(&mut g, cam, &d, &img, cfg.init_stride * 2);
+                }
+            }
+        }
+    }
+    if g.is_empty() {
+        let r = DVec3::splat(extent * 0.8);
+        init::random(&mut g, center - r, center + r, cfg.random_init, extent * 0.01, &mut rng);
+    }
+    // Deformation box: the initial splats' bounds, padded.
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for m in &g.mean {
+        for k in 0..3 {
+            lo[k] = lo[k].min(m[k]);
+            hi[k] = hi[k].max(m[k]);
+        }
+    }
+    for k in 0..3 {
+        let pad = 0.1 * (hi[k] - lo[k]).max(1e-3);
+        lo[k] -= pad;
+        hi[k] += pad;
+    }
+    let deform = Deformation::new(lo, hi, scene.frames(), &mut rng);
+    let pos = Schedule::Exponential { final_lr: cfg.lr_position_final * extent, steps: cfg.iterations };
+    let adam = Adam::new(AdamConfig {
+        beta1: 0.9,
+        beta2: 0.999,
+        eps: 1e-15,
+        // mean, quat, scale, opacity, sh dc, sh rest, planes, deformation MLP
+        lr: vec![cfg.lr_position * extent, cfg.lr_rotation, cfg.lr_scaling, cfg.lr_opacity, cfg.lr_sh, cfg.lr_sh / 20.0, cfg.lr_grid, cfg.lr_deform],
+        schedule: vec![pos, Schedule::Constant, Schedule::Constant, Schedule::Constant, Schedule::Constant, Schedule::Constant, Schedule::Constant, Schedule::Constant],
+    });
+    let n = g.len();
+    let mut t = Trainer { cfg: cfg.clone(), gauss: g, deform, adam, iter: 0, rng, curve: Vec::new(), grad_accum: vec![0.0; n], grad_count: vec![0.0; n], extent };
+    let settings = Settings { background: cfg.background };
+    let coarse = (cfg.coarse_fraction * cfg.iterations as f64) as usize;
+    let mut order: Vec<usize> = Vec::new();
+    while t.iter < cfg.iterations {
+        if order.is_empty() {
+            order = (0..targets.len()).collect();
+            order.shuffle(&mut t.rng);
+        }
+        let tg = &targets[order.pop().unwrap()];
+        let cam = &scene.cameras[tg.cam];
+        t.gauss.sh_degree = (t.iter / cfg.sh_interval.max(1)).min(cfg.max_sh_degree);
+        let mut dc = DeformCache::default();
+        let deformed = t.iter >= coarse;
+        let g_t = if deformed { t.deform.apply(&t.gauss, tg.frame, &mut dc) } else { t.gauss.clone() };
+        let r = render(&g_t, cam, &settings);
+        let (mut loss, grgb) = photometric(&r.rgb, &tg.image.data, cam.width, cam.height, cfg.lambda_dssim);
+        let mut rg = RenderGrad { rgb: grgb, ..Default::default() };
+        if let Some((d, c)) = &tg.depth {
+            let wgt = Schedule::Exponential { final_lr: cfg.depth_weight_final, steps: cfg.iterations }.lr(cfg.depth_weight, t.iter);
+            let (l, gd, ga) = depth_l1(&r.depth_sum, &r.alpha, d, c, wgt / extent);
+            loss += l;
+            rg.depth_sum = gd;
+            rg.alpha = ga;
+        }
+        if cfg.distortion_weight > 0.0 {
+            let npx = r.distortion.len() as f64;
+            loss += cfg.distortion_weight * r.distortion.iter().sum::<f64>() / npx;
+            rg.distortion = vec![cfg.distortion_weight / npx; r.distortion.len()];
+        }
+        let dg_t = backward(&g_t, cam, &r, &rg);
+        let mut dgrad = t.deform.zero_grad();
+        let dg = if deformed { t.deform.backward(&t.gauss, &dg_t, &mut dc, &mut dgrad) } else { dg_t };
+        // Densification statistics: positional gradient magnitude (ranked, so its scale does
+        // not matter).
+        for (i, p) in dg.iter().enumerate() {
+            let m = DVec3::from_array(p.mean).length();
+            t.grad_accum[i] += m;
+            t.grad_count[i] += 1.0;
+        }
+        t.step(&dg, &dgrad, deformed);
+        t.iter += 1;
+        if t.iter % 10 == 0 {
+            t.curve.push((t.iter, loss));
+        }
+        let until = (cfg.densify_until_fraction * cfg.iterations as f64) as usize;
+        if t.iter >= cfg.densify_from && t.iter < until && t.iter % cfg.densify_every == 0 {
+            t.densify_and_prune();
+        }
+        progress(t.iter, loss, t.gauss.len());
+    }
+    Ok(t)
+}
+
+impl Trainer {
+    fn step(&mut self, dg: &[ParamGrad], dgrad: &crate::model::DeformGrad, deformed: bool) {
+        let n = self.gauss.len();
+        let flat = |f: &dyn Fn(&ParamGrad) -> Vec<f64>| dg.iter().flat_map(f).collect::<Vec<f64>>();
+        let gm = flat(&|p| p.mean.to_vec());
+        let gq = flat(&|p| p.quat.to_vec());
+        let gs = flat(&|p| p.log_scale.to_vec());
+        let go: Vec<f64> = dg.iter().map(|p| p.opacity).collect();
+        let gdc = flat(&|p| p.sh[0].to_vec());
+        let grest = flat(&|p| p.sh[1..].iter().flatten().copied().collect());
+        let mut dc: Vec<f64> = self.gauss.sh.iter().flat_map(|s| s[0]).collect();
+        let mut rest: Vec<f64> = self.gauss.sh.iter().flat_map(|s| s[1..].iter().flatten().copied().collect::<Vec<f64>>()).collect();
+        let zero_planes = vec![0.0; dgrad.planes.len()];
+        {
+            let mut tensors: Vec<(&mut [f64], &[f64], usize)> = vec![
+                (self.gauss.mean.as_flattened_mut(), &gm, 0),
+                (self.gauss.quat.as_flattened_mut(), &gq, 1),
+                (self.gauss.log_scale.as_flattened_mut(), &gs, 2),
+                (self.gauss.opacity.as_mut_slice(), &go, 3),
+                (dc.as_mut_slice(), &gdc, 4),
+                (rest.as_mut_slice(), &grest, 5),
+                (self.deform.planes.data.as_mut_slice(), if deformed { &dgrad.planes } else { &zero_planes }, 6),
+            ];
+            for (p, g, _) in self.deform.mlp.tensors(&dgrad.mlp) {
+                tensors.push((p, g, 7));
+            }
+            self.adam.update(&mut tensors, 1.0);
+        }
+        for i in 0..n {
+            self.gauss.sh[i][0].copy_from_slice(&dc[3 * i..3 * i + 3]);
+            for k in 0..15 {
+                self.gauss.sh[i][k + 1].copy_from_slice(&rest[45 * i + 3 * k..45 * i + 3 * k + 3]);
+            }
+        }
+    }
+
+    /// Clones (small) or splits (large) the splats with the largest accumulated positional
+    /// gradients, prunes transparent ones; Adam moments follow (copied for clones, reset
+    /// for split children and dropped for pruned splats).
+    pub fn densify_and_prune(&mut self) {
+        let n = self.gauss.len();
+        let avg: Vec<f64> = (0..n).map(|i| if self.grad_count[i] > 0.0 { self.grad_accum[i] / self.grad_count[i] } else { 0.0 }).collect();
+        let mut idx: Vec<usize> = (0..n).collect();
+        idx.sort_by(|&a, &b| avg[b].total_cmp(&avg[a]).then(a.cmp(&b)));
+        let room = self.cfg.max_splats.saturating_sub(n);
+        let k = ((self.cfg.densify_fraction * n as f64) as usize).min(room);
+        let chosen: Vec<usize> = idx[..k].iter().copied().filter(|&i| avg[i] > 0.0).collect();
+        // (source index, reset state?) for every splat after this round.
+        let mut src: Vec<(usize, bool)> = Vec::with_capacity(n + chosen.len());
+        let mut keep = vec![true; n];
+        for i in 0..n {
+            let op = 1.0 / (1.0 + (-self.gauss.opacity[i]).exp());
+            if op < self.cfg.prune_opacity {
+                keep[i] = false;
+            }
+        }
+        let mut newg = self.gauss.clone();
+        let mut is_split = vec![false; n];
+        for &i in &chosen {
+            let s = self.gauss.log_scale[i];
+            let big = s[0].max(s[1]).exp() > self.cfg.percent_dense * self.extent;
+            if big {
+                is_split[i] = true;
+                // Two children sampled on the splat's plane, scales divided by 1.6 (3DGS).
+                let r = uf_splat::project::rotation(uf_splat::project::normalize_quat(self.gauss.quat[i]).0);
+                for _ in 0..2 {
+                    let (a, b): (f64, f64) = (self.rng.gen_range(-1.0..1.0), self.rng.gen_range(-1.0..1.0));
+                    let off = [0, 1, 2].map(|k| r[k][0] * a * s[0].exp() + r[k][1] * b * s[1].exp());
+                    let m = self.gauss.mean[i];
+                    newg.mean.push([m[0] + off[0], m[1] + off[1], m[2] + off[2]]);
+                    newg.quat.push(self.gauss.quat[i]);
+                    newg.log_scale.push([s[0] - 1.6f64.ln(), s[1] - 1.6f64.ln()]);
+                    newg.opacity.push(self.gauss.opacity[i]);
+                    newg.sh.push(self.gauss.sh[i]);
+                    src.push((i, true));
+                }
+            } else {
+                newg.mean.push(self.gauss.mean[i]);
+                newg.quat.push(self.gauss.quat[i]);
+                newg.log_scale.push(s);
+                newg.opacity.push(self.gauss.opacity[i]);
+                newg.sh.push(self.gauss.sh[i]);
+                src.push((i, false));
+            }
+        }
+        let mut keep_all = keep.clone();
+        for (i, &sp) in is_split.iter().enumerate() {
+            if sp {
+                keep_all[i] = false; // the parent of a split is replaced by its children
+            }
+        }
+        keep_all.extend(std::iter::repeat_n(true, src.len()));
+        let mut full_src: Vec<(usize, bool)> = (0..n).map(|i| (i, false)).collect();
+        full_src.extend(src);
+        let kept: Vec<(usize, bool)> = full_src.iter().zip(&keep_all).filter(|(_, &k)| k).map(|(s, _)| *s).collect();
+        newg.retain(&keep_all);
+        remap_adam(&mut self.adam, &kept, &[3, 4, 2, 1, 3, 45]);
+        self.gauss = newg;
+        let m = self.gauss.len();
+        self.grad_accum = vec![0.0; m];
+        self.grad_count = vec![0.0; m];
+    }
+}
+
+/// Rebuilds the moments of the first `widths.len()` tensors (per-splat rows of the given
+/// widths): row j of the new state comes from row src[j].0, zeroed when src[j].1.
+pub fn remap_adam(adam: &mut Adam, src: &[(usize, bool)], widths: &[usize]) {
+    if adam.m.is_empty() {
+        return;
+    }
+    for (t, &w) in widths.iter().enumerate() {
+        for st in [&mut adam.m[t], &mut adam.v[t]] {
+            let old = std::mem::take(st);
+            *st = src.iter().flat_map(|&(i, reset)| if reset { vec![0.0; w] } else { old[i * w..(i + 1) * w].to_vec() }).collect();
+        }
+    }
+}
