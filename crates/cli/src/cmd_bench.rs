@@ -7,7 +7,7 @@ use uf_field::{Adam, AdamConfig, Grid1D, Mlp, MlpCache, MultiGrid2D, ResFieldCon
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// What to measure: field (one Stage 1 field training step).
+    /// What to measure: field (one Stage 1 field training step), splat (2DGS rasteriser).
     what: String,
     /// Point counts to run (comma separated).
     #[arg(long, default_value = "65536,262144", value_delimiter = ',')]
@@ -20,7 +20,8 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     match a.what.as_str() {
         "field" => bench_field(&a),
-        w => bail!("unknown benchmark '{w}' (field)"),
+        "splat" => bench_splat(&a),
+        w => bail!("unknown benchmark '{w}' (field, splat)"),
     }
 }
 
@@ -112,6 +113,49 @@ fn bench_field(a: &Args) -> Result<()> {
             1e3 * mlp_time / a.steps as f64,
             100.0 * gflops / peak
         );
+    }
+    Ok(())
+}
+
+/// Forward and forward+backward of the 2DGS rasteriser at 512x288 with random surfels in
+/// front of the camera (`--points` gives the splat counts; default 10k and 100k).
+fn bench_splat(a: &Args) -> Result<()> {
+    use uf_geom::{Camera, DVec3, Split};
+    let counts: Vec<usize> = if a.points == [65536, 262144] { vec![10_000, 100_000] } else { a.points.clone() };
+    let cam = Camera::look_at("bench", Split::Train, 512, 288, 60.0, DVec3::new(0.0, -4.0, 1.0), DVec3::new(0.0, 0.0, 0.5), DVec3::Z);
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
+    println!("bench splat: 512x288, threads={}", rayon::current_num_threads());
+    for n in counts {
+        let mut g = uf_splat::Gaussians { sh_degree: 1, ..Default::default() };
+        // Surfels spread through a 3 m cube, sized so that the image is well covered.
+        let s = (0.02 * (100_000.0 / n as f64).sqrt()).ln();
+        for _ in 0..n {
+            g.push(
+                [rng.gen_range(-1.5..1.5), rng.gen_range(-1.5..1.5), rng.gen_range(-1.0..2.0)],
+                [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)],
+                [s, s],
+                rng.gen_range(-1.0..2.0),
+                [rng.gen(), rng.gen(), rng.gen()],
+            );
+        }
+        let settings = uf_splat::Settings::default();
+        let steps = a.steps.max(1);
+        let _ = uf_splat::render(&g, &cam, &settings);
+        let t0 = Instant::now();
+        let mut r = uf_splat::render(&g, &cam, &settings);
+        for _ in 1..steps {
+            r = uf_splat::render(&g, &cam, &settings);
+        }
+        let fwd = 1e3 * t0.elapsed().as_secs_f64() / steps as f64;
+        let dr = uf_splat::RenderGrad { rgb: vec![1e-3; r.rgb.len()], depth_sum: vec![1e-3; r.alpha.len()], ..Default::default() };
+        let t1 = Instant::now();
+        for _ in 0..steps {
+            let r = uf_splat::render(&g, &cam, &settings);
+            std::hint::black_box(uf_splat::backward(&g, &cam, &r, &dr));
+        }
+        let fb = 1e3 * t1.elapsed().as_secs_f64() / steps as f64;
+        let cover = r.alpha.iter().filter(|&&x| x > 0.5).count() as f64 / r.alpha.len() as f64;
+        println!("splat splats={n} forward_ms={fwd:.1} forward_backward_ms={fb:.1} coverage={:.0}%", 100.0 * cover);
     }
     Ok(())
 }

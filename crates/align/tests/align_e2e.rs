@@ -1,0 +1,108 @@
+//! Stage 1 end to end on a tiny synth scene: the total depth-map gradient of a batch against
+//! finite differences, a short run that improves on the initialisation, determinism, and the
+//! documented fallbacks for bad reference geometry.
+
+use uf_align::optimize::batch_loss;
+use uf_align::{AlignConfig, Problem, State};
+
+fn scene(dir: &std::path::Path, seed: u64) -> uf_io::Scene {
+    let mut cfg = uf_synth::SynthConfig::preset("tiny").unwrap();
+    cfg.seed = seed;
+    uf_synth::generate(&cfg, dir, &|| {}).unwrap();
+    uf_io::Scene::open(dir).unwrap()
+}
+
+#[test]
+fn total_batch_gradient_matches_finite_differences() {
+    let d = tempfile::tempdir().unwrap();
+    let s = scene(d.path(), 2);
+    let mut cfg = AlignConfig::preset("paper").unwrap();
+    cfg.w_depth_grad = 0.3; // exercise every term
+    let p = Problem::new(&s, &cfg).unwrap();
+    let frames = [1usize, 3];
+    let nv = p.views.len();
+    // Perturbed depths so that every loss is active.
+    let depths: Vec<Vec<f64>> = (0..frames.len() * nv)
+        .map(|b| p.chart(b % nv, frames[b / nv]).d0.iter().enumerate().map(|(i, &z)| z * (1.0 + 0.05 * ((i * 7919 + b) as f64 * 0.37).sin())).collect())
+        .collect();
+    let thetas: Vec<Vec<f64>> = depths.iter().map(|d| (0..d.len()).map(|i| (i as f64 * 0.1).cos()).collect()).collect();
+    let (parts, gd, gt) = batch_loss(&p, &frames, &depths, &thetas);
+    assert!(parts.fit > 0.0 && parts.structure > 0.0 && parts.matching > 0.0 && parts.order > 0.0 && parts.ssi > 0.0);
+    let total = |ds: &[Vec<f64>], ts: &[Vec<f64>]| batch_loss(&p, &frames, ds, ts).0.total();
+    let h = 1e-6;
+    let mut checked = 0;
+    for b in [0, 3, 5] {
+        for i in (0..depths[b].len()).step_by(97) {
+            let mut dp = depths.clone();
+            dp[b][i] += h;
+            let mut dm = depths.clone();
+            dm[b][i] -= h;
+            let fd = (total(&dp, &thetas) - total(&dm, &thetas)) / (2.0 * h);
+            let err = (fd - gd[b][i]).abs() / fd.abs().max(gd[b][i].abs()).max(1e-5);
+            // The L1 terms have kinks; a perturbation of 1e-6 crosses one only by accident.
+            assert!(err < 1e-3, "chart {b} pixel {i}: analytic {} vs fd {fd}", gd[b][i]);
+            checked += 1;
+        }
+        for i in (0..thetas[b].len()).step_by(131) {
+            let mut tp = thetas.clone();
+            tp[b][i] += h;
+            let mut tm = thetas.clone();
+            tm[b][i] -= h;
+            let fd = (total(&depths, &tp) - total(&depths, &tm)) / (2.0 * h);
+            assert!((fd - gt[b][i]).abs() < 1e-6 + 1e-4 * fd.abs(), "theta {b} {i}");
+        }
+    }
+    assert!(checked > 50);
+}
+
+fn run(s: &uf_io::Scene, iters: usize, threads: usize) -> Vec<Vec<f64>> {
+    let mut cfg = AlignConfig::preset("fast").unwrap();
+    cfg.iterations = iters;
+    let p = Problem::new(s, &cfg).unwrap();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| {
+        let mut st = State::new(&p);
+        st.run(&p, &mut |_, _| {}, &mut |_| {});
+        st.results(&p).into_iter().map(|r| r.0).collect()
+    })
+}
+
+#[test]
+fn short_run_improves_and_is_deterministic_for_any_thread_count() {
+    let d = tempfile::tempdir().unwrap();
+    let s = scene(d.path(), 3);
+    let a = run(&s, 150, 1);
+    let b = run(&s, 150, 2);
+    assert_eq!(a, b, "results depend on the thread count");
+    let p = Problem::new(&s, &AlignConfig::preset("fast").unwrap()).unwrap();
+    let to = |v: &Vec<f64>| uf_align::report::to_scene_units(&p, v);
+    let init: Vec<Vec<f32>> = p.charts.iter().map(|c| to(&c.d0)).collect();
+    let al: Vec<Vec<f32>> = a.iter().map(to).collect();
+    let mi = uf_align::report::gt_metrics(&s, &p, &init).unwrap().unwrap();
+    let ma = uf_align::report::gt_metrics(&s, &p, &al).unwrap().unwrap();
+    eprintln!("init {mi:?}\naligned {ma:?}");
+    assert!(ma.abs_rel < mi.abs_rel && ma.order_violation < mi.order_violation, "no improvement");
+    assert!(al.iter().flatten().all(|v| v.is_finite() && *v > 0.0));
+}
+
+#[test]
+fn bad_reference_geometry_falls_back_or_fails_clearly() {
+    let d = tempfile::tempdir().unwrap();
+    let s = scene(d.path(), 4);
+    let zero = ndarray::Array2::<f32>::zeros((48, 64));
+    // One frame of one camera without reference: borrows the nearest frame's fit.
+    uf_io::arrays::write_f32_2d(&s.layout.reference("cam01", 2), &zero).unwrap();
+    let s = uf_io::Scene::open(d.path()).unwrap();
+    let p = Problem::new(&s, &AlignConfig::preset("fast").unwrap()).unwrap();
+    let c = p.chart(1, 2);
+    assert!(c.fallback.as_deref().unwrap().contains("frame 1") || c.fallback.as_deref().unwrap().contains("frame 3"), "{:?}", c.fallback);
+    assert!(p.notes.iter().any(|n| n.contains("cam01")));
+    assert!(c.d0.iter().all(|v| v.is_finite() && *v > 0.0));
+    // A camera with no reference in any frame: a clear error naming it.
+    for f in 0..s.frames() {
+        uf_io::arrays::write_f32_2d(&s.layout.reference("cam02", f), &zero).unwrap();
+    }
+    let s = uf_io::Scene::open(d.path()).unwrap();
+    let e = Problem::new(&s, &AlignConfig::preset("fast").unwrap()).err().unwrap().to_string();
+    assert!(e.contains("cam02") && e.contains("reference"), "{e}");
+}
