@@ -130,12 +130,14 @@ impl AlignConfig {
         let mut c = AlignConfig::default();
         match name {
             "paper" | "ablation-e" => {}
-            // The paper's model and losses with fewer iterations (the 5-minute budget on the
-            // default synth scene) and the public code's depth-order weight of 25, which
-            // compensates for the shorter schedule (docs/BENCHMARKS.md).
+            // The paper's model and losses in the 5-minute budget on the default synth scene:
+            // 3000 single-timestamp iterations (the same compute as 1500 of the paper's
+            // two-timestamp ones) and a stronger depth-order weight (40; the public code uses
+            // 25 effective) to make up for the shorter schedule (docs/BENCHMARKS.md).
             "fast" => {
-                c.iterations = 1500;
-                c.w_order = 25.0;
+                c.iterations = 3000;
+                c.frames_per_iter = 1;
+                c.w_order = 40.0;
             }
             "official" => {
                 c.iterations = 5000;

@@ -109,6 +109,8 @@ pub fn batch_loss(p: &Problem, frames: &[usize], depths: &[Vec<f64>], thetas: &[
 /// Everything that changes during optimisation (what a checkpoint holds).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct State {
+    /// The configuration the state was created with (a resumed run must match it).
+    pub cfg: AlignConfig,
     pub fields: Vec<DepthField>,
     /// Confidence logits per chart (c = 1 + exp(theta)).
     pub theta: Vec<Vec<f32>>,
@@ -148,7 +150,7 @@ impl State {
             lr: vec![cfg.lr_encoding, cfg.lr_mlp, cfg.lr_mlp, cfg.lr_mlp],
             schedule: vec![sched; 4],
         });
-        State { fields, theta, adam, rng, iter: 0, curve: Vec::new() }
+        State { cfg: cfg.clone(), fields, theta, adam, rng, iter: 0, curve: Vec::new() }
     }
 
     /// Depth map of chart (view, frame) from the current fields (workspace kept for backward).
@@ -260,5 +262,23 @@ impl State {
                 (d, conf)
             })
             .collect()
+    }
+}
+
+impl State {
+    /// Writes a checkpoint atomically (bincode).
+    pub fn save(&self, path: &std::path::Path) -> Result<(), uf_io::Error> {
+        let bytes = bincode::serialize(self).map_err(|e| uf_io::Error::new(path, e.to_string()))?;
+        uf_io::atomic::write_bytes(path, &bytes)
+    }
+
+    /// Loads a checkpoint written by `save` for the same configuration.
+    pub fn load(path: &std::path::Path, cfg: &AlignConfig) -> Result<State, uf_io::Error> {
+        let bytes = std::fs::read(path).map_err(|e| uf_io::Error::new(path, format!("cannot read checkpoint: {e}")))?;
+        let s: State = bincode::deserialize(&bytes).map_err(|e| uf_io::Error::new(path, format!("corrupt checkpoint: {e}")))?;
+        if &s.cfg != cfg {
+            return Err(uf_io::Error::new(path, "checkpoint was written with a different configuration (preset, overrides or seed)"));
+        }
+        Ok(s)
     }
 }

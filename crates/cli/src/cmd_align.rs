@@ -33,6 +33,10 @@ pub struct Args {
     w_match: Option<f64>,
     #[arg(long)]
     w_struct: Option<f64>,
+    /// Continue from <out>/checkpoint.bin when it exists (written every checkpoint_every
+    /// iterations, atomically).
+    #[arg(long)]
+    resume: bool,
 }
 
 pub fn config_from(a: &Args) -> Result<AlignConfig> {
@@ -70,7 +74,15 @@ pub fn run(a: Args) -> Result<()> {
     for n in &problem.notes {
         eprintln!("note: {n}");
     }
-    let mut state = State::new(&problem);
+    let ckpt = a.out.join("checkpoint.bin");
+    let mut state = if a.resume && ckpt.exists() {
+        let s = State::load(&ckpt, &cfg)?;
+        eprintln!("resuming from {} at iteration {}", ckpt.display(), s.iter);
+        s
+    } else {
+        State::new(&problem)
+    };
+    let mut ckpt_err = None;
     let pb = crate::progress::bar(cfg.iterations as u64, "align");
     state.run(
         &problem,
@@ -80,11 +92,20 @@ pub fn run(a: Args) -> Result<()> {
                 pb.set_message(format!("loss {:.4} (fit {:.3} order {:.4})", lp.total(), lp.fit, lp.order));
             }
         },
-        &mut |_| {},
+        &mut |s| {
+            if let Err(e) = s.save(&ckpt) {
+                ckpt_err.get_or_insert(e);
+            }
+        },
     );
     pb.finish_and_clear();
+    if let Some(e) = ckpt_err {
+        return Err(e.into());
+    }
     let secs = t0.elapsed().as_secs_f64();
     let (gi, ga) = uf_align::report::write_outputs(&scene, &problem, &state, &a.out, &a.preset, secs)?;
+    // The run is complete: its checkpoint is no longer needed.
+    let _ = std::fs::remove_file(&ckpt);
     println!("aligned {} views x {} frames in {secs:.1} s ({} iterations) -> {}", problem.views.len(), problem.frames, state.iter, a.out.display());
     if let (Some(i), Some(g)) = (gi, ga) {
         println!(

@@ -178,7 +178,7 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
             if let Some(&c) = s.split_indices(uf_geom::Split::Test).first() {
                 let name = &s.cameras[c].name;
                 let f = s.frames() / 2;
-                h.push_str("<h3>Held-out camera: ground truth / aligned / none / |error| (x4)</h3>");
+                h.push_str("<h3>Held-out camera: ground truth, renders and mean absolute error</h3>");
                 let gt = rgb_img(&s.layout.image(name, f));
                 let _ = write!(h, "<div><b>{name}</b>, frame {f}<br>");
                 if let Some((g, w, hh)) = &gt {
@@ -186,8 +186,8 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
                     for d in ["train_aligned", "train_none"] {
                         if let Some((r, _, _)) = rgb_img(&run.join(d).join("renders/test").join(name).join(format!("{f:05}.png"))) {
                             let _ = write!(h, "<figure>{}<figcaption>{d}</figcaption></figure>", png_b64(*w, *hh, r.iter().map(|v| (v * 255.0) as u8).collect()));
-                            let e: Vec<u8> = r.iter().zip(g).map(|(a, b)| ((a - b).abs() * 4.0 * 255.0).min(255.0) as u8).collect();
-                            let _ = write!(h, "<figure>{}<figcaption>error {d}</figcaption></figure>", png_b64(*w, *hh, e));
+                            let e: Vec<f32> = (0..w * hh).map(|i| (0..3).map(|k| (r[3 * i + k] - g[3 * i + k]).abs()).sum::<f32>() / 3.0 + 1e-6).collect();
+                            let _ = write!(h, "<figure>{}<figcaption>|error| {d} (0..0.25)</figcaption></figure>", map_img(&e, *w, *hh, 0.0, 0.25));
                         }
                     }
                 }
