@@ -4,6 +4,7 @@
 mod cmd_align;
 mod cmd_bench;
 mod cmd_demo;
+mod cmd_eval;
 mod cmd_report;
 mod cmd_import;
 mod cmd_synth;
@@ -38,6 +39,8 @@ enum Cmd {
     /// The whole pipeline on the built-in scene: synth, align, train (with and without aligned
     /// depth), evaluate, report.
     Demo(cmd_demo::Args),
+    /// Metrics: two images, an alignment output, or renders, against a scene.
+    Eval(cmd_eval::Args),
     /// Write the HTML report of a run directory.
     Report(cmd_report::Args),
     /// Speed benchmarks (field).
@@ -73,6 +76,7 @@ fn main() {
         Cmd::Export(a) => cmd_train::run_export(a),
         Cmd::Bench(a) => cmd_bench::run(a),
         Cmd::Demo(a) => cmd_demo::run(a),
+        Cmd::Eval(a) => cmd_eval::run(a),
         Cmd::Report(a) => cmd_report::run(a),
     };
     if let Err(e) = res {

@@ -27,30 +27,66 @@ fn refl(i: isize, n: usize) -> usize {
     }
 }
 
-/// Separable Gaussian filter (reflect padding) and its adjoint.
+/// Separable Gaussian filter (reflect padding) and its adjoint. The image is padded once
+/// (5 pixels, half-sample symmetric) and convolved without per-tap branches; the adjoint
+/// convolves the transposed way and folds the padding back onto the pixels it came from.
 fn filter(src: &[f64], w: usize, h: usize, adjoint: bool) -> Vec<f64> {
-    let kk = kernel();
-    let pass = |src: &[f64], horiz: bool| -> Vec<f64> {
+    let k = kernel();
+    let (pw, ph) = (w + 10, h + 10);
+    let pad_index = |x: usize, y: usize| refl(y as isize - 5, h) * w + refl(x as isize - 5, w);
+    if !adjoint {
+        let mut p = vec![0.0; pw * ph];
+        for y in 0..ph {
+            for x in 0..pw {
+                p[y * pw + x] = src[pad_index(x, y)];
+            }
+        }
+        // Horizontal pass over the padded rows, then vertical.
+        let mut t = vec![0.0; w * ph];
+        for y in 0..ph {
+            let row = &p[y * pw..(y + 1) * pw];
+            for x in 0..w {
+                t[y * w + x] = (0..11).map(|j| k[j] * row[x + j]).sum();
+            }
+        }
         let mut out = vec![0.0; w * h];
         for y in 0..h {
-            for x in 0..w {
-                for (j, &k) in kk.iter().enumerate() {
-                    let o = j as isize - 5;
-                    let s = if horiz { y * w + refl(x as isize + o, w) } else { refl(y as isize + o, h) * w + x };
-                    if adjoint {
-                        out[s] += k * src[y * w + x];
-                    } else {
-                        out[y * w + x] += k * src[s];
-                    }
+            for j in 0..11 {
+                let kj = k[j];
+                let r = &t[(y + j) * w..(y + j + 1) * w];
+                for (o, &v) in out[y * w..(y + 1) * w].iter_mut().zip(r) {
+                    *o += kj * v;
                 }
             }
         }
         out
-    };
-    if adjoint {
-        pass(&pass(src, false), true)
     } else {
-        pass(&pass(src, true), false)
+        let mut t = vec![0.0; w * ph];
+        for y in 0..h {
+            for j in 0..11 {
+                let kj = k[j];
+                let src_row = &src[y * w..(y + 1) * w];
+                for (o, &v) in t[(y + j) * w..(y + j + 1) * w].iter_mut().zip(src_row) {
+                    *o += kj * v;
+                }
+            }
+        }
+        let mut p = vec![0.0; pw * ph];
+        for y in 0..ph {
+            for x in 0..w {
+                let v = t[y * w + x];
+                for j in 0..11 {
+                    p[y * pw + x + j] += k[j] * v;
+                }
+            }
+        }
+        let mut out = vec![0.0; w * h];
+        for y in 0..ph {
+            for x in 0..pw {
+                out[pad_index(x, y)] += p[y * pw + x];
+            }
+        }
+        out
     }
 }
 
@@ -88,11 +124,17 @@ pub fn photometric(render: &[f64], target: &[f32], w: usize, h: usize, lambda: f
         l1 += d.abs() / n;
         g[i] = (1.0 - lambda) * d.signum() / n;
     }
+    use rayon::prelude::*;
+    let per: Vec<(f64, Vec<f64>)> = (0..3)
+        .into_par_iter()
+        .map(|c| {
+            let x: Vec<f64> = (0..w * h).map(|i| render[3 * i + c]).collect();
+            let y: Vec<f64> = (0..w * h).map(|i| target[3 * i + c] as f64).collect();
+            ssim_channel(&x, &y, w, h)
+        })
+        .collect();
     let mut ssim = 0.0;
-    for c in 0..3 {
-        let x: Vec<f64> = (0..w * h).map(|i| render[3 * i + c]).collect();
-        let y: Vec<f64> = (0..w * h).map(|i| target[3 * i + c] as f64).collect();
-        let (s, gs) = ssim_channel(&x, &y, w, h);
+    for (c, (s, gs)) in per.into_iter().enumerate() {
         ssim += s / 3.0;
         for i in 0..w * h {
             g[3 * i + c] -= lambda * gs[i] / 3.0;
@@ -126,6 +168,22 @@ pub fn depth_l1(depth_sum: &[f64], alpha: &[f64], target: &[f32], conf: &[f32], 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn filter_adjoint_is_the_transpose() {
+        // <F x, y> = <x, F^T y> for random x, y.
+        let (w, h) = (17, 9);
+        let x: Vec<f64> = (0..w * h).map(|i| ((i * 7919) % 97) as f64 / 97.0).collect();
+        let y: Vec<f64> = (0..w * h).map(|i| ((i * 104729) % 89) as f64 / 89.0 - 0.5).collect();
+        let fx = filter(&x, w, h, false);
+        let fty = filter(&y, w, h, true);
+        let a: f64 = fx.iter().zip(&y).map(|(p, q)| p * q).sum();
+        let b: f64 = x.iter().zip(&fty).map(|(p, q)| p * q).sum();
+        assert!((a - b).abs() < 1e-10, "{a} vs {b}");
+        // A constant image is preserved (normalised kernel, symmetric padding).
+        let c = filter(&vec![0.7; w * h], w, h, false);
+        assert!(c.iter().all(|v| (v - 0.7).abs() < 1e-12));
+    }
 
     #[test]
     fn kernel_is_normalised_gaussian() {
