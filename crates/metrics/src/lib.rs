@@ -5,6 +5,7 @@
 
 pub mod depth;
 pub mod image;
+pub mod lpips;
 
 pub use depth::{abs_rel_delta, flow_warped_error, order_violation_rate, reprojection_consistency, DepthStats, View};
 pub use image::{psnr, ssim};
