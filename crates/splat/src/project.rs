@@ -117,6 +117,8 @@ pub struct Proj {
     /// Camera-space centre depth (sort key).
     pub depth: f64,
     pub alpha0: f64,
+    /// rho beyond which alpha0 exp(-rho / 2) < 1/255 (skip without evaluating exp).
+    pub rho_cut: f64,
     pub color: V3,
     pub normal: V3,
     /// Internal: whether each colour channel was clamped at 0, the normal flip sign.
@@ -182,6 +184,7 @@ pub fn project(g: &Gaussians, i: usize, cam: &RCam) -> Proj {
     // ellipse at that cutoff (when the disc lies wholly in front of the camera) and the
     // low-pass disc around c2d; otherwise the whole image.
     let rho_max = 2.0 * (p.alpha0 / ALPHA_MIN).ln();
+    p.rho_cut = rho_max;
     let cut = rho_max.sqrt();
     let (w, h) = (cam.width as f64, cam.height as f64);
     let in_front = p.t[2][2] - cut * (p.t[2][0].hypot(p.t[2][1])) > 1e-9;
@@ -209,6 +212,8 @@ pub struct ProjGrad {
     pub t: M3,
     pub c2d: [f64; 2],
     pub alpha0: f64,
+    /// rho beyond which alpha0 exp(-rho / 2) < 1/255 (skip without evaluating exp).
+    pub rho_cut: f64,
     pub color: V3,
     pub normal: V3,
 }

@@ -101,6 +101,10 @@ fn hit(p: &Proj, x: f64, y: f64) -> Hit {
     let rho2d = 2.0 * (dx * dx + dy * dy);
     let use3d = rho3d <= rho2d;
     let rho = if use3d { rho3d } else { rho2d };
+    if rho > p.rho_cut {
+        // alpha0 exp(-rho/2) < 1/255: the caller skips this splat.
+        return Hit { alpha: 0.0, live: false, use3d, u: 0.0, v: 0.0, z: 0.0, g: 0.0 };
+    }
     let g = (-0.5 * rho).exp();
     let a = p.alpha0 * g;
     let z = if use3d { t[2][0] * u + t[2][1] * v + t[2][2] } else { t[2][2] };
