@@ -15,13 +15,27 @@ pub struct Args {
     /// Timed steps per size (after 2 warm-up steps).
     #[arg(long, default_value_t = 10)]
     steps: usize,
+    /// quality: synth seeds (medium difficulty, 4 cameras, default size).
+    #[arg(long, default_value = "0,1,2", value_delimiter = ',')]
+    seeds: Vec<u64>,
+    /// quality: Stage 1 iterations of every ablation row (same for all, so iterations per
+    /// frame are equal).
+    #[arg(long, default_value_t = 1500)]
+    align_iters: usize,
+    /// quality: Stage 2 iterations of both variants (0 skips Stage 2).
+    #[arg(long, default_value_t = 800)]
+    train_iters: usize,
+    /// quality: working directory.
+    #[arg(long, default_value = "out/bench_quality")]
+    dir: std::path::PathBuf,
 }
 
 pub fn run(a: Args) -> Result<()> {
     match a.what.as_str() {
         "field" => bench_field(&a),
         "splat" => bench_splat(&a),
-        w => bail!("unknown benchmark '{w}' (field, splat)"),
+        "quality" => bench_quality(&a),
+        w => bail!("unknown benchmark '{w}' (field, splat, quality)"),
     }
 }
 
@@ -156,6 +170,86 @@ fn bench_splat(a: &Args) -> Result<()> {
         let fb = 1e3 * t1.elapsed().as_secs_f64() / steps as f64;
         let cover = r.alpha.iter().filter(|&&x| x > 0.5).count() as f64 / r.alpha.len() as f64;
         println!("splat splats={n} forward_ms={fwd:.1} forward_backward_ms={fb:.1} coverage={:.0}%", 100.0 * cover);
+    }
+    Ok(())
+}
+
+/// Ablation rows (a)-(e) of Stage 1 and the two Stage 2 variants over synth seeds; prints the
+/// markdown tables that docs/BENCHMARKS.md records.
+fn bench_quality(a: &Args) -> Result<()> {
+    use uf_align::{AlignConfig, Problem, State};
+    let rows = ["ablation-a", "ablation-b", "ablation-c", "ablation-d", "ablation-e"];
+    let mut table: Vec<Vec<(f64, f64, f64, f64)>> = vec![Vec::new(); rows.len()];
+    let mut init_rows = Vec::new();
+    let mut stage2 = Vec::new();
+    for &seed in &a.seeds {
+        let sd = a.dir.join(format!("seed{seed}"));
+        let scene_dir = sd.join("scene");
+        if !scene_dir.join("scene.json").exists() {
+            let mut cfg = uf_synth::SynthConfig::preset("default").unwrap();
+            cfg.seed = seed;
+            uf_synth::generate(&cfg, &scene_dir, &|| {}).map_err(anyhow::Error::msg)?;
+        }
+        let scene = uf_io::Scene::open(&scene_dir)?;
+        for (ri, name) in rows.iter().enumerate() {
+            let mut cfg = AlignConfig::preset(name).unwrap();
+            cfg.iterations = a.align_iters;
+            cfg.checkpoint_every = 0;
+            let p = Problem::new(&scene, &cfg)?;
+            let t0 = Instant::now();
+            let mut st = State::new(&p);
+            st.run(&p, &mut |_, _| {}, &mut |_| {});
+            let secs = t0.elapsed().as_secs_f64();
+            let out = sd.join(name);
+            let (gi, ga) = uf_align::report::write_outputs(&scene, &p, &st, &out, name, secs)?;
+            let (gi, ga) = (gi.unwrap(), ga.unwrap());
+            if ri == 0 {
+                init_rows.push((gi.abs_rel, gi.order_violation, gi.flicker));
+            }
+            eprintln!("seed {seed} {name}: AbsRel {:.4} violations {:.2}% flicker {:.4} ({secs:.0} s)", ga.abs_rel, 100.0 * ga.order_violation, ga.flicker);
+            table[ri].push((ga.abs_rel, ga.order_violation, ga.flicker, secs));
+        }
+        if a.train_iters > 0 {
+            let mut res = Vec::new();
+            for (label, depth) in [("aligned", sd.join("ablation-e").display().to_string()), ("none", "none".to_string())] {
+                let args = crate::cmd_train::TrainArgs {
+                    scene: scene_dir.clone(),
+                    depth,
+                    out: sd.join(format!("train_{label}")),
+                    iters: Some(a.train_iters),
+                    holdout_frame_stride: None,
+                    seed: Some(seed),
+                    config: None,
+                    background: "black".into(),
+                    resume: false,
+                };
+                res.push(crate::cmd_train::run_train(&args)?);
+            }
+            stage2.push(res);
+        }
+    }
+    let mean = |v: &[(f64, f64, f64, f64)], k: usize| v.iter().map(|r| [r.0, r.1, r.2, r.3][k]).sum::<f64>() / v.len().max(1) as f64;
+    println!("\n| row | AbsRel | order violations | flicker | wall s |\n|---|---|---|---|---|");
+    let n = init_rows.len().max(1) as f64;
+    println!("| affine init | {:.4} | {:.2}% | {:.4} | - |", init_rows.iter().map(|r| r.0).sum::<f64>() / n, 100.0 * init_rows.iter().map(|r| r.1).sum::<f64>() / n, init_rows.iter().map(|r| r.2).sum::<f64>() / n);
+    let labels = ["(a) per-frame MAtCha", "(b) shared field + time embedding", "(c) shared field + residual weights", "(d) (c) + L_order", "(e) (d) + L_ssi (full)"];
+    for (ri, l) in labels.iter().enumerate() {
+        println!("| {l} | {:.4} | {:.2}% | {:.4} | {:.0} |", mean(&table[ri], 0), 100.0 * mean(&table[ri], 1), mean(&table[ri], 2), mean(&table[ri], 3));
+    }
+    if !stage2.is_empty() {
+        println!("\n| Stage 2 depth | held-out cams PSNR | SSIM | depth AbsRel | held-out frames PSNR | ms/iter |\n|---|---|---|---|---|---|");
+        for (k, l) in ["aligned (UniFusion)", "none (Def-2DGS)"].iter().enumerate() {
+            let m = stage2.len() as f64;
+            let avg = |f: &dyn Fn(&crate::cmd_train::TrainReport) -> f64| stage2.iter().map(|r| f(&r[k])).sum::<f64>() / m;
+            println!(
+                "| {l} | {:.2} | {:.3} | {:.4} | {} | {:.0} |",
+                avg(&|r| r.novel_view.psnr),
+                avg(&|r| r.novel_view.ssim),
+                avg(&|r| r.novel_view.depth_abs_rel.unwrap_or(f64::NAN)),
+                if stage2[0][k].novel_time.is_some() { format!("{:.2}", avg(&|r| r.novel_time.as_ref().map(|m| m.psnr).unwrap_or(f64::NAN))) } else { "-".into() },
+                avg(&|r| r.ms_per_iter)
+            );
+        }
     }
     Ok(())
 }

@@ -28,9 +28,12 @@ pub struct TrainArgs {
     /// white or black background.
     #[arg(long, default_value = "black", value_parser = ["white", "black"])]
     pub background: String,
+    /// Continue from <out>/checkpoint.bin when it exists.
+    #[arg(long)]
+    pub resume: bool,
 }
 
-#[derive(serde::Serialize)]
+#[derive(Clone, serde::Serialize)]
 pub struct TrainReport {
     pub seconds: f64,
     pub ms_per_iter: f64,
@@ -70,16 +73,40 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
         DepthSource::Aligned(&depth_dir)
     };
     let t0 = std::time::Instant::now();
+    let ckpt = a.out.join("checkpoint.bin");
+    let resume = if a.resume && ckpt.exists() {
+        let t = uf_recon::Trainer::load_checkpoint(&ckpt, &cfg)?;
+        eprintln!("resuming from {} at iteration {}", ckpt.display(), t.iter);
+        Some(t)
+    } else {
+        None
+    };
     let pb = crate::progress::bar(cfg.iterations as u64, "train");
-    let tr = train(&scene, src, &cfg, &mut |it, loss, n| {
-        pb.set_position(it as u64);
-        if it % 10 == 0 {
-            pb.set_message(format!("loss {loss:.4}, {n} splats"));
-        }
-    })?;
+    let mut ckpt_err = None;
+    let tr = train(
+        &scene,
+        src,
+        &cfg,
+        resume,
+        &mut |it, loss, n| {
+            pb.set_position(it as u64);
+            if it % 10 == 0 {
+                pb.set_message(format!("loss {loss:.4}, {n} splats"));
+            }
+        },
+        &mut |t| {
+            if let Err(e) = t.save_checkpoint(&ckpt) {
+                ckpt_err.get_or_insert(e);
+            }
+        },
+    )?;
     pb.finish_and_clear();
+    if let Some(e) = ckpt_err {
+        return Err(e.into());
+    }
     let secs = t0.elapsed().as_secs_f64();
     model_io::save(&tr, scene.frames(), &a.out)?;
+    let _ = std::fs::remove_file(&ckpt);
     let model = Model::load(&a.out)?;
     let frames = scene.frames();
     let test_pairs: Vec<(usize, usize)> = scene.split_indices(uf_geom::Split::Test).into_iter().flat_map(|c| (0..frames).map(move |f| (c, f))).collect();

@@ -61,6 +61,8 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Hold out every frame with index % stride == 1 (0 = none).
     pub holdout_frame_stride: usize,
+    /// Checkpoint every N iterations (0 = never).
+    pub checkpoint_every: usize,
 }
 
 impl Default for TrainConfig {
@@ -94,6 +96,7 @@ impl Default for TrainConfig {
             background: [0.0; 3],
             seed: 0,
             holdout_frame_stride: 0,
+            checkpoint_every: 500,
         }
     }
 }
@@ -105,6 +108,7 @@ pub enum DepthSource<'a> {
     None,
 }
 
+#[derive(Clone, Serialize, Deserialize)]
 pub struct Trainer {
     pub cfg: TrainConfig,
     pub gauss: Gaussians,
@@ -116,6 +120,8 @@ pub struct Trainer {
     grad_accum: Vec<f64>,
     grad_count: Vec<f64>,
     extent: f64,
+    /// Remaining shuffled training pairs of the current epoch.
+    order: Vec<usize>,
 }
 
 /// Training views: (camera index, frame) pairs of the training cameras and frames.
@@ -137,8 +143,16 @@ fn load_depth(dir: &Path, cam: &Camera, f: usize) -> Result<(Vec<f32>, Vec<f32>)
     Ok((d.iter().copied().collect(), c))
 }
 
-/// Trains on `scene`; calls `progress(iter, loss, splats)` every step.
-pub fn train(scene: &Scene, depth: DepthSource, cfg: &TrainConfig, progress: &mut dyn FnMut(usize, f64, usize)) -> Result<Trainer, Error> {
+/// Trains on `scene` (from `resume` when given, which must come from the same config); calls
+/// `progress(iter, loss, splats)` every step and `checkpoint` every `checkpoint_every` steps.
+pub fn train(
+    scene: &Scene,
+    depth: DepthSource,
+    cfg: &TrainConfig,
+    resume: Option<Trainer>,
+    progress: &mut dyn FnMut(usize, f64, usize),
+    checkpoint: &mut dyn FnMut(&Trainer),
+) -> Result<Trainer, Error> {
     let mut rng = Pcg64::seed_from_u64(cfg.seed);
     let cams = scene.train_indices();
     let frames = train_frames(cfg, scene.frames());
@@ -200,16 +214,20 @@ pub fn train(scene: &Scene, depth: DepthSource, cfg: &TrainConfig, progress: &mu
         schedule: vec![pos, Schedule::Constant, Schedule::Constant, Schedule::Constant, Schedule::Constant, Schedule::Constant, Schedule::Constant, Schedule::Constant],
     });
     let n = g.len();
-    let mut t = Trainer { cfg: cfg.clone(), gauss: g, deform, adam, iter: 0, rng, curve: Vec::new(), grad_accum: vec![0.0; n], grad_count: vec![0.0; n], extent };
+    let mut t = match resume {
+        Some(r) => r,
+        None => Trainer { cfg: cfg.clone(), gauss: g, deform, adam, iter: 0, rng, curve: Vec::new(), grad_accum: vec![0.0; n], grad_count: vec![0.0; n], extent, order: Vec::new() },
+    };
     let settings = Settings { background: cfg.background };
     let coarse = (cfg.coarse_fraction * cfg.iterations as f64) as usize;
-    let mut order: Vec<usize> = Vec::new();
     while t.iter < cfg.iterations {
-        if order.is_empty() {
-            order = (0..targets.len()).collect();
+        if t.order.is_empty() {
+            t.order = (0..targets.len()).collect();
+            let mut order = std::mem::take(&mut t.order);
             order.shuffle(&mut t.rng);
+            t.order = order;
         }
-        let tg = &targets[order.pop().unwrap()];
+        let tg = &targets[t.order.pop().unwrap()];
         let cam = &scene.cameras[tg.cam];
         t.gauss.sh_degree = (t.iter / cfg.sh_interval.max(1)).min(cfg.max_sh_degree);
         let mut dc = DeformCache::default();
@@ -250,6 +268,9 @@ pub fn train(scene: &Scene, depth: DepthSource, cfg: &TrainConfig, progress: &mu
             t.densify_and_prune();
         }
         progress(t.iter, loss, t.gauss.len());
+        if cfg.checkpoint_every > 0 && t.iter % cfg.checkpoint_every == 0 && t.iter < cfg.iterations {
+            checkpoint(&t);
+        }
     }
     Ok(t)
 }
@@ -369,5 +390,40 @@ pub fn remap_adam(adam: &mut Adam, src: &[(usize, bool)], widths: &[usize]) {
             let old = std::mem::take(st);
             *st = src.iter().flat_map(|&(i, reset)| if reset { vec![0.0; w] } else { old[i * w..(i + 1) * w].to_vec() }).collect();
         }
+    }
+}
+
+impl Trainer {
+    pub fn save_checkpoint(&self, path: &Path) -> Result<(), Error> {
+        let bytes = bincode::serialize(self).map_err(|e| Error::new(path, e.to_string()))?;
+        uf_io::atomic::write_bytes(path, &bytes)
+    }
+
+    pub fn load_checkpoint(path: &Path, cfg: &TrainConfig) -> Result<Trainer, Error> {
+        let bytes = std::fs::read(path).map_err(|e| Error::new(path, format!("cannot read checkpoint: {e}")))?;
+        let t: Trainer = bincode::deserialize(&bytes).map_err(|e| Error::new(path, format!("corrupt checkpoint: {e}")))?;
+        if serde_json::to_string(&t.cfg).ok() != serde_json::to_string(cfg).ok() {
+            return Err(Error::new(path, "checkpoint was written with a different training configuration"));
+        }
+        Ok(t)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn adam_state_follows_cloned_split_and_pruned_splats() {
+        let mut adam = Adam::default();
+        // Two tensors: width 2 and width 1, three splats with recognisable moments.
+        adam.m = vec![vec![0.0, 0.1, 1.0, 1.1, 2.0, 2.1], vec![10.0, 11.0, 12.0]];
+        adam.v = adam.m.clone();
+        // Keep splat 2, drop 0 (pruned) and 1 (split into two fresh children), clone 2.
+        let src = [(2, false), (1, true), (1, true), (2, false)];
+        remap_adam(&mut adam, &src, &[2, 1]);
+        assert_eq!(adam.m[0], vec![2.0, 2.1, 0.0, 0.0, 0.0, 0.0, 2.0, 2.1]);
+        assert_eq!(adam.m[1], vec![12.0, 0.0, 0.0, 12.0]);
+        assert_eq!(adam.v, adam.m);
     }
 }

@@ -9,7 +9,7 @@ use uf_io::Error;
 
 /// Structure of arrays; SH coefficients stored [splat][coeff][channel] (16 x 3 per splat,
 /// unused coefficients zero).
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Gaussians {
     pub mean: Vec<[f64; 3]>,
     /// Unnormalised quaternion (w, x, y, z).
