@@ -147,3 +147,33 @@ fn transforms_without_frames_is_an_error() {
     let e = import::import_nerfstudio(&p, &d.path().join("o"), Background::White).unwrap_err().to_string();
     assert!(e.contains("transforms.json") && e.contains("frames"), "{e}");
 }
+
+#[test]
+fn timed_nerfstudio_frames_become_synchronised_cameras() {
+    let d = tempfile::tempdir().unwrap();
+    let mut frames = Vec::new();
+    for (ci, x) in [0.0, 2.0].iter().enumerate() {
+        for (ti, t) in [0.0, 0.5, 1.0].iter().enumerate() {
+            let name = format!("c{ci}_t{ti}.png");
+            uf_io::RgbImage::new(8, 6).write(&d.path().join(&name)).unwrap();
+            frames.push(serde_json::json!({"file_path": name, "time": t, "transform_matrix": [[1, 0, 0, x], [0, 1, 0, 0], [0, 0, 1, 3], [0, 0, 0, 1]]}));
+        }
+    }
+    let tj = d.path().join("transforms.json");
+    std::fs::write(&tj, serde_json::json!({"fl_x": 10.0, "fl_y": 11.0, "cx": 4.0, "cy": 3.0, "w": 8, "h": 6, "frames": frames}).to_string()).unwrap();
+    let out = d.path().join("scene");
+    let rep = import::import_nerfstudio(&tj, &out, Background::Black).unwrap();
+    assert_eq!((rep.cameras, rep.frames), (2, 3));
+    let s = Scene::open(&out).unwrap();
+    assert_eq!((s.cameras[0].fx, s.cameras[0].fy, s.cameras[0].cx), (10.0, 11.0, 4.0));
+    assert!((s.cameras[1].center() - DVec3::new(2.0, 0.0, 3.0)).length() < 1e-12);
+    // OpenGL looks down -z: the camera's forward axis is world -z after conversion.
+    let fwd = s.cameras[0].rotation() * DVec3::Z;
+    assert!((fwd - DVec3::new(0.0, 0.0, -1.0)).length() < 1e-12);
+    // Missing one (camera, time) image: not synchronised, a clear error.
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&tj).unwrap()).unwrap();
+    v["frames"].as_array_mut().unwrap().pop();
+    std::fs::write(&tj, v.to_string()).unwrap();
+    let e = import::import_nerfstudio(&tj, &d.path().join("s2"), Background::Black).unwrap_err().to_string();
+    assert!(e.contains("synchronised"), "{e}");
+}
