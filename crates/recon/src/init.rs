@@ -33,15 +33,26 @@ pub fn from_depth(g: &mut Gaussians, cam: &Camera, depth: &[f32], img: &RgbImage
             if !(z > 0.0 && z.is_finite()) {
                 continue;
             }
+            // Tangents from neighbours on the same surface (fall back to the pixel itself).
+            let nb = |xx: usize, yy: usize| if depth[yy * w + xx] > 0.0 { p(xx, yy) } else { p(x, y) };
             let c = p(x, y);
-            let tx = p(x + 1, y) - p(x - 1, y);
-            let ty = p(x, y + 1) - p(x, y - 1);
+            let tx = nb(x + 1, y) - nb(x - 1, y);
+            let ty = nb(x, y + 1) - nb(x, y - 1);
             let n = tx.cross(ty);
-            let s = (z / cam.fx * stride as f64 * 0.6).max(1e-4).ln();
+            // Scale = the spacing of neighbouring samples (3DGS uses the mean distance to the 3 nearest
+            // neighbours, which on a pixel grid is this spacing).
+            let s = (z / cam.fx * stride as f64).max(1e-4).ln();
             let col = img.get(x, y);
             g.push(c.to_array(), quat_from_normal(n), [s, s], INIT_OPACITY_LOGIT, [col[0] as f64, col[1] as f64, col[2] as f64]);
         }
     }
+}
+
+/// Adds splats for surfaces that frame `f` reveals behind frame 0's (static cameras: the pixel's
+/// depth grew by more than 5 %), so that the background an actor uncovers is represented.
+pub fn disoccluded(g: &mut Gaussians, cam: &Camera, depth0: &[f32], depth_f: &[f32], img: &RgbImage, stride: usize) {
+    let masked: Vec<f32> = depth_f.iter().zip(depth0).map(|(&df, &d0)| if df > 1.05 * d0 { df } else { 0.0 }).collect();
+    from_depth(g, cam, &masked, img, stride);
 }
 
 /// `n` random splats inside a box, random orientation, grey.

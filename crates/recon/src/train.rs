@@ -74,7 +74,7 @@ impl Default for TrainConfig {
             depth_weight: 1.0,
             depth_weight_final: 0.05,
             distortion_weight: 0.0,
-            init_stride: 2,
+            init_stride: 4,
             random_init: 20_000,
             max_sh_degree: 1,
             sh_interval: 1000,
@@ -176,7 +176,14 @@ pub fn train(
         let cam = &scene.cameras[c];
         let img = scene.image(c, f0)?;
         match &depth {
-            DepthSource::Aligned(dir) => init::from_depth(&mut g, cam, &load_depth(dir, cam, f0)?.0, &img, cfg.init_stride),
+            DepthSource::Aligned(dir) => {
+                let d0 = load_depth(dir, cam, f0)?.0;
+                init::from_depth(&mut g, cam, &d0, &img, cfg.init_stride);
+                // Background uncovered later by moving actors (every 4th training frame).
+                for &f in frames.iter().skip(1).step_by(4) {
+                    init::disoccluded(&mut g, cam, &d0, &load_depth(dir, cam, f)?.0, &scene.image(c, f)?, cfg.init_stride);
+                }
+            }
             DepthSource::None => {
                 if let Some(r) = scene.reference(c, f0)? {
                     let d: Vec<f32> = r.depth.iter().copied().collect();
