@@ -99,3 +99,58 @@ mod tests {
         assert!(s < 1.0 && s > 0.9, "{s}");
     }
 }
+
+/// The paper's dynamic-region protocol (appendix): the bounding box of the dynamic mask is
+/// cropped from an image and centred on a white canvas `pad` times its size (1.4). Returns
+/// the canvas (h x w x 3) and its size, or None when the mask is empty.
+pub fn dynamic_crop(img: &[f32], mask: &[bool], w: usize, h: usize, pad: f64) -> Option<(Vec<f32>, usize, usize)> {
+    debug_assert_eq!(mask.len(), w * h);
+    let (mut x0, mut x1, mut y0, mut y1) = (usize::MAX, 0, usize::MAX, 0);
+    for (i, &m) in mask.iter().enumerate() {
+        if m {
+            let (x, y) = (i % w, i / w);
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if x0 == usize::MAX {
+        return None;
+    }
+    let (bw, bh) = (x1 - x0 + 1, y1 - y0 + 1);
+    let (cw, ch) = (((bw as f64 * pad).round() as usize).max(bw), ((bh as f64 * pad).round() as usize).max(bh));
+    let (ox, oy) = ((cw - bw) / 2, (ch - bh) / 2);
+    let mut out = vec![1.0f32; cw * ch * 3];
+    for y in 0..bh {
+        for x in 0..bw {
+            let s = ((y0 + y) * w + x0 + x) * 3;
+            let d = ((oy + y) * cw + ox + x) * 3;
+            out[d..d + 3].copy_from_slice(&img[s..s + 3]);
+        }
+    }
+    Some((out, cw, ch))
+}
+
+#[cfg(test)]
+mod dyn_tests {
+    use super::*;
+
+    #[test]
+    fn dynamic_crop_centres_the_box_on_white() {
+        let (w, h) = (10, 8);
+        let img: Vec<f32> = (0..w * h * 3).map(|i| (i % 7) as f32 / 10.0).collect();
+        let mut mask = vec![false; w * h];
+        for y in 2..4 {
+            for x in 3..8 {
+                mask[y * w + x] = true;
+            }
+        }
+        let (c, cw, ch) = dynamic_crop(&img, &mask, w, h, 1.4).unwrap();
+        assert_eq!((cw, ch), (7, 3));
+        // Box is 5 x 2, canvas 7 x 3: offset (1, 0); corners outside the box are white.
+        assert_eq!(&c[0..3], &[1.0, 1.0, 1.0]);
+        assert_eq!(&c[3..6], &img[(2 * w + 3) * 3..(2 * w + 3) * 3 + 3]);
+        assert!(dynamic_crop(&img, &vec![false; w * h], w, h, 1.4).is_none());
+    }
+}

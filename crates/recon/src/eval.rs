@@ -15,6 +15,9 @@ pub struct SplitMetrics {
     pub psnr: f64,
     pub ssim: f64,
     pub depth_abs_rel: Option<f64>,
+    /// Dynamic-region PSNR / SSIM (mask bounding box on a 1.4x white canvas; paper appendix).
+    pub dynamic_psnr: Option<f64>,
+    pub dynamic_ssim: Option<f64>,
 }
 
 /// Renders (camera, frame) pairs; writes `<out>/<camera>/<frame>.png` and `.depth.npy`
@@ -22,6 +25,7 @@ pub struct SplitMetrics {
 pub fn render_and_score(scene: &Scene, model: &Model, pairs: &[(usize, usize)], bg: [f64; 3], out: Option<&Path>) -> Result<SplitMetrics, Error> {
     let mut m = SplitMetrics::default();
     let (mut ps, mut ss, mut ds, mut dn) = (0.0, 0.0, 0.0, 0usize);
+    let (mut dp, mut dss, mut dnum) = (0.0, 0.0, 0usize);
     let mut last_frame = usize::MAX;
     let mut g = model.gauss.clone();
     for &(c, f) in pairs {
@@ -41,6 +45,13 @@ pub fn render_and_score(scene: &Scene, model: &Model, pairs: &[(usize, usize)], 
         ps += psnr(&img.data, &gt.data);
         ss += ssim(&img.data, &gt.data, cam.width, cam.height, 3);
         m.images += 1;
+        if let Some(mask) = scene.gt_mask(c, f)? {
+            if let (Some((a, cw, ch)), Some((b, _, _))) = (uf_metrics::image::dynamic_crop(&img.data, &mask, cam.width, cam.height, 1.4), uf_metrics::image::dynamic_crop(&gt.data, &mask, cam.width, cam.height, 1.4)) {
+                dp += psnr(&a, &b);
+                dss += if cw > 10 && ch > 10 { ssim(&a, &b, cw, ch, 3) } else { f64::NAN };
+                dnum += 1;
+            }
+        }
         if let Some(gd) = scene.gt_depth(c, f)? {
             let gd: Vec<f32> = gd.iter().copied().collect();
             ds += abs_rel_delta(&depth, &gd).abs_rel;
@@ -52,5 +63,7 @@ pub fn render_and_score(scene: &Scene, model: &Model, pairs: &[(usize, usize)], 
         m.ssim = ss / m.images as f64;
     }
     m.depth_abs_rel = (dn > 0).then(|| ds / dn as f64);
+    m.dynamic_psnr = (dnum > 0).then(|| dp / dnum as f64);
+    m.dynamic_ssim = (dnum > 0).then(|| dss / dnum as f64).filter(|v| v.is_finite());
     Ok(m)
 }
