@@ -163,10 +163,10 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
     let tr_a = read_json(&run.join("train_aligned/metrics.json"));
     let tr_n = read_json(&run.join("train_none/metrics.json"));
     if tr_a.is_some() || tr_n.is_some() {
-        h.push_str("<h2>Stage 2: deformable 2DGS</h2><table><tr><th>depth supervision</th><th>held-out cams PSNR</th><th>SSIM</th><th>depth AbsRel</th><th>dynamic PSNR</th><th>held-out frames PSNR</th><th>train views PSNR</th><th>splats</th><th>ms / iter</th></tr>");
+        h.push_str("<h2>Stage 2: deformable 2DGS</h2><table><tr><th>depth supervision</th><th>held-out cams PSNR</th><th>SSIM</th><th>LPIPS</th><th>depth AbsRel</th><th>dynamic PSNR</th><th>held-out frames PSNR</th><th>train views PSNR</th><th>splats</th><th>ms / iter</th></tr>");
         for (lab, m) in [("aligned (UniFusion)", &tr_a), ("none (Def-2DGS)", &tr_n)] {
             if let Some(m) = m {
-                let _ = write!(h, "<tr><th>{lab}</th><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>", fmt(&m["novel_view"]["psnr"]), fmt(&m["novel_view"]["ssim"]), fmt(&m["novel_view"]["depth_abs_rel"]), fmt(&m["novel_view"]["dynamic_psnr"]), fmt(&m["novel_time"]["psnr"]), fmt(&m["train_views"]["psnr"]), m["splats"], fmt(&m["ms_per_iter"]));
+                let _ = write!(h, "<tr><th>{lab}</th><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>", fmt(&m["novel_view"]["psnr"]), fmt(&m["novel_view"]["ssim"]), fmt(&m["novel_view"]["lpips"]), fmt(&m["novel_view"]["depth_abs_rel"]), fmt(&m["novel_view"]["dynamic_psnr"]), fmt(&m["novel_time"]["psnr"]), fmt(&m["train_views"]["psnr"]), m["splats"], fmt(&m["ms_per_iter"]));
             }
         }
         h.push_str("</table>");

@@ -16,7 +16,7 @@ pub enum Net {
 }
 
 enum Op {
-    Conv { w: Vec<f32>, b: Vec<f32>, k: usize, cin: usize, cout: usize, stride: usize, pad: usize },
+    Conv { w: Vec<f32>, b: Vec<f32>, k: usize, cout: usize, stride: usize, pad: usize },
     Relu,
     MaxPool { k: usize, s: usize },
     Tap(Vec<f32>),
@@ -101,8 +101,8 @@ impl Lpips {
         let mut conv_op = |i: usize, stride: usize, pad: usize| -> Result<Op, String> {
             let w: Array4<f32> = z.by_name(&format!("{prefix}.Conv_{i}.kernel.npy")).or_else(|_| z.by_name(&format!("{prefix}.Conv_{i}.kernel"))).map_err(|x| e(format!("conv {i} kernel: {x}")))?;
             let b: Array1<f32> = z.by_name(&format!("{prefix}.Conv_{i}.bias.npy")).or_else(|_| z.by_name(&format!("{prefix}.Conv_{i}.bias"))).map_err(|x| e(format!("conv {i} bias: {x}")))?;
-            let (k, _, cin, cout) = w.dim();
-            Ok(Op::Conv { w: w.as_standard_layout().iter().copied().collect(), b: b.to_vec(), k, cin, cout, stride, pad })
+            let (k, _, _cin, cout) = w.dim();
+            Ok(Op::Conv { w: w.as_standard_layout().iter().copied().collect(), b: b.to_vec(), k, cout, stride, pad })
         };
         let mut ops = Vec::new();
         let mut taps = 0;
@@ -139,7 +139,6 @@ impl Lpips {
             }
         }
         debug_assert_eq!(t, taps);
-        let _ = ops.iter().map(|o| if let Op::Conv { cin, .. } = o { *cin } else { 0 }).sum::<usize>();
         Ok(Lpips { ops })
     }
 
@@ -157,7 +156,7 @@ impl Lpips {
         let mut taps = Vec::new();
         for op in &self.ops {
             match op {
-                Op::Conv { w, b, k, cout, stride, pad, .. } => x = conv(&x, w, b, *k, *cout, *stride, *pad),
+                Op::Conv { w, b, k, cout, stride, pad } => x = conv(&x, w, b, *k, *cout, *stride, *pad),
                 Op::Relu => x.d.iter_mut().for_each(|v| *v = v.max(0.0)),
                 Op::MaxPool { k, s } => x = maxpool(&x, *k, *s),
                 Op::Tap(_) => taps.push(Map { c: x.c, h: x.h, w: x.w, d: x.d.clone() }),

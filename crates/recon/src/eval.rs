@@ -18,12 +18,16 @@ pub struct SplitMetrics {
     /// Dynamic-region PSNR / SSIM (mask bounding box on a 1.4x white canvas; paper appendix).
     pub dynamic_psnr: Option<f64>,
     pub dynamic_ssim: Option<f64>,
+    /// LPIPS when weights are available (UNIFUSION_LPIPS), else None (skipped).
+    pub lpips: Option<f64>,
 }
 
 /// Renders (camera, frame) pairs; writes `<out>/<camera>/<frame>.png` and `.depth.npy`
 /// when `out` is given; returns metrics over the pairs that have ground truth.
 pub fn render_and_score(scene: &Scene, model: &Model, pairs: &[(usize, usize)], bg: [f64; 3], out: Option<&Path>) -> Result<SplitMetrics, Error> {
     let mut m = SplitMetrics::default();
+    let lp = uf_metrics::lpips::from_env(None).map_err(|e| Error::new(Path::new("UNIFUSION_LPIPS"), e))?;
+    let mut lsum = 0.0;
     let (mut ps, mut ss, mut ds, mut dn) = (0.0, 0.0, 0.0, 0usize);
     let (mut dp, mut dss, mut dnum) = (0.0, 0.0, 0usize);
     let mut last_frame = usize::MAX;
@@ -44,6 +48,9 @@ pub fn render_and_score(scene: &Scene, model: &Model, pairs: &[(usize, usize)], 
         let gt = scene.image(c, f)?;
         ps += psnr(&img.data, &gt.data);
         ss += ssim(&img.data, &gt.data, cam.width, cam.height, 3);
+        if let Some(l) = &lp {
+            lsum += l.distance(&img.data, &gt.data, cam.width, cam.height);
+        }
         m.images += 1;
         if let Some(mask) = scene.gt_mask(c, f)? {
             if let (Some((a, cw, ch)), Some((b, _, _))) = (uf_metrics::image::dynamic_crop(&img.data, &mask, cam.width, cam.height, 1.4), uf_metrics::image::dynamic_crop(&gt.data, &mask, cam.width, cam.height, 1.4)) {
@@ -63,6 +70,7 @@ pub fn render_and_score(scene: &Scene, model: &Model, pairs: &[(usize, usize)], 
         m.ssim = ss / m.images as f64;
     }
     m.depth_abs_rel = (dn > 0).then(|| ds / dn as f64);
+    m.lpips = (lp.is_some() && m.images > 0).then(|| lsum / m.images as f64);
     m.dynamic_psnr = (dnum > 0).then(|| dp / dnum as f64);
     m.dynamic_ssim = (dnum > 0).then(|| dss / dnum as f64).filter(|v| v.is_finite());
     Ok(m)

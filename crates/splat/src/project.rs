@@ -38,9 +38,6 @@ fn mtv(m: &M3, v: V3) -> V3 {
 pub(crate) fn vcross(a: V3, b: V3) -> V3 {
     cross(a, b)
 }
-pub(crate) fn vdot(a: V3, b: V3) -> f64 {
-    dot(a, b)
-}
 
 /// Camera in the rasteriser's terms: A = K R_wc, b = K t_wc.
 #[derive(Clone, Debug)]

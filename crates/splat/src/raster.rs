@@ -7,7 +7,7 @@
 //! are summed per tile and reduced in tile order (no data races, deterministic).
 
 use crate::gaussians::Gaussians;
-use crate::project::{project, project_backward, vcross, vdot, ParamGrad, Proj, ProjGrad, RCam, ALPHA_MIN};
+use crate::project::{project, project_backward, vcross, ParamGrad, Proj, ProjGrad, RCam, ALPHA_MIN};
 use rayon::prelude::*;
 use uf_geom::Camera;
 
@@ -307,7 +307,6 @@ pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec
                             pg.c2d[1] += drho * -4.0 * (y - p.c2d[1]);
                             pg.t[2][2] += dz;
                         }
-                        let _ = vdot;
                         t = t_before;
                     }
                 }
