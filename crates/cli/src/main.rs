@@ -43,7 +43,7 @@ enum Cmd {
     Eval(cmd_eval::Args),
     /// Write the HTML report of a run directory.
     Report(cmd_report::Args),
-    /// Speed benchmarks (field).
+    /// Speed and quality benchmarks (field, splat, quality).
     Bench(cmd_bench::Args),
 }
 
