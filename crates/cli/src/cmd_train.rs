@@ -156,6 +156,53 @@ pub struct RenderArgs {
     out: PathBuf,
     #[arg(long, default_value = "black", value_parser = ["white", "black"])]
     background: String,
+    /// Render a camera path around the scene instead (N views; PNG frames + orbit.gif), time
+    /// advancing with the path.
+    #[arg(long, requires = "model")]
+    orbit: Option<usize>,
+}
+
+/// Cameras on a circle through the training cameras' mean radius and height, looking at the
+/// centroid of the canonical splats.
+fn orbit_cameras(scene: &uf_io::Scene, target: uf_geom::DVec3, n: usize) -> Vec<uf_geom::Camera> {
+    let tr: Vec<&uf_geom::Camera> = scene.train_indices().into_iter().map(|i| &scene.cameras[i]).collect();
+    let c0 = tr[0];
+    let k = tr.len() as f64;
+    let r = tr.iter().map(|c| (c.center() - target).truncate().length()).sum::<f64>() / k;
+    let hgt = tr.iter().map(|c| c.center().z).sum::<f64>() / k;
+    let a0 = (c0.center().y - target.y).atan2(c0.center().x - target.x);
+    let fov = 2.0 * (0.5 * c0.width as f64 / c0.fx).atan().to_degrees();
+    (0..n)
+        .map(|i| {
+            let a = a0 + std::f64::consts::TAU * i as f64 / n as f64;
+            let eye = uf_geom::DVec3::new(target.x + r * a.cos(), target.y + r * a.sin(), hgt);
+            uf_geom::Camera::look_at(&format!("orbit{i:03}"), uf_geom::Split::Test, c0.width, c0.height, fov, eye, target, uf_geom::DVec3::Z)
+        })
+        .collect()
+}
+
+fn run_orbit(scene: &uf_io::Scene, model: &Model, n: usize, bg: [f64; 3], out: &Path) -> Result<()> {
+    let g0 = &model.gauss;
+    let c = g0.mean.iter().fold(uf_geom::DVec3::ZERO, |a, m| a + uf_geom::DVec3::from_array(*m)) / g0.len().max(1) as f64;
+    let cams = orbit_cameras(scene, c, n.max(2));
+    let mut frames = Vec::new();
+    for (i, cam) in cams.iter().enumerate() {
+        let g = model.at(i % scene.frames());
+        let r = uf_splat::render(&g, cam, &uf_splat::Settings { background: bg });
+        let img = uf_io::RgbImage { width: cam.width, height: cam.height, data: r.rgb.iter().map(|&v| v as f32).collect() };
+        img.write(&out.join(format!("orbit_{i:03}.png")))?;
+        let rgba: Vec<u8> = img.data.chunks(3).flat_map(|p| [(p[0] * 255.0) as u8, (p[1] * 255.0) as u8, (p[2] * 255.0) as u8, 255]).collect();
+        frames.push(image::Frame::from_parts(image::RgbaImage::from_raw(cam.width as u32, cam.height as u32, rgba).unwrap(), 0, 0, image::Delay::from_numer_denom_ms(100, 1)));
+    }
+    let mut bytes = Vec::new();
+    {
+        let mut enc = image::codecs::gif::GifEncoder::new(&mut bytes);
+        enc.set_repeat(image::codecs::gif::Repeat::Infinite).map_err(|e| anyhow::anyhow!("gif: {e}"))?;
+        enc.encode_frames(frames).map_err(|e| anyhow::anyhow!("gif: {e}"))?;
+    }
+    uf_io::atomic::write_bytes(&out.join("orbit.gif"), &bytes)?;
+    println!("rendered a {}-view orbit -> {}", cams.len(), out.join("orbit.gif").display());
+    Ok(())
 }
 
 fn write_static(g: &uf_splat::Gaussians, cam: &uf_geom::Camera, out: &Path, bg: [f64; 3]) -> Result<()> {
@@ -197,6 +244,9 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
     let (Some(md), Some(sd)) = (&a.model, &a.scene) else { bail!("give --ply <file> --camera <camera.json>, or --model <dir> --scene <dir>") };
     let scene = uf_io::Scene::open(sd)?;
     let model = Model::load(md)?;
+    if let Some(n) = a.orbit {
+        return run_orbit(&scene, &model, n, bg, &a.out);
+    }
     let split = if a.split == "train" { uf_geom::Split::Train } else { uf_geom::Split::Test };
     let frames: Vec<usize> = a.frames.clone().unwrap_or_else(|| (0..scene.frames()).collect());
     if let Some(f) = frames.iter().find(|&&f| f >= scene.frames()) {

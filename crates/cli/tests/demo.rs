@@ -27,6 +27,10 @@ fn quick_demo_runs_the_whole_pipeline() {
     let r = bin().args(["render", "--model"]).arg(out.join("train_aligned")).arg("--scene").arg(out.join("scene")).args(["--split", "train", "--frames", "0,2", "--out"]).arg(&rd).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert!(rd.join("cam00/00002.png").exists() && rd.join("cam00/00002.depth.npy").exists());
+    let orb = d.path().join("orbit");
+    let r = bin().args(["render", "--model"]).arg(out.join("train_aligned")).arg("--scene").arg(out.join("scene")).args(["--orbit", "4", "--out"]).arg(&orb).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(orb.join("orbit.gif").exists() && orb.join("orbit_003.png").exists());
     let e = d.path().join("f3.ply");
     let r = bin().args(["export", "--model"]).arg(out.join("train_aligned")).args(["--frame", "3", "--out"]).arg(&e).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
