@@ -11,7 +11,8 @@ pub fn psnr(a: &[f32], b: &[f32]) -> f64 {
     -10.0 * mse.log10()
 }
 
-fn gaussian_kernel() -> [f64; 11] {
+/// Normalised 11-tap Gaussian window, sigma 1.5 (skimage / scipy truncate 3.5).
+pub fn gaussian_kernel() -> [f64; 11] {
     let mut k = [0.0; 11];
     for (i, v) in k.iter_mut().enumerate() {
         let x = i as f64 - 5.0;
@@ -21,23 +22,25 @@ fn gaussian_kernel() -> [f64; 11] {
     k.map(|v| v / s)
 }
 
+/// Index reflection of scipy's 'reflect' mode (half-sample symmetric).
+pub fn refl(i: isize, n: usize) -> usize {
+    let n = n as isize;
+    let mut i = i;
+    loop {
+        if i < 0 {
+            i = -i - 1;
+        } else if i >= n {
+            i = 2 * n - i - 1;
+        } else {
+            return i as usize;
+        }
+    }
+}
+
 /// Separable Gaussian filter with reflect padding (scipy's 'reflect' = half-sample symmetric,
 /// as skimage uses via scipy.ndimage).
 fn filter(src: &[f64], w: usize, h: usize) -> Vec<f64> {
     let k = gaussian_kernel();
-    let refl = |i: isize, n: usize| -> usize {
-        let n = n as isize;
-        let mut i = i;
-        loop {
-            if i < 0 {
-                i = -i - 1;
-            } else if i >= n {
-                i = 2 * n - i - 1;
-            } else {
-                return i as usize;
-            }
-        }
-    };
     let mut tmp = vec![0.0; w * h];
     for y in 0..h {
         for x in 0..w {

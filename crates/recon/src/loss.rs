@@ -2,30 +2,7 @@
 //! (1 - 0.2) L1 + 0.2 D-SSIM (11x11 Gaussian window, sigma 1.5, reflect padding), and
 //! confidence-weighted L1 on the expected depth.
 
-/// Normalised 11-tap Gaussian, sigma 1.5.
-fn kernel() -> [f64; 11] {
-    let mut k = [0.0; 11];
-    for (i, v) in k.iter_mut().enumerate() {
-        let x = i as f64 - 5.0;
-        *v = (-x * x / 4.5).exp();
-    }
-    let s: f64 = k.iter().sum();
-    k.map(|v| v / s)
-}
-
-fn refl(i: isize, n: usize) -> usize {
-    let n = n as isize;
-    let mut i = i;
-    loop {
-        if i < 0 {
-            i = -i - 1;
-        } else if i >= n {
-            i = 2 * n - i - 1;
-        } else {
-            return i as usize;
-        }
-    }
-}
+use uf_metrics::image::{gaussian_kernel as kernel, refl};
 
 /// Separable Gaussian filter (reflect padding) and its adjoint. The image is padded once
 /// (5 pixels, half-sample symmetric) and convolved without per-tap branches; the adjoint
