@@ -172,22 +172,25 @@ pub fn train(
     }
     let mut g = Gaussians { sh_degree: 0, ..Default::default() };
     let f0 = frames[0];
-    for &c in &cams {
+    // targets[ci * frames.len() + fi] holds camera cams[ci] at frames[fi]: reuse its image and
+    // aligned depth instead of reading them again.
+    for (ci, &c) in cams.iter().enumerate() {
         let cam = &scene.cameras[c];
-        let img = scene.image(c, f0)?;
-        match &depth {
-            DepthSource::Aligned(dir) => {
-                let d0 = load_depth(dir, cam, f0)?.0;
-                init::from_depth(&mut g, cam, &d0, &img, cfg.init_stride);
+        let at = |fi: usize| &targets[ci * frames.len() + fi];
+        let img = &at(0).image;
+        match &at(0).depth {
+            Some((d0, _)) => {
+                init::from_depth(&mut g, cam, d0, img, cfg.init_stride);
                 // Background uncovered later by moving actors (every 4th training frame).
-                for &f in frames.iter().skip(1).step_by(4) {
-                    init::disoccluded(&mut g, cam, &d0, &load_depth(dir, cam, f)?.0, &scene.image(c, f)?, cfg.init_stride);
+                for fi in (1..frames.len()).step_by(4) {
+                    let t = at(fi);
+                    init::disoccluded(&mut g, cam, d0, &t.depth.as_ref().expect("aligned depth for every target").0, &t.image, cfg.init_stride);
                 }
             }
-            DepthSource::None => {
+            None => {
                 if let Some(r) = scene.reference(c, f0)? {
                     let d: Vec<f32> = r.depth.iter().copied().collect();
-                    init::from_depth(&mut g, cam, &d, &img, cfg.init_stride * 2);
+                    init::from_depth(&mut g, cam, &d, img, cfg.init_stride * 2);
                 }
             }
         }

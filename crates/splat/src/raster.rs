@@ -45,7 +45,8 @@ pub struct Render {
     pub median: Vec<f64>,
     /// Sum over contributors of w n (world-space normals facing the camera), h x w x 3.
     pub normal_sum: Vec<f64>,
-    /// 2DGS depth distortion sum_ij w_i w_j (m_i - m_j)^2 / 2... = W S2 - S1^2.
+    /// 2DGS depth distortion sum_{i<j} w_i w_j (m_i - m_j)^2 = W S2 - S1^2 (W = alpha,
+    /// S1 = sum w m, S2 = sum w m^2, m the NDC-mapped depth).
     pub distortion: Vec<f64>,
     // Saved for backward.
     acc: Vec<[f64; CH]>,
