@@ -72,7 +72,27 @@ pub fn fit_affine(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64]) -> O
     if xs.len() < 10 {
         return None;
     }
-    let (a, b, scale_only) = wls(&xs, &ys, &ws)?;
+    let (mut a, mut b, mut scale_only) = wls(&xs, &ys, &ws)?;
+    // Trimmed refits: samples more than TRIM robust sigmas (1.4826 MAD) off the fit get weight
+    // 0. Still the paper's weighted least squares, minus gross outliers: triangulated references
+    // hold some wrong matches and one of them can swing the fit (measured on the default synth
+    // scene: initial AbsRel 0.21 -> 0.07 with triangulated points, 0.0509 -> 0.0507 with the
+    // simulated reference).
+    const TRIM: f64 = 2.5;
+    for _ in 0..2 {
+        let res: Vec<f64> = xs.iter().zip(&ys).map(|(x, y)| (a + b * x - y).abs()).collect();
+        let mut sorted: Vec<f64> = res.iter().zip(&ws).filter(|(_, &w)| w > 0.0).map(|(r, _)| *r).collect();
+        sorted.sort_by(f64::total_cmp);
+        let sigma = 1.4826 * sorted[sorted.len() / 2];
+        let wt: Vec<f64> = ws.iter().zip(&res).map(|(&w, &r)| if r <= TRIM * sigma.max(1e-12) { w } else { 0.0 }).collect();
+        if wt.iter().filter(|&&w| w > 0.0).count() < (xs.len() / 2).max(10) {
+            break;
+        }
+        match wls(&xs, &ys, &wt) {
+            Some(f) => (a, b, scale_only) = f,
+            None => break,
+        }
+    }
     Some(Affine { a, b, n: xs.len(), scale_only })
 }
 
@@ -168,6 +188,25 @@ mod tests {
         m2[5] = 0.0;
         let (d, _) = affine_init(&m2, MonoKind::Disparity, &z, &w, 100.0).unwrap();
         assert!(d[5].is_finite() && d[5] > d[4]);
+    }
+
+    #[test]
+    fn affine_fit_ignores_gross_outliers() {
+        // 200 exact samples plus 30 wrong matches at a third of the true depth.
+        let mut z: Vec<f64> = (0..230).map(|i| 1.0 + (i % 200) as f64 * 0.05).collect();
+        let mono: Vec<f32> = z.iter().map(|z| (3.0 / z + 0.2) as f32).collect();
+        for v in z.iter_mut().skip(200) {
+            *v /= 3.0;
+        }
+        let w = vec![1.0; 230];
+        let f = fit_affine(&mono, MonoKind::Disparity, &z, &w).unwrap();
+        // Exact samples give 1/z = (disp - 0.2) / 3: a = -0.2/3, b = 1/3 (f32 prior: ~1e-6).
+        assert!((f.b - 1.0 / 3.0).abs() < 1e-5 && (f.a + 0.2 / 3.0).abs() < 1e-5, "{f:?}");
+        // Plain least squares is pulled far off by them.
+        let xs: Vec<f64> = mono.iter().map(|&m| m as f64).collect();
+        let ys: Vec<f64> = z.iter().map(|z| 1.0 / z).collect();
+        let (_, b, _) = wls(&xs, &ys, &w).unwrap();
+        assert!((b - 1.0 / 3.0).abs() > 0.05, "{b}");
     }
 
     #[test]

@@ -7,6 +7,7 @@ mod cmd_demo;
 mod cmd_eval;
 mod cmd_report;
 mod cmd_import;
+mod cmd_prepare;
 mod cmd_synth;
 mod cmd_train;
 mod progress;
@@ -26,6 +27,8 @@ enum Cmd {
     Synth(cmd_synth::Args),
     /// Convert a nerfstudio/Blender or COLMAP capture into a scene directory.
     Import(cmd_import::Args),
+    /// Monocular prior (Depth Anything V2) and reference geometry from the images alone.
+    Prepare(cmd_prepare::Args),
     /// Stage 1: align the monocular depth across views and time.
     Align(cmd_align::Args),
     /// Stage 2: train the deformable 2DGS model.
@@ -70,6 +73,7 @@ fn main() {
         Cmd::Synth(a) => cmd_synth::run(a),
         Cmd::Import(a) => cmd_import::run(a),
         Cmd::Check(a) => cmd_import::check(a),
+        Cmd::Prepare(a) => cmd_prepare::run(a),
         Cmd::Align(a) => cmd_align::run(a),
         Cmd::Train(a) => cmd_train::run_train(&a).map(|_| ()),
         Cmd::Render(a) => cmd_train::run_render(a),

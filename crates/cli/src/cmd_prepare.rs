@@ -1,0 +1,133 @@
+//! `unifusion prepare`: the inputs Stage 1 needs, from images and cameras alone — the
+//! monocular prior by Depth Anything V2 (feature `dav2`) and reference geometry by triangulation
+//! (or from a PLY / COLMAP model).
+
+use anyhow::{bail, Context, Result};
+use rayon::prelude::*;
+use std::path::PathBuf;
+use uf_io::Scene;
+use uf_prior::features::Grey;
+use uf_prior::reference;
+use uf_prior::triangulate::{self, TriangulateConfig};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scene directory (images and cameras are enough).
+    #[arg(long)]
+    scene: PathBuf,
+    /// Depth Anything V2 weights (safetensors, official names); writes mono/ as disparity.
+    #[arg(long)]
+    depth_model: Option<PathBuf>,
+    /// Encoder of the weights (vits, vitb, vitl); read from the file when omitted.
+    #[arg(long)]
+    encoder: Option<String>,
+    /// Network input size: shorter side in pixels (official default 518).
+    #[arg(long, default_value_t = 518)]
+    input_size: usize,
+    /// Reference geometry: `triangulate`, `none`, a PLY (x y z [confidence]) or a COLMAP sparse
+    /// model directory.
+    #[arg(long, default_value = "triangulate")]
+    reference: String,
+    /// Triangulation: do not follow matches through time.
+    #[arg(long)]
+    no_temporal: bool,
+    /// Triangulation: also seed every N-th pixel with texture, not only corners (0 = corners
+    /// only; slower, more points on surfaces without corners).
+    #[arg(long, default_value_t = 0)]
+    grid: usize,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let scene = Scene::open(&a.scene)?;
+    if let Some(w) = &a.depth_model {
+        mono(&scene, w, a.encoder.as_deref(), a.input_size)?;
+    } else if a.encoder.is_some() {
+        bail!("--encoder needs --depth-model");
+    }
+    let scene = Scene::open(&a.scene)?; // re-read: scene.json may have changed
+    let train = scene.train_indices();
+    match a.reference.as_str() {
+        "none" => {}
+        "triangulate" => {
+            let cfg = TriangulateConfig { track_radius: if a.no_temporal { 0 } else { TriangulateConfig::default().track_radius }, grid: a.grid, ..Default::default() };
+            let images: Vec<Vec<Grey>> = train
+                .iter()
+                .map(|&c| (0..scene.frames()).into_par_iter().map(|f| scene.image(c, f).map(|i| Grey::from_rgb(&i))).collect::<uf_io::Result<Vec<_>>>())
+                .collect::<uf_io::Result<_>>()?;
+            let cams: Vec<_> = train.iter().map(|&c| scene.cameras[c].clone()).collect();
+            let (e, _) = uf_geom::scene_extent(&cams);
+            let (points, stats) = triangulate::reference_points(&cams, &images, e, &cfg);
+            if points.is_empty() {
+                bail!("{}: triangulation found no points (try --reference <ply|colmap>)", scene.root().display());
+            }
+            let mut reproj: Vec<f64> = points.iter().map(|p| p.reproj).collect();
+            reproj.sort_by(f64::total_cmp);
+            let gt = reference::check_against_gt(&scene, &train, &points)?;
+            let summary = serde_json::json!({
+                "method": if a.no_temporal { "plane-sweep NCC, 3 views" } else { "plane-sweep NCC, 3 views + temporal tracks" },
+                "sweep_matches": stats.matches,
+                "points_matched": stats.triangulated,
+                "points_tracked": stats.temporal,
+                "median_reprojection_px": reproj[reproj.len() / 2],
+                "gt": gt,
+            });
+            println!("reference: {}", serde_json::to_string(&summary)?);
+            let maps = reference::maps_from_tracks(&scene, &train, &points);
+            reference::write(&scene, &train, &maps, Some(&reference::table(&points)))?;
+            uf_io::atomic::write_json(&scene.root().join("reference/prepare.json"), &summary)?;
+        }
+        other => {
+            let p = PathBuf::from(other);
+            let (pos, conf, frames) = reference::read_points(&p, scene.frames())?;
+            let maps = reference::maps_from_cloud(&scene, &train, &pos, &conf, frames.as_deref());
+            let cloud = uf_io::ply::VertexTable {
+                columns: vec![
+                    ("x".into(), pos.iter().map(|v| v.x as f32).collect()),
+                    ("y".into(), pos.iter().map(|v| v.y as f32).collect()),
+                    ("z".into(), pos.iter().map(|v| v.z as f32).collect()),
+                    ("confidence".into(), conf),
+                ]
+                .into_iter()
+                .chain(frames.as_ref().map(|f| ("frame".to_string(), f.iter().map(|&v| v as f32).collect())))
+                .collect(),
+                rgb: None,
+            };
+            reference::write(&scene, &train, &maps, Some(&cloud))?;
+            let kind = if frames.is_some() { "per frame" } else { "static, every frame" };
+            println!("reference: {} points ({kind}) from {}", pos.len(), p.display());
+        }
+    }
+    Scene::open(&a.scene).context("the prepared scene does not validate")?;
+    Ok(())
+}
+
+#[cfg(feature = "dav2")]
+fn mono(scene: &Scene, weights: &std::path::Path, encoder: Option<&str>, input_size: usize) -> Result<()> {
+    use uf_prior::dav2::{DepthAnything, Encoder};
+    let enc = encoder.map(|s| s.parse::<Encoder>()).transpose().map_err(anyhow::Error::msg)?;
+    let model = DepthAnything::load(weights, enc)?;
+    let views: Vec<(usize, usize)> = scene.train_indices().into_iter().flat_map(|c| (0..scene.frames()).map(move |f| (c, f))).collect();
+    let pb = crate::progress::bar(views.len() as u64, "depth");
+    for &(c, f) in &views {
+        let img = scene.image(c, f)?;
+        let name = &scene.cameras[c].name;
+        let path = scene.layout.mono(name, f);
+        let d = model.infer(&img, input_size).map_err(|e| anyhow::anyhow!("{}: inference failed: {e}", path.display()))?;
+        if d.iter().any(|v| !v.is_finite()) {
+            bail!("{}: the network produced non-finite disparity", path.display());
+        }
+        uf_io::arrays::write_f32_2d(&path, &d)?;
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let mut json = scene.json.clone();
+    json.mono_kind = uf_io::MonoKind::Disparity;
+    uf_io::scene::write_scene_json(scene.root(), &json)?;
+    println!("mono: {} disparity maps from {}", views.len(), weights.display());
+    Ok(())
+}
+
+#[cfg(not(feature = "dav2"))]
+fn mono(_: &Scene, weights: &std::path::Path, _: Option<&str>, _: usize) -> Result<()> {
+    bail!("{}: this build has no Depth Anything V2 support; rebuild with `cargo build --release -p unifusion --features dav2`", weights.display())
+}

@@ -1,0 +1,204 @@
+//! Writing reference geometry into a scene: sparse z-depth + confidence maps per (training
+//! camera, frame) as DESIGN.md §8 `reference/`, the points as a PLY named by scene.json
+//! `"reference_points"`, and checks of points against ground-truth depth on synth scenes.
+
+use crate::triangulate::Point;
+use glam::DVec3;
+use ndarray::Array2;
+use std::path::Path;
+use uf_io::ply::{PointCloud, VertexTable};
+use uf_io::{arrays, Error, Result, Scene};
+
+/// Per training camera (in the order given), per frame: (z-depth, confidence).
+pub type Maps = Vec<Vec<(Array2<f32>, Array2<f32>)>>;
+
+fn empty_maps(scene: &Scene, cams: &[usize]) -> Maps {
+    cams.iter()
+        .map(|&c| {
+            let (h, w) = (scene.cameras[c].height, scene.cameras[c].width);
+            (0..scene.frames()).map(|_| (Array2::zeros((h, w)), Array2::zeros((h, w)))).collect()
+        })
+        .collect()
+}
+
+fn put(map: &mut (Array2<f32>, Array2<f32>), x: usize, y: usize, z: f32, conf: f32) {
+    let d = &mut map.0[(y, x)];
+    // Nearest point wins a pixel (the farther one is the occluded one).
+    if *d == 0.0 || z < *d {
+        *d = z;
+        map.1[(y, x)] = conf;
+    }
+}
+
+/// Triangulated points into the views that observed them (so visibility is known).
+/// `cams[k]` is the scene camera index of the points' view index k.
+pub fn maps_from_tracks(scene: &Scene, cams: &[usize], points: &[Point]) -> Maps {
+    let mut maps = empty_maps(scene, cams);
+    for p in points {
+        for &(k, _) in &p.views {
+            let cam = &scene.cameras[cams[k]];
+            let Some((uv, z)) = cam.project(p.pos) else { continue };
+            let (x, y) = (uv.x.floor(), uv.y.floor());
+            if x >= 0.0 && y >= 0.0 && (x as usize) < cam.width && (y as usize) < cam.height && z > 0.0 {
+                put(&mut maps[k][p.frame], x as usize, y as usize, z as f32, p.conf);
+            }
+        }
+    }
+    maps
+}
+
+/// Points from elsewhere projected into every training camera, at their frame when `frames` is
+/// given and at every frame otherwise (static points). Without observations, visibility comes
+/// from a z-buffer: a point is kept only if no other point of that frame within 2 pixels is
+/// more than 3 % nearer.
+pub fn maps_from_cloud(scene: &Scene, cams: &[usize], positions: &[DVec3], conf: &[f32], frames: Option<&[usize]>) -> Maps {
+    let mut maps = empty_maps(scene, cams);
+    let Some(fr) = frames else {
+        for (k, &c) in cams.iter().enumerate() {
+            project_set(scene, c, positions, conf, |x, y, z, cf| (0..scene.frames()).for_each(|f| put(&mut maps[k][f], x, y, z, cf)));
+        }
+        return maps;
+    };
+    for f in 0..scene.frames() {
+        let idx: Vec<usize> = (0..positions.len()).filter(|&i| fr[i] == f).collect();
+        let pos: Vec<DVec3> = idx.iter().map(|&i| positions[i]).collect();
+        let cf: Vec<f32> = idx.iter().map(|&i| conf[i]).collect();
+        for (k, &c) in cams.iter().enumerate() {
+            project_set(scene, c, &pos, &cf, |x, y, z, cf| put(&mut maps[k][f], x, y, z, cf));
+        }
+    }
+    maps
+}
+
+/// Calls `keep(x, y, z, conf)` for each point of the set visible in camera `c` (z-buffer test).
+fn project_set(scene: &Scene, c: usize, positions: &[DVec3], conf: &[f32], mut keep: impl FnMut(usize, usize, f32, f32)) {
+    {
+        let cam = &scene.cameras[c];
+        let (w, h) = (cam.width, cam.height);
+        let mut proj = Vec::new();
+        let mut zbuf = vec![f32::INFINITY; w * h];
+        for (i, p) in positions.iter().enumerate() {
+            let Some((uv, z)) = cam.project(*p) else { continue };
+            let (x, y) = (uv.x.floor(), uv.y.floor());
+            if x < 0.0 || y < 0.0 || x as usize >= w || y as usize >= h || z <= 0.0 {
+                continue;
+            }
+            let (x, y) = (x as usize, y as usize);
+            zbuf[y * w + x] = zbuf[y * w + x].min(z as f32);
+            proj.push((x, y, z as f32, conf[i]));
+        }
+        for (x, y, z, cf) in proj {
+            let near = (y.saturating_sub(2)..(y + 3).min(h)).flat_map(|yy| (x.saturating_sub(2)..(x + 3).min(w)).map(move |xx| (xx, yy)));
+            let occluded = near.into_iter().any(|(xx, yy)| zbuf[yy * w + xx] < 0.97 * z);
+            if !occluded {
+                keep(x, y, z, cf);
+            }
+        }
+    }
+}
+
+/// Writes the maps for every frame of the given cameras (atomically, file by file) and, when
+/// given, the point table as `reference/points.ply` named in scene.json.
+pub fn write(scene: &Scene, cams: &[usize], maps: &Maps, points: Option<&VertexTable>) -> Result<()> {
+    let l = &scene.layout;
+    for (k, &c) in cams.iter().enumerate() {
+        let name = &scene.cameras[c].name;
+        for (f, (d, cf)) in maps[k].iter().enumerate() {
+            arrays::write_f32_2d(&l.reference(name, f), d)?;
+            arrays::write_f32_2d(&l.reference_conf(name, f), cf)?;
+        }
+    }
+    if let Some(t) = points {
+        let rel = "reference/points.ply";
+        uf_io::ply::write_vertices(&l.reference_points(rel), t)?;
+        let mut json = scene.json.clone();
+        json.extra.insert("reference_points".into(), serde_json::Value::String(rel.into()));
+        uf_io::scene::write_scene_json(scene.root(), &json)?;
+    }
+    Ok(())
+}
+
+/// Triangulated points as a PLY table: x y z, confidence, frame, track, reprojection error.
+pub fn table(points: &[Point]) -> VertexTable {
+    let col = |f: &dyn Fn(&Point) -> f32| points.iter().map(f).collect::<Vec<f32>>();
+    VertexTable {
+        columns: vec![
+            ("x".into(), col(&|p| p.pos.x as f32)),
+            ("y".into(), col(&|p| p.pos.y as f32)),
+            ("z".into(), col(&|p| p.pos.z as f32)),
+            ("confidence".into(), col(&|p| p.conf)),
+            ("frame".into(), col(&|p| p.frame as f32)),
+            ("track".into(), col(&|p| p.track as f32)),
+            ("reprojection_error".into(), col(&|p| p.reproj as f32)),
+        ],
+        rgb: None,
+    }
+}
+
+/// Points with confidence and, when known, their frame.
+pub type Points = (Vec<DVec3>, Vec<f32>, Option<Vec<usize>>);
+
+/// Points from a PLY (x, y, z, optional `confidence` and `frame`) or a COLMAP sparse model
+/// directory (static; confidence from the track length and reprojection error).
+pub fn read_points(path: &Path, frames: usize) -> Result<Points> {
+    if path.is_dir() {
+        let m = uf_io::import::colmap::read_model(path)?;
+        if m.points.is_empty() {
+            return Err(Error::new(path, "COLMAP model has no points3D"));
+        }
+        let pos = m.points.iter().map(|p| DVec3::from_array(p.xyz)).collect();
+        let conf = m.points.iter().map(|p| ((p.track_len as f32 / 5.0).min(1.0) / (1.0 + p.error as f32)).clamp(0.05, 1.0)).collect();
+        return Ok((pos, conf, None));
+    }
+    let t = uf_io::ply::read_vertices(path)?;
+    let cloud = PointCloud::read(path)?;
+    let conf = match t.column("confidence") {
+        Some(c) if c.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)) => c.to_vec(),
+        Some(_) => return Err(Error::new(path, "'confidence' must be finite and in [0, 1]")),
+        None => vec![1.0; cloud.positions.len()],
+    };
+    if cloud.positions.is_empty() {
+        return Err(Error::new(path, "PLY has no points"));
+    }
+    let frame = match t.column("frame") {
+        Some(c) if c.iter().all(|v| v.fract() == 0.0 && *v >= 0.0 && (*v as usize) < frames) => Some(c.iter().map(|v| *v as usize).collect()),
+        Some(_) => return Err(Error::new(path, format!("'frame' must be whole numbers below the scene's {frames} frames"))),
+        None => None,
+    };
+    Ok((cloud.positions.iter().map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect(), conf, frame))
+}
+
+/// Point quality against ground-truth depth (synth scenes).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct GtCheck {
+    pub observations: usize,
+    pub median_abs_rel: f64,
+    /// Fraction of observations within 5 % of the GT depth.
+    pub within_5pct: f64,
+}
+
+/// Compares every observation's z-depth with the scene's GT depth at that pixel.
+pub fn check_against_gt(scene: &Scene, cams: &[usize], points: &[Point]) -> Result<Option<GtCheck>> {
+    let mut errs = Vec::new();
+    let mut cache = std::collections::HashMap::new();
+    for p in points {
+        for &(k, uv) in &p.views {
+            let c = cams[k];
+            if let std::collections::hash_map::Entry::Vacant(e) = cache.entry((c, p.frame)) {
+                e.insert(scene.gt_depth(c, p.frame)?);
+            }
+            let Some(gt) = &cache[&(c, p.frame)] else { return Ok(None) };
+            let Some((_, z)) = scene.cameras[c].project(p.pos) else { continue };
+            let g = gt[(uv.y as usize, uv.x as usize)] as f64;
+            if g > 0.0 {
+                errs.push((z - g).abs() / g);
+            }
+        }
+    }
+    if errs.is_empty() {
+        return Ok(None);
+    }
+    errs.sort_by(f64::total_cmp);
+    let within = errs.iter().filter(|&&e| e < 0.05).count() as f64 / errs.len() as f64;
+    Ok(Some(GtCheck { observations: errs.len(), median_abs_rel: errs[errs.len() / 2], within_5pct: within }))
+}
