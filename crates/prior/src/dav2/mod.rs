@@ -12,7 +12,7 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 use ndarray::Array2;
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use uf_io::{Error, RgbImage};
 
 /// ImageNet statistics used by the official `NormalizeImage`.
@@ -122,7 +122,7 @@ fn candle_err(path: &Path) -> impl Fn(candle_core::Error) -> Error + '_ {
 impl DepthAnything {
     /// Loads weights; `encoder`, when given, must agree with what the file holds.
     pub fn load(path: &Path, encoder: Option<Encoder>) -> uf_io::Result<DepthAnything> {
-        let bytes = std::fs::read(path).map_err(|e| Error::new(path, format!("cannot read weights: {e}")))?;
+        let bytes = std::fs::read(path).map_err(|e| Error::new(path, format!("cannot read weights: {e} (official checkpoints: {CHECKPOINTS}; convert with tools/convert_dav2.py)")))?;
         let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| Error::new(path, format!("not a safetensors file: {e}")))?;
         let meta = header.metadata().clone().unwrap_or_default();
         let device = Device::Cpu;
@@ -204,8 +204,3 @@ pub fn preprocess(img: &RgbImage, input_size: usize, multiple: usize) -> (Vec<f3
 
 /// Where the official checkpoints are published (for error messages and the README).
 pub const CHECKPOINTS: &str = "https://huggingface.co/depth-anything (Depth-Anything-V2-Small/Base/Large, depth_anything_v2_vit{s,b,l}.pth)";
-
-/// Default location hint when no weights are given.
-pub fn default_weights_hint() -> PathBuf {
-    PathBuf::from("depth_anything_v2_vits.safetensors")
-}
