@@ -3,7 +3,7 @@
 
 use super::Dav2Config;
 use crate::interp;
-use candle_core::{IndexOp, Module, Result, Tensor, D};
+use candle_core::{IndexOp, Module, Result, Tensor};
 use candle_nn::{conv2d, layer_norm, linear, Conv2d, Conv2dConfig, LayerNorm, LayerNormConfig, Linear, VarBuilder};
 
 struct Block {
@@ -116,10 +116,8 @@ impl Vit {
     /// `get_intermediate_layers(x, layers, return_class_token=True)` with the class token unused
     /// (`use_clstoken=False` in every released model).
     pub fn intermediate(&self, x: &Tensor, layers: &[usize]) -> Result<Vec<Tensor>> {
-        let (_, _, h, w) = x.dims4()?;
         let e = self.patch_embed.forward(x)?; // (1, C, ph, pw)
         let (ph, pw) = (e.dim(2)?, e.dim(3)?);
-        debug_assert_eq!((ph, pw), (h / 14, w / 14));
         let tokens = e.flatten_from(2)?.transpose(1, 2)?;
         let mut t = (Tensor::cat(&[&self.cls_token, &tokens], 1)? + self.positions(ph, pw, x.device())?)?;
         let mut out = Vec::new();
@@ -130,7 +128,6 @@ impl Vit {
                 out.push(n.i((.., 1..))?.contiguous()?);
             }
         }
-        let _ = D::Minus1;
         Ok(out)
     }
 }
