@@ -36,15 +36,20 @@ pub fn descriptor(g: &Grey, x: usize, y: usize) -> Option<Vec<f32>> {
     for yy in y - R..=y + R {
         d.extend_from_slice(&g.v[yy * g.w + x - R..=yy * g.w + x + R]);
     }
-    let mean = d.iter().sum::<f32>() / N as f32;
-    d.iter_mut().for_each(|v| *v -= mean);
-    let norm = d.iter().map(|v| v * v).sum::<f32>().sqrt();
     // Below ~1 grey level of contrast per pixel the correlation is noise.
-    if norm < 1e-2 * (N as f32).sqrt() / 255.0 * 4.0 {
+    normalise(d, 1e-2 * (N as f32).sqrt() / 255.0 * 4.0)
+}
+
+/// Zero mean, unit norm; None when the norm after removing the mean is below `min_norm`.
+pub fn normalise(mut v: Vec<f32>, min_norm: f32) -> Option<Vec<f32>> {
+    let mean = v.iter().sum::<f32>() / v.len() as f32;
+    v.iter_mut().for_each(|x| *x -= mean);
+    let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+    if norm < min_norm {
         return None;
     }
-    d.iter_mut().for_each(|v| *v /= norm);
-    Some(d)
+    v.iter_mut().for_each(|x| *x /= norm);
+    Some(v)
 }
 
 pub fn ncc(a: &[f32], b: &[f32]) -> f32 {

@@ -171,14 +171,7 @@ fn warped_patch(ci: &Camera, p: (usize, usize), x0: DVec3, n: DVec3, cj: &Camera
             v.push((0..4).map(|k| b.w[k] as f32 * gj.v[b.idx[k]]).sum::<f32>());
         }
     }
-    let mean = v.iter().sum::<f32>() / v.len() as f32;
-    v.iter_mut().for_each(|x| *x -= mean);
-    let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt();
-    if norm < 1e-4 {
-        return None;
-    }
-    v.iter_mut().for_each(|x| *x /= norm);
-    Some(v)
+    features::normalise(v, 1e-4)
 }
 
 /// Candidate plane normals at a point seen from camera centres `oi`, `oj`.
