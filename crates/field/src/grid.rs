@@ -242,23 +242,9 @@ mod tests {
         let mut grad = vec![0.0; g.data.len()];
         let mut duv = vec![0.0; 2 * n];
         g.backward(&uv, &wts, &mut grad, Some(&mut duv));
-        let h = 1e-6;
-        for i in (0..g.data.len()).step_by(5) {
-            let mut p = g.clone();
-            p.data[i] += h;
-            let mut q = g.clone();
-            q.data[i] -= h;
-            let fd = (loss(&p, &uv) - loss(&q, &uv)) / (2.0 * h);
-            assert!((fd - grad[i]).abs() < 1e-4 * fd.abs().max(1.0), "data[{i}] {fd} vs {}", grad[i]);
-        }
-        for i in 0..2 * n {
-            let mut p = uv.clone();
-            p[i] += h;
-            let mut q = uv.clone();
-            q[i] -= h;
-            let fd = (loss(&g, &p) - loss(&g, &q)) / (2.0 * h);
-            assert!((fd - duv[i]).abs() < 1e-4 * fd.abs().max(1.0), "uv[{i}]={} {fd} vs {}", uv[i], duv[i]);
-        }
+        let with_data = |d: &[f64]| MultiGrid2D { data: d.to_vec(), ..g.clone() };
+        crate::fd::check("data", &g.data, &grad, (0..g.data.len()).step_by(5), |d| loss(&with_data(d), &uv));
+        crate::fd::check("uv", &uv, &duv, 0..2 * n, |p| loss(&g, p));
     }
 
     #[test]
@@ -286,22 +272,8 @@ mod tests {
         let mut grad = vec![0.0; g.data.len()];
         let mut du = vec![0.0; n];
         g.backward(&u, &wts, &mut grad, Some(&mut du));
-        let h = 1e-6;
-        for i in 0..g.data.len() {
-            let mut p = g.clone();
-            p.data[i] += h;
-            let mut q = g.clone();
-            q.data[i] -= h;
-            let fd = (loss(&p, &u) - loss(&q, &u)) / (2.0 * h);
-            assert!((fd - grad[i]).abs() < 1e-4 * fd.abs().max(1.0));
-        }
-        for i in 0..n {
-            let mut p = u.clone();
-            p[i] += h;
-            let mut q = u.clone();
-            q[i] -= h;
-            let fd = (loss(&g, &p) - loss(&g, &q)) / (2.0 * h);
-            assert!((fd - du[i]).abs() < 1e-4 * fd.abs().max(1.0), "u[{i}]={} {fd} vs {}", u[i], du[i]);
-        }
+        let with_data = |d: &[f64]| Grid1D { data: d.to_vec(), ..g.clone() };
+        crate::fd::check("data", &g.data, &grad, 0..g.data.len(), |d| loss(&with_data(d), &u));
+        crate::fd::check("u", &u, &du, 0..n, |p| loss(&g, p));
     }
 }

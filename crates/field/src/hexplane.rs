@@ -210,24 +210,11 @@ mod tests {
         let mut grad = vec![0.0; hp.data.len()];
         let mut dc = vec![0.0; 4 * n];
         hp.backward(&coords, &wts, &mut grad, Some(&mut dc));
+        let with_data = |d: &[f64]| HexPlane { data: d.to_vec(), ..hp.clone() };
+        crate::fd::check("data", &hp.data, &grad, (0..hp.data.len()).step_by(7), |d| loss(&with_data(d), &coords));
+        crate::fd::check("coord", &coords, &dc, 0..4 * n, |p| loss(&hp, p));
+        // TV gradient (its own, tighter absolute tolerance).
         let h = 1e-6;
-        for i in (0..hp.data.len()).step_by(7) {
-            let mut p = hp.clone();
-            p.data[i] += h;
-            let mut q = hp.clone();
-            q.data[i] -= h;
-            let fd = (loss(&p, &coords) - loss(&q, &coords)) / (2.0 * h);
-            assert!((fd - grad[i]).abs() < 1e-4 * fd.abs().max(1.0), "data[{i}] {fd} vs {}", grad[i]);
-        }
-        for i in 0..4 * n {
-            let mut p = coords.clone();
-            p[i] += h;
-            let mut q = coords.clone();
-            q[i] -= h;
-            let fd = (loss(&hp, &p) - loss(&hp, &q)) / (2.0 * h);
-            assert!((fd - dc[i]).abs() < 1e-4 * fd.abs().max(1.0), "coord[{i}] {fd} vs {}", dc[i]);
-        }
-        // TV gradient.
         let mut g = vec![0.0; hp.data.len()];
         hp.tv(&mut g, 0.7);
         for i in (0..hp.data.len()).step_by(11) {

@@ -20,3 +20,22 @@ pub use real::Real;
 /// Points per parallel work block. Fixed, so that reductions happen in the same order for any
 /// number of threads (bit-identical results).
 pub const BLOCK: usize = 1024;
+
+#[cfg(test)]
+pub(crate) mod fd {
+    //! Finite-difference check shared by the encoding tests.
+
+    /// Central differences (h = 1e-6) of `f` at coordinates `idx` of `x`, against `grad`:
+    /// |fd - grad| < 1e-4 max(|fd|, 1).
+    pub fn check(name: &str, x: &[f64], grad: &[f64], idx: impl IntoIterator<Item = usize>, f: impl Fn(&[f64]) -> f64) {
+        let h = 1e-6;
+        for i in idx {
+            let mut p = x.to_vec();
+            p[i] += h;
+            let mut q = x.to_vec();
+            q[i] -= h;
+            let fd = (f(&p) - f(&q)) / (2.0 * h);
+            assert!((fd - grad[i]).abs() < 1e-4 * fd.abs().max(1.0), "{name}[{i}]={}: {fd} vs {}", x[i], grad[i]);
+        }
+    }
+}
