@@ -38,13 +38,12 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let scene = Scene::open(&a.scene)?;
+    let mut scene = Scene::open(&a.scene)?;
     if let Some(w) = &a.depth_model {
-        mono(&scene, w, a.encoder.as_deref(), a.input_size)?;
+        mono(&mut scene, w, a.encoder.as_deref(), a.input_size)?;
     } else if a.encoder.is_some() {
         bail!("--encoder needs --depth-model");
     }
-    let scene = Scene::open(&a.scene)?; // re-read: scene.json may have changed
     let train = scene.train_indices();
     match a.reference.as_str() {
         "none" => {}
@@ -56,7 +55,7 @@ pub fn run(a: Args) -> Result<()> {
                 .collect::<uf_io::Result<_>>()?;
             let cams: Vec<_> = train.iter().map(|&c| scene.cameras[c].clone()).collect();
             let (e, _) = uf_geom::scene_extent(&cams);
-            let (points, stats) = triangulate::reference_points(&cams, &images, e, &cfg);
+            let (points, stats) = triangulate::reference_points(&cams, images, e, &cfg);
             if points.is_empty() {
                 bail!("{}: triangulation found no points (try --reference <ply|colmap>)", scene.root().display());
             }
@@ -102,7 +101,8 @@ pub fn run(a: Args) -> Result<()> {
 }
 
 #[cfg(feature = "dav2")]
-fn mono(scene: &Scene, weights: &std::path::Path, encoder: Option<&str>, input_size: usize) -> Result<()> {
+/// Writes mono/ for every training view and sets (in memory and on disk) mono_kind.
+fn mono(scene: &mut Scene, weights: &std::path::Path, encoder: Option<&str>, input_size: usize) -> Result<()> {
     use uf_prior::dav2::{DepthAnything, Encoder};
     let enc = encoder.map(|s| s.parse::<Encoder>()).transpose().map_err(anyhow::Error::msg)?;
     let model = DepthAnything::load(weights, enc)?;
@@ -120,14 +120,13 @@ fn mono(scene: &Scene, weights: &std::path::Path, encoder: Option<&str>, input_s
         pb.inc(1);
     }
     pb.finish_and_clear();
-    let mut json = scene.json.clone();
-    json.mono_kind = uf_io::MonoKind::Disparity;
-    uf_io::scene::write_scene_json(scene.root(), &json)?;
+    scene.json.mono_kind = uf_io::MonoKind::Disparity;
+    uf_io::scene::write_scene_json(scene.root(), &scene.json)?;
     println!("mono: {} disparity maps from {}", views.len(), weights.display());
     Ok(())
 }
 
 #[cfg(not(feature = "dav2"))]
-fn mono(_: &Scene, weights: &std::path::Path, _: Option<&str>, _: usize) -> Result<()> {
+fn mono(_: &mut Scene, weights: &std::path::Path, _: Option<&str>, _: usize) -> Result<()> {
     bail!("{}: this build has no Depth Anything V2 support; rebuild with `cargo build --release -p unifusion --features dav2`", weights.display())
 }

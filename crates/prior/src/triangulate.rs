@@ -220,18 +220,18 @@ pub struct Stats {
 
 /// Triangulates reference points for every frame. `images[c][f]` are the training cameras'
 /// images (`cams[c]`), `extent` the scene extent E (sets the epipolar depth range).
-pub fn reference_points(cams: &[Camera], images: &[Vec<Grey>], extent: f64, cfg: &TriangulateConfig) -> (Vec<Point>, Stats) {
+pub fn reference_points(cams: &[Camera], images: Vec<Vec<Grey>>, extent: f64, cfg: &TriangulateConfig) -> (Vec<Point>, Stats) {
     let frames = images.first().map_or(0, |v| v.len());
     let range = (cfg.near_far.0 * extent, cfg.near_far.1 * extent);
-    let prepared: Vec<Vec<Image>> = images.iter().map(|v| v.par_iter().map(|g| prepare(g.clone(), cfg.corners, cfg.grid)).collect()).collect();
+    let prepared: Vec<Vec<Image>> = images.into_iter().map(|v| v.into_par_iter().map(|g| prepare(g, cfg.corners, cfg.grid)).collect()).collect();
     let pairs: Vec<(usize, usize, usize)> =
         (0..frames).flat_map(|f| (0..cams.len()).flat_map(move |i| (i + 1..cams.len()).map(move |j| (f, i, j)))).collect();
     // World up from the cameras (OpenCV: image y points down), for the floor-like planes.
     let up = (-cams.iter().map(|c| c.rotation().col(1)).sum::<DVec3>()).normalize_or(DVec3::Y);
     // 1. Plane-sweep matches of every corner of camera i into every other camera j.
-    let seeds: Vec<(usize, usize, usize, usize)> =
+    let candidates: Vec<(usize, usize, usize, usize)> =
         pairs.iter().flat_map(|&(f, i, j)| [(f, i, j), (f, j, i)]).flat_map(|(f, i, j)| (0..prepared[i][f].corners.len()).map(move |k| (f, i, j, k))).collect();
-    let found: Vec<Option<(usize, usize, usize, usize, DVec3, f32, DVec3)>> = seeds
+    let found: Vec<Option<(usize, usize, usize, usize, DVec3, f32, DVec3)>> = candidates
         .par_iter()
         .map(|&(f, i, j, k)| sweep(&prepared[i][f], k, &cams[i], &cams[j], &prepared[j][f].grey, range, up, cfg).map(|(x, c, n)| (f, i, j, k, x, c, n)))
         .collect();
