@@ -14,6 +14,12 @@ mod progress;
 
 use clap::{Parser, Subcommand};
 
+// Stage 2 allocates per-iteration buffers of a few MB; glibc returns them to the kernel and
+// faults them in again every iteration (measured: a third of the deformation backward).
+// mimalloc keeps them.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(name = "unifusion", version, about = "4D reconstruction of dynamic scenes from a few wide-baseline cameras (UniFusion)")]
 struct Cli {

@@ -22,6 +22,12 @@ pub struct HexPlane<T> {
     offsets: Vec<[(usize, usize, usize); 6]>,
 }
 
+/// Reusable per-chunk gradient accumulators of `HexPlane::backward_with`.
+#[derive(Default)]
+pub struct HexScratch<T> {
+    accs: Vec<Vec<T>>,
+}
+
 fn tap(u: f64, n: usize) -> (usize, usize, f64, bool) {
     let x = u * (n - 1) as f64;
     if x <= 0.0 {
@@ -97,11 +103,22 @@ impl<T: Real> HexPlane<T> {
     }
 
     /// Accumulates dL/d(data) into grad; writes dL/d(coords) (n x 4) when given.
-    pub fn backward(&self, coords: &[T], dout: &[T], grad: &mut [T], mut dcoords: Option<&mut [T]>) {
+    pub fn backward(&self, coords: &[T], dout: &[T], grad: &mut [T], dcoords: Option<&mut [T]>) {
+        self.backward_with(coords, dout, grad, dcoords, &mut HexScratch::default());
+    }
+
+    /// `backward` with the per-chunk accumulators kept in `scratch` between calls (no
+    /// allocation in the steady state).
+    pub fn backward_with(&self, coords: &[T], dout: &[T], grad: &mut [T], mut dcoords: Option<&mut [T]>, scratch: &mut HexScratch<T>) {
         let (no, c) = (self.n_out(), self.c);
         let n = coords.len() / 4;
         let per = n.div_ceil(CHUNKS).max(1);
-        let mut accs: Vec<Vec<T>> = (0..CHUNKS).map(|_| vec![T::ZERO; self.data.len()]).collect();
+        let accs = &mut scratch.accs;
+        accs.resize_with(CHUNKS, Vec::new);
+        accs.par_iter_mut().for_each(|a| {
+            a.clear();
+            a.resize(self.data.len(), T::ZERO);
+        });
         let mut dcs: Vec<Option<&mut [T]>> = match dcoords.as_deref_mut() {
             Some(d) => {
                 let mut v: Vec<Option<&mut [T]>> = d.chunks_mut(per * 4).map(Some).collect();
@@ -148,11 +165,15 @@ impl<T: Real> HexPlane<T> {
                 }
             }
         });
-        for acc in &accs {
-            for (g, &a) in grad.iter_mut().zip(acc) {
-                *g += a;
+        // Reduce in chunk order (deterministic), in parallel over the data.
+        const SPAN: usize = 4096;
+        grad.par_chunks_mut(SPAN).enumerate().for_each(|(j, gs)| {
+            for acc in accs.iter() {
+                for (g, &a) in gs.iter_mut().zip(&acc[j * SPAN..]) {
+                    *g += a;
+                }
             }
-        }
+        });
     }
 
     /// Total variation (squared neighbour differences, summed over planes) and its gradient,

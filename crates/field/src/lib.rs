@@ -13,7 +13,7 @@ pub mod real;
 
 pub use adam::{Adam, AdamConfig, Schedule};
 pub use grid::{Grid1D, MultiGrid2D};
-pub use hexplane::HexPlane;
+pub use hexplane::{HexPlane, HexScratch};
 pub use mlp::{Mlp, MlpCache, MlpGrad, ResFieldConfig};
 pub use real::Real;
 

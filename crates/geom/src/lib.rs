@@ -6,6 +6,7 @@
 //! (col + 0.5, row + 0.5), as in COLMAP and the 2DGS CUDA rasteriser.
 
 mod camera;
+pub mod depth_normals;
 mod normalize;
 pub mod sampling;
 

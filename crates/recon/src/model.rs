@@ -4,7 +4,7 @@
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
-use uf_field::{HexPlane, Mlp, MlpCache, MlpGrad};
+use uf_field::{HexPlane, HexScratch, Mlp, MlpCache, MlpGrad};
 use uf_splat::{Gaussians, ParamGrad};
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -82,7 +82,7 @@ impl Deformation {
         let mut dfeat = vec![0.0; n * self.planes.n_out()];
         self.mlp.backward(&cache.feat, &dout, &mut cache.mlp, &mut grad.mlp, Some(&mut dfeat));
         let mut dc = vec![0.0; 4 * n];
-        self.planes.backward(&cache.coords, &dfeat, &mut grad.planes, Some(&mut dc));
+        self.planes.backward_with(&cache.coords, &dfeat, &mut grad.planes, Some(&mut dc), &mut cache.planes);
         let mut out = dg.to_vec();
         for i in 0..n {
             for k in 0..3 {
@@ -106,6 +106,7 @@ pub struct DeformCache {
     coords: Vec<f64>,
     feat: Vec<f64>,
     mlp: MlpCache<f64>,
+    planes: HexScratch<f64>,
 }
 
 pub struct DeformGrad {

@@ -1,19 +1,20 @@
 //! Stage 2 training (paper §3.3, appendix A.1; DESIGN.md §3): a static coarse stage, then the
 //! deformation stage; photometric (1 - 0.2) L1 + 0.2 D-SSIM, confidence-weighted depth
-//! supervision by the aligned depth with a decaying weight (MAtCha-style schedule),
-//! optional 2DGS distortion; densification (clone / split) and pruning with the optimizer
+//! supervision by the aligned depth and priors from its normals with a decaying weight
+//! (MAtCha-style schedule), 2DGS normal consistency, optional 2DGS distortion; densification (clone / split) and pruning with the optimizer
 //! state following the splats; 3DGS learning rates scaled by the scene extent.
 
 use crate::init;
 use crate::loss::{depth_l1, photometric};
 use crate::model::{DeformCache, Deformation};
+use crate::normals::{normal_terms, prior_normals, Maps, NormalWeights, Prior, View};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use uf_field::{Adam, AdamConfig, Schedule};
-use uf_geom::{Camera, DVec3};
+use uf_geom::{depth_normals::pixel_rays, Camera, DVec3};
 use uf_io::{Error, RgbImage, Scene};
 use uf_splat::{backward, render, Gaussians, ParamGrad, RenderGrad, Settings};
 
@@ -30,6 +31,14 @@ pub struct TrainConfig {
     pub depth_weight_final: f64,
     /// 2DGS distortion weight (0 = off).
     pub distortion_weight: f64,
+    /// 2DGS normal-consistency weight (2DGS `lambda_normal` = 0.05).
+    pub normal_weight: f64,
+    /// Fraction of the iterations before normal consistency starts (2DGS: 7,000 of 30,000).
+    pub normal_from_fraction: f64,
+    /// Priors from the aligned depth's normals (DESIGN.md §3, MAtCha's schedule): on the
+    /// rendered normal and on the normal of the rendered depth; they decay with the depth weight.
+    pub normal_prior_weight: f64,
+    pub depth_normal_prior_weight: f64,
     /// Pixel stride of the initialisation from depth.
     pub init_stride: usize,
     /// Splats of the random initialisation (`--depth none` without reference geometry).
@@ -74,6 +83,10 @@ impl Default for TrainConfig {
             depth_weight: 1.0,
             depth_weight_final: 0.05,
             distortion_weight: 0.0,
+            normal_weight: 0.05,
+            normal_from_fraction: 0.23,
+            normal_prior_weight: 0.2,
+            depth_normal_prior_weight: 0.2,
             init_stride: 4,
             random_init: 20_000,
             max_sh_degree: 1,
@@ -134,6 +147,8 @@ struct Target {
     frame: usize,
     image: RgbImage,
     depth: Option<(Vec<f32>, Vec<f32>)>,
+    /// World-space normals of the aligned depth (camera-facing).
+    normals: Option<Vec<Option<DVec3>>>,
 }
 
 fn load_depth(dir: &Path, cam: &Camera, f: usize) -> Result<(Vec<f32>, Vec<f32>), Error> {
@@ -160,14 +175,17 @@ pub fn train(
         return Err(Error::new(scene.root(), "no training frames left after the hold-out"));
     }
     let (extent, center) = uf_geom::scene_extent(&cams.iter().map(|&c| scene.cameras[c].clone()).collect::<Vec<_>>());
+    let rays: Vec<Vec<DVec3>> = scene.cameras.iter().map(pixel_rays).collect();
     let mut targets = Vec::new();
     for &c in &cams {
+        let cam = &scene.cameras[c];
         for &f in &frames {
             let d = match &depth {
-                DepthSource::Aligned(dir) => Some(load_depth(dir, &scene.cameras[c], f)?),
+                DepthSource::Aligned(dir) => Some(load_depth(dir, cam, f)?),
                 DepthSource::None => None,
             };
-            targets.push(Target { cam: c, frame: f, image: scene.image(c, f)?, depth: d });
+            let normals = d.as_ref().map(|(d, _)| prior_normals(d, cam.rotation(), &rays[c], cam.width, cam.height));
+            targets.push(Target { cam: c, frame: f, image: scene.image(c, f)?, depth: d, normals });
         }
     }
     let mut g = Gaussians { sh_degree: 0, ..Default::default() };
@@ -230,6 +248,8 @@ pub fn train(
     };
     let settings = Settings { background: cfg.background };
     let coarse = (cfg.coarse_fraction * cfg.iterations as f64) as usize;
+    // Reused across iterations (buffers sized on first use).
+    let mut dc = DeformCache::default();
     while t.iter < cfg.iterations {
         if t.order.is_empty() {
             t.order = (0..targets.len()).collect();
@@ -240,18 +260,30 @@ pub fn train(
         let tg = &targets[t.order.pop().unwrap()];
         let cam = &scene.cameras[tg.cam];
         t.gauss.sh_degree = (t.iter / cfg.sh_interval.max(1)).min(cfg.max_sh_degree);
-        let mut dc = DeformCache::default();
         let deformed = t.iter >= coarse;
         let g_t = if deformed { t.deform.apply(&t.gauss, tg.frame, &mut dc) } else { t.gauss.clone() };
         let r = render(&g_t, cam, &settings);
         let (mut loss, grgb) = photometric(&r.rgb, &tg.image.data, cam.width, cam.height, cfg.lambda_dssim);
         let mut rg = RenderGrad { rgb: grgb, ..Default::default() };
+        let wgt = Schedule::Exponential { final_lr: cfg.depth_weight_final, steps: cfg.iterations }.lr(cfg.depth_weight, t.iter);
         if let Some((d, c)) = &tg.depth {
-            let wgt = Schedule::Exponential { final_lr: cfg.depth_weight_final, steps: cfg.iterations }.lr(cfg.depth_weight, t.iter);
             let (l, gd, ga) = depth_l1(&r.depth_sum, &r.alpha, d, c, wgt / extent);
             loss += l;
             rg.depth_sum = gd;
             rg.alpha = ga;
+        }
+        let decay = if cfg.depth_weight > 0.0 { wgt / cfg.depth_weight } else { 1.0 };
+        let consistency = if t.iter as f64 >= cfg.normal_from_fraction * cfg.iterations as f64 { cfg.normal_weight } else { 0.0 };
+        let prior = tg.normals.as_ref().zip(tg.depth.as_ref()).map(|(n, (_, c))| Prior { normals: n, conf: c });
+        let wt = NormalWeights { consistency, rendered_prior: decay * cfg.normal_prior_weight, depth_prior: decay * cfg.depth_normal_prior_weight };
+        if wt.consistency > 0.0 || (prior.is_some() && wt.rendered_prior + wt.depth_prior > 0.0) {
+            let maps = Maps { normal_sum: &r.normal_sum, depth_sum: &r.depth_sum, alpha: &r.alpha, alpha_weight: &r.alpha };
+            let view = View { rot: cam.rotation(), rays: &rays[tg.cam], w: cam.width, h: cam.height };
+            let (l, ng) = normal_terms(&maps, prior, &view, wt);
+            loss += l;
+            add_into(&mut rg.normal_sum, &ng.normal_sum);
+            add_into(&mut rg.depth_sum, &ng.depth_sum);
+            add_into(&mut rg.alpha, &ng.alpha);
         }
         if cfg.distortion_weight > 0.0 {
             let npx = r.distortion.len() as f64;
@@ -283,6 +315,15 @@ pub fn train(
         }
     }
     Ok(t)
+}
+
+/// Adds a gradient into a render-gradient buffer (empty = zero).
+fn add_into(acc: &mut Vec<f64>, g: &[f64]) {
+    if acc.is_empty() {
+        acc.extend_from_slice(g);
+    } else {
+        acc.iter_mut().zip(g).for_each(|(a, b)| *a += b);
+    }
 }
 
 impl Trainer {

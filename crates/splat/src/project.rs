@@ -136,6 +136,15 @@ fn ellipse(t: &M3, c: f64) -> Option<([f64; 2], [f64; 2])> {
     Some((centre, half))
 }
 
+impl Proj {
+    /// Whether pixel (px, py) lies in the conservative box outside which alpha < 1/255.
+    #[inline]
+    pub fn covers(&self, px: usize, py: usize) -> bool {
+        let [x0, x1, y0, y1] = self.bbox;
+        px >= x0 && px < x1 && py >= y0 && py < y1
+    }
+}
+
 /// Forward preprocessing of splat i.
 pub fn project(g: &Gaussians, i: usize, cam: &RCam) -> Proj {
     let mean = g.mean[i];

@@ -151,6 +151,9 @@ pub fn render(g: &Gaussians, cam: &Camera, s: &Settings) -> Render {
                     let (mut last, mut med_idx, mut med) = (0u32, u32::MAX, 0.0);
                     for (k, &si) in list.iter().enumerate() {
                         let p = &proj[si as usize];
+                        if !p.covers(px, py) {
+                            continue;
+                        }
                         let hh = hit(p, x, y);
                         if hh.alpha < ALPHA_MIN {
                             continue;
@@ -258,6 +261,9 @@ pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec
                     }
                     for k in (0..r.last[i] as usize).rev() {
                         let p = &r.proj[list[k] as usize];
+                        if !p.covers(px, py) {
+                            continue;
+                        }
                         let hh = hit(p, x, y);
                         if hh.alpha < ALPHA_MIN {
                             continue;

@@ -23,8 +23,7 @@ pub struct ViewGeom {
 
 impl ViewGeom {
     pub fn new(cam: &Camera) -> ViewGeom {
-        let (w, h) = (cam.width, cam.height);
-        let rays: Vec<DVec3> = (0..w * h).map(|i| cam.unproject_cam(glam::DVec2::new((i % w) as f64 + 0.5, (i / w) as f64 + 0.5), 1.0)).collect();
+        let rays = uf_geom::depth_normals::pixel_rays(cam);
         let r = cam.rotation();
         let rays_world = rays.iter().map(|v| r * *v).collect();
         ViewGeom { cam: cam.clone(), rays, rays_world }

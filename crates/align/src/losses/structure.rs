@@ -6,24 +6,7 @@
 
 use glam::DVec3;
 
-/// Normals (camera frame) from a depth map; None on the border or where degenerate.
-/// Also returns the unnormalised cross product length for the backward pass.
-fn normals(d: &[f64], rays: &[DVec3], w: usize, h: usize) -> Vec<Option<(DVec3, f64)>> {
-    let p = |i: usize| rays[i] * d[i];
-    (0..w * h)
-        .map(|i| {
-            let (x, y) = (i % w, i / w);
-            if x == 0 || y == 0 || x + 1 == w || y + 1 == h {
-                return None;
-            }
-            let tx = p(i + 1) - p(i - 1);
-            let ty = p(i + w) - p(i - w);
-            let c = tx.cross(ty);
-            let l = c.length();
-            (l > 1e-12).then(|| (c / l, l))
-        })
-        .collect()
-}
+use uf_geom::depth_normals::{depth_normals as normals, depth_normals_backward};
 
 fn curvature(n: &[Option<(DVec3, f64)>], i: usize, w: usize) -> Option<f64> {
     let ni = n[i]?.0;
@@ -84,27 +67,7 @@ pub fn structure(d: &[f64], d0: &[f64], rays: &[DVec3], w: usize, h: usize, sw: 
             }
         }
     }
-    // Back through normalisation, cross product and central differences.
-    let mut dp = vec![DVec3::ZERO; w * h];
-    for i in 0..w * h {
-        let Some((ni, l)) = n[i] else { continue };
-        if dn[i] == DVec3::ZERO {
-            continue;
-        }
-        let dc = (dn[i] - ni * ni.dot(dn[i])) / l;
-        let p = |j: usize| rays[j] * d[j];
-        let tx = p(i + 1) - p(i - 1);
-        let ty = p(i + w) - p(i - w);
-        let dtx = ty.cross(dc);
-        let dty = dc.cross(tx);
-        dp[i + 1] += dtx;
-        dp[i - 1] -= dtx;
-        dp[i + w] += dty;
-        dp[i - w] -= dty;
-    }
-    for i in 0..w * h {
-        g[i] += weight * dp[i].dot(rays[i]);
-    }
+    depth_normals_backward(d, rays, w, &n, &dn, weight, g);
     // Depth-gradient L1 on forward differences.
     if sw.depth_grad > 0.0 {
         let cnt = ((w - 1) * h + w * (h - 1)) as f64;
