@@ -156,7 +156,8 @@ pub struct RenderArgs {
     out: PathBuf,
     #[arg(long, default_value = "black", value_parser = ["white", "black"])]
     background: String,
-    /// Render a camera path around the scene instead (N views; PNG frames + orbit.gif), time
+    /// Render a camera path around the scene instead (N views; PNG frames + orbit.gif, and
+    /// orbit.mp4 when ffmpeg is installed), time
     /// advancing with the path.
     #[arg(long, requires = "model")]
     orbit: Option<usize>,
@@ -202,7 +203,26 @@ fn run_orbit(scene: &uf_io::Scene, model: &Model, n: usize, bg: [f64; 3], out: &
     }
     uf_io::atomic::write_bytes(&out.join("orbit.gif"), &bytes)?;
     println!("rendered a {}-view orbit -> {}", cams.len(), out.join("orbit.gif").display());
+    encode_mp4(out, "orbit_%03d.png", &out.join("orbit.mp4"));
     Ok(())
+}
+
+/// Encodes numbered PNG frames to H.264 MP4 with ffmpeg when it is installed (10 fps, as the
+/// GIF); without ffmpeg the GIF and PNGs are the output.
+fn encode_mp4(dir: &Path, pattern: &str, mp4: &Path) {
+    let status = std::process::Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-y", "-framerate", "10", "-i"])
+        .arg(dir.join(pattern))
+        // yuv420p needs even sizes.
+        .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264", "-pix_fmt", "yuv420p"])
+        .arg(mp4)
+        .stdout(std::process::Stdio::null())
+        .status();
+    match status {
+        Ok(s) if s.success() => println!("  and {}", mp4.display()),
+        Ok(s) => eprintln!("warning: ffmpeg failed ({s}); no {}", mp4.display()),
+        Err(_) => println!("  (ffmpeg not found: no MP4)"),
+    }
 }
 
 fn write_static(g: &uf_splat::Gaussians, cam: &uf_geom::Camera, out: &Path, bg: [f64; 3]) -> Result<()> {

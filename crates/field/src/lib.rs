@@ -2,13 +2,15 @@
 //! feature grids, 1-D grids, HexPlane planes, an MLP with optional ResField temporal residuals
 //! (paper eq. 5-7), and Adam. Every op has a fused forward and a hand-derived backward, runs
 //! in parallel over points with rayon in fixed-size blocks (so results do not depend on the
-//! thread count), and does its matrix products through `matrixmultiply`. Generic over f32
+//! thread count), and does its matrix products through `matrixmultiply` or, for the narrow f32 products of the
+//! MLPs, an AVX-512 kernel of its own (`narrow`). Generic over f32
 //! (compute) and f64 (finite-difference tests).
 
 pub mod adam;
 pub mod grid;
 pub mod hexplane;
 pub mod mlp;
+pub mod narrow;
 pub mod real;
 
 pub use adam::{Adam, AdamConfig, Schedule};

@@ -415,4 +415,44 @@ mod tests {
         };
         assert_eq!(run(1), run(3));
     }
+
+    #[test]
+    fn f32_compute_agrees_with_f64_on_the_stage1_shapes() {
+        // 32-64-64-64-1 with rank-8 ResField, 2 blocks + a remainder: the 64-wide products
+        // take the narrow f32 kernel where the CPU has it.
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(12);
+        let cfg = ResFieldConfig { rank: 8, frames: 2, layers: vec![1, 2] };
+        let m64: Mlp<f64> = Mlp::new(&[32, 64, 64, 64, 1], Some(&cfg), &mut rng);
+        let cast = |v: &Vec<f64>| v.iter().map(|&a| a as f32).collect::<Vec<f32>>();
+        let m32: Mlp<f32> = Mlp {
+            dims: m64.dims.clone(),
+            w: m64.w.iter().map(cast).collect(),
+            b: m64.b.iter().map(cast).collect(),
+            res: m64.res.iter().map(|r| r.as_ref().map(|r| Res { rank: r.rank, frames: r.frames, c: cast(&r.c), m: cast(&r.m) })).collect(),
+        };
+        let n = 2 * BLOCK + 37;
+        let x: Vec<f64> = (0..n * 32).map(|i| (i as f64 * 0.013).sin()).collect();
+        let dy: Vec<f64> = (0..n).map(|i| (i as f64 * 0.007).cos() / n as f64).collect();
+        let (mut c64, mut c32) = (MlpCache::default(), MlpCache::default());
+        let y64 = m64.forward(&x, n, 1, &mut c64).to_vec();
+        let y32 = m32.forward(&cast(&x), n, 1, &mut c32).to_vec();
+        let (mut g64, mut g32) = (m64.zero_grad(), m32.zero_grad());
+        let (mut dx64, mut dx32) = (vec![0.0; n * 32], vec![0.0f32; n * 32]);
+        m64.backward(&x, &dy, &mut c64, &mut g64, Some(&mut dx64));
+        m32.backward(&cast(&x), &cast(&dy), &mut c32, &mut g32, Some(&mut dx32));
+        // Relative to each tensor's largest entry: f32 rounding over sums of <= n terms.
+        let close = |name: &str, a: &[f64], b: &[f32]| {
+            let scale = a.iter().fold(0.0f64, |s, v| s.max(v.abs())).max(1e-30);
+            let err = a.iter().zip(b).fold(0.0f64, |s, (p, q)| s.max((p - *q as f64).abs()));
+            assert!(err / scale < 1e-4, "{name}: max error {:.2e} of scale {scale:.2e}", err);
+        };
+        close("y", &y64, &y32);
+        close("dx", &dx64, &dx32);
+        for l in 0..4 {
+            close("w", &g64.w[l], &g32.w[l]);
+            close("b", &g64.b[l], &g32.b[l]);
+            close("c", &g64.c[l], &g32.c[l]);
+            close("m", &g64.m[l], &g32.m[l]);
+        }
+    }
 }

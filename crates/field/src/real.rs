@@ -1,4 +1,5 @@
-//! Scalar abstraction over f32 / f64 with a strided GEMM from `matrixmultiply`.
+//! Scalar abstraction over f32 / f64 with a strided GEMM from `matrixmultiply` (narrow f32
+//! products go to `narrow`).
 
 use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
 
@@ -43,6 +44,26 @@ fn check_extent(len: usize, rows: usize, cols: usize, rs: isize, cs: isize) {
     assert!(rs >= 0 && cs >= 0 && (last as usize) < len, "GEMM operand out of bounds");
 }
 
+/// Per-type fast path for narrow products (f32 only); returns whether it ran.
+trait Narrow: Sized {
+    #[allow(clippy::too_many_arguments)]
+    fn narrow(_m: usize, _k: usize, _n: usize, _alpha: Self, _a: &[Self], _rsa: isize, _csa: isize, _b: &[Self], _rsb: isize, _csb: isize, _beta: Self, _c: &mut [Self], _rsc: isize, _csc: isize) -> bool {
+        false
+    }
+}
+
+impl Narrow for f64 {}
+
+impl Narrow for f32 {
+    fn narrow(m: usize, k: usize, n: usize, alpha: f32, a: &[f32], rsa: isize, csa: isize, b: &[f32], rsb: isize, csb: isize, beta: f32, c: &mut [f32], rsc: isize, csc: isize) -> bool {
+        if !crate::narrow::applies(m, n, csc) {
+            return false;
+        }
+        crate::narrow::sgemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc);
+        true
+    }
+}
+
 macro_rules! impl_real {
     ($t:ty, $f:ident) => {
         impl Real for $t {
@@ -77,6 +98,9 @@ macro_rules! impl_real {
                 check_extent(b.len(), k, n, rsb, csb);
                 check_extent(c.len(), m, n, rsc, csc);
                 if m == 0 || n == 0 {
+                    return;
+                }
+                if <$t as Narrow>::narrow(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc) {
                     return;
                 }
                 // SAFETY: the extents of all three operands were checked above.
