@@ -4,7 +4,7 @@ One step = multi-resolution 2-D grid lookup (4 levels, 8 channels, bilinear, bor
 align_corners=False) + 60-bin 1-D depth grid (summed) + 32-64-64-64-1 ReLU MLP whose two
 64x64 layers carry a rank-8 ResField residual (W_t = W + sum_r c_t[r] M[r]) + MSE loss +
 backward + Adam (eps 1e-15). Points are split over 2 frames. Prints one line per size with
-ms_per_step=.
+ms_per_step= (median over 10 steps after 2 warm-up steps).
 
     python3 bench/field_torch.py            # torch.set_num_threads(2)
 """
@@ -78,7 +78,8 @@ def bench(n, steps=10):
         opt.step()
         if it >= 2:
             times.append(time.perf_counter() - t0)
-    return 1e3 * sum(times) / len(times)
+    # Median step: robust to other jobs on a shared machine (the Rust side does the same).
+    return 1e3 * sorted(times)[len(times) // 2]
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@
 use crate::config::{AlignConfig, Temporal};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
-use uf_field::{Grid1D, Mlp, MlpCache, MlpGrad, MultiGrid2D, ResFieldConfig};
+use uf_field::{Grid1D, Mlp, MlpCache, MlpGrad, MultiGrid2D, ResFieldConfig, Scratch};
 
 /// Dimensions of the Fourier time embedding of ablation (b).
 pub const TIME_EMBED: usize = 8;
@@ -36,6 +36,8 @@ pub struct Workspace {
     pub out: Vec<f32>,
     pub dout: Vec<f32>,
     pub cache: MlpCache<f32>,
+    /// The 2-D grid backward's accumulators.
+    pub grid_scratch: Scratch<f32>,
 }
 
 fn time_features(t: f64) -> [f32; TIME_EMBED] {
@@ -105,7 +107,7 @@ impl DepthField {
         } else {
             (&ws.dfeat[..]).into()
         };
-        self.grid.backward(uv, &df, &mut g.grid, None);
+        self.grid.backward_with(uv, &df, &mut g.grid, None, &mut ws.grid_scratch);
         self.zgrid.backward(zq, &df, &mut g.zgrid, None);
     }
 

@@ -5,11 +5,11 @@
 //! with respect to the query coordinates.
 
 use crate::real::Real;
+use crate::scratch::{Scratch, CHUNKS};
 use crate::BLOCK;
 use rand::Rng;
 use rayon::prelude::*;
 
-const CHUNKS: usize = 16;
 
 /// One bilinear tap: four cell indices and weights, plus d(weights)/dx and /dy factors.
 #[derive(Clone, Copy)]
@@ -103,11 +103,16 @@ impl<T: Real> MultiGrid2D<T> {
 
     /// Accumulates dL/d(data) into `grad` (same length as data); writes dL/d(uv) when given.
     pub fn backward(&self, uv: &[T], dout: &[T], grad: &mut [T], duv: Option<&mut [T]>) {
+        self.backward_with(uv, dout, grad, duv, &mut Scratch::default());
+    }
+
+    /// `backward` with its accumulators kept in `scratch` between calls.
+    pub fn backward_with(&self, uv: &[T], dout: &[T], grad: &mut [T], duv: Option<&mut [T]>, scratch: &mut Scratch<T>) {
         let no = self.n_out();
         let n = uv.len() / 2;
         let c = self.c;
         let per = n.div_ceil(CHUNKS).max(1);
-        let mut accs: Vec<Vec<T>> = (0..CHUNKS).map(|_| vec![T::ZERO; self.data.len()]).collect();
+        let accs = scratch.reset(self.data.len());
         accs.par_iter_mut().enumerate().for_each(|(ci, acc)| {
             for p in ci * per..((ci + 1) * per).min(n) {
                 let (u, v) = (uv[2 * p].to_f64(), uv[2 * p + 1].to_f64());
@@ -122,11 +127,7 @@ impl<T: Real> MultiGrid2D<T> {
                 }
             }
         });
-        for acc in &accs {
-            for (g, &a) in grad.iter_mut().zip(acc) {
-                *g += a;
-            }
-        }
+        scratch.reduce_into(grad);
         if let Some(duv) = duv {
             duv.par_chunks_mut(2).enumerate().for_each(|(p, d)| {
                 let (u, v) = (uv[2 * p].to_f64(), uv[2 * p + 1].to_f64());

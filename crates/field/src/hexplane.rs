@@ -4,13 +4,13 @@
 //! normalised to [0, 1]; outside values are clamped (border).
 
 use crate::real::Real;
+use crate::scratch::{Scratch, CHUNKS};
 use crate::BLOCK;
 use rand::Rng;
 use rayon::prelude::*;
 
 /// Axis pairs of the six planes: (first axis along the plane's width, second along height).
 pub const PLANES: [(usize, usize); 6] = [(0, 1), (0, 2), (1, 2), (0, 3), (1, 3), (2, 3)];
-const CHUNKS: usize = 16;
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct HexPlane<T> {
@@ -20,12 +20,6 @@ pub struct HexPlane<T> {
     /// Scale by scale, plane by plane, each h x w x c.
     pub data: Vec<T>,
     offsets: Vec<[(usize, usize, usize); 6]>,
-}
-
-/// Reusable per-chunk gradient accumulators of `HexPlane::backward_with`.
-#[derive(Default)]
-pub struct HexScratch<T> {
-    accs: Vec<Vec<T>>,
 }
 
 fn tap(u: f64, n: usize) -> (usize, usize, f64, bool) {
@@ -104,21 +98,16 @@ impl<T: Real> HexPlane<T> {
 
     /// Accumulates dL/d(data) into grad; writes dL/d(coords) (n x 4) when given.
     pub fn backward(&self, coords: &[T], dout: &[T], grad: &mut [T], dcoords: Option<&mut [T]>) {
-        self.backward_with(coords, dout, grad, dcoords, &mut HexScratch::default());
+        self.backward_with(coords, dout, grad, dcoords, &mut Scratch::default());
     }
 
     /// `backward` with the per-chunk accumulators kept in `scratch` between calls (no
     /// allocation in the steady state).
-    pub fn backward_with(&self, coords: &[T], dout: &[T], grad: &mut [T], mut dcoords: Option<&mut [T]>, scratch: &mut HexScratch<T>) {
+    pub fn backward_with(&self, coords: &[T], dout: &[T], grad: &mut [T], mut dcoords: Option<&mut [T]>, scratch: &mut Scratch<T>) {
         let (no, c) = (self.n_out(), self.c);
         let n = coords.len() / 4;
         let per = n.div_ceil(CHUNKS).max(1);
-        let accs = &mut scratch.accs;
-        accs.resize_with(CHUNKS, Vec::new);
-        accs.par_iter_mut().for_each(|a| {
-            a.clear();
-            a.resize(self.data.len(), T::ZERO);
-        });
+        let accs = scratch.reset(self.data.len());
         let mut dcs: Vec<Option<&mut [T]>> = match dcoords.as_deref_mut() {
             Some(d) => {
                 let mut v: Vec<Option<&mut [T]>> = d.chunks_mut(per * 4).map(Some).collect();
@@ -165,15 +154,7 @@ impl<T: Real> HexPlane<T> {
                 }
             }
         });
-        // Reduce in chunk order (deterministic), in parallel over the data.
-        const SPAN: usize = 4096;
-        grad.par_chunks_mut(SPAN).enumerate().for_each(|(j, gs)| {
-            for acc in accs.iter() {
-                for (g, &a) in gs.iter_mut().zip(&acc[j * SPAN..]) {
-                    *g += a;
-                }
-            }
-        });
+        scratch.reduce_into(grad);
     }
 
     /// Total variation (squared neighbour differences, summed over planes) and its gradient,

@@ -12,12 +12,14 @@ pub mod hexplane;
 pub mod mlp;
 pub mod narrow;
 pub mod real;
+pub mod scratch;
 
 pub use adam::{Adam, AdamConfig, Schedule};
 pub use grid::{Grid1D, MultiGrid2D};
-pub use hexplane::{HexPlane, HexScratch};
+pub use hexplane::HexPlane;
 pub use mlp::{Mlp, MlpCache, MlpGrad, ResFieldConfig};
 pub use real::Real;
+pub use scratch::Scratch;
 
 /// Points per parallel work block. Fixed, so that reductions happen in the same order for any
 /// number of threads (bit-identical results).

@@ -198,33 +198,3 @@ mod tests {
     }
 }
 
-#[cfg(test)]
-mod speed {
-    #[test]
-    #[ignore]
-    fn speed() {
-        let (m, k, n) = (1024, 64, 64);
-        let a: Vec<f32> = (0..m * k).map(|i| (i % 13) as f32).collect();
-        let b: Vec<f32> = (0..k * n).map(|i| (i % 7) as f32).collect();
-        let mut c = vec![0.0f32; m * n];
-        for (name, tr) in [("fwd", 0), ("dw", 1), ("dx", 2)] {
-            for plain in [false, true] {
-                let t = std::time::Instant::now();
-                let reps = 2000;
-                for _ in 0..reps {
-                    match (tr, plain) {
-                        (0, false) => super::sgemm(m, k, n, 1.0, &a, k as isize, 1, &b, 1, k as isize, 1.0, &mut c, n as isize),
-                        (0, true) => unsafe { matrixmultiply::sgemm(m, k, n, 1.0, a.as_ptr(), k as isize, 1, b.as_ptr(), 1, k as isize, 1.0, c.as_mut_ptr(), n as isize, 1) },
-                        // dW: (n x m)(m x k): A = d^T strided
-                        (1, false) => super::sgemm(64, m, 64, 1.0, &a, 1, 64, &a, 64, 1, 1.0, &mut c[..4096], 64),
-                        (1, true) => unsafe { matrixmultiply::sgemm(64, m, 64, 1.0, a.as_ptr(), 1, 64, a.as_ptr(), 64, 1, 1.0, c.as_mut_ptr(), 64, 1) },
-                        (_, false) => super::sgemm(m, k, n, 1.0, &a, k as isize, 1, &b, n as isize, 1, 0.0, &mut c, n as isize),
-                        (_, true) => unsafe { matrixmultiply::sgemm(m, k, n, 1.0, a.as_ptr(), k as isize, 1, b.as_ptr(), n as isize, 1, 0.0, c.as_mut_ptr(), n as isize, 1) },
-                    }
-                }
-                let s = t.elapsed().as_secs_f64();
-                println!("{name} plain={plain} {:.1} GFLOP/s", 2.0 * (m * k * n) as f64 * reps as f64 / s / 1e9);
-            }
-        }
-    }
-}

@@ -110,6 +110,20 @@ macro_rules! impl_real {
     };
 }
 
+/// `matrixmultiply`'s sgemm with the same checks, bypassing the narrow kernel (for benchmark
+/// comparisons).
+#[allow(clippy::too_many_arguments)]
+pub fn sgemm_plain(m: usize, k: usize, n: usize, alpha: f32, a: &[f32], rsa: isize, csa: isize, b: &[f32], rsb: isize, csb: isize, beta: f32, c: &mut [f32], rsc: isize, csc: isize) {
+    check_extent(a.len(), m, k, rsa, csa);
+    check_extent(b.len(), k, n, rsb, csb);
+    check_extent(c.len(), m, n, rsc, csc);
+    if m == 0 || n == 0 {
+        return;
+    }
+    // SAFETY: the extents of all three operands were checked above.
+    unsafe { matrixmultiply::sgemm(m, k, n, alpha, a.as_ptr(), rsa, csa, b.as_ptr(), rsb, csb, beta, c.as_mut_ptr(), rsc, csc) }
+}
+
 impl_real!(f32, sgemm);
 impl_real!(f64, dgemm);
 

@@ -4,7 +4,7 @@
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
-use uf_field::{HexPlane, HexScratch, Mlp, MlpCache, MlpGrad};
+use uf_field::{HexPlane, Scratch, Mlp, MlpCache, MlpGrad};
 use uf_splat::{Gaussians, ParamGrad};
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -106,7 +106,7 @@ pub struct DeformCache {
     coords: Vec<f64>,
     feat: Vec<f64>,
     mlp: MlpCache<f64>,
-    planes: HexScratch<f64>,
+    planes: Scratch<f64>,
 }
 
 pub struct DeformGrad {
