@@ -40,19 +40,10 @@ pub struct Args {
 }
 
 pub fn config_from(a: &Args) -> Result<AlignConfig> {
-    let Some(mut cfg) = AlignConfig::preset(&a.preset) else {
-        bail!(
-            "unknown preset '{}' (one of {})",
-            a.preset,
-            PRESETS.join(", ")
-        )
-    };
+    let Some(mut cfg) = AlignConfig::preset(&a.preset) else { bail!("unknown preset '{}' (one of {})", a.preset, PRESETS.join(", ")) };
     if let Some(p) = &a.config {
-        let text =
-            std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-        cfg = cfg
-            .with_toml(&text)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+        let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+        cfg = cfg.with_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
     }
     if let Some(v) = a.iters {
         cfg.iterations = v;
@@ -66,12 +57,7 @@ pub fn config_from(a: &Args) -> Result<AlignConfig> {
     if let Some(v) = a.rank {
         cfg.rank = v;
     }
-    for (dst, v) in [
-        (&mut cfg.w_order, a.w_order),
-        (&mut cfg.w_ssi, a.w_ssi),
-        (&mut cfg.w_match, a.w_match),
-        (&mut cfg.w_struct, a.w_struct),
-    ] {
+    for (dst, v) in [(&mut cfg.w_order, a.w_order), (&mut cfg.w_ssi, a.w_ssi), (&mut cfg.w_match, a.w_match), (&mut cfg.w_struct, a.w_struct)] {
         if let Some(v) = v {
             *dst = v;
         }
@@ -103,12 +89,7 @@ pub fn run(a: Args) -> Result<()> {
         &mut |s, lp| {
             pb.set_position(s.iter as u64);
             if s.iter % 10 == 0 {
-                pb.set_message(format!(
-                    "loss {:.4} (fit {:.3} order {:.4})",
-                    lp.total(),
-                    lp.fit,
-                    lp.order
-                ));
+                pb.set_message(format!("loss {:.4} (fit {:.3} order {:.4})", lp.total(), lp.fit, lp.order));
             }
         },
         &mut |s| {
@@ -122,17 +103,10 @@ pub fn run(a: Args) -> Result<()> {
         return Err(e.into());
     }
     let secs = t0.elapsed().as_secs_f64();
-    let (gi, ga) =
-        uf_align::report::write_outputs(&scene, &problem, &state, &a.out, &a.preset, secs)?;
+    let (gi, ga) = uf_align::report::write_outputs(&scene, &problem, &state, &a.out, &a.preset, secs)?;
     // The run is complete: its checkpoint is no longer needed.
     let _ = std::fs::remove_file(&ckpt);
-    println!(
-        "aligned {} views x {} frames in {secs:.1} s ({} iterations) -> {}",
-        problem.views.len(),
-        problem.frames,
-        state.iter,
-        a.out.display()
-    );
+    println!("aligned {} views x {} frames in {secs:.1} s ({} iterations) -> {}", problem.views.len(), problem.frames, state.iter, a.out.display());
     if let (Some(i), Some(g)) = (gi, ga) {
         println!(
             "AbsRel {:.4} -> {:.4}, delta<1.25 {:.3} -> {:.3}, order violations {:.2}% -> {:.2}%, reprojection {:.2} -> {:.2} px, flicker {:.4} -> {:.4}",

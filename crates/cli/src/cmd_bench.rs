@@ -58,22 +58,17 @@ fn gemm_peak() -> f64 {
             rayon::broadcast(|_| {
                 let mut c = vec![0.0f32; n * n];
                 for _ in 0..reps {
-                    <f32 as uf_field::Real>::gemm(
-                        n, n, n, 1.0, &a, n as isize, 1, &b, n as isize, 1, 0.0, &mut c,
-                        n as isize, 1,
-                    );
+                    <f32 as uf_field::Real>::gemm(n, n, n, 1.0, &a, n as isize, 1, &b, n as isize, 1, 0.0, &mut c, n as isize, 1);
                 }
                 std::hint::black_box(&c);
             });
-            2.0 * (n * n * n) as f64 * reps as f64 * threads as f64
-                / t0.elapsed().as_secs_f64()
-                / 1e9
+            2.0 * (n * n * n) as f64 * reps as f64 * threads as f64 / t0.elapsed().as_secs_f64() / 1e9
         })
         .fold(0.0, f64::max)
 }
 
-/// GFLOP/s (best of 5) of one thread on the MLP's three product shapes for a 1024-point block of a 64-wide
-/// layer (forward, dW, dX), with the narrow kernel and with `matrixmultiply`.
+/// GFLOP/s (best of 5) of one thread on the MLP's three product shapes for a 1024-point block
+/// of a 64-wide layer (forward, dW, dX), with the narrow kernel and with `matrixmultiply`.
 fn gemm_shapes() {
     let (m, k, n) = (1024usize, 64usize, 64usize);
     let a: Vec<f32> = (0..m * k).map(|i| (i % 13) as f32 * 0.01).collect();
@@ -82,77 +77,28 @@ fn gemm_shapes() {
     let reps = 400;
     for (name, shape) in [("forward", 0), ("dW", 1), ("dX", 2)] {
         let mut line = format!("gemm shape={name} {m}x{k}x{n}");
+        // (m, k, n, A strides, B, B strides, beta, C length) of each product.
+        type Shape<'a> = (usize, usize, usize, isize, isize, &'a [f32], isize, isize, f32, usize);
+        let (mm, kk, nn, ars, acs, b, brs, bcs, beta, cl): Shape = match shape {
+            // out = inp W^T + out
+            0 => (m, k, n, k as isize, 1, &w, 1, k as isize, 1.0, m * n),
+            // dW = d^T inp
+            1 => (n, m, k, 1, n as isize, &a, k as isize, 1, 1.0, n * k),
+            // dX = d W
+            _ => (m, n, k, n as isize, 1, &w, k as isize, 1, 0.0, m * k),
+        };
         for plain in [false, true] {
+            let gemm = if plain { uf_field::real::sgemm_plain } else { <f32 as uf_field::Real>::gemm };
             let mut best = f64::INFINITY;
             for _trial in 0..5 {
                 let t0 = Instant::now();
                 for _ in 0..reps {
-                    let (mm, kk, nn, ars, acs, b, brs, bcs, beta, cl): (
-                        usize,
-                        usize,
-                        usize,
-                        isize,
-                        isize,
-                        &[f32],
-                        isize,
-                        isize,
-                        f32,
-                        usize,
-                    ) = match shape {
-                        // out = inp W^T + out
-                        0 => (m, k, n, k as isize, 1, &w, 1, k as isize, 1.0, m * n),
-                        // dW = d^T inp
-                        1 => (n, m, k, 1, n as isize, &a, k as isize, 1, 1.0, n * k),
-                        // dX = d W
-                        _ => (m, n, k, n as isize, 1, &w, k as isize, 1, 0.0, m * k),
-                    };
-                    let cs = &mut c[..cl];
-                    if plain {
-                        uf_field::real::sgemm_plain(
-                            mm,
-                            kk,
-                            nn,
-                            1.0,
-                            &a,
-                            ars,
-                            acs,
-                            b,
-                            brs,
-                            bcs,
-                            beta,
-                            cs,
-                            nn as isize,
-                            1,
-                        );
-                    } else {
-                        <f32 as uf_field::Real>::gemm(
-                            mm,
-                            kk,
-                            nn,
-                            1.0,
-                            &a,
-                            ars,
-                            acs,
-                            b,
-                            brs,
-                            bcs,
-                            beta,
-                            cs,
-                            nn as isize,
-                            1,
-                        );
-                    }
+                    gemm(mm, kk, nn, 1.0, &a, ars, acs, b, brs, bcs, beta, &mut c[..cl], nn as isize, 1);
                 }
                 best = best.min(t0.elapsed().as_secs_f64());
             }
             let gf = 2.0 * (m * k * n) as f64 * reps as f64 / best / 1e9;
-            let label = if plain {
-                "matrixmultiply"
-            } else if uf_field::narrow::available() {
-                "narrow"
-            } else {
-                "default(matrixmultiply)"
-            };
+            let label = if plain { "matrixmultiply" } else if uf_field::narrow::available() { "narrow" } else { "default(matrixmultiply)" };
             line += &format!(" {label}_gflops={gf:.1}");
         }
         println!("{line}");
@@ -163,13 +109,8 @@ fn gemm_shapes() {
 /// Runs bench/field_torch.py (the PyTorch CPU peer, 2 threads) for the same sizes; returns
 /// ms_per_step by point count, or None when python3 / torch / the script are not available.
 fn torch_peer(points: &[usize]) -> Option<Vec<(usize, f64)>> {
-    let script =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/field_torch.py");
-    let out = std::process::Command::new("python3")
-        .arg(&script)
-        .args(points.iter().map(|p| p.to_string()))
-        .output()
-        .ok()?;
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bench/field_torch.py");
+    let out = std::process::Command::new("python3").arg(&script).args(points.iter().map(|p| p.to_string())).output().ok()?;
     if !out.status.success() {
         return None;
     }
@@ -178,10 +119,7 @@ fn torch_peer(points: &[usize]) -> Option<Vec<(usize, f64)>> {
         .lines()
         .filter_map(|l| {
             let get = |key: &str| l.split_whitespace().find_map(|t| t.strip_prefix(key));
-            Some((
-                get("points=")?.parse().ok()?,
-                get("ms_per_step=")?.parse().ok()?,
-            ))
+            Some((get("points=")?.parse().ok()?, get("ms_per_step=")?.parse().ok()?))
         })
         .collect();
     (!v.is_empty()).then_some(v)
@@ -192,26 +130,16 @@ fn bench_field(a: &Args) -> Result<()> {
     // Stage 1 field of a 160x120 view: 4 levels at [0.05, 0.1, 0.2, 0.4] x (H, W), 8 channels
     // (MAtCha), a 60-bin depth grid (UniFusion code), 32-64-64-64-1 MLP with rank-8 ResField.
     let (w, h) = (160.0, 120.0);
-    let sizes: Vec<(usize, usize)> = [0.05, 0.1, 0.2, 0.4]
-        .iter()
-        .map(|s: &f64| ((s * w) as usize, (s * h) as usize))
-        .collect();
+    let sizes: Vec<(usize, usize)> = [0.05, 0.1, 0.2, 0.4].iter().map(|s: &f64| ((s * w) as usize, (s * h) as usize)).collect();
     let grid: MultiGrid2D<f32> = MultiGrid2D::new(&sizes, 8, 1e-4, &mut rng);
     let zgrid: Grid1D<f32> = Grid1D::new(60, 32, 1e-4, &mut rng);
     let frames = 2;
-    let cfg = ResFieldConfig {
-        rank: 8,
-        frames,
-        layers: vec![1, 2],
-    };
+    let cfg = ResFieldConfig { rank: 8, frames, layers: vec![1, 2] };
     let mut mlp: Mlp<f32> = Mlp::new(&[32, 64, 64, 64, 1], Some(&cfg), &mut rng);
     let mut grid = grid;
     let mut zgrid = zgrid;
     let peak = gemm_peak();
-    println!(
-        "bench field: threads={} gemm_peak_gflops={peak:.1} (matrixmultiply, 512^3 per thread)",
-        rayon::current_num_threads()
-    );
+    println!("bench field: threads={} gemm_peak_gflops={peak:.1} (matrixmultiply, 512^3 per thread)", rayon::current_num_threads());
     gemm_shapes();
     let mut ours = Vec::new();
     for &n in &a.points {
@@ -226,13 +154,7 @@ fn bench_field(a: &Args) -> Result<()> {
         let mut g = mlp.zero_grad();
         let mut gg = vec![0.0f32; grid.data.len()];
         let mut gz = vec![0.0f32; zgrid.data.len()];
-        let mut adam = Adam::new(AdamConfig {
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-15,
-            lr: vec![1e-3, 1e-2],
-            schedule: vec![Schedule::Constant; 2],
-        });
+        let mut adam = Adam::new(AdamConfig { beta1: 0.9, beta2: 0.999, eps: 1e-15, lr: vec![1e-3, 1e-2], schedule: vec![Schedule::Constant; 2] });
         let mut mlp_times = Vec::new();
         let mut totals = Vec::new();
         for it in 0..a.steps + 2 {
@@ -253,13 +175,7 @@ fn bench_field(a: &Args) -> Result<()> {
                 for (i, d) in dy[r.clone()].iter_mut().enumerate() {
                     *d = 2.0 * (y[i] - target[r.start + i]) / n as f32;
                 }
-                mlp.backward(
-                    x,
-                    &dy[r.clone()],
-                    &mut cache,
-                    &mut g,
-                    Some(&mut dfeat[r.start * 32..r.end * 32]),
-                );
+                mlp.backward(x, &dy[r.clone()], &mut cache, &mut g, Some(&mut dfeat[r.start * 32..r.end * 32]));
                 tm += tm0.elapsed().as_secs_f64();
             }
             grid.backward_with(&uv, &dfeat, &mut gg, None, &mut grid_scratch);
@@ -295,10 +211,7 @@ fn bench_field(a: &Args) -> Result<()> {
         Some(peer) => {
             for (n, ms) in ours {
                 if let Some(&(_, t)) = peer.iter().find(|(p, _)| *p == n) {
-                    println!(
-                        "peer torch points={n} ms_per_step={t:.2} speedup={:.2}x",
-                        t / ms
-                    );
+                    println!("peer torch points={n} ms_per_step={t:.2} speedup={:.2}x", t / ms);
                 }
             }
         }
@@ -311,46 +224,18 @@ fn bench_field(a: &Args) -> Result<()> {
 /// front of the camera (`--points` gives the splat counts; default 10k and 100k).
 fn bench_splat(a: &Args) -> Result<()> {
     use uf_geom::{Camera, DVec3, Split};
-    let counts: Vec<usize> = if a.points == [65536, 262144] {
-        vec![10_000, 100_000]
-    } else {
-        a.points.clone()
-    };
-    let cam = Camera::look_at(
-        "bench",
-        Split::Train,
-        512,
-        288,
-        60.0,
-        DVec3::new(0.0, -4.0, 1.0),
-        DVec3::new(0.0, 0.0, 0.5),
-        DVec3::Z,
-    );
+    let counts: Vec<usize> = if a.points == [65536, 262144] { vec![10_000, 100_000] } else { a.points.clone() };
+    let cam = Camera::look_at("bench", Split::Train, 512, 288, 60.0, DVec3::new(0.0, -4.0, 1.0), DVec3::new(0.0, 0.0, 0.5), DVec3::Z);
     let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
-    println!(
-        "bench splat: 512x288, threads={}",
-        rayon::current_num_threads()
-    );
+    println!("bench splat: 512x288, threads={}", rayon::current_num_threads());
     for n in counts {
-        let mut g = uf_splat::Gaussians {
-            sh_degree: 1,
-            ..Default::default()
-        };
+        let mut g = uf_splat::Gaussians { sh_degree: 1, ..Default::default() };
         // Surfels spread through a 3 m cube, sized so that the image is well covered.
         let s = (0.02 * (100_000.0 / n as f64).sqrt()).ln();
         for _ in 0..n {
             g.push(
-                [
-                    rng.gen_range(-1.5..1.5),
-                    rng.gen_range(-1.5..1.5),
-                    rng.gen_range(-1.0..2.0),
-                ],
-                [
-                    rng.gen_range(-1.0..1.0),
-                    rng.gen_range(-1.0..1.0),
-                    rng.gen_range(-1.0..1.0),
-                    rng.gen_range(-1.0..1.0),
-                ],
+                [rng.gen_range(-1.5..1.5), rng.gen_range(-1.5..1.5), rng.gen_range(-1.0..2.0)],
+                [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)],
                 [s, s],
                 rng.gen_range(-1.0..2.0),
                 [rng.gen(), rng.gen(), rng.gen()],
@@ -365,11 +250,7 @@ fn bench_splat(a: &Args) -> Result<()> {
             r = uf_splat::render(&g, &cam, &settings);
         }
         let fwd = 1e3 * t0.elapsed().as_secs_f64() / steps as f64;
-        let dr = uf_splat::RenderGrad {
-            rgb: vec![1e-3; r.rgb.len()],
-            depth_sum: vec![1e-3; r.alpha.len()],
-            ..Default::default()
-        };
+        let dr = uf_splat::RenderGrad { rgb: vec![1e-3; r.rgb.len()], depth_sum: vec![1e-3; r.alpha.len()], ..Default::default() };
         let t1 = Instant::now();
         for _ in 0..steps {
             let r = uf_splat::render(&g, &cam, &settings);
@@ -377,10 +258,7 @@ fn bench_splat(a: &Args) -> Result<()> {
         }
         let fb = 1e3 * t1.elapsed().as_secs_f64() / steps as f64;
         let cover = r.alpha.iter().filter(|&&x| x > 0.5).count() as f64 / r.alpha.len() as f64;
-        println!(
-            "splat splats={n} forward_ms={fwd:.1} forward_backward_ms={fb:.1} coverage={:.0}%",
-            100.0 * cover
-        );
+        println!("splat splats={n} forward_ms={fwd:.1} forward_backward_ms={fb:.1} coverage={:.0}%", 100.0 * cover);
     }
     Ok(())
 }
@@ -389,13 +267,7 @@ fn bench_splat(a: &Args) -> Result<()> {
 /// markdown tables that docs/BENCHMARKS.md records.
 fn bench_quality(a: &Args) -> Result<()> {
     use uf_align::{AlignConfig, Problem, State};
-    let rows = [
-        "ablation-a",
-        "ablation-b",
-        "ablation-c",
-        "ablation-d",
-        "ablation-e",
-    ];
+    let rows = ["ablation-a", "ablation-b", "ablation-c", "ablation-d", "ablation-e"];
     let mut table: Vec<Vec<(f64, f64, f64, f64)>> = vec![Vec::new(); rows.len()];
     let mut init_rows = Vec::new();
     let mut stage2 = Vec::new();
@@ -423,20 +295,12 @@ fn bench_quality(a: &Args) -> Result<()> {
             if ri == 0 {
                 init_rows.push((gi.abs_rel, gi.order_violation, gi.flicker));
             }
-            eprintln!(
-                "seed {seed} {name}: AbsRel {:.4} violations {:.2}% flicker {:.4} ({secs:.0} s)",
-                ga.abs_rel,
-                100.0 * ga.order_violation,
-                ga.flicker
-            );
+            eprintln!("seed {seed} {name}: AbsRel {:.4} violations {:.2}% flicker {:.4} ({secs:.0} s)", ga.abs_rel, 100.0 * ga.order_violation, ga.flicker);
             table[ri].push((ga.abs_rel, ga.order_violation, ga.flicker, secs));
         }
         if a.train_iters > 0 {
             let mut res = Vec::new();
-            for (label, depth) in [
-                ("aligned", sd.join("ablation-e").display().to_string()),
-                ("none", "none".to_string()),
-            ] {
+            for (label, depth) in [("aligned", sd.join("ablation-e").display().to_string()), ("none", "none".to_string())] {
                 let args = crate::cmd_train::TrainArgs {
                     scene: scene_dir.clone(),
                     depth,
@@ -453,56 +317,25 @@ fn bench_quality(a: &Args) -> Result<()> {
             stage2.push(res);
         }
     }
-    let mean = |v: &[(f64, f64, f64, f64)], k: usize| {
-        v.iter().map(|r| [r.0, r.1, r.2, r.3][k]).sum::<f64>() / v.len().max(1) as f64
-    };
+    let mean = |v: &[(f64, f64, f64, f64)], k: usize| v.iter().map(|r| [r.0, r.1, r.2, r.3][k]).sum::<f64>() / v.len().max(1) as f64;
     println!("\n| row | AbsRel | order violations | flicker | wall s |\n|---|---|---|---|---|");
     let n = init_rows.len().max(1) as f64;
-    println!(
-        "| affine init | {:.4} | {:.2}% | {:.4} | - |",
-        init_rows.iter().map(|r| r.0).sum::<f64>() / n,
-        100.0 * init_rows.iter().map(|r| r.1).sum::<f64>() / n,
-        init_rows.iter().map(|r| r.2).sum::<f64>() / n
-    );
-    let labels = [
-        "(a) per-frame MAtCha",
-        "(b) shared field + time embedding",
-        "(c) shared field + residual weights",
-        "(d) (c) + L_order",
-        "(e) (d) + L_ssi (full)",
-    ];
+    println!("| affine init | {:.4} | {:.2}% | {:.4} | - |", init_rows.iter().map(|r| r.0).sum::<f64>() / n, 100.0 * init_rows.iter().map(|r| r.1).sum::<f64>() / n, init_rows.iter().map(|r| r.2).sum::<f64>() / n);
+    let labels = ["(a) per-frame MAtCha", "(b) shared field + time embedding", "(c) shared field + residual weights", "(d) (c) + L_order", "(e) (d) + L_ssi (full)"];
     for (ri, l) in labels.iter().enumerate() {
-        println!(
-            "| {l} | {:.4} | {:.2}% | {:.4} | {:.0} |",
-            mean(&table[ri], 0),
-            100.0 * mean(&table[ri], 1),
-            mean(&table[ri], 2),
-            mean(&table[ri], 3)
-        );
+        println!("| {l} | {:.4} | {:.2}% | {:.4} | {:.0} |", mean(&table[ri], 0), 100.0 * mean(&table[ri], 1), mean(&table[ri], 2), mean(&table[ri], 3));
     }
     if !stage2.is_empty() {
         println!("\n| Stage 2 depth | held-out cams PSNR | SSIM | depth AbsRel | held-out frames PSNR | ms/iter |\n|---|---|---|---|---|---|");
-        for (k, l) in ["aligned (UniFusion)", "none (Def-2DGS)"]
-            .iter()
-            .enumerate()
-        {
+        for (k, l) in ["aligned (UniFusion)", "none (Def-2DGS)"].iter().enumerate() {
             let m = stage2.len() as f64;
-            let avg = |f: &dyn Fn(&crate::cmd_train::TrainReport) -> f64| {
-                stage2.iter().map(|r| f(&r[k])).sum::<f64>() / m
-            };
+            let avg = |f: &dyn Fn(&crate::cmd_train::TrainReport) -> f64| stage2.iter().map(|r| f(&r[k])).sum::<f64>() / m;
             println!(
                 "| {l} | {:.2} | {:.3} | {:.4} | {} | {:.0} |",
                 avg(&|r| r.novel_view.psnr),
                 avg(&|r| r.novel_view.ssim),
                 avg(&|r| r.novel_view.depth_abs_rel.unwrap_or(f64::NAN)),
-                if stage2[0][k].novel_time.is_some() {
-                    format!(
-                        "{:.2}",
-                        avg(&|r| r.novel_time.as_ref().map(|m| m.psnr).unwrap_or(f64::NAN))
-                    )
-                } else {
-                    "-".into()
-                },
+                if stage2[0][k].novel_time.is_some() { format!("{:.2}", avg(&|r| r.novel_time.as_ref().map(|m| m.psnr).unwrap_or(f64::NAN))) } else { "-".into() },
                 avg(&|r| r.ms_per_iter)
             );
         }

@@ -30,64 +30,23 @@ pub fn run(a: Args) -> Result<()> {
     let scene = o("scene");
     eprintln!("[1/5] synth -> {scene}");
     let preset = if a.quick { "tiny" } else { "default" };
-    crate::cmd_synth::run(
-        crate::SynthOnly::parse_from(sh(&["x", "--out", &scene, "--preset", preset])).a,
-    )?;
+    crate::cmd_synth::run(crate::SynthOnly::parse_from(sh(&["x", "--out", &scene, "--preset", preset])).a)?;
     eprintln!("[2/5] align ({})", a.align_preset);
-    let mut al = sh(&[
-        "x",
-        "--scene",
-        &scene,
-        "--out",
-        &o("align"),
-        "--preset",
-        &a.align_preset,
-    ]);
+    let mut al = sh(&["x", "--scene", &scene, "--out", &o("align"), "--preset", &a.align_preset]);
     if a.quick {
         al.extend(sh(&["--iters", "20"]));
     }
     crate::cmd_align::run(crate::AlignOnly::parse_from(al).a)?;
     let iters = if a.quick { 30 } else { a.train_iters }.to_string();
     eprintln!("[3/5] train with aligned depth");
-    let ta = crate::cmd_train::run_train(
-        &crate::TrainOnly::parse_from(sh(&[
-            "x",
-            "--scene",
-            &scene,
-            "--depth",
-            &o("align"),
-            "--out",
-            &o("train_aligned"),
-            "--iters",
-            &iters,
-        ]))
-        .a,
-    )?;
+    let ta = crate::cmd_train::run_train(&crate::TrainOnly::parse_from(sh(&["x", "--scene", &scene, "--depth", &o("align"), "--out", &o("train_aligned"), "--iters", &iters])).a)?;
     eprintln!("[4/5] train without depth (Def-2DGS baseline)");
-    let tn = crate::cmd_train::run_train(
-        &crate::TrainOnly::parse_from(sh(&[
-            "x",
-            "--scene",
-            &scene,
-            "--depth",
-            "none",
-            "--out",
-            &o("train_none"),
-            "--iters",
-            &iters,
-        ]))
-        .a,
-    )?;
+    let tn = crate::cmd_train::run_train(&crate::TrainOnly::parse_from(sh(&["x", "--scene", &scene, "--depth", "none", "--out", &o("train_none"), "--iters", &iters])).a)?;
     eprintln!("[5/5] report");
     let report = a.out.join("report.html");
     crate::cmd_report::write_report(&a.out, &report)?;
     println!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
-    println!(
-        "held-out cameras PSNR: aligned depth {:.2} dB vs none {:.2} dB ({:+.2} dB)",
-        ta.novel_view.psnr,
-        tn.novel_view.psnr,
-        ta.novel_view.psnr - tn.novel_view.psnr
-    );
+    println!("held-out cameras PSNR: aligned depth {:.2} dB vs none {:.2} dB ({:+.2} dB)", ta.novel_view.psnr, tn.novel_view.psnr, ta.novel_view.psnr - tn.novel_view.psnr);
     println!("report: {}", report.display());
     Ok(())
 }

@@ -31,10 +31,7 @@ pub fn run(a: Args) -> Result<()> {
     let value: serde_json::Value = if let (Some(pa), Some(pb)) = (&a.a, &a.b) {
         let x = uf_io::RgbImage::read(pa, None)?;
         let y = uf_io::RgbImage::read(pb, Some((x.width, x.height)))?;
-        let (p, s) = (
-            uf_metrics::psnr(&x.data, &y.data),
-            uf_metrics::ssim(&x.data, &y.data, x.width, x.height, 3),
-        );
+        let (p, s) = (uf_metrics::psnr(&x.data, &y.data), uf_metrics::ssim(&x.data, &y.data, x.width, x.height, 3));
         match uf_metrics::lpips::from_env(a.lpips.as_deref()).map_err(anyhow::Error::msg)? {
             Some(net) => {
                 let l = net.distance(&x.data, &y.data, x.width, x.height);
@@ -43,9 +40,7 @@ pub fn run(a: Args) -> Result<()> {
             }
             None => {
                 println!("psnr={p:.6} ssim={s:.6}");
-                eprintln!(
-                    "note: LPIPS skipped (give --lpips <weights.npz> or set UNIFUSION_LPIPS)"
-                );
+                eprintln!("note: LPIPS skipped (give --lpips <weights.npz> or set UNIFUSION_LPIPS)");
                 serde_json::json!({"psnr": p, "ssim": s, "lpips": null})
             }
         }
@@ -55,15 +50,9 @@ pub fn run(a: Args) -> Result<()> {
         for c in scene.train_indices() {
             for f in 0..scene.frames() {
                 let cam = &scene.cameras[c];
-                let p = uf_io::arrays::read_f32_2d(
-                    &al.join("depth").join(&cam.name).join(format!("{f:05}.npy")),
-                    Some((cam.height, cam.width)),
-                )?;
-                let Some(g) = scene.gt_depth(c, f)? else {
-                    bail!("{}: the scene has no ground-truth depth", sd.display())
-                };
-                let (p, g): (Vec<f32>, Vec<f32>) =
-                    (p.iter().copied().collect(), g.iter().copied().collect());
+                let p = uf_io::arrays::read_f32_2d(&al.join("depth").join(&cam.name).join(format!("{f:05}.npy")), Some((cam.height, cam.width)))?;
+                let Some(g) = scene.gt_depth(c, f)? else { bail!("{}: the scene has no ground-truth depth", sd.display()) };
+                let (p, g): (Vec<f32>, Vec<f32>) = (p.iter().copied().collect(), g.iter().copied().collect());
                 let st = uf_metrics::abs_rel_delta(&p, &g);
                 per.push(serde_json::json!({"camera": cam.name, "frame": f, "abs_rel": st.abs_rel, "delta1": st.delta1}));
                 all_p.extend(p);
@@ -71,10 +60,7 @@ pub fn run(a: Args) -> Result<()> {
             }
         }
         let st = uf_metrics::abs_rel_delta(&all_p, &all_g);
-        println!(
-            "abs_rel={:.5} delta1={:.4} over {} pixels",
-            st.abs_rel, st.delta1, st.pixels
-        );
+        println!("abs_rel={:.5} delta1={:.4} over {} pixels", st.abs_rel, st.delta1, st.pixels);
         serde_json::json!({"abs_rel": st.abs_rel, "delta1": st.delta1, "per_view": per})
     } else if let (Some(sd), Some(rd)) = (&a.scene, &a.renders) {
         let scene = uf_io::Scene::open(sd)?;
@@ -93,16 +79,9 @@ pub fn run(a: Args) -> Result<()> {
             }
         }
         if n == 0 {
-            bail!(
-                "{}: no renders named <camera>/<frame>.png for this scene",
-                rd.display()
-            );
+            bail!("{}: no renders named <camera>/<frame>.png for this scene", rd.display());
         }
-        println!(
-            "psnr={:.4} ssim={:.4} over {n} images",
-            ps / n as f64,
-            ss / n as f64
-        );
+        println!("psnr={:.4} ssim={:.4} over {n} images", ps / n as f64, ss / n as f64);
         serde_json::json!({"psnr": ps / n as f64, "ssim": ss / n as f64, "images": n})
     } else {
         bail!("give --a <img> --b <img>, or --scene <dir> with --aligned <dir> or --renders <dir>");

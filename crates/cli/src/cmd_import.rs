@@ -31,20 +31,10 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let bg = if a.background == "black" {
-        Background::Black
-    } else {
-        Background::White
-    };
+    let bg = if a.background == "black" { Background::Black } else { Background::White };
     let rep = match (&a.nerfstudio, &a.colmap) {
         (Some(t), None) => import::import_nerfstudio(t, &a.out, bg)?,
-        (None, Some(s)) => import::import_colmap(
-            s,
-            a.images.as_deref().unwrap(),
-            a.llff.as_deref(),
-            &a.out,
-            a.test_every,
-        )?,
+        (None, Some(s)) => import::import_colmap(s, a.images.as_deref().unwrap(), a.llff.as_deref(), &a.out, a.test_every)?,
         _ => bail!("give --nerfstudio <transforms.json> or --colmap <sparse dir> --images <dir>"),
     };
     for n in &rep.notes {

@@ -48,32 +48,16 @@ pub fn run(a: Args) -> Result<()> {
     match a.reference.as_str() {
         "none" => {}
         "triangulate" => {
-            let cfg = TriangulateConfig {
-                track_radius: if a.no_temporal {
-                    0
-                } else {
-                    TriangulateConfig::default().track_radius
-                },
-                grid: a.grid,
-                ..Default::default()
-            };
+            let cfg = TriangulateConfig { track_radius: if a.no_temporal { 0 } else { TriangulateConfig::default().track_radius }, grid: a.grid, ..Default::default() };
             let images: Vec<Vec<Grey>> = train
                 .iter()
-                .map(|&c| {
-                    (0..scene.frames())
-                        .into_par_iter()
-                        .map(|f| scene.image(c, f).map(|i| Grey::from_rgb(&i)))
-                        .collect::<uf_io::Result<Vec<_>>>()
-                })
+                .map(|&c| (0..scene.frames()).into_par_iter().map(|f| scene.image(c, f).map(|i| Grey::from_rgb(&i))).collect::<uf_io::Result<Vec<_>>>())
                 .collect::<uf_io::Result<_>>()?;
             let cams: Vec<_> = train.iter().map(|&c| scene.cameras[c].clone()).collect();
             let (e, _) = uf_geom::scene_extent(&cams);
             let (points, stats) = triangulate::reference_points(&cams, images, e, &cfg);
             if points.is_empty() {
-                bail!(
-                    "{}: triangulation found no points (try --reference <ply|colmap>)",
-                    scene.root().display()
-                );
+                bail!("{}: triangulation found no points (try --reference <ply|colmap>)", scene.root().display());
             }
             let mut reproj: Vec<f64> = points.iter().map(|p| p.reproj).collect();
             reproj.sort_by(f64::total_cmp);
@@ -103,25 +87,13 @@ pub fn run(a: Args) -> Result<()> {
                     ("confidence".into(), conf),
                 ]
                 .into_iter()
-                .chain(
-                    frames
-                        .as_ref()
-                        .map(|f| ("frame".to_string(), f.iter().map(|&v| v as f32).collect())),
-                )
+                .chain(frames.as_ref().map(|f| ("frame".to_string(), f.iter().map(|&v| v as f32).collect())))
                 .collect(),
                 rgb: None,
             };
             reference::write(&scene, &train, &maps, Some(&cloud))?;
-            let kind = if frames.is_some() {
-                "per frame"
-            } else {
-                "static, every frame"
-            };
-            println!(
-                "reference: {} points ({kind}) from {}",
-                pos.len(),
-                p.display()
-            );
+            let kind = if frames.is_some() { "per frame" } else { "static, every frame" };
+            println!("reference: {} points ({kind}) from {}", pos.len(), p.display());
         }
     }
     Scene::open(&a.scene).context("the prepared scene does not validate")?;
@@ -130,36 +102,19 @@ pub fn run(a: Args) -> Result<()> {
 
 #[cfg(feature = "dav2")]
 /// Writes mono/ for every training view and sets (in memory and on disk) mono_kind.
-fn mono(
-    scene: &mut Scene,
-    weights: &std::path::Path,
-    encoder: Option<&str>,
-    input_size: usize,
-) -> Result<()> {
+fn mono(scene: &mut Scene, weights: &std::path::Path, encoder: Option<&str>, input_size: usize) -> Result<()> {
     use uf_prior::dav2::{DepthAnything, Encoder};
-    let enc = encoder
-        .map(|s| s.parse::<Encoder>())
-        .transpose()
-        .map_err(anyhow::Error::msg)?;
+    let enc = encoder.map(|s| s.parse::<Encoder>()).transpose().map_err(anyhow::Error::msg)?;
     let model = DepthAnything::load(weights, enc)?;
-    let views: Vec<(usize, usize)> = scene
-        .train_indices()
-        .into_iter()
-        .flat_map(|c| (0..scene.frames()).map(move |f| (c, f)))
-        .collect();
+    let views: Vec<(usize, usize)> = scene.train_indices().into_iter().flat_map(|c| (0..scene.frames()).map(move |f| (c, f))).collect();
     let pb = crate::progress::bar(views.len() as u64, "depth");
     for &(c, f) in &views {
         let img = scene.image(c, f)?;
         let name = &scene.cameras[c].name;
         let path = scene.layout.mono(name, f);
-        let d = model
-            .infer(&img, input_size)
-            .map_err(|e| anyhow::anyhow!("{}: inference failed: {e}", path.display()))?;
+        let d = model.infer(&img, input_size).map_err(|e| anyhow::anyhow!("{}: inference failed: {e}", path.display()))?;
         if d.iter().any(|v| !v.is_finite()) {
-            bail!(
-                "{}: the network produced non-finite disparity",
-                path.display()
-            );
+            bail!("{}: the network produced non-finite disparity", path.display());
         }
         uf_io::arrays::write_f32_2d(&path, &d)?;
         pb.inc(1);
@@ -167,11 +122,7 @@ fn mono(
     pb.finish_and_clear();
     scene.json.mono_kind = uf_io::MonoKind::Disparity;
     uf_io::scene::write_scene_json(scene.root(), &scene.json)?;
-    println!(
-        "mono: {} disparity maps from {}",
-        views.len(),
-        weights.display()
-    );
+    println!("mono: {} disparity maps from {}", views.len(), weights.display());
     Ok(())
 }
 

@@ -24,13 +24,7 @@ fn read_json(p: &Path) -> Option<Value> {
 
 /// A 5-stop viridis-like ramp.
 fn colormap(t: f64) -> [u8; 3] {
-    const S: [[f64; 3]; 5] = [
-        [68.0, 1.0, 84.0],
-        [59.0, 82.0, 139.0],
-        [33.0, 145.0, 140.0],
-        [94.0, 201.0, 98.0],
-        [253.0, 231.0, 37.0],
-    ];
+    const S: [[f64; 3]; 5] = [[68.0, 1.0, 84.0], [59.0, 82.0, 139.0], [33.0, 145.0, 140.0], [94.0, 201.0, 98.0], [253.0, 231.0, 37.0]];
     let t = t.clamp(0.0, 1.0) * 4.0;
     let i = (t.floor() as usize).min(3);
     let f = t - i as f64;
@@ -40,30 +34,13 @@ fn colormap(t: f64) -> [u8; 3] {
 fn png_b64(w: usize, h: usize, rgb: Vec<u8>) -> String {
     let img = image::RgbImage::from_raw(w as u32, h as u32, rgb).expect("size");
     let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .expect("png");
-    format!(
-        "<img src=\"data:image/png;base64,{}\" width=\"{}\">",
-        base64::engine::general_purpose::STANDARD.encode(bytes),
-        w * 2
-    )
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).expect("png");
+    format!("<img src=\"data:image/png;base64,{}\" width=\"{}\">", base64::engine::general_purpose::STANDARD.encode(bytes), w * 2)
 }
 
 /// Colour-mapped map with a shared [lo, hi] range (values <= 0 drawn black).
 fn map_img(v: &[f32], w: usize, h: usize, lo: f64, hi: f64) -> String {
-    let rgb = v
-        .iter()
-        .flat_map(|&x| {
-            if x > 0.0 && x.is_finite() {
-                colormap((x as f64 - lo) / (hi - lo).max(1e-9))
-            } else {
-                [0, 0, 0]
-            }
-        })
-        .collect();
+    let rgb = v.iter().flat_map(|&x| if x > 0.0 && x.is_finite() { colormap((x as f64 - lo) / (hi - lo).max(1e-9)) } else { [0, 0, 0] }).collect();
     png_b64(w, h, rgb)
 }
 
@@ -83,41 +60,18 @@ fn svg_curve(title: &str, series: &[(&str, Vec<(f64, f64)>)]) -> String {
     {
         let root = SVGBackend::with_string(&mut s, (640, 300)).into_drawing_area();
         let _ = root.fill(&WHITE);
-        let xmax = series
-            .iter()
-            .flat_map(|(_, v)| v.iter().map(|p| p.0))
-            .fold(1.0, f64::max);
-        let ys: Vec<f64> = series
-            .iter()
-            .flat_map(|(_, v)| v.iter().map(|p| p.1.max(1e-6)))
-            .collect();
-        let (ymin, ymax) = (
-            ys.iter().copied().fold(f64::INFINITY, f64::min).max(1e-6),
-            ys.iter().copied().fold(1e-6, f64::max),
-        );
-        if let Ok(mut chart) = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 16))
-            .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0f64..xmax, (ymin * 0.9..ymax * 1.1).log_scale())
-        {
+        let xmax = series.iter().flat_map(|(_, v)| v.iter().map(|p| p.0)).fold(1.0, f64::max);
+        let ys: Vec<f64> = series.iter().flat_map(|(_, v)| v.iter().map(|p| p.1.max(1e-6))).collect();
+        let (ymin, ymax) = (ys.iter().copied().fold(f64::INFINITY, f64::min).max(1e-6), ys.iter().copied().fold(1e-6, f64::max));
+        if let Ok(mut chart) = ChartBuilder::on(&root).caption(title, ("sans-serif", 16)).margin(8).x_label_area_size(30).y_label_area_size(50).build_cartesian_2d(0f64..xmax, (ymin * 0.9..ymax * 1.1).log_scale()) {
             let _ = chart.configure_mesh().x_desc("iteration").draw();
             for (k, (name, v)) in series.iter().enumerate() {
                 let c = Palette99::pick(k).to_rgba();
-                if let Ok(a) = chart.draw_series(LineSeries::new(
-                    v.iter().map(|p| (p.0, p.1.max(1e-6))),
-                    c.stroke_width(2),
-                )) {
-                    a.label(*name)
-                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], c));
+                if let Ok(a) = chart.draw_series(LineSeries::new(v.iter().map(|p| (p.0, p.1.max(1e-6))), c.stroke_width(2))) {
+                    a.label(*name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], c));
                 }
             }
-            let _ = chart
-                .configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .draw();
+            let _ = chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).draw();
         }
         let _ = root.present();
     }
@@ -140,13 +94,7 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
     let scene = uf_io::Scene::open(&run.join("scene")).ok();
     if let Some(m) = read_json(&run.join("align/metrics.json")) {
         h.push_str("<h2>Stage 1: depth alignment</h2>");
-        let _ = write!(
-            h,
-            "<p>preset <b>{}</b>, {} iterations in {} s</p>",
-            m["preset"].as_str().unwrap_or("?"),
-            m["iterations"],
-            fmt(&m["seconds"])
-        );
+        let _ = write!(h, "<p>preset <b>{}</b>, {} iterations in {} s</p>", m["preset"].as_str().unwrap_or("?"), m["iterations"], fmt(&m["seconds"]));
         if m["init"].is_object() {
             h.push_str("<table><tr><th>depth</th><th>AbsRel</th><th>&delta;&lt;1.25</th><th>AbsRel static</th><th>AbsRel dynamic</th><th>order violations</th><th>reprojection (px)</th><th>flow-warped</th><th>flicker</th></tr>");
             for k in ["init", "aligned"] {
@@ -156,27 +104,8 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
             h.push_str("</table>");
         }
         if let Some(curve) = m["loss_curve"].as_array() {
-            let pick = |key: &str| -> Vec<(f64, f64)> {
-                curve
-                    .iter()
-                    .filter_map(|r| {
-                        Some((
-                            r["iter"].as_f64()?,
-                            if key == "total" {
-                                r["total"].as_f64()?
-                            } else {
-                                r["parts"][key].as_f64()?
-                            },
-                        ))
-                    })
-                    .collect()
-            };
-            let series: Vec<(&str, Vec<(f64, f64)>)> =
-                ["total", "fit", "structure", "matching", "order", "ssi"]
-                    .iter()
-                    .map(|k| (*k, pick(k)))
-                    .filter(|(_, v)| v.iter().any(|p| p.1 > 0.0))
-                    .collect();
+            let pick = |key: &str| -> Vec<(f64, f64)> { curve.iter().filter_map(|r| Some((r["iter"].as_f64()?, if key == "total" { r["total"].as_f64()? } else { r["parts"][key].as_f64()? }))).collect() };
+            let series: Vec<(&str, Vec<(f64, f64)>)> = ["total", "fit", "structure", "matching", "order", "ssi"].iter().map(|k| (*k, pick(k))).filter(|(_, v)| v.iter().any(|p| p.1 > 0.0)).collect();
             h.push_str(&svg_curve("Stage 1 losses", &series));
         }
         if let Some(s) = &scene {
@@ -186,79 +115,31 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
             for &c in tr.iter().take(2) {
                 let name = &s.cameras[c].name;
                 let gt = npy(&s.layout.gt_depth(name, f));
-                let init = npy(&run
-                    .join("align/init")
-                    .join(name)
-                    .join(format!("{f:05}.npy")));
-                let al = npy(&run
-                    .join("align/depth")
-                    .join(name)
-                    .join(format!("{f:05}.npy")));
+                let init = npy(&run.join("align/init").join(name).join(format!("{f:05}.npy")));
+                let al = npy(&run.join("align/depth").join(name).join(format!("{f:05}.npy")));
                 let mono = npy(&s.layout.mono(name, f));
-                let Some((g, w, hh)) = gt.or(al.clone()) else {
-                    continue;
-                };
-                let (lo, hi) = (
-                    g.iter()
-                        .copied()
-                        .filter(|&v| v > 0.0)
-                        .fold(f32::INFINITY, f32::min) as f64,
-                    g.iter().copied().fold(0.0f32, f32::max) as f64,
-                );
+                let Some((g, w, hh)) = gt.or(al.clone()) else { continue };
+                let (lo, hi) = (g.iter().copied().filter(|&v| v > 0.0).fold(f32::INFINITY, f32::min) as f64, g.iter().copied().fold(0.0f32, f32::max) as f64);
                 let _ = write!(h, "<div><b>{name}</b>, frame {f}<br>");
-                let _ = write!(
-                    h,
-                    "<figure>{}<figcaption>ground truth</figcaption></figure>",
-                    map_img(&g, w, hh, lo, hi)
-                );
+                let _ = write!(h, "<figure>{}<figcaption>ground truth</figcaption></figure>", map_img(&g, w, hh, lo, hi));
                 if let Some((m, _, _)) = mono {
-                    let (a, b) = (
-                        m.iter().copied().fold(f32::INFINITY, f32::min) as f64,
-                        m.iter().copied().fold(0.0f32, f32::max) as f64,
-                    );
-                    let inv: Vec<f32> = m
-                        .iter()
-                        .map(|&v| (hi - (v as f64 - a) / (b - a).max(1e-9) * (hi - lo)) as f32)
-                        .collect();
-                    let _ = write!(
-                        h,
-                        "<figure>{}<figcaption>prior (disparity, inverted)</figcaption></figure>",
-                        map_img(&inv, w, hh, lo, hi)
-                    );
+                    let (a, b) = (m.iter().copied().fold(f32::INFINITY, f32::min) as f64, m.iter().copied().fold(0.0f32, f32::max) as f64);
+                    let inv: Vec<f32> = m.iter().map(|&v| (hi - (v as f64 - a) / (b - a).max(1e-9) * (hi - lo)) as f32).collect();
+                    let _ = write!(h, "<figure>{}<figcaption>prior (disparity, inverted)</figcaption></figure>", map_img(&inv, w, hh, lo, hi));
                 }
                 for (lab, d) in [("affine init", &init), ("aligned", &al)] {
                     if let Some((d, _, _)) = d {
-                        let _ = write!(
-                            h,
-                            "<figure>{}<figcaption>{lab}</figcaption></figure>",
-                            map_img(d, w, hh, lo, hi)
-                        );
+                        let _ = write!(h, "<figure>{}<figcaption>{lab}</figcaption></figure>", map_img(d, w, hh, lo, hi));
                     }
                 }
                 if let Some((d, _, _)) = &al {
-                    let err: Vec<f32> = d
-                        .iter()
-                        .zip(&g)
-                        .map(|(&a, &b)| {
-                            if b > 0.0 {
-                                ((a - b).abs() / b).max(1e-6)
-                            } else {
-                                0.0
-                            }
-                        })
-                        .collect();
-                    let _ = write!(
-                        h,
-                        "<figure>{}<figcaption>AbsRel error (0..0.2)</figcaption></figure>",
-                        map_img(&err, w, hh, 0.0, 0.2)
-                    );
+                    let err: Vec<f32> = d.iter().zip(&g).map(|(&a, &b)| if b > 0.0 { ((a - b).abs() / b).max(1e-6) } else { 0.0 }).collect();
+                    let _ = write!(h, "<figure>{}<figcaption>AbsRel error (0..0.2)</figcaption></figure>", map_img(&err, w, hh, 0.0, 0.2));
                 }
                 h.push_str("</div>");
             }
             // Point cloud preview: top view of the fused cloud of the middle frame.
-            if let Ok(pc) =
-                uf_io::ply::PointCloud::read(&run.join("align/points").join(format!("{f:05}.ply")))
-            {
+            if let Ok(pc) = uf_io::ply::PointCloud::read(&run.join("align/points").join(format!("{f:05}.ply"))) {
                 let (pw, ph) = (320usize, 320usize);
                 let mut img = vec![255u8; pw * ph * 3];
                 let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
@@ -275,12 +156,7 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
                     let i = (y.min(ph - 1) * pw + x.min(pw - 1)) * 3;
                     img[i..i + 3].copy_from_slice(c);
                 }
-                let _ = write!(
-                    h,
-                    "<h3>Fused point cloud, frame {f} (top view)</h3><figure>{}</figure>",
-                    png_b64(pw, ph, img)
-                        .replace(&format!("width=\"{}\"", pw * 2), &format!("width=\"{pw}\""))
-                );
+                let _ = write!(h, "<h3>Fused point cloud, frame {f} (top view)</h3><figure>{}</figure>", png_b64(pw, ph, img).replace(&format!("width=\"{}\"", pw * 2), &format!("width=\"{pw}\"")));
             }
         }
     }
@@ -295,64 +171,23 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
         }
         h.push_str("</table>");
         let curve = |d: &str| -> Vec<(f64, f64)> {
-            read_json(&run.join(d).join("model.json"))
-                .and_then(|m| {
-                    m["loss_curve"].as_array().map(|a| {
-                        a.iter()
-                            .filter_map(|p| Some((p[0].as_f64()?, p[1].as_f64()?)))
-                            .collect()
-                    })
-                })
-                .unwrap_or_default()
+            read_json(&run.join(d).join("model.json")).and_then(|m| m["loss_curve"].as_array().map(|a| a.iter().filter_map(|p| Some((p[0].as_f64()?, p[1].as_f64()?))).collect())).unwrap_or_default()
         };
-        h.push_str(&svg_curve(
-            "Stage 2 training loss",
-            &[
-                ("aligned", curve("train_aligned")),
-                ("none", curve("train_none")),
-            ],
-        ));
+        h.push_str(&svg_curve("Stage 2 training loss", &[("aligned", curve("train_aligned")), ("none", curve("train_none"))]));
         if let Some(s) = &scene {
             if let Some(&c) = s.split_indices(uf_geom::Split::Test).first() {
                 let name = &s.cameras[c].name;
                 let f = s.frames() / 2;
-                h.push_str(
-                    "<h3>Held-out camera: ground truth, renders and mean absolute error</h3>",
-                );
+                h.push_str("<h3>Held-out camera: ground truth, renders and mean absolute error</h3>");
                 let gt = rgb_img(&s.layout.image(name, f));
                 let _ = write!(h, "<div><b>{name}</b>, frame {f}<br>");
                 if let Some((g, w, hh)) = &gt {
-                    let _ = write!(
-                        h,
-                        "<figure>{}<figcaption>ground truth</figcaption></figure>",
-                        png_b64(*w, *hh, g.iter().map(|v| (v * 255.0) as u8).collect())
-                    );
+                    let _ = write!(h, "<figure>{}<figcaption>ground truth</figcaption></figure>", png_b64(*w, *hh, g.iter().map(|v| (v * 255.0) as u8).collect()));
                     for d in ["train_aligned", "train_none"] {
-                        if let Some((r, _, _)) = rgb_img(
-                            &run.join(d)
-                                .join("renders/test")
-                                .join(name)
-                                .join(format!("{f:05}.png")),
-                        ) {
-                            let _ = write!(
-                                h,
-                                "<figure>{}<figcaption>{d}</figcaption></figure>",
-                                png_b64(*w, *hh, r.iter().map(|v| (v * 255.0) as u8).collect())
-                            );
-                            let e: Vec<f32> = (0..w * hh)
-                                .map(|i| {
-                                    (0..3)
-                                        .map(|k| (r[3 * i + k] - g[3 * i + k]).abs())
-                                        .sum::<f32>()
-                                        / 3.0
-                                        + 1e-6
-                                })
-                                .collect();
-                            let _ = write!(
-                                h,
-                                "<figure>{}<figcaption>|error| {d} (0..0.25)</figcaption></figure>",
-                                map_img(&e, *w, *hh, 0.0, 0.25)
-                            );
+                        if let Some((r, _, _)) = rgb_img(&run.join(d).join("renders/test").join(name).join(format!("{f:05}.png"))) {
+                            let _ = write!(h, "<figure>{}<figcaption>{d}</figcaption></figure>", png_b64(*w, *hh, r.iter().map(|v| (v * 255.0) as u8).collect()));
+                            let e: Vec<f32> = (0..w * hh).map(|i| (0..3).map(|k| (r[3 * i + k] - g[3 * i + k]).abs()).sum::<f32>() / 3.0 + 1e-6).collect();
+                            let _ = write!(h, "<figure>{}<figcaption>|error| {d} (0..0.25)</figcaption></figure>", map_img(&e, *w, *hh, 0.0, 0.25));
                         }
                     }
                 }
@@ -361,8 +196,7 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
         }
     }
     h.push_str("<p style=\"color:#666;font-size:12px\">Generated by <code>unifusion report</code>. Synthetic scenes come from <code>unifusion synth</code>.</p></body></html>");
-    uf_io::atomic::write_bytes(out, h.as_bytes())
-        .with_context(|| format!("{}: cannot write report", out.display()))?;
+    uf_io::atomic::write_bytes(out, h.as_bytes()).with_context(|| format!("{}: cannot write report", out.display()))?;
     Ok(())
 }
 

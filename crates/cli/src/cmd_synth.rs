@@ -37,9 +37,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let Some(mut cfg) = uf_synth::SynthConfig::preset(&a.preset) else {
-        bail!("unknown preset '{}' (tiny, small, default)", a.preset)
-    };
+    let Some(mut cfg) = uf_synth::SynthConfig::preset(&a.preset) else { bail!("unknown preset '{}' (tiny, small, default)", a.preset) };
     cfg.seed = a.seed;
     cfg.cams = a.cams.unwrap_or(cfg.cams);
     cfg.test_cams = a.test_cams.unwrap_or(cfg.test_cams);
@@ -50,10 +48,7 @@ pub fn run(a: Args) -> Result<()> {
     cfg.figure = !a.no_figure;
     cfg.actor_gltf = a.actor_gltf;
     let t0 = std::time::Instant::now();
-    let pb = crate::progress::bar(
-        (cfg.cams + cfg.test_cams) as u64 * cfg.frames as u64,
-        "synth",
-    );
+    let pb = crate::progress::bar((cfg.cams + cfg.test_cams) as u64 * cfg.frames as u64, "synth");
     let rep = uf_synth::generate(&cfg, &a.out, &|| pb.inc(1)).map_err(anyhow::Error::msg)?;
     pb.finish_and_clear();
     println!(
@@ -64,9 +59,7 @@ pub fn run(a: Args) -> Result<()> {
         cfg.width,
         cfg.height,
         cfg.difficulty,
-        rep.gltf_animation
-            .map(|n| format!(", glTF animation '{n}'"))
-            .unwrap_or_default(),
+        rep.gltf_animation.map(|n| format!(", glTF animation '{n}'")).unwrap_or_default(),
         t0.elapsed().as_secs_f64()
     );
     Ok(())

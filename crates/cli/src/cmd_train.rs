@@ -46,8 +46,7 @@ pub struct TrainReport {
 pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     let mut cfg = TrainConfig::default();
     if let Some(p) = &a.config {
-        let text =
-            std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+        let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
         cfg = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
     }
     if let Some(v) = a.iters {
@@ -59,11 +58,7 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     if let Some(v) = a.seed {
         cfg.seed = v;
     }
-    cfg.background = if a.background == "white" {
-        [1.0; 3]
-    } else {
-        [0.0; 3]
-    };
+    cfg.background = if a.background == "white" { [1.0; 3] } else { [0.0; 3] };
     if cfg.iterations == 0 {
         bail!("--iters must be positive");
     }
@@ -73,10 +68,7 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
         DepthSource::None
     } else {
         if !depth_dir.join("depth").is_dir() {
-            bail!(
-                "{}: not an alignment output (no depth/ folder)",
-                depth_dir.display()
-            );
+            bail!("{}: not an alignment output (no depth/ folder)", depth_dir.display());
         }
         DepthSource::Aligned(&depth_dir)
     };
@@ -117,48 +109,16 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     let _ = std::fs::remove_file(&ckpt);
     let model = Model::load(&a.out)?;
     let frames = scene.frames();
-    let test_pairs: Vec<(usize, usize)> = scene
-        .split_indices(uf_geom::Split::Test)
-        .into_iter()
-        .flat_map(|c| (0..frames).map(move |f| (c, f)))
-        .collect();
+    let test_pairs: Vec<(usize, usize)> = scene.split_indices(uf_geom::Split::Test).into_iter().flat_map(|c| (0..frames).map(move |f| (c, f))).collect();
     let train_frames = uf_recon::train::train_frames(&cfg, frames);
-    let held: Vec<(usize, usize)> = scene
-        .train_indices()
-        .into_iter()
-        .flat_map(|c| {
-            (0..frames)
-                .filter(|f| !train_frames.contains(f))
-                .map(move |f| (c, f))
-        })
-        .collect::<Vec<_>>();
-    let train_pairs: Vec<(usize, usize)> = scene
-        .train_indices()
-        .into_iter()
-        .flat_map(|c| train_frames.iter().map(move |&f| (c, f)))
-        .collect();
+    let held: Vec<(usize, usize)> = scene.train_indices().into_iter().flat_map(|c| (0..frames).filter(|f| !train_frames.contains(f)).map(move |f| (c, f))).collect::<Vec<_>>();
+    let train_pairs: Vec<(usize, usize)> = scene.train_indices().into_iter().flat_map(|c| train_frames.iter().map(move |&f| (c, f))).collect();
     let rep = TrainReport {
         seconds: secs,
         ms_per_iter: 1e3 * secs / tr.iter.max(1) as f64,
         splats: tr.gauss.len(),
-        novel_view: render_and_score(
-            &scene,
-            &model,
-            &test_pairs,
-            cfg.background,
-            Some(&a.out.join("renders/test")),
-        )?,
-        novel_time: if held.is_empty() {
-            None
-        } else {
-            Some(render_and_score(
-                &scene,
-                &model,
-                &held,
-                cfg.background,
-                None,
-            )?)
-        },
+        novel_view: render_and_score(&scene, &model, &test_pairs, cfg.background, Some(&a.out.join("renders/test")))?,
+        novel_time: if held.is_empty() { None } else { Some(render_and_score(&scene, &model, &held, cfg.background, None)?) },
         train_views: render_and_score(&scene, &model, &train_pairs, cfg.background, None)?,
     };
     uf_io::atomic::write_json(&a.out.join("metrics.json"), &rep)?;
@@ -206,18 +166,10 @@ pub struct RenderArgs {
 /// Cameras on a circle through the training cameras' mean radius and height, looking at the
 /// centroid of the canonical splats.
 fn orbit_cameras(scene: &uf_io::Scene, target: uf_geom::DVec3, n: usize) -> Vec<uf_geom::Camera> {
-    let tr: Vec<&uf_geom::Camera> = scene
-        .train_indices()
-        .into_iter()
-        .map(|i| &scene.cameras[i])
-        .collect();
+    let tr: Vec<&uf_geom::Camera> = scene.train_indices().into_iter().map(|i| &scene.cameras[i]).collect();
     let c0 = tr[0];
     let k = tr.len() as f64;
-    let r = tr
-        .iter()
-        .map(|c| (c.center() - target).truncate().length())
-        .sum::<f64>()
-        / k;
+    let r = tr.iter().map(|c| (c.center() - target).truncate().length()).sum::<f64>() / k;
     let hgt = tr.iter().map(|c| c.center().z).sum::<f64>() / k;
     let a0 = (c0.center().y - target.y).atan2(c0.center().x - target.x);
     let fov = 2.0 * (0.5 * c0.width as f64 / c0.fx).atan().to_degrees();
@@ -225,75 +177,32 @@ fn orbit_cameras(scene: &uf_io::Scene, target: uf_geom::DVec3, n: usize) -> Vec<
         .map(|i| {
             let a = a0 + std::f64::consts::TAU * i as f64 / n as f64;
             let eye = uf_geom::DVec3::new(target.x + r * a.cos(), target.y + r * a.sin(), hgt);
-            uf_geom::Camera::look_at(
-                &format!("orbit{i:03}"),
-                uf_geom::Split::Test,
-                c0.width,
-                c0.height,
-                fov,
-                eye,
-                target,
-                uf_geom::DVec3::Z,
-            )
+            uf_geom::Camera::look_at(&format!("orbit{i:03}"), uf_geom::Split::Test, c0.width, c0.height, fov, eye, target, uf_geom::DVec3::Z)
         })
         .collect()
 }
 
-fn run_orbit(
-    scene: &uf_io::Scene,
-    model: &Model,
-    n: usize,
-    bg: [f64; 3],
-    out: &Path,
-) -> Result<()> {
+fn run_orbit(scene: &uf_io::Scene, model: &Model, n: usize, bg: [f64; 3], out: &Path) -> Result<()> {
     let g0 = &model.gauss;
-    let c = g0.mean.iter().fold(uf_geom::DVec3::ZERO, |a, m| {
-        a + uf_geom::DVec3::from_array(*m)
-    }) / g0.len().max(1) as f64;
+    let c = g0.mean.iter().fold(uf_geom::DVec3::ZERO, |a, m| a + uf_geom::DVec3::from_array(*m)) / g0.len().max(1) as f64;
     let cams = orbit_cameras(scene, c, n.max(2));
     let mut frames = Vec::new();
     for (i, cam) in cams.iter().enumerate() {
         let g = model.at(i % scene.frames());
         let r = uf_splat::render(&g, cam, &uf_splat::Settings { background: bg });
-        let img = uf_io::RgbImage {
-            width: cam.width,
-            height: cam.height,
-            data: r.rgb.iter().map(|&v| v as f32).collect(),
-        };
+        let img = uf_io::RgbImage { width: cam.width, height: cam.height, data: r.rgb.iter().map(|&v| v as f32).collect() };
         img.write(&out.join(format!("orbit_{i:03}.png")))?;
-        let rgba: Vec<u8> = img
-            .data
-            .chunks(3)
-            .flat_map(|p| {
-                [
-                    (p[0] * 255.0) as u8,
-                    (p[1] * 255.0) as u8,
-                    (p[2] * 255.0) as u8,
-                    255,
-                ]
-            })
-            .collect();
-        frames.push(image::Frame::from_parts(
-            image::RgbaImage::from_raw(cam.width as u32, cam.height as u32, rgba).unwrap(),
-            0,
-            0,
-            image::Delay::from_numer_denom_ms(100, 1),
-        ));
+        let rgba: Vec<u8> = img.data.chunks(3).flat_map(|p| [(p[0] * 255.0) as u8, (p[1] * 255.0) as u8, (p[2] * 255.0) as u8, 255]).collect();
+        frames.push(image::Frame::from_parts(image::RgbaImage::from_raw(cam.width as u32, cam.height as u32, rgba).unwrap(), 0, 0, image::Delay::from_numer_denom_ms(100, 1)));
     }
     let mut bytes = Vec::new();
     {
         let mut enc = image::codecs::gif::GifEncoder::new(&mut bytes);
-        enc.set_repeat(image::codecs::gif::Repeat::Infinite)
-            .map_err(|e| anyhow::anyhow!("gif: {e}"))?;
-        enc.encode_frames(frames)
-            .map_err(|e| anyhow::anyhow!("gif: {e}"))?;
+        enc.set_repeat(image::codecs::gif::Repeat::Infinite).map_err(|e| anyhow::anyhow!("gif: {e}"))?;
+        enc.encode_frames(frames).map_err(|e| anyhow::anyhow!("gif: {e}"))?;
     }
     uf_io::atomic::write_bytes(&out.join("orbit.gif"), &bytes)?;
-    println!(
-        "rendered a {}-view orbit -> {}",
-        cams.len(),
-        out.join("orbit.gif").display()
-    );
+    println!("rendered a {}-view orbit -> {}", cams.len(), out.join("orbit.gif").display());
     encode_mp4(out, "orbit_%03d.png", &out.join("orbit.mp4"));
     Ok(())
 }
@@ -305,14 +214,7 @@ fn encode_mp4(dir: &Path, pattern: &str, mp4: &Path) {
         .args(["-loglevel", "error", "-y", "-framerate", "10", "-i"])
         .arg(dir.join(pattern))
         // yuv420p needs even sizes.
-        .args([
-            "-vf",
-            "pad=ceil(iw/2)*2:ceil(ih/2)*2",
-            "-c:v",
-            "libx264",
-            "-pix_fmt",
-            "yuv420p",
-        ])
+        .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264", "-pix_fmt", "yuv420p"])
         .arg(mp4)
         .stdout(std::process::Stdio::null())
         .status();
@@ -323,121 +225,56 @@ fn encode_mp4(dir: &Path, pattern: &str, mp4: &Path) {
     }
 }
 
-fn write_static(
-    g: &uf_splat::Gaussians,
-    cam: &uf_geom::Camera,
-    out: &Path,
-    bg: [f64; 3],
-) -> Result<()> {
+fn write_static(g: &uf_splat::Gaussians, cam: &uf_geom::Camera, out: &Path, bg: [f64; 3]) -> Result<()> {
     let r = uf_splat::render(g, cam, &uf_splat::Settings { background: bg });
     let (w, h) = (cam.width, cam.height);
     let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
-    let img = uf_io::RgbImage {
-        width: w,
-        height: h,
-        data: f(&r.rgb),
-    };
+    let img = uf_io::RgbImage { width: w, height: h, data: f(&r.rgb) };
     img.write(&out.join("rgb.png"))?;
-    uf_io::arrays::write_f32_3d(
-        &out.join("rgb.npy"),
-        &ndarray::Array3::from_shape_vec((h, w, 3), f(&r.rgb)).unwrap(),
-    )?;
-    uf_io::arrays::write_f32_2d(
-        &out.join("alpha.npy"),
-        &uf_io::arrays::from_vec(h, w, f(&r.alpha)),
-    )?;
-    let depth: Vec<f32> = r
-        .depth_sum
-        .iter()
-        .zip(&r.alpha)
-        .map(|(&d, &a)| if a > 1e-3 { (d / a) as f32 } else { 0.0 })
-        .collect();
-    uf_io::arrays::write_f32_2d(
-        &out.join("depth.npy"),
-        &uf_io::arrays::from_vec(h, w, depth),
-    )?;
-    uf_io::arrays::write_f32_2d(
-        &out.join("median_depth.npy"),
-        &uf_io::arrays::from_vec(h, w, f(&r.median)),
-    )?;
+    uf_io::arrays::write_f32_3d(&out.join("rgb.npy"), &ndarray::Array3::from_shape_vec((h, w, 3), f(&r.rgb)).unwrap())?;
+    uf_io::arrays::write_f32_2d(&out.join("alpha.npy"), &uf_io::arrays::from_vec(h, w, f(&r.alpha)))?;
+    let depth: Vec<f32> = r.depth_sum.iter().zip(&r.alpha).map(|(&d, &a)| if a > 1e-3 { (d / a) as f32 } else { 0.0 }).collect();
+    uf_io::arrays::write_f32_2d(&out.join("depth.npy"), &uf_io::arrays::from_vec(h, w, depth))?;
+    uf_io::arrays::write_f32_2d(&out.join("median_depth.npy"), &uf_io::arrays::from_vec(h, w, f(&r.median)))?;
     let normal: Vec<f32> = (0..w * h)
         .flat_map(|i| {
-            let n = [
-                r.normal_sum[3 * i],
-                r.normal_sum[3 * i + 1],
-                r.normal_sum[3 * i + 2],
-            ];
+            let n = [r.normal_sum[3 * i], r.normal_sum[3 * i + 1], r.normal_sum[3 * i + 2]];
             let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-12);
             n.map(|v| (v / l) as f32)
         })
         .collect();
-    uf_io::arrays::write_f32_3d(
-        &out.join("normal.npy"),
-        &ndarray::Array3::from_shape_vec((h, w, 3), normal).unwrap(),
-    )?;
+    uf_io::arrays::write_f32_3d(&out.join("normal.npy"), &ndarray::Array3::from_shape_vec((h, w, 3), normal).unwrap())?;
     Ok(())
 }
 
 pub fn run_render(a: RenderArgs) -> Result<()> {
-    let bg = if a.background == "white" {
-        [1.0; 3]
-    } else {
-        [0.0; 3]
-    };
+    let bg = if a.background == "white" { [1.0; 3] } else { [0.0; 3] };
     if let (Some(ply), Some(cp)) = (&a.ply, &a.camera) {
         let g = uf_splat::Gaussians::read_ply(ply)?;
-        let text = std::fs::read_to_string(cp)
-            .with_context(|| format!("{}: cannot read", cp.display()))?;
-        let cj: uf_io::scene::CameraJson = serde_json::from_str(&text)
-            .map_err(|e| anyhow::anyhow!("{}: invalid camera: {e}", cp.display()))?;
+        let text = std::fs::read_to_string(cp).with_context(|| format!("{}: cannot read", cp.display()))?;
+        let cj: uf_io::scene::CameraJson = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: invalid camera: {e}", cp.display()))?;
         let cam = cj.to_camera();
-        if !(cam.fx > 0.0
-            && cam.fy > 0.0
-            && cam.width > 0
-            && cam.height > 0
-            && cam.pose_is_rigid(1e-4))
-        {
-            bail!(
-                "{}: camera must have positive fx, fy, size and a rigid camera_to_world",
-                cp.display()
-            );
+        if !(cam.fx > 0.0 && cam.fy > 0.0 && cam.width > 0 && cam.height > 0 && cam.pose_is_rigid(1e-4)) {
+            bail!("{}: camera must have positive fx, fy, size and a rigid camera_to_world", cp.display());
         }
         write_static(&g, &cam, &a.out, bg)?;
         println!("rendered {} splats -> {}", g.len(), a.out.display());
         return Ok(());
     }
-    let (Some(md), Some(sd)) = (&a.model, &a.scene) else {
-        bail!("give --ply <file> --camera <camera.json>, or --model <dir> --scene <dir>")
-    };
+    let (Some(md), Some(sd)) = (&a.model, &a.scene) else { bail!("give --ply <file> --camera <camera.json>, or --model <dir> --scene <dir>") };
     let scene = uf_io::Scene::open(sd)?;
     let model = Model::load(md)?;
     if let Some(n) = a.orbit {
         return run_orbit(&scene, &model, n, bg, &a.out);
     }
-    let split = if a.split == "train" {
-        uf_geom::Split::Train
-    } else {
-        uf_geom::Split::Test
-    };
-    let frames: Vec<usize> = a
-        .frames
-        .clone()
-        .unwrap_or_else(|| (0..scene.frames()).collect());
+    let split = if a.split == "train" { uf_geom::Split::Train } else { uf_geom::Split::Test };
+    let frames: Vec<usize> = a.frames.clone().unwrap_or_else(|| (0..scene.frames()).collect());
     if let Some(f) = frames.iter().find(|&&f| f >= scene.frames()) {
         bail!("frame {f} is outside the scene's {} frames", scene.frames());
     }
-    let pairs: Vec<(usize, usize)> = frames
-        .iter()
-        .flat_map(|&f| scene.split_indices(split).into_iter().map(move |c| (c, f)))
-        .collect();
+    let pairs: Vec<(usize, usize)> = frames.iter().flat_map(|&f| scene.split_indices(split).into_iter().map(move |c| (c, f))).collect();
     let m = render_and_score(&scene, &model, &pairs, bg, Some(&a.out))?;
-    println!(
-        "rendered {} images -> {} (PSNR {:.2}, SSIM {:.3})",
-        m.images,
-        a.out.display(),
-        m.psnr,
-        m.ssim
-    );
+    println!("rendered {} images -> {} (PSNR {:.2}, SSIM {:.3})", m.images, a.out.display(), m.psnr, m.ssim);
     Ok(())
 }
 
@@ -455,15 +292,8 @@ pub struct ExportArgs {
 pub fn run_export(a: ExportArgs) -> Result<()> {
     let model = Model::load(&a.model)?;
     let g = model.at(a.frame);
-    let out = a
-        .out
-        .unwrap_or_else(|| a.model.join("frames").join(format!("{:05}.ply", a.frame)));
+    let out = a.out.unwrap_or_else(|| a.model.join("frames").join(format!("{:05}.ply", a.frame)));
     g.write_ply(&out)?;
-    println!(
-        "wrote {} splats at frame {} -> {}",
-        g.len(),
-        a.frame,
-        out.display()
-    );
+    println!("wrote {} splats at frame {} -> {}", g.len(), a.frame, out.display());
     Ok(())
 }

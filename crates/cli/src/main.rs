@@ -5,9 +5,9 @@ mod cmd_align;
 mod cmd_bench;
 mod cmd_demo;
 mod cmd_eval;
+mod cmd_report;
 mod cmd_import;
 mod cmd_prepare;
-mod cmd_report;
 mod cmd_synth;
 mod cmd_train;
 mod progress;
@@ -21,11 +21,7 @@ use clap::{Parser, Subcommand};
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 #[derive(Parser)]
-#[command(
-    name = "unifusion",
-    version,
-    about = "4D reconstruction of dynamic scenes from a few wide-baseline cameras (UniFusion)"
-)]
+#[command(name = "unifusion", version, about = "4D reconstruction of dynamic scenes from a few wide-baseline cameras (UniFusion)")]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,

@@ -11,98 +11,39 @@ fn bin() -> Command {
 fn quick_demo_runs_the_whole_pipeline() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("demo");
-    let r = bin()
-        .args(["demo", "--quick", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
+    let r = bin().args(["demo", "--quick", "--out"]).arg(&out).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let stdout = String::from_utf8_lossy(&r.stdout);
-    assert!(
-        stdout.contains("report:") && stdout.contains("PSNR"),
-        "{stdout}"
-    );
+    assert!(stdout.contains("report:") && stdout.contains("PSNR"), "{stdout}");
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
-    for needle in [
-        "Stage 1",
-        "Stage 2",
-        "affine init",
-        "data:image/png;base64",
-        "<svg",
-    ] {
+    for needle in ["Stage 1", "Stage 2", "affine init", "data:image/png;base64", "<svg"] {
         assert!(html.contains(needle), "report lacks {needle}");
     }
-    for p in [
-        "align/metrics.json",
-        "align/points/00000.ply",
-        "train_aligned/gaussians.ply",
-        "train_aligned/model.json",
-        "train_none/metrics.json",
-        "train_aligned/renders/test/test00/00000.png",
-    ] {
+    for p in ["align/metrics.json", "align/points/00000.ply", "train_aligned/gaussians.ply", "train_aligned/model.json", "train_none/metrics.json", "train_aligned/renders/test/test00/00000.png"] {
         assert!(out.join(p).exists(), "missing {p}");
     }
     // Render the trained model and export a frame as a standard PLY.
     let rd = d.path().join("renders");
-    let r = bin()
-        .args(["render", "--model"])
-        .arg(out.join("train_aligned"))
-        .arg("--scene")
-        .arg(out.join("scene"))
-        .args(["--split", "train", "--frames", "0,2", "--out"])
-        .arg(&rd)
-        .output()
-        .unwrap();
+    let r = bin().args(["render", "--model"]).arg(out.join("train_aligned")).arg("--scene").arg(out.join("scene")).args(["--split", "train", "--frames", "0,2", "--out"]).arg(&rd).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert!(rd.join("cam00/00002.png").exists() && rd.join("cam00/00002.depth.npy").exists());
     let orb = d.path().join("orbit");
-    let r = bin()
-        .args(["render", "--model"])
-        .arg(out.join("train_aligned"))
-        .arg("--scene")
-        .arg(out.join("scene"))
-        .args(["--orbit", "4", "--out"])
-        .arg(&orb)
-        .output()
-        .unwrap();
+    let r = bin().args(["render", "--model"]).arg(out.join("train_aligned")).arg("--scene").arg(out.join("scene")).args(["--orbit", "4", "--out"]).arg(&orb).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert!(orb.join("orbit.gif").exists() && orb.join("orbit_003.png").exists());
     let e = d.path().join("f3.ply");
-    let r = bin()
-        .args(["export", "--model"])
-        .arg(out.join("train_aligned"))
-        .args(["--frame", "3", "--out"])
-        .arg(&e)
-        .output()
-        .unwrap();
+    let r = bin().args(["export", "--model"]).arg(out.join("train_aligned")).args(["--frame", "3", "--out"]).arg(&e).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let g = uf_splat::Gaussians::read_ply(&e).unwrap();
     assert!(!g.is_empty());
     // A static PLY rendered from a camera.json.
-    let scene: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("scene/scene.json")).unwrap())
-            .unwrap();
+    let scene: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("scene/scene.json")).unwrap()).unwrap();
     let cj = d.path().join("camera.json");
     std::fs::write(&cj, serde_json::to_string(&scene["cameras"][0]).unwrap()).unwrap();
     let sr = d.path().join("static");
-    let r = bin()
-        .args(["render", "--ply"])
-        .arg(&e)
-        .arg("--camera")
-        .arg(&cj)
-        .arg("--out")
-        .arg(&sr)
-        .output()
-        .unwrap();
+    let r = bin().args(["render", "--ply"]).arg(&e).arg("--camera").arg(&cj).arg("--out").arg(&sr).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    for f in [
-        "rgb.png",
-        "rgb.npy",
-        "alpha.npy",
-        "depth.npy",
-        "median_depth.npy",
-        "normal.npy",
-    ] {
+    for f in ["rgb.png", "rgb.npy", "alpha.npy", "depth.npy", "median_depth.npy", "normal.npy"] {
         assert!(sr.join(f).exists(), "missing {f}");
     }
 }
