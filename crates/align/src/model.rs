@@ -7,7 +7,8 @@
 use crate::config::{AlignConfig, Temporal};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
-use uf_field::{Grid1D, Mlp, MlpCache, MlpGrad, MultiGrid2D, ResFieldConfig, Scratch};
+use uf_field::encoding::EncodingScratch;
+use uf_field::{Grid1D, Mlp, MlpCache, MlpGrad, MultiGrid2D, ResFieldConfig};
 
 /// Dimensions of the Fourier time embedding of ablation (b).
 pub const TIME_EMBED: usize = 8;
@@ -36,8 +37,8 @@ pub struct Workspace {
     pub out: Vec<f32>,
     pub dout: Vec<f32>,
     pub cache: MlpCache<f32>,
-    /// The 2-D grid backward's accumulators.
-    pub grid_scratch: Scratch<f32>,
+    /// The encoding backward's accumulators.
+    pub enc_scratch: EncodingScratch<f32>,
 }
 
 fn time_features(t: f64) -> [f32; TIME_EMBED] {
@@ -78,8 +79,7 @@ impl DepthField {
         let c = self.grid.n_out();
         let din = self.mlp.n_in();
         ws.feat.resize(n * c, 0.0);
-        self.grid.forward(uv, &mut ws.feat);
-        self.zgrid.forward_add(zq, &mut ws.feat);
+        uf_field::encoding::forward(&self.grid, &self.zgrid, uv, zq, &mut ws.feat);
         if self.time_embed {
             let tf = time_features(t);
             let mut x = vec![0.0f32; n * din];
@@ -107,8 +107,7 @@ impl DepthField {
         } else {
             (&ws.dfeat[..]).into()
         };
-        self.grid.backward_with(uv, &df, &mut g.grid, None, &mut ws.grid_scratch);
-        self.zgrid.backward(zq, &df, &mut g.zgrid, None);
+        uf_field::encoding::backward(&self.grid, &self.zgrid, uv, zq, &df, &mut g.grid, &mut g.zgrid, &mut ws.enc_scratch);
     }
 
     /// L_reg: w_l2 * mean(E^2) + w_tv * mean over bins of |z_{i+1} - z_i|^2; adds gradients.

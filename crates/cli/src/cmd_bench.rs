@@ -150,17 +150,18 @@ fn bench_field(a: &Args) -> Result<()> {
         let mut dfeat = vec![0.0f32; n * 32];
         let mut dy = vec![0.0f32; n];
         let mut cache = MlpCache::default();
-        let mut grid_scratch = uf_field::Scratch::default();
+        let mut enc_scratch = uf_field::encoding::EncodingScratch::default();
         let mut g = mlp.zero_grad();
         let mut gg = vec![0.0f32; grid.data.len()];
         let mut gz = vec![0.0f32; zgrid.data.len()];
         let mut adam = Adam::new(AdamConfig { beta1: 0.9, beta2: 0.999, eps: 1e-15, lr: vec![1e-3, 1e-2], schedule: vec![Schedule::Constant; 2] });
         let mut mlp_times = Vec::new();
         let mut totals = Vec::new();
+        let (mut enc_times, mut adam_times) = (Vec::new(), Vec::new());
         for it in 0..a.steps + 2 {
             let t0 = Instant::now();
-            grid.forward(&uv, &mut feat);
-            zgrid.forward_add(&u, &mut feat);
+            uf_field::encoding::forward(&grid, &zgrid, &uv, &u, &mut feat);
+            let t_enc = t0.elapsed().as_secs_f64();
             g.zero();
             gg.iter_mut().for_each(|v| *v = 0.0);
             gz.iter_mut().for_each(|v| *v = 0.0);
@@ -178,8 +179,10 @@ fn bench_field(a: &Args) -> Result<()> {
                 mlp.backward(x, &dy[r.clone()], &mut cache, &mut g, Some(&mut dfeat[r.start * 32..r.end * 32]));
                 tm += tm0.elapsed().as_secs_f64();
             }
-            grid.backward_with(&uv, &dfeat, &mut gg, None, &mut grid_scratch);
-            zgrid.backward(&u, &dfeat, &mut gz, None);
+            let t1 = Instant::now();
+            uf_field::encoding::backward(&grid, &zgrid, &uv, &u, &dfeat, &mut gg, &mut gz, &mut enc_scratch);
+            let t_enc_back = t1.elapsed().as_secs_f64();
+            let t2 = Instant::now();
             let mut ts = mlp.tensors(&g);
             ts.push((&mut grid.data, &gg, 1));
             ts.push((&mut zgrid.data, &gz, 1));
@@ -187,6 +190,8 @@ fn bench_field(a: &Args) -> Result<()> {
             if it >= 2 {
                 totals.push(t0.elapsed().as_secs_f64());
                 mlp_times.push(tm);
+                enc_times.push(t_enc + t_enc_back);
+                adam_times.push(t2.elapsed().as_secs_f64());
             }
         }
         // Medians: robust to other jobs on a shared machine (the PyTorch peer does the same).
@@ -198,8 +203,10 @@ fn bench_field(a: &Args) -> Result<()> {
         let ms = 1e3 * step_s;
         let gflops = mlp.flops_per_point() * n as f64 / mlp_s / 1e9;
         println!(
-            "field points={n} frames={frames} ms_per_step={ms:.2} mlp_ms={:.2} mlp_gflops={gflops:.1} ({:.0}% of gemm peak)",
+            "field points={n} frames={frames} ms_per_step={ms:.2} mlp_ms={:.2} encodings_ms={:.2} adam_ms={:.2} mlp_gflops={gflops:.1} ({:.0}% of gemm peak)",
             1e3 * mlp_s,
+            1e3 * median(&mut enc_times),
+            1e3 * median(&mut adam_times),
             100.0 * gflops / peak
         );
         ours.push((n, ms));

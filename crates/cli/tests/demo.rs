@@ -31,6 +31,25 @@ fn quick_demo_runs_the_whole_pipeline() {
     let r = bin().args(["render", "--model"]).arg(out.join("train_aligned")).arg("--scene").arg(out.join("scene")).args(["--orbit", "4", "--out"]).arg(&orb).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert!(orb.join("orbit.gif").exists() && orb.join("orbit_003.png").exists());
+    // With ffmpeg on PATH (a stand-in that records its arguments and writes the output file),
+    // the orbit is also encoded to MP4 from the numbered PNGs.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let fake = d.path().join("fakebin");
+        std::fs::create_dir_all(&fake).unwrap();
+        let script = fake.join("ffmpeg");
+        let log = d.path().join("ffmpeg_args.txt");
+        std::fs::write(&script, format!("#!/bin/sh\necho \"$@\" > '{}'\nfor a; do last=$a; done\ntouch \"$last\"\n", log.display())).unwrap();
+        std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let path = format!("{}:{}", fake.display(), std::env::var("PATH").unwrap_or_default());
+        let orb2 = d.path().join("orbit2");
+        let r = bin().env("PATH", path).args(["render", "--model"]).arg(out.join("train_aligned")).arg("--scene").arg(out.join("scene")).args(["--orbit", "4", "--out"]).arg(&orb2).output().unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let args = std::fs::read_to_string(&log).unwrap();
+        assert!(args.contains("orbit_%03d.png") && args.contains("libx264") && args.contains("yuv420p"), "{args}");
+        assert!(orb2.join("orbit.mp4").exists() && orb2.join("orbit.gif").exists());
+    }
     let e = d.path().join("f3.ply");
     let r = bin().args(["export", "--model"]).arg(out.join("train_aligned")).args(["--frame", "3", "--out"]).arg(&e).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));

@@ -82,23 +82,47 @@ impl<T: Real> MultiGrid2D<T> {
     /// uv: n x 2 in [0, 1] (image-normalised); out: n x n_out.
     pub fn forward(&self, uv: &[T], out: &mut [T]) {
         let no = self.n_out();
-        let c = self.c;
         out.par_chunks_mut(BLOCK * no).enumerate().for_each(|(bi, o)| {
             for (r, orow) in o.chunks_mut(no).enumerate() {
                 let p = bi * BLOCK + r;
-                let (u, v) = (uv[2 * p].to_f64(), uv[2 * p + 1].to_f64());
-                for (li, lv) in self.levels.iter().enumerate() {
-                    let t = tap2(u, v, lv.w, lv.h);
-                    for ch in 0..c {
-                        let mut s = 0.0;
-                        for k in 0..4 {
-                            s += t.w[k] * self.data[lv.offset + t.idx[k] * c + ch].to_f64();
-                        }
-                        orow[li * c + ch] = T::from_f64(s);
-                    }
-                }
+                self.encode_point(uv[2 * p], uv[2 * p + 1], orow);
             }
         });
+    }
+
+    /// Writes the features at (u, v) into `orow` (n_out values).
+    #[inline]
+    pub(crate) fn encode_point(&self, u: T, v: T, orow: &mut [T]) {
+        let c = self.c;
+        let (u, v) = (u.to_f64(), v.to_f64());
+        for (li, lv) in self.levels.iter().enumerate() {
+            let t = tap2(u, v, lv.w, lv.h);
+            // Channels are contiguous: four c-wide rows, blended in T (vectorises).
+            let cell = |k: usize| &self.data[lv.offset + t.idx[k] * c..lv.offset + (t.idx[k] + 1) * c];
+            let (d0, d1, d2, d3) = (cell(0), cell(1), cell(2), cell(3));
+            let w = t.w.map(T::from_f64);
+            for (ch, o) in orow[li * c..(li + 1) * c].iter_mut().enumerate() {
+                *o = w[0] * d0[ch] + w[1] * d1[ch] + w[2] * d2[ch] + w[3] * d3[ch];
+            }
+        }
+    }
+
+    /// Scatters one point's output gradient `g` (n_out values) into `acc` (data-shaped).
+    #[inline]
+    pub(crate) fn scatter_point(&self, u: T, v: T, g: &[T], acc: &mut [T]) {
+        let c = self.c;
+        let (u, v) = (u.to_f64(), v.to_f64());
+        for (li, lv) in self.levels.iter().enumerate() {
+            let t = tap2(u, v, lv.w, lv.h);
+            let gl = &g[li * c..(li + 1) * c];
+            for k in 0..4 {
+                let wk = T::from_f64(t.w[k]);
+                let base = lv.offset + t.idx[k] * c;
+                for (a, &gc) in acc[base..base + c].iter_mut().zip(gl) {
+                    *a += wk * gc;
+                }
+            }
+        }
     }
 
     /// Accumulates dL/d(data) into `grad` (same length as data); writes dL/d(uv) when given.
@@ -115,16 +139,7 @@ impl<T: Real> MultiGrid2D<T> {
         let accs = scratch.reset(self.data.len());
         accs.par_iter_mut().enumerate().for_each(|(ci, acc)| {
             for p in ci * per..((ci + 1) * per).min(n) {
-                let (u, v) = (uv[2 * p].to_f64(), uv[2 * p + 1].to_f64());
-                for (li, lv) in self.levels.iter().enumerate() {
-                    let t = tap2(u, v, lv.w, lv.h);
-                    for ch in 0..c {
-                        let g = dout[p * no + li * c + ch];
-                        for k in 0..4 {
-                            acc[lv.offset + t.idx[k] * c + ch] += T::from_f64(t.w[k]) * g;
-                        }
-                    }
-                }
+                self.scatter_point(uv[2 * p], uv[2 * p + 1], &dout[p * no..(p + 1) * no], acc);
             }
         });
         scratch.reduce_into(grad);
@@ -185,27 +200,49 @@ impl<T: Real> Grid1D<T> {
         let c = self.c;
         out.par_chunks_mut(BLOCK * c).enumerate().for_each(|(bi, o)| {
             for (r, orow) in o.chunks_mut(c).enumerate() {
-                let (i0, i1, f, _) = tap1(u[bi * BLOCK + r].to_f64(), self.n);
-                for ch in 0..c {
-                    let v = (1.0 - f) * self.data[i0 * c + ch].to_f64() + f * self.data[i1 * c + ch].to_f64();
-                    orow[ch] += T::from_f64(v);
-                }
+                self.add_point(u[bi * BLOCK + r], orow);
             }
         });
+    }
+
+    /// Adds the features at u into `orow` (c values).
+    #[inline]
+    pub(crate) fn add_point(&self, u: T, orow: &mut [T]) {
+        let c = self.c;
+        let (i0, i1, f, _) = tap1(u.to_f64(), self.n);
+        let (w0, w1) = (T::from_f64(1.0 - f), T::from_f64(f));
+        let (d0, d1) = (&self.data[i0 * c..(i0 + 1) * c], &self.data[i1 * c..(i1 + 1) * c]);
+        for (ch, o) in orow[..c].iter_mut().enumerate() {
+            *o += w0 * d0[ch] + w1 * d1[ch];
+        }
+    }
+
+    /// Scatters one point's output gradient `g` (c values) into `acc` (data-shaped).
+    #[inline]
+    pub(crate) fn scatter_point(&self, u: T, g: &[T], acc: &mut [T]) {
+        let c = self.c;
+        let (i0, i1, f, _) = tap1(u.to_f64(), self.n);
+        let (w0, w1) = (T::from_f64(1.0 - f), T::from_f64(f));
+        let (a0, a1) = (i0 * c, i1 * c);
+        for (ch, &gc) in g[..c].iter().enumerate() {
+            acc[a0 + ch] += w0 * gc;
+            acc[a1 + ch] += w1 * gc;
+        }
     }
 
     /// Accumulates dL/d(data); writes dL/du when given.
     pub fn backward(&self, u: &[T], dout: &[T], grad: &mut [T], du: Option<&mut [T]>) {
         let c = self.c;
-        // Small grid: a sequential scatter is cheap and deterministic.
-        for (p, &uu) in u.iter().enumerate() {
-            let (i0, i1, f, _) = tap1(uu.to_f64(), self.n);
-            for ch in 0..c {
-                let g = dout[p * c + ch];
-                grad[i0 * c + ch] += T::from_f64(1.0 - f) * g;
-                grad[i1 * c + ch] += T::from_f64(f) * g;
+        let n = u.len();
+        let per = n.div_ceil(CHUNKS).max(1);
+        let mut scratch = Scratch::default();
+        let accs = scratch.reset(self.data.len());
+        accs.par_iter_mut().enumerate().for_each(|(ci, acc)| {
+            for p in ci * per..((ci + 1) * per).min(n) {
+                self.scatter_point(u[p], &dout[p * c..(p + 1) * c], acc);
             }
-        }
+        });
+        scratch.reduce_into(grad);
         if let Some(du) = du {
             du.par_iter_mut().enumerate().for_each(|(p, d)| {
                 let (i0, i1, _, live) = tap1(u[p].to_f64(), self.n);

@@ -7,6 +7,7 @@
 //! (compute) and f64 (finite-difference tests).
 
 pub mod adam;
+pub mod encoding;
 pub mod grid;
 pub mod hexplane;
 pub mod mlp;
