@@ -46,7 +46,11 @@ pub fn run(a: Args) -> Result<()> {
     let report = a.out.join("report.html");
     crate::cmd_report::write_report(&a.out, &report)?;
     println!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
-    println!("held-out cameras PSNR: aligned depth {:.2} dB vs none {:.2} dB ({:+.2} dB)", ta.novel_view.psnr, tn.novel_view.psnr, ta.novel_view.psnr - tn.novel_view.psnr);
+    // All three held-out figures: PSNR alone rewards blur where no camera saw the surface.
+    let (va, vn) = (&ta.novel_view, &tn.novel_view);
+    println!("held-out cameras PSNR: aligned depth {:.2} dB vs none {:.2} dB ({:+.2} dB)", va.psnr, vn.psnr, va.psnr - vn.psnr);
+    let rel = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{x:.4}"));
+    println!("held-out cameras SSIM: aligned depth {:.3} vs none {:.3}; depth AbsRel: {} vs {}", va.ssim, vn.ssim, rel(va.depth_abs_rel), rel(vn.depth_abs_rel));
     println!("report: {}", report.display());
     Ok(())
 }

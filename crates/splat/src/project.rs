@@ -125,15 +125,32 @@ pub struct Proj {
 
 /// Centre of the projected ellipse u^2 + v^2 <= c^2 and the dual-conic diagonal terms.
 fn ellipse(t: &M3, c: f64) -> Option<([f64; 2], [f64; 2])> {
-    let dg = [c * c, c * c, -1.0];
-    let cs = |a: usize, b: usize| (0..3).map(|k| t[a][k] * t[b][k] * dg[k]).sum::<f64>();
-    let c22 = cs(2, 2);
-    if c22.abs() < 1e-12 {
+    let q = Conic::new(t, c);
+    if q.c22.abs() < 1e-12 {
         return None;
     }
-    let centre = [cs(0, 2) / c22, cs(1, 2) / c22];
-    let half = [centre[0] * centre[0] - cs(0, 0) / c22, centre[1] * centre[1] - cs(1, 1) / c22];
+    let centre = [q.c02 / q.c22, q.c12 / q.c22];
+    let half = [centre[0] * centre[0] - q.c00 / q.c22, centre[1] * centre[1] - q.c11 / q.c22];
     Some((centre, half))
+}
+
+/// The dual conic C = T diag(c^2, c^2, -1) T^T of a splat's ellipse at cutoff c (the entries
+/// the centre and the box need), shared by `ellipse` and `project_backward`.
+struct Conic {
+    dg: [f64; 3],
+    c00: f64,
+    c11: f64,
+    c02: f64,
+    c12: f64,
+    c22: f64,
+}
+
+impl Conic {
+    fn new(t: &M3, c: f64) -> Conic {
+        let dg = [c * c, c * c, -1.0];
+        let cs = |a: usize, b: usize| (0..3).map(|k| t[a][k] * t[b][k] * dg[k]).sum::<f64>();
+        Conic { dg, c00: cs(0, 0), c11: cs(1, 1), c02: cs(0, 2), c12: cs(1, 2), c22: cs(2, 2) }
+    }
 }
 
 impl Proj {
@@ -258,9 +275,7 @@ pub fn project_backward(g: &Gaussians, i: usize, cam: &RCam, p: &Proj, dp: &Proj
     let mean = g.mean[i];
     let mut dt = dp.t;
     // Ellipse centre c = (C02 / C22, C12 / C22), C = T diag(c^2, c^2, -1) T^T.
-    let dg = [CUTOFF * CUTOFF, CUTOFF * CUTOFF, -1.0];
-    let cs = |a: usize, b: usize| (0..3).map(|k| p.t[a][k] * p.t[b][k] * dg[k]).sum::<f64>();
-    let (c02, c12, c22) = (cs(0, 2), cs(1, 2), cs(2, 2));
+    let Conic { dg, c02, c12, c22, .. } = Conic::new(&p.t, CUTOFF);
     let (d02, d12) = (dp.c2d[0] / c22, dp.c2d[1] / c22);
     let d22 = -(dp.c2d[0] * c02 + dp.c2d[1] * c12) / (c22 * c22);
     for k in 0..3 {
