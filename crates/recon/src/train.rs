@@ -63,9 +63,12 @@ pub struct TrainConfig {
     pub lr_scaling: f64,
     pub lr_opacity: f64,
     pub lr_sh: f64,
-    /// 4DGaussians: grid 1.6e-3, deformation MLP 1.6e-4.
+    /// 4DGaussians: grid 1.6e-3 -> 1.6e-4, deformation MLP 1.6e-4 -> 1.6e-5 (exponential),
+    /// both times the scene extent (its `spatial_lr_scale`).
     pub lr_grid: f64,
+    pub lr_grid_final: f64,
     pub lr_deform: f64,
+    pub lr_deform_final: f64,
     pub background: [f64; 3],
     pub seed: u64,
     /// Hold out every frame with index % stride == 1 (0 = none).
@@ -105,7 +108,9 @@ impl Default for TrainConfig {
             lr_opacity: 5e-2,
             lr_sh: 2.5e-3,
             lr_grid: 1.6e-3,
+            lr_grid_final: 1.6e-4,
             lr_deform: 1.6e-4,
+            lr_deform_final: 1.6e-5,
             background: [0.0; 3],
             seed: 0,
             holdout_frame_stride: 0,
@@ -238,8 +243,17 @@ pub fn train(
         beta2: 0.999,
         eps: 1e-15,
         // mean, quat, scale, opacity, sh dc, sh rest, planes, deformation MLP
-        lr: vec![cfg.lr_position * extent, cfg.lr_rotation, cfg.lr_scaling, cfg.lr_opacity, cfg.lr_sh, cfg.lr_sh / 20.0, cfg.lr_grid, cfg.lr_deform],
-        schedule: vec![pos, Schedule::Constant, Schedule::Constant, Schedule::Constant, Schedule::Constant, Schedule::Constant, Schedule::Constant, Schedule::Constant],
+        lr: vec![cfg.lr_position * extent, cfg.lr_rotation, cfg.lr_scaling, cfg.lr_opacity, cfg.lr_sh, cfg.lr_sh / 20.0, cfg.lr_grid * extent, cfg.lr_deform * extent],
+        schedule: vec![
+            pos,
+            Schedule::Constant,
+            Schedule::Constant,
+            Schedule::Constant,
+            Schedule::Constant,
+            Schedule::Constant,
+            Schedule::Exponential { final_lr: cfg.lr_grid_final * extent, steps: cfg.iterations },
+            Schedule::Exponential { final_lr: cfg.lr_deform_final * extent, steps: cfg.iterations },
+        ],
     });
     let n = g.len();
     let mut t = match resume {
