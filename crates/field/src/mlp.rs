@@ -3,7 +3,7 @@
 //! frame). Forward for a batch of points that share one frame; backward takes dL/d(output)
 //! and accumulates gradients for W, b, c, M and optionally returns dL/d(input).
 
-use crate::real::Real;
+use crate::real::{Epilogue, Real};
 use crate::BLOCK;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -163,14 +163,8 @@ impl<T: Real> Mlp<T> {
                 let (prev, rest) = bufs.split_at_mut(l);
                 let out = &mut rest[0][..rows * fo];
                 let inp: &[T] = if l == 0 { &x[r0 * fi..(r0 + rows) * fi] } else { &prev[l - 1][..rows * fi] };
-                for r in 0..rows {
-                    out[r * fo..(r + 1) * fo].copy_from_slice(&b[l]);
-                }
-                // out = inp W^T + b
-                T::gemm(rows, fi, fo, T::ONE, inp, fi as isize, 1, &wt[l], 1, fi as isize, T::ONE, out, fo as isize, 1);
-                if l + 1 < nl {
-                    out.iter_mut().for_each(|v| *v = v.max(T::ZERO));
-                }
+                // out = relu(inp W^T + b) (no ReLU on the output layer)
+                T::gemm_fused(rows, fi, fo, inp, fi as isize, 1, &wt[l], 1, fi as isize, Epilogue::BiasRelu { bias: &b[l], relu: l + 1 < nl }, out, fo);
             }
         });
         &cache.acts[nl]
@@ -244,15 +238,11 @@ impl<T: Real> Mlp<T> {
                         }
                         // d_prev = d W   (rows x fo)(fo x fi)
                         let dp = &mut nxt[..rows * fi];
-                        T::gemm(rows, fo, fi, T::ONE, d, fo as isize, 1, &wt[l], fi as isize, 1, T::ZERO, dp, fi as isize, 1);
                         if l > 0 {
                             // ReLU: gradient passes where the activation was positive.
-                            for (g, &a) in dp.iter_mut().zip(&acts[l][r0 * fi..(r0 + rows) * fi]) {
-                                if a <= T::ZERO {
-                                    *g = T::ZERO;
-                                }
-                            }
+                            T::gemm_fused(rows, fo, fi, d, fo as isize, 1, &wt[l], fi as isize, 1, Epilogue::ReluMask { act: &acts[l][r0 * fi..(r0 + rows) * fi] }, dp, fi);
                         } else if let Some(dxs) = dxc.as_deref_mut() {
+                            T::gemm(rows, fo, fi, T::ONE, d, fo as isize, 1, &wt[l], fi as isize, 1, T::ZERO, dp, fi as isize, 1);
                             let off = (r0 - c * bpc * BLOCK) * fi;
                             dxs[off..off + rows * fi].copy_from_slice(dp);
                         }

@@ -27,11 +27,38 @@ thread_local! {
     static PACK: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
+/// What the kernel does with each finished row of A B before storing it into C.
+#[derive(Clone, Copy)]
+pub enum Epi<'a> {
+    /// C = alpha A B + beta C.
+    Scale { alpha: f32, beta: f32 },
+    /// C = A B + bias (per column), then max(0, .) when `relu` (an MLP layer's forward).
+    BiasRelu { bias: &'a [f32], relu: bool },
+    /// C = A B where act > 0, else 0; `act` has C's layout (the ReLU's backward).
+    Mask { act: &'a [f32] },
+}
+
 /// C (m x n, row stride rsc, unit column stride) = alpha A B + beta C. The caller has checked
 /// the operands' extents and `applies`. B is read in place when its rows are contiguous
 /// (csb = 1), else packed first.
 #[allow(clippy::too_many_arguments)]
 pub fn sgemm(m: usize, k: usize, n: usize, alpha: f32, a: &[f32], rsa: isize, csa: isize, b: &[f32], rsb: isize, csb: isize, beta: f32, c: &mut [f32], rsc: isize) {
+    sgemm_epi(m, k, n, a, rsa, csa, b, rsb, csb, Epi::Scale { alpha, beta }, c, rsc)
+}
+
+/// Whether `sgemm_epi` takes a fused epilogue for depth k (one pass over B).
+pub fn fuses(k: usize) -> bool {
+    k <= KC
+}
+
+/// Depth of one pass over B (128 rows x 64 columns = 32 KB, L1-resident across the row blocks).
+const KC: usize = 128;
+
+/// `sgemm` with an epilogue; BiasRelu and Mask need `fuses(k)`, the extents of bias (n) and
+/// act (as C) checked by the caller.
+#[allow(clippy::too_many_arguments)]
+pub fn sgemm_epi(m: usize, k: usize, n: usize, a: &[f32], rsa: isize, csa: isize, b: &[f32], rsb: isize, csb: isize, epi: Epi, c: &mut [f32], rsc: isize) {
+    assert!(matches!(epi, Epi::Scale { .. }) || fuses(k), "fused epilogue needs k <= {KC}");
     #[cfg(target_arch = "x86_64")]
     {
         let nv = n.div_ceil(16);
@@ -40,10 +67,10 @@ pub fn sgemm(m: usize, k: usize, n: usize, alpha: f32, a: &[f32], rsa: isize, cs
             // (B's tail lanes beyond n are masked off, never read).
             unsafe {
                 match nv {
-                    1 => x86::run::<1>(m, k, n, alpha, a, rsa, csa, bm, ldb, beta, c, rsc),
-                    2 => x86::run::<2>(m, k, n, alpha, a, rsa, csa, bm, ldb, beta, c, rsc),
-                    3 => x86::run::<3>(m, k, n, alpha, a, rsa, csa, bm, ldb, beta, c, rsc),
-                    _ => x86::run::<4>(m, k, n, alpha, a, rsa, csa, bm, ldb, beta, c, rsc),
+                    1 => x86::run::<1>(m, k, n, a, rsa, csa, bm, ldb, epi, c, rsc),
+                    2 => x86::run::<2>(m, k, n, a, rsa, csa, bm, ldb, epi, c, rsc),
+                    3 => x86::run::<3>(m, k, n, a, rsa, csa, bm, ldb, epi, c, rsc),
+                    _ => x86::run::<4>(m, k, n, a, rsa, csa, bm, ldb, epi, c, rsc),
                 }
             }
         };
@@ -63,31 +90,32 @@ pub fn sgemm(m: usize, k: usize, n: usize, alpha: f32, a: &[f32], rsa: isize, cs
         })
     }
     #[cfg(not(target_arch = "x86_64"))]
-    unreachable!("narrow::sgemm without x86_64 ({m}x{k}x{n} {alpha} {rsa} {csa} {rsb} {csb} {beta} {rsc} {} {} {})", a.len(), b.len(), c.len());
+    unreachable!("narrow::sgemm without x86_64 ({m}x{k}x{n} {rsa} {csa} {rsb} {csb} {rsc} {} {} {} {})", a.len(), b.len(), c.len(), matches!(epi, Epi::Scale { .. }));
 }
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
+    use super::{Epi, KC};
     use std::arch::x86_64::*;
 
     const MR: usize = 4;
-    /// Depth of one pass over B (128 rows x 64 columns = 32 KB, L1-resident across the row
-    /// blocks).
-    const KC: usize = 128;
 
     /// All row blocks for each depth slice: MR rows at a time, then the remaining rows one by
     /// one. B is row-major with leading dimension ldb (>= n).
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
-    pub unsafe fn run<const NV: usize>(m: usize, k: usize, n: usize, alpha: f32, a: &[f32], rsa: isize, csa: isize, b: &[f32], ldb: usize, beta: f32, c: &mut [f32], rsc: isize) {
+    pub unsafe fn run<const NV: usize>(m: usize, k: usize, n: usize, a: &[f32], rsa: isize, csa: isize, b: &[f32], ldb: usize, epi: Epi, c: &mut [f32], rsc: isize) {
         let tail = n - 16 * (NV - 1);
         let mask: __mmask16 = if tail == 16 { 0xffff } else { (1u16 << tail) - 1 };
         let mut k0 = 0;
         loop {
             let kc = KC.min(k - k0);
-            // The first slice applies beta; later ones accumulate.
-            let bt = if k0 == 0 { beta } else { 1.0 };
-            let s = Slice { k0, kc, n, alpha, beta: bt, mask };
+            // The first slice applies beta; later ones accumulate (fused epilogues have one).
+            let e = match epi {
+                Epi::Scale { alpha, .. } if k0 > 0 => Epi::Scale { alpha, beta: 1.0 },
+                e => e,
+            };
+            let s = Slice { k0, kc, n, epi: e, mask };
             let mut i = 0;
             while i + MR <= m {
                 block::<MR, NV>(i, &s, a, rsa, csa, b, ldb, c, rsc);
@@ -104,12 +132,11 @@ mod x86 {
         }
     }
 
-    struct Slice {
+    struct Slice<'a> {
         k0: usize,
         kc: usize,
         n: usize,
-        alpha: f32,
-        beta: f32,
+        epi: Epi<'a>,
         mask: __mmask16,
     }
 
@@ -138,15 +165,29 @@ mod x86 {
             for v in 0..NV {
                 _mm512_storeu_ps(tmp.as_mut_ptr().add(16 * v), row[v]);
             }
-            let off = (i0 + r) as isize * rsc;
-            let crow = &mut c[off as usize..off as usize + s.n];
-            if s.beta == 0.0 {
-                for (o, &t) in crow.iter_mut().zip(&tmp) {
-                    *o = s.alpha * t;
+            let off = ((i0 + r) as isize * rsc) as usize;
+            let crow = &mut c[off..off + s.n];
+            match s.epi {
+                Epi::Scale { alpha, beta } if beta == 0.0 => {
+                    for (o, &t) in crow.iter_mut().zip(&tmp) {
+                        *o = alpha * t;
+                    }
                 }
-            } else {
-                for (o, &t) in crow.iter_mut().zip(&tmp) {
-                    *o = s.alpha * t + s.beta * *o;
+                Epi::Scale { alpha, beta } => {
+                    for (o, &t) in crow.iter_mut().zip(&tmp) {
+                        *o = alpha * t + beta * *o;
+                    }
+                }
+                Epi::BiasRelu { bias, relu } => {
+                    for ((o, &t), &bj) in crow.iter_mut().zip(&tmp).zip(bias) {
+                        let v = t + bj;
+                        *o = if relu { v.max(0.0) } else { v };
+                    }
+                }
+                Epi::Mask { act } => {
+                    for ((o, &t), &aj) in crow.iter_mut().zip(&tmp).zip(&act[off..off + s.n]) {
+                        *o = if aj > 0.0 { t } else { 0.0 };
+                    }
                 }
             }
         }
@@ -196,5 +237,31 @@ mod tests {
             }
         }
     }
-}
 
+    #[test]
+    fn fused_epilogues_match_gemm_then_a_pass() {
+        if !applies(4, 16, 1) {
+            return;
+        }
+        let (m, k, n) = (11, 64, 40);
+        let a: Vec<f32> = (0..m * k).map(|i| ((i * 37) % 23) as f32 / 23.0 - 0.5).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| ((i * 11) % 19) as f32 / 19.0 - 0.5).collect();
+        let bias: Vec<f32> = (0..n).map(|j| j as f32 * 0.05 - 1.0).collect();
+        let act: Vec<f32> = (0..m * n).map(|i| if i % 3 == 0 { 0.0 } else { (i % 5) as f32 - 2.0 }).collect();
+        let mut plain = vec![0.0f32; m * n];
+        sgemm(m, k, n, 1.0, &a, k as isize, 1, &b, n as isize, 1, 0.0, &mut plain, n as isize);
+        for relu in [false, true] {
+            let mut c = vec![9.0f32; m * n];
+            sgemm_epi(m, k, n, &a, k as isize, 1, &b, n as isize, 1, Epi::BiasRelu { bias: &bias, relu }, &mut c, n as isize);
+            for i in 0..m * n {
+                let v = plain[i] + bias[i % n];
+                assert_eq!(c[i], if relu { v.max(0.0) } else { v }, "[{i}] relu={relu}");
+            }
+        }
+        let mut c = vec![9.0f32; m * n];
+        sgemm_epi(m, k, n, &a, k as isize, 1, &b, n as isize, 1, Epi::Mask { act: &act }, &mut c, n as isize);
+        for i in 0..m * n {
+            assert_eq!(c[i], if act[i] > 0.0 { plain[i] } else { 0.0 }, "[{i}]");
+        }
+    }
+}

@@ -34,6 +34,47 @@ pub trait Real:
     /// C = alpha * A B + beta * C, with A m x k, B k x n, C m x n, arbitrary (row, col) strides.
     #[allow(clippy::too_many_arguments)]
     fn gemm(m: usize, k: usize, n: usize, alpha: Self, a: &[Self], rsa: isize, csa: isize, b: &[Self], rsb: isize, csb: isize, beta: Self, c: &mut [Self], rsc: isize, csc: isize);
+    /// C (m x n, row-major with leading dimension ldc) = epilogue(A B): the MLP's layer
+    /// products, fused into the narrow kernel where it applies.
+    #[allow(clippy::too_many_arguments)]
+    fn gemm_fused(m: usize, k: usize, n: usize, a: &[Self], rsa: isize, csa: isize, b: &[Self], rsb: isize, csb: isize, epi: Epilogue<Self>, c: &mut [Self], ldc: usize);
+}
+
+/// What happens to a layer product before it is stored.
+#[derive(Clone, Copy)]
+pub enum Epilogue<'a, T> {
+    /// + bias per column, then ReLU when `relu` (forward).
+    BiasRelu { bias: &'a [T], relu: bool },
+    /// Zero where `act` (C's layout) <= 0 (the ReLU's backward).
+    ReluMask { act: &'a [T] },
+}
+
+/// `gemm_fused` as a GEMM plus one pass over C.
+#[allow(clippy::too_many_arguments)]
+fn gemm_fused_default<T: Real>(m: usize, k: usize, n: usize, a: &[T], rsa: isize, csa: isize, b: &[T], rsb: isize, csb: isize, epi: Epilogue<T>, c: &mut [T], ldc: usize) {
+    match epi {
+        Epilogue::BiasRelu { bias, relu } => {
+            for r in 0..m {
+                c[r * ldc..r * ldc + n].copy_from_slice(&bias[..n]);
+            }
+            T::gemm(m, k, n, T::ONE, a, rsa, csa, b, rsb, csb, T::ONE, c, ldc as isize, 1);
+            if relu {
+                for r in 0..m {
+                    c[r * ldc..r * ldc + n].iter_mut().for_each(|v| *v = v.max(T::ZERO));
+                }
+            }
+        }
+        Epilogue::ReluMask { act } => {
+            T::gemm(m, k, n, T::ONE, a, rsa, csa, b, rsb, csb, T::ZERO, c, ldc as isize, 1);
+            for r in 0..m {
+                for (g, &v) in c[r * ldc..r * ldc + n].iter_mut().zip(&act[r * ldc..r * ldc + n]) {
+                    if v <= T::ZERO {
+                        *g = T::ZERO;
+                    }
+                }
+            }
+        }
+    }
 }
 
 fn check_extent(len: usize, rows: usize, cols: usize, rs: isize, cs: isize) {
@@ -50,6 +91,10 @@ trait Narrow: Sized {
     fn narrow(_m: usize, _k: usize, _n: usize, _alpha: Self, _a: &[Self], _rsa: isize, _csa: isize, _b: &[Self], _rsb: isize, _csb: isize, _beta: Self, _c: &mut [Self], _rsc: isize, _csc: isize) -> bool {
         false
     }
+    #[allow(clippy::too_many_arguments)]
+    fn fused(_m: usize, _k: usize, _n: usize, _a: &[Self], _rsa: isize, _csa: isize, _b: &[Self], _rsb: isize, _csb: isize, _epi: Epilogue<Self>, _c: &mut [Self], _ldc: usize) -> bool {
+        false
+    }
 }
 
 impl Narrow for f64 {}
@@ -60,6 +105,27 @@ impl Narrow for f32 {
             return false;
         }
         crate::narrow::sgemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc);
+        true
+    }
+
+    fn fused(m: usize, k: usize, n: usize, a: &[f32], rsa: isize, csa: isize, b: &[f32], rsb: isize, csb: isize, epi: Epilogue<f32>, c: &mut [f32], ldc: usize) -> bool {
+        if !crate::narrow::applies(m, n, 1) || !crate::narrow::fuses(k) {
+            return false;
+        }
+        check_extent(a.len(), m, k, rsa, csa);
+        check_extent(b.len(), k, n, rsb, csb);
+        check_extent(c.len(), m, n, ldc as isize, 1);
+        let e = match epi {
+            Epilogue::BiasRelu { bias, relu } => {
+                assert!(bias.len() >= n, "bias shorter than the product's width");
+                crate::narrow::Epi::BiasRelu { bias, relu }
+            }
+            Epilogue::ReluMask { act } => {
+                check_extent(act.len(), m, n, ldc as isize, 1);
+                crate::narrow::Epi::Mask { act }
+            }
+        };
+        crate::narrow::sgemm_epi(m, k, n, a, rsa, csa, b, rsb, csb, e, c, ldc as isize);
         true
     }
 }
@@ -105,6 +171,14 @@ macro_rules! impl_real {
                 }
                 // SAFETY: the extents of all three operands were checked above.
                 unsafe { matrixmultiply::$f(m, k, n, alpha, a.as_ptr(), rsa, csa, b.as_ptr(), rsb, csb, beta, c.as_mut_ptr(), rsc, csc) }
+            }
+            fn gemm_fused(m: usize, k: usize, n: usize, a: &[Self], rsa: isize, csa: isize, b: &[Self], rsb: isize, csb: isize, epi: Epilogue<Self>, c: &mut [Self], ldc: usize) {
+                if m == 0 || n == 0 {
+                    return;
+                }
+                if !<$t as Narrow>::fused(m, k, n, a, rsa, csa, b, rsb, csb, epi, c, ldc) {
+                    gemm_fused_default(m, k, n, a, rsa, csa, b, rsb, csb, epi, c, ldc);
+                }
             }
         }
     };
