@@ -1,8 +1,9 @@
 //! Stage 2 training (paper §3.3, appendix A.1; DESIGN.md §3): a static coarse stage, then the
 //! deformation stage; photometric (1 - 0.2) L1 + 0.2 D-SSIM, confidence-weighted depth
 //! supervision by the aligned depth and priors from its normals with a decaying weight
-//! (MAtCha-style schedule), 2DGS normal consistency, optional 2DGS distortion; densification (clone / split) and pruning with the optimizer
-//! state following the splats; 3DGS learning rates scaled by the scene extent.
+//! (MAtCha-style schedule), 2DGS normal consistency, optional 2DGS distortion; densification
+//! (clone / split) and pruning with the optimizer state following the splats; 3DGS and
+//! 4DGaussians learning rates scaled by the scene extent.
 
 use crate::init;
 use crate::loss::{depth_l1, photometric};
