@@ -5,11 +5,10 @@
 //! with respect to the query coordinates.
 
 use crate::real::Real;
-use crate::scratch::{Scratch, CHUNKS};
+use crate::scratch::Scratch;
 use crate::BLOCK;
 use rand::Rng;
 use rayon::prelude::*;
-
 
 /// One bilinear tap: four cell indices and weights, plus d(weights)/dx and /dy factors.
 #[derive(Clone, Copy)]
@@ -127,22 +126,9 @@ impl<T: Real> MultiGrid2D<T> {
 
     /// Accumulates dL/d(data) into `grad` (same length as data); writes dL/d(uv) when given.
     pub fn backward(&self, uv: &[T], dout: &[T], grad: &mut [T], duv: Option<&mut [T]>) {
-        self.backward_with(uv, dout, grad, duv, &mut Scratch::default());
-    }
-
-    /// `backward` with its accumulators kept in `scratch` between calls.
-    pub fn backward_with(&self, uv: &[T], dout: &[T], grad: &mut [T], duv: Option<&mut [T]>, scratch: &mut Scratch<T>) {
         let no = self.n_out();
-        let n = uv.len() / 2;
         let c = self.c;
-        let per = n.div_ceil(CHUNKS).max(1);
-        let accs = scratch.reset(self.data.len());
-        accs.par_iter_mut().enumerate().for_each(|(ci, acc)| {
-            for p in ci * per..((ci + 1) * per).min(n) {
-                self.scatter_point(uv[2 * p], uv[2 * p + 1], &dout[p * no..(p + 1) * no], acc);
-            }
-        });
-        scratch.reduce_into(grad);
+        Scratch::default().scatter_reduce(self.data.len(), uv.len() / 2, grad, |p, acc| self.scatter_point(uv[2 * p], uv[2 * p + 1], &dout[p * no..(p + 1) * no], acc));
         if let Some(duv) = duv {
             duv.par_chunks_mut(2).enumerate().for_each(|(p, d)| {
                 let (u, v) = (uv[2 * p].to_f64(), uv[2 * p + 1].to_f64());
@@ -233,16 +219,7 @@ impl<T: Real> Grid1D<T> {
     /// Accumulates dL/d(data); writes dL/du when given.
     pub fn backward(&self, u: &[T], dout: &[T], grad: &mut [T], du: Option<&mut [T]>) {
         let c = self.c;
-        let n = u.len();
-        let per = n.div_ceil(CHUNKS).max(1);
-        let mut scratch = Scratch::default();
-        let accs = scratch.reset(self.data.len());
-        accs.par_iter_mut().enumerate().for_each(|(ci, acc)| {
-            for p in ci * per..((ci + 1) * per).min(n) {
-                self.scatter_point(u[p], &dout[p * c..(p + 1) * c], acc);
-            }
-        });
-        scratch.reduce_into(grad);
+        Scratch::default().scatter_reduce(self.data.len(), u.len(), grad, |p, acc| self.scatter_point(u[p], &dout[p * c..(p + 1) * c], acc));
         if let Some(du) = du {
             du.par_iter_mut().enumerate().for_each(|(p, d)| {
                 let (i0, i1, _, live) = tap1(u[p].to_f64(), self.n);

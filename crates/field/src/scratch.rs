@@ -24,6 +24,18 @@ impl<T: Real> Scratch<T> {
         &mut self.accs
     }
 
+    /// Splits points 0..n into CHUNKS ranges, calls `scatter(p, acc)` for each point into its
+    /// range's zeroed accumulator (of `len` values), then adds the accumulators into `grad`.
+    pub fn scatter_reduce(&mut self, len: usize, n: usize, grad: &mut [T], scatter: impl Fn(usize, &mut [T]) + Sync) {
+        let per = n.div_ceil(CHUNKS).max(1);
+        self.reset(len).par_iter_mut().enumerate().for_each(|(ci, acc)| {
+            for p in ci * per..((ci + 1) * per).min(n) {
+                scatter(p, acc);
+            }
+        });
+        self.reduce_into(grad);
+    }
+
     /// grad += the accumulators, summed in chunk order, in parallel over the values.
     pub fn reduce_into(&self, grad: &mut [T]) {
         const SPAN: usize = 4096;
