@@ -64,27 +64,69 @@ impl Adam {
     /// One update of every (parameters, gradient, group) tensor; gradients are scaled by
     /// `grad_scale` (e.g. 1 / accumulation steps).
     pub fn update<T: Real>(&mut self, tensors: &mut [(&mut [T], &[T], usize)], grad_scale: f64) {
+        self.update_rows(&mut [], &[], tensors, grad_scale);
+    }
+
+    /// One update where the `sparse` tensors (their state first, in order, then the `dense`
+    /// ones) change only in `rows`, which must be strictly increasing: the selective Adam of
+    /// gsplat / Taming 3DGS, for splats absent from a view. Their gradients are compact, one
+    /// row of `width` per entry of `rows`.
+    pub fn update_rows<T: Real>(&mut self, sparse: &mut [RowTensor<T>], rows: &[usize], dense: &mut [(&mut [T], &[T], usize)], grad_scale: f64) {
         let cfg = self.cfg.clone().expect("configured");
-        if self.m.len() != tensors.len() {
-            self.m = tensors.iter().map(|t| vec![0.0; t.0.len()]).collect();
-            self.v = tensors.iter().map(|t| vec![0.0; t.0.len()]).collect();
+        if self.m.len() != sparse.len() + dense.len() {
+            let lens: Vec<usize> = sparse.iter().map(|t| t.param.len() / t.stride * t.width).chain(dense.iter().map(|t| t.0.len())).collect();
+            self.m = lens.iter().map(|&n| vec![0.0; n]).collect();
+            self.v = self.m.clone();
         }
+        debug_assert!(rows.windows(2).all(|w| w[0] < w[1]), "rows must be strictly increasing");
         self.step += 1;
         let t = self.step as f64;
         let (bc1, bc2) = (1.0 - cfg.beta1.powf(t), 1.0 - cfg.beta2.powf(t));
         let step = self.step;
-        tensors.par_iter_mut().zip(self.m.par_iter_mut()).zip(self.v.par_iter_mut()).enumerate().for_each(|(k, (((p, g, group), m), v))| {
-            let lr = cfg.schedule[*group].lr(cfg.lr[*group], step - 1);
-            assert_eq!(m.len(), p.len(), "optimizer state does not match tensor {k}");
+        let lr = |group: usize| cfg.schedule[group].lr(cfg.lr[group], step - 1);
+        let one = |m: &mut f64, v: &mut f64, p: &mut T, g: T, lr: f64| {
+            let gi = g.to_f64() * grad_scale;
+            *m = cfg.beta1 * *m + (1.0 - cfg.beta1) * gi;
+            *v = cfg.beta2 * *v + (1.0 - cfg.beta2) * gi * gi;
+            *p -= T::from_f64(lr * (*m / bc1) / ((*v / bc2).sqrt() + cfg.eps));
+        };
+        let (ms, md) = self.m.split_at_mut(sparse.len());
+        let (vs, vd) = self.v.split_at_mut(sparse.len());
+        sparse.par_iter_mut().zip(ms.par_iter_mut()).zip(vs.par_iter_mut()).enumerate().for_each(|(k, ((rt, m), v))| {
+            let (lr0, lr1) = (lr(rt.group), rt.split.map_or(0.0, |(_, g)| lr(g)));
+            let at = rt.split.map_or(rt.width, |(c, _)| c);
+            let w = rt.width;
+            assert_eq!(m.len(), rt.param.len() / rt.stride * w, "optimizer state does not match tensor {k}");
+            assert_eq!(rt.grad.len(), rows.len() * w, "gradient rows do not match tensor {k}");
+            for (j, &r) in rows.iter().enumerate() {
+                for c in 0..w {
+                    let lr = if c < at { lr0 } else { lr1 };
+                    one(&mut m[r * w + c], &mut v[r * w + c], &mut rt.param[r * rt.stride + rt.offset + c], rt.grad[j * w + c], lr);
+                }
+            }
+        });
+        dense.par_iter_mut().zip(md.par_iter_mut()).zip(vd.par_iter_mut()).enumerate().for_each(|(k, (((p, g, group), m), v))| {
+            let lr = lr(*group);
+            assert_eq!(m.len(), p.len(), "optimizer state does not match tensor {}", sparse.len() + k);
             for i in 0..p.len() {
-                let gi = g[i].to_f64() * grad_scale;
-                m[i] = cfg.beta1 * m[i] + (1.0 - cfg.beta1) * gi;
-                v[i] = cfg.beta2 * v[i] + (1.0 - cfg.beta2) * gi * gi;
-                let upd = lr * (m[i] / bc1) / ((v[i] / bc2).sqrt() + cfg.eps);
-                p[i] -= T::from_f64(upd);
+                one(&mut m[i], &mut v[i], &mut p[i], g[i], lr);
             }
         });
     }
+}
+
+/// Columns `offset..offset + width` of every `stride`-wide row of `param`, with compact
+/// gradients for the updated rows (`Adam::update_rows`).
+pub struct RowTensor<'a, T> {
+    pub param: &'a mut [T],
+    pub stride: usize,
+    pub offset: usize,
+    pub width: usize,
+    pub grad: &'a [T],
+    pub group: usize,
+    /// (column, group): columns from this one on (relative to `offset`) use another group's
+    /// learning rate (3DGS: SH DC and the higher coefficients in one buffer).
+    pub split: Option<(usize, usize)>,
 }
 
 #[cfg(test)]
@@ -105,6 +147,41 @@ mod tests {
             a.update(&mut [(&mut x[..], &g[..], 0)], 1.0);
         }
         assert!(x[0].abs() < 1e-2 && x[1].abs() < 1e-2, "{x:?}");
+    }
+
+    #[test]
+    fn row_updates_match_dense_updates_on_the_rows_and_leave_the_rest() {
+        let cfg = AdamConfig { beta1: 0.9, beta2: 0.999, eps: 1e-15, lr: vec![0.1, 0.01], schedule: vec![Schedule::Constant, Schedule::Constant] };
+        // Four rows of stride 3; the tensor is columns 1..3; rows 1 and 3 get gradients.
+        let x0: Vec<f64> = (0..12).map(|i| i as f64 * 0.1).collect();
+        let (mut dense_x, mut row_x) = (x0.clone(), x0.clone());
+        let (mut a, mut b) = (Adam::new(cfg.clone()), Adam::new(cfg));
+        let mut other_a = vec![1.0, 2.0];
+        let mut other_b = other_a.clone();
+        for s in 0..3 {
+            let g_rows = [0.3 + s as f64, -0.2, 0.5, 0.1 * s as f64];
+            // The dense equivalent: full-size gradient, zero outside rows 1 and 3; only the
+            // updated rows are compared (dense Adam also moves zero-gradient entries by momentum).
+            let mut g_dense = vec![0.0; 8];
+            g_dense[2..4].copy_from_slice(&g_rows[..2]);
+            g_dense[6..8].copy_from_slice(&g_rows[2..]);
+            let mut cols: Vec<f64> = (0..4).flat_map(|r| [dense_x[3 * r + 1], dense_x[3 * r + 2]]).collect();
+            a.update(&mut [(&mut cols[..], &g_dense[..], 0), (&mut other_a[..], &[1.0, -1.0][..], 1)], 1.0);
+            for r in [1, 3] {
+                dense_x[3 * r + 1] = cols[2 * r];
+                dense_x[3 * r + 2] = cols[2 * r + 1];
+            }
+            let mut sp = [RowTensor { param: &mut row_x[..], stride: 3, offset: 1, width: 2, grad: &g_rows[..], group: 0, split: None }];
+            b.update_rows(&mut sp, &[1, 3], &mut [(&mut other_b[..], &[1.0, -1.0][..], 1)], 1.0);
+        }
+        for i in 0..12 {
+            assert!((dense_x[i] - row_x[i]).abs() < 1e-12, "{i}: {} vs {}", dense_x[i], row_x[i]);
+        }
+        // Rows 0 and 2 and column 0 never change.
+        for i in [0, 1, 2, 3, 6, 7, 8, 9] {
+            assert_eq!(row_x[i], x0[i]);
+        }
+        assert_eq!(other_a, other_b);
     }
 
     #[test]

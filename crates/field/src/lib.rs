@@ -15,7 +15,7 @@ pub mod narrow;
 pub mod real;
 pub mod scratch;
 
-pub use adam::{Adam, AdamConfig, Schedule};
+pub use adam::{Adam, AdamConfig, RowTensor, Schedule};
 pub use grid::{Grid1D, MultiGrid2D};
 pub use hexplane::HexPlane;
 pub use mlp::{Mlp, MlpCache, MlpGrad, ResFieldConfig};

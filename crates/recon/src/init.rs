@@ -55,6 +55,72 @@ pub fn disoccluded(g: &mut Gaussians, cam: &Camera, depth0: &[f32], depth_f: &[f
     from_depth(g, cam, &masked, img, stride);
 }
 
+/// Where a camera's frames differ from its static background (static cameras): a pixel whose
+/// depth is nearer than the per-pixel temporal median by more than `depth_tol` (relative), or
+/// whose colour differs from the median colour by more than `colour_tol` without being farther.
+pub struct Background {
+    /// Per-pixel temporal median of the depth and of each colour channel.
+    pub depth: Vec<f32>,
+    pub colour: RgbImage,
+}
+
+fn median(v: &mut [f32]) -> f32 {
+    v.sort_by(f32::total_cmp);
+    v[v.len() / 2]
+}
+
+impl Background {
+    pub fn new(depths: &[&[f32]], images: &[&RgbImage]) -> Background {
+        let (w, h) = (images[0].width, images[0].height);
+        let n = w * h;
+        let mut buf = vec![0.0f32; depths.len()];
+        let mut depth = vec![0.0f32; n];
+        let mut colour = RgbImage { width: w, height: h, data: vec![0.0; 3 * n] };
+        for i in 0..n {
+            buf.iter_mut().zip(depths).for_each(|(b, d)| *b = d[i]);
+            depth[i] = median(&mut buf);
+            for k in 0..3 {
+                buf.iter_mut().zip(images).for_each(|(b, im)| *b = im.data[3 * i + k]);
+                colour.data[3 * i + k] = median(&mut buf);
+            }
+        }
+        Background { depth, colour }
+    }
+
+    /// The moving-part mask of one frame, dilated by one pixel.
+    pub fn dynamic_mask(&self, depth: &[f32], img: &RgbImage, depth_tol: f32, colour_tol: f32) -> Vec<bool> {
+        let (w, h) = (img.width, img.height);
+        let raw: Vec<bool> = (0..w * h)
+            .map(|i| {
+                let (d, b) = (depth[i], self.depth[i]);
+                if !(d > 0.0 && b > 0.0) {
+                    return false;
+                }
+                let rel = (d - b) / b;
+                let dc = (0..3).map(|k| (img.data[3 * i + k] - self.colour.data[3 * i + k]).abs()).fold(0.0f32, f32::max);
+                rel < -depth_tol || (dc > colour_tol && rel < depth_tol)
+            })
+            .collect();
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as isize, (i / w) as isize);
+                (-1..=1).any(|dy| (-1..=1).any(|dx| {
+                    let (xx, yy) = (x + dx, y + dy);
+                    xx >= 0 && yy >= 0 && (xx as usize) < w && (yy as usize) < h && raw[yy as usize * w + xx as usize]
+                }))
+            })
+            .collect()
+    }
+}
+
+/// Splats of one frame's moving parts: `from_depth` on the masked depth; returns how many were added.
+pub fn dynamic(g: &mut Gaussians, cam: &Camera, depth: &[f32], mask: &[bool], img: &RgbImage, stride: usize) -> usize {
+    let masked: Vec<f32> = depth.iter().zip(mask).map(|(&d, &m)| if m { d } else { 0.0 }).collect();
+    let n0 = g.len();
+    from_depth(g, cam, &masked, img, stride);
+    g.len() - n0
+}
+
 /// `n` random splats inside a box, random orientation, grey.
 pub fn random(g: &mut Gaussians, lo: DVec3, hi: DVec3, n: usize, scale: f64, rng: &mut impl Rng) {
     for _ in 0..n {
@@ -67,6 +133,34 @@ pub fn random(g: &mut Gaussians, lo: DVec3, hi: DVec3, n: usize, scale: f64, rng
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn background_is_the_temporal_median_and_the_mask_finds_what_moved() {
+        // 8x8 wall at depth 4, grey; a 2x2 red block at depth 2 passes by over five frames.
+        let (w, h) = (8, 8);
+        let mut depths = Vec::new();
+        let mut images = Vec::new();
+        for f in 0..5 {
+            let mut d = vec![4.0f32; w * h];
+            let mut im = RgbImage { width: w, height: h, data: vec![0.5; 3 * w * h] };
+            for (x, y) in [(f, 3), (f + 1, 3), (f, 4), (f + 1, 4)] {
+                d[y * w + x] = 2.0;
+                im.data[3 * (y * w + x)] = 1.0;
+            }
+            depths.push(d);
+            images.push(im);
+        }
+        let bg = Background::new(&depths.iter().map(|d| d.as_slice()).collect::<Vec<_>>(), &images.iter().collect::<Vec<_>>());
+        assert!(bg.depth.iter().all(|&d| d == 4.0));
+        assert!(bg.colour.data.iter().all(|&c| c == 0.5));
+        let m = bg.dynamic_mask(&depths[2], &images[2], 0.1, 0.1);
+        // The block (columns 2-3, rows 3-4) dilated by one pixel: columns 1-4, rows 2-5.
+        for y in 0..h {
+            for x in 0..w {
+                assert_eq!(m[y * w + x], (1..=4).contains(&x) && (2..=5).contains(&y), "({x}, {y})");
+            }
+        }
+    }
 
     #[test]
     fn quaternion_rotates_z_onto_the_normal() {

@@ -1,7 +1,9 @@
 //! The trained model directory: canonical Gaussians (gaussians.ply, 3DGS/2DGS layout),
-//! deformation.json, model.json (settings), and a loss curve.
+//! deformation.json, lifespans.npy when some splats live only near one frame, model.json
+//! (settings), and a loss curve.
 
 use crate::model::{DeformCache, Deformation};
+use crate::temporal::{self, Lifespan};
 use crate::train::{TrainConfig, Trainer};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -23,15 +25,22 @@ pub struct ModelInfo {
 pub struct Model {
     pub gauss: Gaussians,
     pub deform: Option<Deformation>,
+    /// Per-splat lifespans (`lifespans.npy`, N x 2: centre frame, 1/sigma); empty = all static.
+    pub life: Vec<Lifespan>,
 }
 
 impl Model {
-    /// Gaussians at a frame (canonical when there is no deformation).
+    /// Gaussians at a frame: the splats alive then, deformed (canonical when there is no
+    /// deformation), opacity scaled by their lifespan.
     pub fn at(&self, frame: usize) -> Gaussians {
-        match &self.deform {
-            Some(d) => d.apply(&self.gauss, frame.min(d.frames.saturating_sub(1)), &mut DeformCache::default()),
-            None => self.gauss.clone(),
-        }
+        let (idx, fac) = if self.life.is_empty() { ((0..self.gauss.len()).collect(), vec![1.0; self.gauss.len()]) } else { temporal::active(&self.life, frame) };
+        let sub = temporal::select(&self.gauss, &idx);
+        let mut g = match &self.deform {
+            Some(d) => d.apply(&sub, frame.min(d.frames.saturating_sub(1)), &mut DeformCache::default()),
+            None => sub,
+        };
+        temporal::fade(&mut g, &fac);
+        g
     }
 
     pub fn load(dir: &Path) -> Result<Model, Error> {
@@ -47,7 +56,14 @@ impl Model {
         } else {
             None
         };
-        Ok(Model { gauss, deform })
+        let lp = dir.join("lifespans.npy");
+        let life = if lp.exists() {
+            let a = uf_io::arrays::read_f32_2d(&lp, Some((gauss.len(), 2)))?;
+            a.rows().into_iter().map(|r| [r[0] as f64, r[1] as f64]).collect()
+        } else {
+            Vec::new()
+        };
+        Ok(Model { gauss, deform, life })
     }
 }
 
@@ -57,6 +73,13 @@ pub fn save(t: &Trainer, frames: usize, dir: &Path) -> Result<(), Error> {
     let deformed = t.iter > coarse;
     if deformed {
         uf_io::atomic::write_json(&dir.join("deformation.json"), &t.deform)?;
+    }
+    let lp = dir.join("lifespans.npy");
+    if t.life.iter().any(|l| l[1] > 0.0) {
+        let v: Vec<f32> = t.life.iter().flat_map(|l| [l[0] as f32, l[1] as f32]).collect();
+        uf_io::arrays::write_f32_2d(&lp, &uf_io::arrays::from_vec(t.life.len(), 2, v))?;
+    } else if lp.exists() {
+        std::fs::remove_file(&lp).map_err(|e| Error::new(&lp, format!("cannot remove stale file: {e}")))?;
     }
     let info = ModelInfo { version: 1, iterations: t.iter, sh_degree: t.gauss.sh_degree, frames, deformed, config: t.cfg.clone(), loss_curve: t.curve.clone() };
     uf_io::atomic::write_json(&dir.join("model.json"), &info)

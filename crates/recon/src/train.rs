@@ -8,13 +8,14 @@
 use crate::init;
 use crate::loss::{depth_l1, photometric};
 use crate::model::{DeformCache, Deformation};
+use crate::temporal::{self, Lifespan};
 use crate::normals::{normal_terms, prior_normals, Maps, NormalWeights, Prior, View};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use uf_field::{Adam, AdamConfig, Schedule};
+use uf_field::{Adam, AdamConfig, RowTensor, Schedule};
 use uf_geom::{depth_normals::pixel_rays, Camera, DVec3};
 use uf_io::{Error, RgbImage, Scene};
 use uf_splat::{backward, render, Gaussians, ParamGrad, RenderGrad, Settings};
@@ -42,6 +43,16 @@ pub struct TrainConfig {
     pub depth_normal_prior_weight: f64,
     /// Pixel stride of the initialisation from depth.
     pub init_stride: usize,
+    /// Per-frame surfels for moving parts (`temporal`; our extension for large motion): static
+    /// splats from the per-pixel temporal median of the aligned depth, and at every training
+    /// frame splats where that frame's depth is nearer than the median by `dynamic_depth_tol`
+    /// or its colour differs by `dynamic_colour_tol`, shown near their frame with a Gaussian
+    /// lifespan of `dynamic_sigma` frames. `false`: the paper's single canonical-time init.
+    pub dynamic_splats: bool,
+    pub dynamic_depth_tol: f64,
+    pub dynamic_colour_tol: f64,
+    pub dynamic_stride: usize,
+    pub dynamic_sigma: f64,
     /// Splats of the random initialisation (`--depth none` without reference geometry).
     pub random_init: usize,
     pub max_sh_degree: usize,
@@ -92,6 +103,11 @@ impl Default for TrainConfig {
             normal_prior_weight: 0.2,
             depth_normal_prior_weight: 0.2,
             init_stride: 4,
+            dynamic_splats: true,
+            dynamic_depth_tol: 0.1,
+            dynamic_colour_tol: 0.1,
+            dynamic_stride: 2,
+            dynamic_sigma: 0.6,
             random_init: 20_000,
             max_sh_degree: 1,
             sh_interval: 1000,
@@ -136,6 +152,8 @@ pub struct Trainer {
     pub iter: usize,
     pub rng: Pcg64,
     pub curve: Vec<(usize, f64)>,
+    /// Per-splat lifespans (`temporal`), in the order of `gauss`.
+    pub life: Vec<Lifespan>,
     grad_accum: Vec<f64>,
     grad_count: Vec<f64>,
     extent: f64,
@@ -196,6 +214,7 @@ pub fn train(
     }
     let mut g = Gaussians { sh_degree: 0, ..Default::default() };
     let f0 = frames[0];
+    let mut life: Vec<Lifespan> = Vec::new();
     // targets[ci * frames.len() + fi] holds camera cams[ci] at frames[fi]: reuse its image and
     // aligned depth instead of reading them again.
     for (ci, &c) in cams.iter().enumerate() {
@@ -203,6 +222,18 @@ pub fn train(
         let at = |fi: usize| &targets[ci * frames.len() + fi];
         let img = &at(0).image;
         match &at(0).depth {
+            Some(_) if cfg.dynamic_splats => {
+                let depths: Vec<&[f32]> = (0..frames.len()).map(|fi| at(fi).depth.as_ref().expect("aligned depth for every target").0.as_slice()).collect();
+                let images: Vec<&RgbImage> = (0..frames.len()).map(|fi| &at(fi).image).collect();
+                let bg = init::Background::new(&depths, &images);
+                init::from_depth(&mut g, cam, &bg.depth, &bg.colour, cfg.init_stride);
+                life.resize(g.len(), [0.0, 0.0]);
+                for (fi, &f) in frames.iter().enumerate() {
+                    let mask = bg.dynamic_mask(depths[fi], images[fi], cfg.dynamic_depth_tol as f32, cfg.dynamic_colour_tol as f32);
+                    let k = init::dynamic(&mut g, cam, depths[fi], &mask, images[fi], cfg.dynamic_stride);
+                    life.extend(std::iter::repeat_n([f as f64, 1.0 / cfg.dynamic_sigma], k));
+                }
+            }
             Some((d0, _)) => {
                 init::from_depth(&mut g, cam, d0, img, cfg.init_stride);
                 // Background uncovered later by moving actors (every 4th training frame).
@@ -223,6 +254,7 @@ pub fn train(
         let r = DVec3::splat(extent * 0.8);
         init::random(&mut g, center - r, center + r, cfg.random_init, extent * 0.01, &mut rng);
     }
+    life.resize(g.len(), [0.0, 0.0]); // splats added without a lifespan are static
     // Deformation box: the initial splats' bounds, padded.
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
@@ -259,7 +291,7 @@ pub fn train(
     let n = g.len();
     let mut t = match resume {
         Some(r) => r,
-        None => Trainer { cfg: cfg.clone(), gauss: g, deform, adam, iter: 0, rng, curve: Vec::new(), grad_accum: vec![0.0; n], grad_count: vec![0.0; n], extent, order: Vec::new() },
+        None => Trainer { cfg: cfg.clone(), gauss: g, deform, adam, iter: 0, rng, curve: Vec::new(), life, grad_accum: vec![0.0; n], grad_count: vec![0.0; n], extent, order: Vec::new() },
     };
     let settings = Settings { background: cfg.background };
     let coarse = (cfg.coarse_fraction * cfg.iterations as f64) as usize;
@@ -272,11 +304,15 @@ pub fn train(
             order.shuffle(&mut t.rng);
             t.order = order;
         }
-        let tg = &targets[t.order.pop().unwrap()];
+        let tg = &targets[t.order.pop().expect("refilled above")];
         let cam = &scene.cameras[tg.cam];
         t.gauss.sh_degree = (t.iter / cfg.sh_interval.max(1)).min(cfg.max_sh_degree);
         let deformed = t.iter >= coarse;
-        let g_t = if deformed { t.deform.apply(&t.gauss, tg.frame, &mut dc) } else { t.gauss.clone() };
+        // The splats alive at this frame, deformed, their opacity scaled by their lifespan.
+        let (idx, fac) = temporal::active(&t.life, tg.frame);
+        let sub = temporal::select(&t.gauss, &idx);
+        let mut g_t = if deformed { t.deform.apply(&sub, tg.frame, &mut dc) } else { sub.clone() };
+        temporal::fade(&mut g_t, &fac);
         let r = render(&g_t, cam, &settings);
         let (mut loss, grgb) = photometric(&r.rgb, &tg.image.data, cam.width, cam.height, cfg.lambda_dssim);
         let mut rg = RenderGrad { rgb: grgb, ..Default::default() };
@@ -305,17 +341,17 @@ pub fn train(
             loss += cfg.distortion_weight * r.distortion.iter().sum::<f64>() / npx;
             rg.distortion = vec![cfg.distortion_weight / npx; r.distortion.len()];
         }
-        let dg_t = backward(&g_t, cam, &r, &rg);
+        let mut dg_t = backward(&g_t, cam, &r, &rg);
+        temporal::fade_backward(&mut dg_t, &sub.opacity, &fac);
         let mut dgrad = t.deform.zero_grad();
-        let dg = if deformed { t.deform.backward(&t.gauss, &dg_t, &mut dc, &mut dgrad) } else { dg_t };
-        // Densification statistics: positional gradient magnitude (ranked, so its scale does
-        // not matter).
-        for (i, p) in dg.iter().enumerate() {
-            let m = DVec3::from_array(p.mean).length();
-            t.grad_accum[i] += m;
+        let dg_sub = if deformed { t.deform.backward(&sub, &dg_t, &mut dc, &mut dgrad) } else { dg_t };
+        // Densification statistics over the splats that took part: positional gradient
+        // magnitude (ranked, so its scale does not matter).
+        for (p, &i) in dg_sub.iter().zip(&idx) {
+            t.grad_accum[i] += DVec3::from_array(p.mean).length();
             t.grad_count[i] += 1.0;
         }
-        t.step(&dg, &dgrad, deformed);
+        t.step(&dg_sub, &idx, &dgrad, deformed);
         t.iter += 1;
         if t.iter % 10 == 0 {
             t.curve.push((t.iter, loss));
@@ -342,39 +378,31 @@ fn add_into(acc: &mut Vec<f64>, g: &[f64]) {
 }
 
 impl Trainer {
-    fn step(&mut self, dg: &[ParamGrad], dgrad: &crate::model::DeformGrad, deformed: bool) {
-        let n = self.gauss.len();
-        let flat = |f: &dyn Fn(&ParamGrad) -> Vec<f64>| dg.iter().flat_map(f).collect::<Vec<f64>>();
-        let gm = flat(&|p| p.mean.to_vec());
-        let gq = flat(&|p| p.quat.to_vec());
-        let gs = flat(&|p| p.log_scale.to_vec());
+    /// Adam on the splats that took part in this view (`idx`, gradients `dg` in that order;
+    /// selective Adam) and on the deformation field (dense; zero gradient in the coarse stage).
+    fn step(&mut self, dg: &[ParamGrad], idx: &[usize], dgrad: &crate::model::DeformGrad, deformed: bool) {
+        let rest_w = rest_width(self.cfg.max_sh_degree);
+        let gm: Vec<f64> = dg.iter().flat_map(|p| p.mean).collect();
+        let gq: Vec<f64> = dg.iter().flat_map(|p| p.quat).collect();
+        let gs: Vec<f64> = dg.iter().flat_map(|p| p.log_scale).collect();
         let go: Vec<f64> = dg.iter().map(|p| p.opacity).collect();
-        let gdc = flat(&|p| p.sh[0].to_vec());
-        let grest = flat(&|p| p.sh[1..].iter().flatten().copied().collect());
-        let mut dc: Vec<f64> = self.gauss.sh.iter().flat_map(|s| s[0]).collect();
-        let mut rest: Vec<f64> = self.gauss.sh.iter().flat_map(|s| s[1..].iter().flatten().copied().collect::<Vec<f64>>()).collect();
+        // SH DC (group 4) and the coefficients up to the maximum degree (group 5) as one row.
+        let gsh: Vec<f64> = dg.iter().flat_map(|p| p.sh.as_flattened()[..3 + rest_w].to_vec()).collect();
         let zero_planes = vec![0.0; dgrad.planes.len()];
-        {
-            let mut tensors: Vec<(&mut [f64], &[f64], usize)> = vec![
-                (self.gauss.mean.as_flattened_mut(), &gm, 0),
-                (self.gauss.quat.as_flattened_mut(), &gq, 1),
-                (self.gauss.log_scale.as_flattened_mut(), &gs, 2),
-                (self.gauss.opacity.as_mut_slice(), &go, 3),
-                (dc.as_mut_slice(), &gdc, 4),
-                (rest.as_mut_slice(), &grest, 5),
-                (self.deform.planes.data.as_mut_slice(), if deformed { &dgrad.planes } else { &zero_planes }, 6),
-            ];
-            for (p, g, _) in self.deform.mlp.tensors(&dgrad.mlp) {
-                tensors.push((p, g, 7));
-            }
-            self.adam.update(&mut tensors, 1.0);
+        let g = &mut self.gauss;
+        let row = |param, stride, width, grad, group| RowTensor { param, stride, offset: 0, width, grad, group, split: None };
+        let mut sparse = [
+            row(g.mean.as_flattened_mut(), 3, 3, &gm[..], 0),
+            row(g.quat.as_flattened_mut(), 4, 4, &gq[..], 1),
+            row(g.log_scale.as_flattened_mut(), 2, 2, &gs[..], 2),
+            row(g.opacity.as_mut_slice(), 1, 1, &go[..], 3),
+            RowTensor { split: Some((3, 5)), ..row(g.sh.as_flattened_mut().as_flattened_mut(), 48, 3 + rest_w, &gsh[..], 4) },
+        ];
+        let mut dense: Vec<(&mut [f64], &[f64], usize)> = vec![(self.deform.planes.data.as_mut_slice(), if deformed { &dgrad.planes } else { &zero_planes }, 6)];
+        for (p, gr, _) in self.deform.mlp.tensors(&dgrad.mlp) {
+            dense.push((p, gr, 7));
         }
-        for i in 0..n {
-            self.gauss.sh[i][0].copy_from_slice(&dc[3 * i..3 * i + 3]);
-            for k in 0..15 {
-                self.gauss.sh[i][k + 1].copy_from_slice(&rest[45 * i + 3 * k..45 * i + 3 * k + 3]);
-            }
-        }
+        self.adam.update_rows(&mut sparse, idx, &mut dense, 1.0);
     }
 
     /// Clones (small) or splits (large) the splats with the largest accumulated positional
@@ -437,12 +465,20 @@ impl Trainer {
         full_src.extend(src);
         let kept: Vec<(usize, bool)> = full_src.iter().zip(&keep_all).filter(|(_, &k)| k).map(|(s, _)| *s).collect();
         newg.retain(&keep_all);
-        remap_adam(&mut self.adam, &kept, &[3, 4, 2, 1, 3, 45]);
+        remap_adam(&mut self.adam, &kept, &[3, 4, 2, 1, 3 + rest_width(self.cfg.max_sh_degree)]);
+        // Every splat inherits its source's lifespan (the Trainer may predate lifespans: static).
+        self.life.resize(n, [0.0, 0.0]);
+        self.life = kept.iter().map(|&(i, _)| self.life[i]).collect();
         self.gauss = newg;
         let m = self.gauss.len();
         self.grad_accum = vec![0.0; m];
         self.grad_count = vec![0.0; m];
     }
+}
+
+/// Floats of the SH coefficients above degree 0 up to `degree` (3 per coefficient).
+fn rest_width(degree: usize) -> usize {
+    3 * ((degree + 1) * (degree + 1) - 1)
 }
 
 /// Rebuilds the moments of the first `widths.len()` tensors (per-splat rows of the given

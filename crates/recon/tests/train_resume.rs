@@ -1,5 +1,6 @@
 //! Stage 2 on a tiny synth scene: training from a checkpoint continues the same run (same
-//! splats, same loss curve); densification keeps the optimizer state aligned with the splats.
+//! splats, lifespans, same loss curve); densification keeps the optimizer state and the
+//! lifespans aligned with the splats.
 
 use uf_recon::{train, DepthSource, TrainConfig, Trainer};
 
@@ -11,10 +12,13 @@ fn resumed_training_continues_the_same_loss_curve() {
     uf_synth::generate(&sc, d.path(), &|| {}).unwrap();
     let scene = uf_io::Scene::open(d.path()).unwrap();
     let cfg = TrainConfig { iterations: 60, densify_from: 10, densify_every: 10, checkpoint_every: 30, ..Default::default() };
-    let full = train(&scene, DepthSource::None, &cfg, None, &mut |_, _, _| {}, &mut |_| {}).unwrap();
+    // The ground-truth depth stands in for an alignment (same layout: depth/<camera>/<frame>.npy),
+    // so the per-frame surfels of the moving actor and their lifespans are part of the state.
+    let gt = d.path().join("gt");
+    let full = train(&scene, DepthSource::Aligned(&gt), &cfg, None, &mut |_, _, _| {}, &mut |_| {}).unwrap();
     let mut saved: Option<Trainer> = None;
     let ck = d.path().join("ck.bin");
-    let _ = train(&scene, DepthSource::None, &cfg, None, &mut |_, _, _| {}, &mut |t| {
+    let _ = train(&scene, DepthSource::Aligned(&gt), &cfg, None, &mut |_, _, _| {}, &mut |t| {
         if saved.is_none() {
             t.save_checkpoint(&ck).unwrap();
             saved = Some(t.clone());
@@ -23,14 +27,18 @@ fn resumed_training_continues_the_same_loss_curve() {
     .unwrap();
     let resumed = Trainer::load_checkpoint(&ck, &cfg).unwrap();
     assert_eq!(resumed.iter, 30);
-    let done = train(&scene, DepthSource::None, &cfg, Some(resumed), &mut |_, _, _| {}, &mut |_| {}).unwrap();
+    let done = train(&scene, DepthSource::Aligned(&gt), &cfg, Some(resumed), &mut |_, _, _| {}, &mut |_| {}).unwrap();
     assert_eq!(done.curve, full.curve, "loss curve differs after resume");
     assert_eq!(done.gauss, full.gauss);
     // Densification happened and the Adam moments follow the splat count.
     let n = done.gauss.len();
     assert_eq!(done.adam.m[0].len(), 3 * n);
     assert_eq!(done.adam.m[3].len(), n);
-    assert_eq!(done.adam.v[5].len(), 45 * n);
+    // SH DC plus the degree-1 coefficients (3 + 9 per splat) in one tensor.
+    assert_eq!(done.adam.v[4].len(), 12 * n);
+    assert_eq!(done.life.len(), n);
+    assert!(done.life.iter().any(|l| l[1] > 0.0), "no per-frame surfels for the moving actor");
+    assert_eq!(done.life, full.life);
     let other = TrainConfig { iterations: 61, ..cfg };
     assert!(Trainer::load_checkpoint(&ck, &other).err().unwrap().to_string().contains("different"));
 }
