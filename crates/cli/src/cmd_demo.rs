@@ -38,15 +38,18 @@ pub fn run(a: Args) -> Result<()> {
     }
     crate::cmd_align::run(crate::AlignOnly::parse_from(al).a)?;
     let iters = if a.quick { 30 } else { a.train_iters }.to_string();
+    // Both models render what no training camera saw (the ceiling above them all) in the
+    // training images' mean colour rather than black.
+    let bg = ["--background", "mean"];
     eprintln!("[3/5] train with aligned depth");
-    let ta = crate::cmd_train::run_train(&crate::TrainOnly::parse_from(sh(&["x", "--scene", &scene, "--depth", &o("align"), "--out", &o("train_aligned"), "--iters", &iters])).a)?;
+    let ta = crate::cmd_train::run_train(&crate::TrainOnly::parse_from(sh(&["x", "--scene", &scene, "--depth", &o("align"), "--out", &o("train_aligned"), "--iters", &iters, bg[0], bg[1]])).a)?;
     eprintln!("[4/5] train without depth (Def-2DGS baseline)");
-    let tn = crate::cmd_train::run_train(&crate::TrainOnly::parse_from(sh(&["x", "--scene", &scene, "--depth", "none", "--out", &o("train_none"), "--iters", &iters])).a)?;
+    let tn = crate::cmd_train::run_train(&crate::TrainOnly::parse_from(sh(&["x", "--scene", &scene, "--depth", "none", "--out", &o("train_none"), "--iters", &iters, bg[0], bg[1]])).a)?;
     eprintln!("[5/5] report");
     let report = a.out.join("report.html");
     crate::cmd_report::write_report(&a.out, &report)?;
     println!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
-    // All three held-out figures: PSNR alone rewards blur where no camera saw the surface.
+    // All three held-out figures: PSNR alone rewards blur.
     let (va, vn) = (&ta.novel_view, &tn.novel_view);
     println!("held-out cameras PSNR: aligned depth {:.2} dB vs none {:.2} dB ({:+.2} dB)", va.psnr, vn.psnr, va.psnr - vn.psnr);
     let rel = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{x:.4}"));

@@ -25,8 +25,10 @@ pub struct TrainArgs {
     /// TOML overrides of the training config.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// white or black background.
-    #[arg(long, default_value = "black", value_parser = ["white", "black"])]
+    /// Background colour: black, white, or the mean colour of the training images (`mean`: what
+    /// no training view saw, e.g. a ceiling above every camera, then renders as the scene's average
+    /// colour instead of black).
+    #[arg(long, default_value = "black", value_parser = ["white", "black", "mean"])]
     pub background: String,
     /// Continue from <out>/checkpoint.bin when it exists.
     #[arg(long)]
@@ -41,6 +43,21 @@ pub struct TrainReport {
     pub novel_view: SplitMetrics,
     pub novel_time: Option<SplitMetrics>,
     pub train_views: SplitMetrics,
+}
+
+/// Mean colour of the training cameras' images at the training frames.
+fn mean_colour(scene: &uf_io::Scene, frames: &[usize]) -> Result<[f64; 3]> {
+    let mut sum = [0.0f64; 3];
+    let mut n = 0usize;
+    for c in scene.train_indices() {
+        for &f in frames {
+            for p in scene.image(c, f)?.data.chunks(3) {
+                (0..3).for_each(|k| sum[k] += p[k] as f64);
+                n += 1;
+            }
+        }
+    }
+    Ok(sum.map(|v| v / n.max(1) as f64))
 }
 
 pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
@@ -58,11 +75,15 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     if let Some(v) = a.seed {
         cfg.seed = v;
     }
-    cfg.background = if a.background == "white" { [1.0; 3] } else { [0.0; 3] };
     if cfg.iterations == 0 {
         bail!("--iters must be positive");
     }
     let scene = uf_io::Scene::open(&a.scene)?;
+    cfg.background = match a.background.as_str() {
+        "white" => [1.0; 3],
+        "mean" => mean_colour(&scene, &uf_recon::train::train_frames(&cfg, scene.frames()))?,
+        _ => [0.0; 3],
+    };
     let depth_dir = PathBuf::from(&a.depth);
     let src = if a.depth == "none" {
         DepthSource::None
@@ -154,7 +175,9 @@ pub struct RenderArgs {
     frames: Option<Vec<usize>>,
     #[arg(long)]
     out: PathBuf,
-    #[arg(long, default_value = "black", value_parser = ["white", "black"])]
+    /// Background colour; `trained` (the default) is the one the model was trained with
+    /// (black for --ply).
+    #[arg(long, default_value = "trained", value_parser = ["trained", "white", "black"])]
     background: String,
     /// Render a camera path around the scene instead (N views; PNG frames + orbit.gif, and
     /// orbit.mp4 when ffmpeg is installed), time
@@ -248,7 +271,11 @@ fn write_static(g: &uf_splat::Gaussians, cam: &uf_geom::Camera, out: &Path, bg: 
 }
 
 pub fn run_render(a: RenderArgs) -> Result<()> {
-    let bg = if a.background == "white" { [1.0; 3] } else { [0.0; 3] };
+    let fixed = match a.background.as_str() {
+        "white" => Some([1.0; 3]),
+        "black" => Some([0.0; 3]),
+        _ => None,
+    };
     if let (Some(ply), Some(cp)) = (&a.ply, &a.camera) {
         let g = uf_splat::Gaussians::read_ply(ply)?;
         let text = std::fs::read_to_string(cp).with_context(|| format!("{}: cannot read", cp.display()))?;
@@ -257,13 +284,14 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
         if !(cam.fx > 0.0 && cam.fy > 0.0 && cam.width > 0 && cam.height > 0 && cam.pose_is_rigid(1e-4)) {
             bail!("{}: camera must have positive fx, fy, size and a rigid camera_to_world", cp.display());
         }
-        write_static(&g, &cam, &a.out, bg)?;
+        write_static(&g, &cam, &a.out, fixed.unwrap_or([0.0; 3]))?;
         println!("rendered {} splats -> {}", g.len(), a.out.display());
         return Ok(());
     }
     let (Some(md), Some(sd)) = (&a.model, &a.scene) else { bail!("give --ply <file> --camera <camera.json>, or --model <dir> --scene <dir>") };
     let scene = uf_io::Scene::open(sd)?;
     let model = Model::load(md)?;
+    let bg = fixed.unwrap_or(model.background);
     if let Some(n) = a.orbit {
         return run_orbit(&scene, &model, n, bg, &a.out);
     }

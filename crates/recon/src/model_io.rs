@@ -27,6 +27,8 @@ pub struct Model {
     pub deform: Option<Deformation>,
     /// Per-splat lifespans (`lifespans.npy`, N x 2: centre frame, 1/sigma); empty = all static.
     pub life: Vec<Lifespan>,
+    /// The background colour the model was trained with.
+    pub background: [f64; 3],
 }
 
 impl Model {
@@ -63,7 +65,7 @@ impl Model {
         } else {
             Vec::new()
         };
-        Ok(Model { gauss, deform, life })
+        Ok(Model { gauss, deform, life, background: info.config.background })
     }
 }
 
