@@ -55,6 +55,15 @@ fn quick_demo_runs_the_whole_pipeline() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let g = uf_splat::Gaussians::read_ply(&e).unwrap();
     assert!(!g.is_empty());
+    // The actor's per-frame surfels live near their own frame: frame 3 exports fewer splats
+    // than the canonical set holds.
+    assert!(out.join("train_aligned/lifespans.npy").exists());
+    let canon = uf_splat::Gaussians::read_ply(&out.join("train_aligned/gaussians.ply")).unwrap();
+    assert!(g.len() < canon.len(), "{} of {}", g.len(), canon.len());
+    // The demo trains on the training images' mean colour as background.
+    let info: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("train_aligned/model.json")).unwrap()).unwrap();
+    let bg: Vec<f64> = info["config"]["background"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert!(bg.iter().all(|&c| c > 0.05 && c < 0.95), "{bg:?}");
     // A static PLY rendered from a camera.json.
     let scene: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("scene/scene.json")).unwrap()).unwrap();
     let cj = d.path().join("camera.json");

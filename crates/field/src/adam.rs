@@ -64,14 +64,14 @@ impl Adam {
     /// One update of every (parameters, gradient, group) tensor; gradients are scaled by
     /// `grad_scale` (e.g. 1 / accumulation steps).
     pub fn update<T: Real>(&mut self, tensors: &mut [(&mut [T], &[T], usize)], grad_scale: f64) {
-        self.update_rows(&mut [], &[], tensors, grad_scale);
+        self.update_rows::<T, T>(&mut [], &[], tensors, grad_scale);
     }
 
     /// One update where the `sparse` tensors (their state first, in order, then the `dense`
     /// ones) change only in `rows`, which must be strictly increasing: the selective Adam of
     /// gsplat / Taming 3DGS, for splats absent from a view. Their gradients are compact, one
-    /// row of `width` per entry of `rows`.
-    pub fn update_rows<T: Real>(&mut self, sparse: &mut [RowTensor<T>], rows: &[usize], dense: &mut [(&mut [T], &[T], usize)], grad_scale: f64) {
+    /// row of `width` per entry of `rows`. The two kinds may differ in precision.
+    pub fn update_rows<S: Real, T: Real>(&mut self, sparse: &mut [RowTensor<S>], rows: &[usize], dense: &mut [(&mut [T], &[T], usize)], grad_scale: f64) {
         let cfg = self.cfg.clone().expect("configured");
         if self.m.len() != sparse.len() + dense.len() {
             let lens: Vec<usize> = sparse.iter().map(|t| t.param.len() / t.stride * t.width).chain(dense.iter().map(|t| t.0.len())).collect();
@@ -84,11 +84,12 @@ impl Adam {
         let (bc1, bc2) = (1.0 - cfg.beta1.powf(t), 1.0 - cfg.beta2.powf(t));
         let step = self.step;
         let lr = |group: usize| cfg.schedule[group].lr(cfg.lr[group], step - 1);
-        let one = |m: &mut f64, v: &mut f64, p: &mut T, g: T, lr: f64| {
-            let gi = g.to_f64() * grad_scale;
+        // One moment update; returns the parameter step.
+        let one = |m: &mut f64, v: &mut f64, g: f64, lr: f64| {
+            let gi = g * grad_scale;
             *m = cfg.beta1 * *m + (1.0 - cfg.beta1) * gi;
             *v = cfg.beta2 * *v + (1.0 - cfg.beta2) * gi * gi;
-            *p -= T::from_f64(lr * (*m / bc1) / ((*v / bc2).sqrt() + cfg.eps));
+            lr * (*m / bc1) / ((*v / bc2).sqrt() + cfg.eps)
         };
         let (ms, md) = self.m.split_at_mut(sparse.len());
         let (vs, vd) = self.v.split_at_mut(sparse.len());
@@ -101,7 +102,7 @@ impl Adam {
             for (j, &r) in rows.iter().enumerate() {
                 for c in 0..w {
                     let lr = if c < at { lr0 } else { lr1 };
-                    one(&mut m[r * w + c], &mut v[r * w + c], &mut rt.param[r * rt.stride + rt.offset + c], rt.grad[j * w + c], lr);
+                    rt.param[r * rt.stride + rt.offset + c] -= S::from_f64(one(&mut m[r * w + c], &mut v[r * w + c], rt.grad[j * w + c].to_f64(), lr));
                 }
             }
         });
@@ -109,7 +110,7 @@ impl Adam {
             let lr = lr(*group);
             assert_eq!(m.len(), p.len(), "optimizer state does not match tensor {}", sparse.len() + k);
             for i in 0..p.len() {
-                one(&mut m[i], &mut v[i], &mut p[i], g[i], lr);
+                p[i] -= T::from_f64(one(&mut m[i], &mut v[i], g[i].to_f64(), lr));
             }
         });
     }

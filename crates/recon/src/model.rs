@@ -1,16 +1,19 @@
 //! The 4D model (paper appendix A.1, 4DGaussians): canonical 2D Gaussians deformed over time
 //! by a HexPlane field over normalised (x, y, z, t) and an MLP head giving delta position,
-//! delta rotation (quaternion) and delta log-scale; opacity and colour are time-invariant.
+//! delta rotation (quaternion) and delta log-scale; opacity and colour are time-invariant (a
+//! lifespan, `temporal`, may limit when a splat is shown).
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
-use uf_field::{HexPlane, Scratch, Mlp, MlpCache, MlpGrad};
+use uf_field::{HexPlane, Mlp, MlpCache, MlpGrad, Real, Scratch};
 use uf_splat::{Gaussians, ParamGrad};
 
+/// Trained and stored in f32 (the MLP then runs on the narrow f32 GEMM kernels); the gradient
+/// tests use f64.
 #[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Deformation {
-    pub planes: HexPlane<f64>,
-    pub mlp: Mlp<f64>,
+pub struct Deformation<T = f32> {
+    pub planes: HexPlane<T>,
+    pub mlp: Mlp<T>,
     /// Axis-aligned box that maps positions to [0, 1]^3.
     pub lo: [f64; 3],
     pub hi: [f64; 3],
@@ -20,45 +23,43 @@ pub struct Deformation {
 /// Outputs per splat: delta mean (3), delta quaternion (4), delta log-scale (2).
 pub const DOUT: usize = 9;
 
-impl Deformation {
-    pub fn new(lo: [f64; 3], hi: [f64; 3], frames: usize, rng: &mut impl Rng) -> Deformation {
+impl<T: Real> Deformation<T> {
+    pub fn new(lo: [f64; 3], hi: [f64; 3], frames: usize, rng: &mut impl Rng) -> Deformation<T> {
         let rt = frames.max(2);
         let planes = HexPlane::new(8, &[(24, rt), (48, rt)], rng);
         let mut mlp = Mlp::new(&[planes.n_out(), 64, 64, DOUT], None, rng);
         // Start from the identity deformation.
-        mlp.w.last_mut().unwrap().iter_mut().for_each(|v| *v = 0.0);
+        mlp.w.last_mut().unwrap().iter_mut().for_each(|v| *v = T::ZERO);
         Deformation { planes, mlp, lo, hi, frames }
     }
 
-    fn coords(&self, g: &Gaussians, frame: usize) -> Vec<f64> {
+    fn coords(&self, g: &Gaussians, frame: usize, out: &mut Vec<T>) {
         let t = if self.frames > 1 { frame as f64 / (self.frames - 1) as f64 } else { 0.0 };
-        g.mean
-            .iter()
-            .flat_map(|m| {
-                let c = [0, 1, 2].map(|k| ((m[k] - self.lo[k]) / (self.hi[k] - self.lo[k])).clamp(0.0, 1.0));
-                [c[0], c[1], c[2], t]
-            })
-            .collect()
+        out.clear();
+        out.extend(g.mean.iter().flat_map(|m| {
+            let c = [0, 1, 2].map(|k| ((m[k] - self.lo[k]) / (self.hi[k] - self.lo[k])).clamp(0.0, 1.0));
+            [c[0], c[1], c[2], t].map(T::from_f64)
+        }));
     }
 
     /// Deformed Gaussians at `frame` plus what backward needs.
-    pub fn apply(&self, g: &Gaussians, frame: usize, cache: &mut DeformCache) -> Gaussians {
+    pub fn apply(&self, g: &Gaussians, frame: usize, cache: &mut DeformCache<T>) -> Gaussians {
         let n = g.len();
-        cache.coords = self.coords(g, frame);
-        cache.feat.resize(n * self.planes.n_out(), 0.0);
+        self.coords(g, frame, &mut cache.coords);
+        cache.feat.resize(n * self.planes.n_out(), T::ZERO);
         self.planes.forward(&cache.coords, &mut cache.feat);
-        let out = self.mlp.forward(&cache.feat, n, 0, &mut cache.mlp).to_vec();
+        let out = self.mlp.forward(&cache.feat, n, 0, &mut cache.mlp);
         let mut d = g.clone();
         for i in 0..n {
             let o = &out[i * DOUT..(i + 1) * DOUT];
             for k in 0..3 {
-                d.mean[i][k] += o[k];
+                d.mean[i][k] += o[k].to_f64();
             }
             for k in 0..4 {
-                d.quat[i][k] += o[3 + k];
+                d.quat[i][k] += o[3 + k].to_f64();
             }
             for k in 0..2 {
-                d.log_scale[i][k] += o[7 + k];
+                d.log_scale[i][k] += o[7 + k].to_f64();
             }
         }
         d
@@ -67,21 +68,21 @@ impl Deformation {
     /// Given gradients w.r.t. the deformed splats, accumulates the deformation gradients and
     /// returns the gradients w.r.t. the canonical splats (identity path plus the path through
     /// the HexPlane coordinates).
-    pub fn backward(&self, g: &Gaussians, dg: &[ParamGrad], cache: &mut DeformCache, grad: &mut DeformGrad) -> Vec<ParamGrad> {
+    pub fn backward(&self, g: &Gaussians, dg: &[ParamGrad], cache: &mut DeformCache<T>, grad: &mut DeformGrad<T>) -> Vec<ParamGrad> {
         let n = g.len();
-        let dout: Vec<f64> = dg
+        let dout: Vec<T> = dg
             .iter()
             .flat_map(|p| {
                 let mut o = [0.0; DOUT];
                 o[..3].copy_from_slice(&p.mean);
                 o[3..7].copy_from_slice(&p.quat);
                 o[7..].copy_from_slice(&p.log_scale);
-                o
+                o.map(T::from_f64)
             })
             .collect();
-        let mut dfeat = vec![0.0; n * self.planes.n_out()];
+        let mut dfeat = vec![T::ZERO; n * self.planes.n_out()];
         self.mlp.backward(&cache.feat, &dout, &mut cache.mlp, &mut grad.mlp, Some(&mut dfeat));
-        let mut dc = vec![0.0; 4 * n];
+        let mut dc = vec![T::ZERO; 4 * n];
         self.planes.backward_with(&cache.coords, &dfeat, &mut grad.planes, Some(&mut dc), &mut cache.planes);
         let mut out = dg.to_vec();
         for i in 0..n {
@@ -89,29 +90,34 @@ impl Deformation {
                 let span = self.hi[k] - self.lo[k];
                 let c = (g.mean[i][k] - self.lo[k]) / span;
                 if c > 0.0 && c < 1.0 {
-                    out[i].mean[k] += dc[4 * i + k] / span;
+                    out[i].mean[k] += dc[4 * i + k].to_f64() / span;
                 }
             }
         }
         out
     }
 
-    pub fn zero_grad(&self) -> DeformGrad {
-        DeformGrad { planes: vec![0.0; self.planes.data.len()], mlp: self.mlp.zero_grad() }
+    pub fn zero_grad(&self) -> DeformGrad<T> {
+        DeformGrad { planes: vec![T::ZERO; self.planes.data.len()], mlp: self.mlp.zero_grad() }
     }
 }
 
-#[derive(Default)]
-pub struct DeformCache {
-    coords: Vec<f64>,
-    feat: Vec<f64>,
-    mlp: MlpCache<f64>,
-    planes: Scratch<f64>,
+pub struct DeformCache<T = f32> {
+    coords: Vec<T>,
+    feat: Vec<T>,
+    mlp: MlpCache<T>,
+    planes: Scratch<T>,
 }
 
-pub struct DeformGrad {
-    pub planes: Vec<f64>,
-    pub mlp: MlpGrad<f64>,
+impl<T: Real> Default for DeformCache<T> {
+    fn default() -> Self {
+        DeformCache { coords: Vec::new(), feat: Vec::new(), mlp: MlpCache::default(), planes: Scratch::default() }
+    }
+}
+
+pub struct DeformGrad<T = f32> {
+    pub planes: Vec<T>,
+    pub mlp: MlpGrad<T>,
 }
 
 #[cfg(test)]
@@ -122,7 +128,7 @@ mod tests {
     #[test]
     fn deformation_gradients_match_finite_differences() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(4);
-        let mut d = Deformation::new([-1.0; 3], [1.0; 3], 5, &mut rng);
+        let mut d: Deformation<f64> = Deformation::new([-1.0; 3], [1.0; 3], 5, &mut rng);
         // A non-trivial field: random last layer and perturbed planes.
         for v in d.mlp.w.last_mut().unwrap().iter_mut() {
             *v = rng.gen_range(-0.5..0.5);
@@ -133,7 +139,7 @@ mod tests {
         }
         // L = sum of weights * deformed parameters.
         let wts: Vec<f64> = (0..6 * DOUT).map(|i| ((i * 31 % 17) as f64 / 17.0) - 0.5).collect();
-        let lossf = |d: &Deformation, g: &Gaussians| {
+        let lossf = |d: &Deformation<f64>, g: &Gaussians| {
             let mut c = DeformCache::default();
             let o = d.apply(g, 3, &mut c);
             (0..6).map(|i| {

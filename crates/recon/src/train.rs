@@ -388,7 +388,7 @@ impl Trainer {
         let go: Vec<f64> = dg.iter().map(|p| p.opacity).collect();
         // SH DC (group 4) and the coefficients up to the maximum degree (group 5) as one row.
         let gsh: Vec<f64> = dg.iter().flat_map(|p| p.sh.as_flattened()[..3 + rest_w].to_vec()).collect();
-        let zero_planes = vec![0.0; dgrad.planes.len()];
+        let zero_planes = vec![0.0f32; dgrad.planes.len()];
         let g = &mut self.gauss;
         let row = |param, stride, width, grad, group| RowTensor { param, stride, offset: 0, width, grad, group, split: None };
         let mut sparse = [
@@ -398,7 +398,7 @@ impl Trainer {
             row(g.opacity.as_mut_slice(), 1, 1, &go[..], 3),
             RowTensor { split: Some((3, 5)), ..row(g.sh.as_flattened_mut().as_flattened_mut(), 48, 3 + rest_w, &gsh[..], 4) },
         ];
-        let mut dense: Vec<(&mut [f64], &[f64], usize)> = vec![(self.deform.planes.data.as_mut_slice(), if deformed { &dgrad.planes } else { &zero_planes }, 6)];
+        let mut dense: Vec<(&mut [f32], &[f32], usize)> = vec![(self.deform.planes.data.as_mut_slice(), if deformed { &dgrad.planes } else { &zero_planes }, 6)];
         for (p, gr, _) in self.deform.mlp.tensors(&dgrad.mlp) {
             dense.push((p, gr, 7));
         }
