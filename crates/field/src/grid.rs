@@ -20,6 +20,7 @@ struct Tap {
     live: (bool, bool),
 }
 
+#[inline(always)]
 fn tap2(u: f64, v: f64, w: usize, h: usize) -> Tap {
     let clampc = |c: f64, n: usize| -> (f64, bool) {
         let hi = (n - 1) as f64;

@@ -3,7 +3,8 @@
 //! (paper eq. 5-7), and Adam. Every op has a fused forward and a hand-derived backward, runs
 //! in parallel over points with rayon in fixed-size blocks (so results do not depend on the
 //! thread count), and does its matrix products through `matrixmultiply` or, for the narrow f32 products of the
-//! MLPs, an AVX-512 kernel of its own (`narrow`). Generic over f32
+//! MLPs, an AVX-512 kernel of its own (`narrow`), and direct loops for output layers
+//! narrower than 16 (`thin`). Generic over f32
 //! (compute) and f64 (finite-difference tests).
 
 pub mod adam;
@@ -14,6 +15,7 @@ pub mod mlp;
 pub mod narrow;
 pub mod real;
 pub mod scratch;
+pub mod thin;
 
 pub use adam::{Adam, AdamConfig, RowTensor, Schedule};
 pub use grid::{Grid1D, MultiGrid2D};

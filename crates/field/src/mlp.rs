@@ -4,6 +4,7 @@
 //! and accumulates gradients for W, b, c, M and optionally returns dL/d(input).
 
 use crate::real::{Epilogue, Real};
+use crate::thin;
 use crate::BLOCK;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -164,7 +165,11 @@ impl<T: Real> Mlp<T> {
                 let out = &mut rest[0][..rows * fo];
                 let inp: &[T] = if l == 0 { &x[r0 * fi..(r0 + rows) * fi] } else { &prev[l - 1][..rows * fi] };
                 // out = relu(inp W^T + b) (no ReLU on the output layer)
-                T::gemm_fused(rows, fi, fo, inp, fi as isize, 1, &wt[l], 1, fi as isize, Epilogue::BiasRelu { bias: &b[l], relu: l + 1 < nl }, out, fo);
+                if fo < thin::MAX_WIDTH {
+                    thin::forward(inp, rows, fi, &wt[l], &b[l], fo, l + 1 < nl, out);
+                } else {
+                    T::gemm_fused(rows, fi, fo, inp, fi as isize, 1, &wt[l], 1, fi as isize, Epilogue::BiasRelu { bias: &b[l], relu: l + 1 < nl }, out, fo);
+                }
             }
         });
         &cache.acts[nl]
@@ -227,7 +232,11 @@ impl<T: Real> Mlp<T> {
                         let inp: &[T] = if l == 0 { &x[r0 * fi..(r0 + rows) * fi] } else { &acts[l][r0 * fi..(r0 + rows) * fi] };
                         let d = &cur[..rows * fo];
                         // dW += d^T inp   (fo x rows) (rows x fi)
-                        T::gemm(fo, rows, fi, T::ONE, d, 1, fo as isize, inp, fi as isize, 1, T::ONE, &mut aw[l], fi as isize, 1);
+                        if fo < thin::MAX_WIDTH {
+                            thin::weight_grad(d, rows, fo, inp, fi, &mut aw[l]);
+                        } else {
+                            T::gemm(fo, rows, fi, T::ONE, d, 1, fo as isize, inp, fi as isize, 1, T::ONE, &mut aw[l], fi as isize, 1);
+                        }
                         for r in 0..rows {
                             for (a, &v) in ab[l].iter_mut().zip(&d[r * fo..(r + 1) * fo]) {
                                 *a += v;
@@ -238,7 +247,14 @@ impl<T: Real> Mlp<T> {
                         }
                         // d_prev = d W   (rows x fo)(fo x fi)
                         let dp = &mut nxt[..rows * fi];
-                        if l > 0 {
+                        if fo < thin::MAX_WIDTH && (l > 0 || dxc.is_some()) {
+                            let act = (l > 0).then(|| &acts[l][r0 * fi..(r0 + rows) * fi]);
+                            thin::input_grad(d, rows, fo, &wt[l], fi, act, dp);
+                            if let (0, Some(dxs)) = (l, dxc.as_deref_mut()) {
+                                let off = (r0 - c * bpc * BLOCK) * fi;
+                                dxs[off..off + rows * fi].copy_from_slice(dp);
+                            }
+                        } else if l > 0 {
                             // ReLU: gradient passes where the activation was positive.
                             T::gemm_fused(rows, fo, fi, d, fo as isize, 1, &wt[l], fi as isize, 1, Epilogue::ReluMask { act: &acts[l][r0 * fi..(r0 + rows) * fi] }, dp, fi);
                         } else if let Some(dxs) = dxc.as_deref_mut() {
@@ -316,9 +332,15 @@ mod tests {
 
     #[test]
     fn gradients_match_finite_differences() {
+        // Narrow layers (the `thin` loops) and layers of 16 or more (GEMM) with a thin output.
+        check_mlp_gradients(&[5, 7, 6, 6, 2]);
+        check_mlp_gradients(&[5, 20, 17, 18, 2]);
+    }
+
+    fn check_mlp_gradients(dims: &[usize]) {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
         let cfg = ResFieldConfig { rank: 3, frames: 4, layers: vec![1, 2] };
-        let mut m: Mlp<f64> = Mlp::new(&[5, 7, 6, 6, 2], Some(&cfg), &mut rng);
+        let mut m: Mlp<f64> = Mlp::new(dims, Some(&cfg), &mut rng);
         // ResField init is tiny; enlarge so its gradients are well conditioned.
         for r in m.res.iter_mut().flatten() {
             r.c.iter_mut().for_each(|v| *v *= 30.0);
@@ -327,15 +349,18 @@ mod tests {
         m.b.iter_mut().flatten().enumerate().for_each(|(i, v)| *v = 0.05 * (i as f64).sin());
         // Enough points to span several blocks and super-chunks.
         let n = 2 * BLOCK + 37;
-        let x: Vec<f64> = (0..n * 5).map(|i| ((i * 7919 % 1000) as f64 / 500.0) - 1.0).collect();
-        let wts: Vec<f64> = (0..n * 2).map(|i| ((i * 104729 % 997) as f64 / 997.0) - 0.5).collect();
+        let (ni, no) = (dims[0], dims[dims.len() - 1]);
+        let x: Vec<f64> = (0..n * ni).map(|i| ((i * 7919 % 1000) as f64 / 500.0) - 1.0).collect();
+        let wts: Vec<f64> = (0..n * no).map(|i| ((i * 104729 % 997) as f64 / 997.0) - 0.5).collect();
         let frame = 2;
         let mut cache = MlpCache::default();
         m.forward(&x, n, frame, &mut cache);
         let mut g = m.zero_grad();
-        let mut dx = vec![0.0; n * 5];
+        let mut dx = vec![0.0; n * ni];
         m.backward(&x, &wts, &mut cache, &mut g, Some(&mut dx));
-        let h = 1e-6;
+        // h = 1e-5: the loss sums ~4,000 outputs of order 1, so its rounding (~1e-14) over 2h stays
+        // near 1e-9, below 1e-4 of the smallest gradients checked; the O(h^2) truncation is smaller.
+        let h = 1e-5;
         let check = |name: &str, analytic: f64, plus: f64, minus: f64| {
             let fd = (plus - minus) / (2.0 * h);
             assert!(rel_err(analytic, fd) < 1e-4, "{name}: analytic {analytic} vs fd {fd}");
@@ -375,7 +400,7 @@ mod tests {
                 }
             }
         }
-        for &i in &[0, 3, n * 5 / 2, n * 5 - 1] {
+        for &i in &[0, 3, n * ni / 2, n * ni - 1] {
             let mut xp = x.clone();
             xp[i] += h;
             let mut xm = x.clone();
