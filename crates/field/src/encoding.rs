@@ -13,10 +13,11 @@ pub fn forward<T: Real>(grid: &MultiGrid2D<T>, zgrid: &Grid1D<T>, uv: &[T], u: &
     let no = grid.n_out();
     assert_eq!(zgrid.c, no, "the depth grid must have the spatial grid's width");
     out.par_chunks_mut(BLOCK * no).enumerate().for_each(|(bi, o)| {
+        let p0 = bi * BLOCK;
+        let np = o.len() / no;
+        grid.encode_points(&uv[2 * p0..2 * (p0 + np)], o);
         for (r, orow) in o.chunks_mut(no).enumerate() {
-            let p = bi * BLOCK + r;
-            grid.encode_point(uv[2 * p], uv[2 * p + 1], orow);
-            zgrid.add_point(u[p], orow);
+            zgrid.add_point(u[p0 + r], orow);
         }
     });
 }
@@ -37,10 +38,13 @@ pub fn backward<T: Real>(grid: &MultiGrid2D<T>, zgrid: &Grid1D<T>, uv: &[T], u: 
     let ag = scratch.grid.reset(grid.data.len());
     let az = scratch.zgrid.reset(zgrid.data.len());
     ag.par_iter_mut().zip(az.par_iter_mut()).enumerate().for_each(|(ci, (acc_g, acc_z))| {
-        for p in ci * per..((ci + 1) * per).min(n) {
-            let g = &dout[p * no..(p + 1) * no];
-            grid.scatter_point(uv[2 * p], uv[2 * p + 1], g, acc_g);
-            zgrid.scatter_point(u[p], g, acc_z);
+        let r = ci * per..((ci + 1) * per).min(n);
+        if r.is_empty() {
+            return;
+        }
+        grid.scatter_points(&uv[2 * r.start..2 * r.end], &dout[r.start * no..r.end * no], acc_g);
+        for p in r {
+            zgrid.scatter_point(u[p], &dout[p * no..(p + 1) * no], acc_z);
         }
     });
     scratch.grid.reduce_into(g_grid);

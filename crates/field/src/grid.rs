@@ -14,10 +14,49 @@ use rayon::prelude::*;
 #[derive(Clone, Copy)]
 struct Tap {
     idx: [usize; 4],
-    w: [f64; 4],
     /// Fractions (fx, fy) and whether each axis was clamped (no coordinate gradient).
     f: (f64, f64),
     live: (bool, bool),
+}
+
+/// Points whose taps `BatchTaps` computes together.
+const TB: usize = 16;
+
+/// Cell indices and bilinear weights of up to TB points on one level: the same arithmetic as
+/// `tap2` (the same values), laid out so that it vectorises across points.
+struct BatchTaps {
+    idx: [[usize; 4]; TB],
+    w: [[f64; 4]; TB],
+}
+
+impl Default for BatchTaps {
+    fn default() -> Self {
+        BatchTaps { idx: [[0; 4]; TB], w: [[0.0; 4]; TB] }
+    }
+}
+
+impl BatchTaps {
+    #[inline(always)]
+    fn compute<T: Real>(&mut self, uv: &[T], w: usize, h: usize) {
+        let np = uv.len() / 2;
+        let (wf, hf, hx, hy) = (w as f64, h as f64, (w - 1) as f64, (h - 1) as f64);
+        let (mut xi, mut yi) = ([0i32; TB], [0i32; TB]);
+        for p in 0..np {
+            // Border padding: clamp to the outer cell centres (as `tap2`'s clampc).
+            let x = (uv[2 * p].to_f64() * wf - 0.5).clamp(0.0, hx);
+            let y = (uv[2 * p + 1].to_f64() * hf - 0.5).clamp(0.0, hy);
+            let (x0, y0) = (x.floor(), y.floor());
+            let (fx, fy) = (x - x0, y - y0);
+            self.w[p] = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
+            xi[p] = x0 as i32;
+            yi[p] = y0 as i32;
+        }
+        for p in 0..np {
+            let (x0, y0) = (xi[p] as usize, yi[p] as usize);
+            let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+            self.idx[p] = [y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1];
+        }
+    }
 }
 
 #[inline(always)]
@@ -39,7 +78,6 @@ fn tap2(u: f64, v: f64, w: usize, h: usize) -> Tap {
     let (fx, fy) = (x - x0 as f64, y - y0 as f64);
     Tap {
         idx: [y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1],
-        w: [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy],
         f: (fx, fy),
         live: (lx, ly),
     }
@@ -83,26 +121,30 @@ impl<T: Real> MultiGrid2D<T> {
     pub fn forward(&self, uv: &[T], out: &mut [T]) {
         let no = self.n_out();
         out.par_chunks_mut(BLOCK * no).enumerate().for_each(|(bi, o)| {
-            for (r, orow) in o.chunks_mut(no).enumerate() {
-                let p = bi * BLOCK + r;
-                self.encode_point(uv[2 * p], uv[2 * p + 1], orow);
-            }
+            let p0 = bi * BLOCK;
+            self.encode_points(&uv[2 * p0..2 * (p0 + o.len() / no)], o);
         });
     }
 
-    /// Writes the features at (u, v) into `orow` (n_out values).
-    #[inline]
-    pub(crate) fn encode_point(&self, u: T, v: T, orow: &mut [T]) {
-        let c = self.c;
-        let (u, v) = (u.to_f64(), v.to_f64());
-        for (li, lv) in self.levels.iter().enumerate() {
-            let t = tap2(u, v, lv.w, lv.h);
-            // Channels are contiguous: four c-wide rows, blended in T (vectorises).
-            let cell = |k: usize| &self.data[lv.offset + t.idx[k] * c..lv.offset + (t.idx[k] + 1) * c];
-            let (d0, d1, d2, d3) = (cell(0), cell(1), cell(2), cell(3));
-            let w = t.w.map(T::from_f64);
-            for (ch, o) in orow[li * c..(li + 1) * c].iter_mut().enumerate() {
-                *o = w[0] * d0[ch] + w[1] * d1[ch] + w[2] * d2[ch] + w[3] * d3[ch];
+    /// Features of the points `uv` (np x 2) into `out` (np x n_out). The taps of TB points are
+    /// computed together (`batch_taps`, vectorisable), then the c-wide cells blended per point.
+    pub(crate) fn encode_points(&self, uv: &[T], out: &mut [T]) {
+        let (c, no) = (self.c, self.n_out());
+        let mut t = BatchTaps::default();
+        for (uvb, ob) in uv.chunks(2 * TB).zip(out.chunks_mut(TB * no)) {
+            let np = uvb.len() / 2;
+            for (li, lv) in self.levels.iter().enumerate() {
+                t.compute(uvb, lv.w, lv.h);
+                let data = &self.data[lv.offset..];
+                for p in 0..np {
+                    // Channels are contiguous: four c-wide rows, blended in T (vectorises).
+                    let cell = |k: usize| &data[t.idx[p][k] * c..(t.idx[p][k] + 1) * c];
+                    let (d0, d1, d2, d3) = (cell(0), cell(1), cell(2), cell(3));
+                    let w = t.w[p].map(T::from_f64);
+                    for (ch, o) in ob[p * no + li * c..p * no + (li + 1) * c].iter_mut().enumerate() {
+                        *o = w[0] * d0[ch] + w[1] * d1[ch] + w[2] * d2[ch] + w[3] * d3[ch];
+                    }
+                }
             }
         }
     }
@@ -110,16 +152,28 @@ impl<T: Real> MultiGrid2D<T> {
     /// Scatters one point's output gradient `g` (n_out values) into `acc` (data-shaped).
     #[inline]
     pub(crate) fn scatter_point(&self, u: T, v: T, g: &[T], acc: &mut [T]) {
-        let c = self.c;
-        let (u, v) = (u.to_f64(), v.to_f64());
-        for (li, lv) in self.levels.iter().enumerate() {
-            let t = tap2(u, v, lv.w, lv.h);
-            let gl = &g[li * c..(li + 1) * c];
-            for k in 0..4 {
-                let wk = T::from_f64(t.w[k]);
-                let base = lv.offset + t.idx[k] * c;
-                for (a, &gc) in acc[base..base + c].iter_mut().zip(gl) {
-                    *a += wk * gc;
+        self.scatter_points(&[u, v], g, acc);
+    }
+
+    /// Scatters the output gradients `g` (np x n_out) of the points `uv` into `acc`. Levels own
+    /// disjoint parts of `acc`, so going level by level keeps every sum in point order (the
+    /// same result as one point at a time).
+    pub(crate) fn scatter_points(&self, uv: &[T], g: &[T], acc: &mut [T]) {
+        let (c, no) = (self.c, self.n_out());
+        let mut t = BatchTaps::default();
+        for (uvb, gb) in uv.chunks(2 * TB).zip(g.chunks(TB * no)) {
+            for (li, lv) in self.levels.iter().enumerate() {
+                t.compute(uvb, lv.w, lv.h);
+                let al = &mut acc[lv.offset..];
+                for p in 0..uvb.len() / 2 {
+                    let gl = &gb[p * no + li * c..p * no + (li + 1) * c];
+                    for k in 0..4 {
+                        let wk = T::from_f64(t.w[p][k]);
+                        let base = t.idx[p][k] * c;
+                        for (a, &gc) in al[base..base + c].iter_mut().zip(gl) {
+                            *a += wk * gc;
+                        }
+                    }
                 }
             }
         }
@@ -271,6 +325,31 @@ mod tests {
         let mut o = [0.0];
         g.forward(&[2.5 / 4.0, 1.5 / 3.0], &mut o);
         assert!((o[0] - g.data[4 + 2]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn batched_lookups_match_bilinear_interpolation_with_border_padding() {
+        // 37 points (three batches of taps, the last partial), some outside [0, 1].
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(8);
+        let g: MultiGrid2D<f64> = MultiGrid2D::new(&[(5, 4), (9, 7)], 2, 1.0, &mut rng);
+        let n = 37;
+        let uv: Vec<f64> = (0..2 * n).map(|_| rng.gen_range(-0.2..1.2)).collect();
+        let mut out = vec![0.0; n * g.n_out()];
+        g.forward(&uv, &mut out);
+        for p in 0..n {
+            for (li, lv) in g.levels.iter().enumerate() {
+                let x = (uv[2 * p] * lv.w as f64 - 0.5).clamp(0.0, (lv.w - 1) as f64);
+                let y = (uv[2 * p + 1] * lv.h as f64 - 0.5).clamp(0.0, (lv.h - 1) as f64);
+                let at = |xx: usize, yy: usize, ch: usize| g.data[lv.offset + (yy.min(lv.h - 1) * lv.w + xx.min(lv.w - 1)) * g.c + ch];
+                let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+                let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+                for ch in 0..g.c {
+                    let want = (1.0 - fy) * ((1.0 - fx) * at(x0, y0, ch) + fx * at(x0 + 1, y0, ch)) + fy * ((1.0 - fx) * at(x0, y0 + 1, ch) + fx * at(x0 + 1, y0 + 1, ch));
+                    let got = out[p * g.n_out() + li * g.c + ch];
+                    assert!((got - want).abs() < 1e-12, "point {p} level {li} ch {ch}: {got} vs {want}");
+                }
+            }
+        }
     }
 
     #[test]
