@@ -64,6 +64,8 @@ pub struct MlpCache<T> {
     n: usize,
     frame: usize,
     wt: Vec<Vec<T>>,
+    /// The effective weights transposed (fi x fo): the forward product's B, read in place.
+    wtt: Vec<Vec<T>>,
     /// acts[l] = output of layer l-1 (post-ReLU for hidden layers); acts[0] unused.
     acts: Vec<Vec<T>>,
     /// Per super-chunk weight/bias gradient accumulators, reduced in a fixed order.
@@ -74,6 +76,11 @@ pub struct MlpCache<T> {
 
 /// Number of super-chunks the backward reduction is split into (fixed for determinism).
 const CHUNKS: usize = 16;
+
+/// (inputs, outputs) of layer l.
+fn dims_of(dims: &[usize], l: usize) -> (usize, usize) {
+    (dims[l], dims[l + 1])
+}
 
 impl<T: Real> Mlp<T> {
     /// Xavier-normal weights with gain sqrt(2) (MAtCha), zero biases, ResField c and M drawn
@@ -143,6 +150,16 @@ impl<T: Real> Mlp<T> {
         let nl = self.w.len();
         assert_eq!(x.len(), n * self.dims[0]);
         self.effective_weights(frame, &mut cache.wt);
+        cache.wtt.resize(nl, Vec::new());
+        for (l, t) in cache.wtt.iter_mut().enumerate() {
+            let (fi, fo) = dims_of(&self.dims, l);
+            t.resize(fi * fo, T::ZERO);
+            for o in 0..fo {
+                for i in 0..fi {
+                    t[i * fo + o] = cache.wt[l][o * fi + i];
+                }
+            }
+        }
         cache.n = n;
         cache.frame = frame;
         cache.acts.resize(nl + 1, Vec::new());
@@ -151,6 +168,7 @@ impl<T: Real> Mlp<T> {
         }
         let dims = &self.dims;
         let wt = &cache.wt;
+        let wtt = &cache.wtt;
         let b = &self.b;
         // Split every activation buffer into per-block row ranges.
         let mut iters: Vec<_> = cache.acts[1..].iter_mut().zip(&dims[1..]).map(|(a, &d)| a.chunks_mut(BLOCK * d)).collect();
@@ -168,7 +186,7 @@ impl<T: Real> Mlp<T> {
                 if fo < thin::MAX_WIDTH {
                     thin::forward(inp, rows, fi, &wt[l], &b[l], fo, l + 1 < nl, out);
                 } else {
-                    T::gemm_fused(rows, fi, fo, inp, fi as isize, 1, &wt[l], 1, fi as isize, Epilogue::BiasRelu { bias: &b[l], relu: l + 1 < nl }, out, fo);
+                    T::gemm_fused(rows, fi, fo, inp, fi as isize, 1, &wtt[l], fo as isize, 1, Epilogue::BiasRelu { bias: &b[l], relu: l + 1 < nl }, out, fo);
                 }
             }
         });
