@@ -78,6 +78,14 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     if cfg.iterations == 0 {
         bail!("--iters must be positive");
     }
+    if let Some(p) = &a.config {
+        if cfg.init_stride == 0 || cfg.dynamic_stride == 0 {
+            bail!("{}: init_stride and dynamic_stride must be at least 1", p.display());
+        }
+        if !(cfg.dynamic_sigma > 0.0 && cfg.dynamic_sigma.is_finite()) {
+            bail!("{}: dynamic_sigma must be a positive number of frames", p.display());
+        }
+    }
     let scene = uf_io::Scene::open(&a.scene)?;
     cfg.background = match a.background.as_str() {
         "white" => [1.0; 3],

@@ -154,3 +154,15 @@ fn bad_importer_inputs_give_one_line_errors() {
     let out = bin().args(["synth", "--preset", "huge", "--out"]).arg(d.path().join("x")).output().unwrap();
     assert_one_line_error(&out, "", "preset", "unknown preset");
 }
+
+#[test]
+fn bad_training_configs_give_one_line_errors() {
+    let base = base_scene();
+    let scene = base.path().join("s");
+    for (text, word) in [("dynamic_sigma = 0.0\n", "dynamic_sigma"), ("dynamic_stride = 0\n", "stride"), ("no_such_field = 1\n", "no_such_field")] {
+        let cfg = base.path().join("bad.toml");
+        std::fs::write(&cfg, text).unwrap();
+        let out = bin().args(["train", "--depth", "none", "--iters", "2", "--scene"]).arg(&scene).arg("--config").arg(&cfg).arg("--out").arg(base.path().join("t")).output().unwrap();
+        assert_one_line_error(&out, "bad.toml", word, text.trim());
+    }
+}
