@@ -10,28 +10,23 @@ use crate::BLOCK;
 use rand::Rng;
 use rayon::prelude::*;
 
-/// One bilinear tap: four cell indices and weights, plus d(weights)/dx and /dy factors.
-#[derive(Clone, Copy)]
-struct Tap {
-    idx: [usize; 4],
-    /// Fractions (fx, fy) and whether each axis was clamped (no coordinate gradient).
-    f: (f64, f64),
-    live: (bool, bool),
-}
-
 /// Points whose taps `BatchTaps` computes together.
 const TB: usize = 16;
 
-/// Cell indices and bilinear weights of up to TB points on one level: the same arithmetic as
-/// `tap2` (the same values), laid out so that it vectorises across points.
+/// Bilinear taps of up to TB points on one level, computed together so that the arithmetic
+/// vectorises across points: four cell indices and weights per point, the fractions (fx, fy),
+/// and whether each axis lies inside the cell centres (a clamped axis has no coordinate
+/// gradient).
 struct BatchTaps {
     idx: [[usize; 4]; TB],
     w: [[f64; 4]; TB],
+    f: [(f64, f64); TB],
+    live: [(bool, bool); TB],
 }
 
 impl Default for BatchTaps {
     fn default() -> Self {
-        BatchTaps { idx: [[0; 4]; TB], w: [[0.0; 4]; TB] }
+        BatchTaps { idx: [[0; 4]; TB], w: [[0.0; 4]; TB], f: [(0.0, 0.0); TB], live: [(false, false); TB] }
     }
 }
 
@@ -42,11 +37,13 @@ impl BatchTaps {
         let (wf, hf, hx, hy) = (w as f64, h as f64, (w - 1) as f64, (h - 1) as f64);
         let (mut xi, mut yi) = ([0i32; TB], [0i32; TB]);
         for p in 0..np {
-            // Border padding: clamp to the outer cell centres (as `tap2`'s clampc).
-            let x = (uv[2 * p].to_f64() * wf - 0.5).clamp(0.0, hx);
-            let y = (uv[2 * p + 1].to_f64() * hf - 0.5).clamp(0.0, hy);
+            // Border padding: clamp to the outer cell centres.
+            let (xr, yr) = (uv[2 * p].to_f64() * wf - 0.5, uv[2 * p + 1].to_f64() * hf - 0.5);
+            self.live[p] = (xr > 0.0 && xr < hx, yr > 0.0 && yr < hy);
+            let (x, y) = (xr.clamp(0.0, hx), yr.clamp(0.0, hy));
             let (x0, y0) = (x.floor(), y.floor());
             let (fx, fy) = (x - x0, y - y0);
+            self.f[p] = (fx, fy);
             self.w[p] = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
             xi[p] = x0 as i32;
             yi[p] = y0 as i32;
@@ -59,29 +56,6 @@ impl BatchTaps {
     }
 }
 
-#[inline(always)]
-fn tap2(u: f64, v: f64, w: usize, h: usize) -> Tap {
-    let clampc = |c: f64, n: usize| -> (f64, bool) {
-        let hi = (n - 1) as f64;
-        if c <= 0.0 {
-            (0.0, false)
-        } else if c >= hi {
-            (hi, false)
-        } else {
-            (c, true)
-        }
-    };
-    let (x, lx) = clampc(u * w as f64 - 0.5, w);
-    let (y, ly) = clampc(v * h as f64 - 0.5, h);
-    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
-    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-    let (fx, fy) = (x - x0 as f64, y - y0 as f64);
-    Tap {
-        idx: [y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1],
-        f: (fx, fy),
-        live: (lx, ly),
-    }
-}
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Level {
@@ -185,26 +159,32 @@ impl<T: Real> MultiGrid2D<T> {
         let c = self.c;
         Scratch::default().scatter_reduce(self.data.len(), uv.len() / 2, grad, |p, acc| self.scatter_point(uv[2 * p], uv[2 * p + 1], &dout[p * no..(p + 1) * no], acc));
         if let Some(duv) = duv {
-            duv.par_chunks_mut(2).enumerate().for_each(|(p, d)| {
-                let (u, v) = (uv[2 * p].to_f64(), uv[2 * p + 1].to_f64());
-                let (mut gu, mut gv) = (0.0, 0.0);
+            duv.par_chunks_mut(2 * TB).enumerate().for_each(|(bi, d)| {
+                let p0 = bi * TB;
+                let np = d.len() / 2;
+                let mut guv = [(0.0, 0.0); TB];
+                let mut t = BatchTaps::default();
                 for (li, lv) in self.levels.iter().enumerate() {
-                    let t = tap2(u, v, lv.w, lv.h);
-                    let (fx, fy) = t.f;
-                    for ch in 0..c {
-                        let g = dout[p * no + li * c + ch].to_f64();
-                        let val = |k: usize| self.data[lv.offset + t.idx[k] * c + ch].to_f64();
-                        let (a, b, cc, dd) = (val(0), val(1), val(2), val(3));
-                        if t.live.0 {
-                            gu += g * ((b - a) * (1.0 - fy) + (dd - cc) * fy) * lv.w as f64;
-                        }
-                        if t.live.1 {
-                            gv += g * ((cc - a) * (1.0 - fx) + (dd - b) * fx) * lv.h as f64;
+                    t.compute(&uv[2 * p0..2 * (p0 + np)], lv.w, lv.h);
+                    for (q, (gu, gv)) in guv[..np].iter_mut().enumerate() {
+                        let (fx, fy) = t.f[q];
+                        for ch in 0..c {
+                            let g = dout[(p0 + q) * no + li * c + ch].to_f64();
+                            let val = |k: usize| self.data[lv.offset + t.idx[q][k] * c + ch].to_f64();
+                            let (a, b, cc, dd) = (val(0), val(1), val(2), val(3));
+                            if t.live[q].0 {
+                                *gu += g * ((b - a) * (1.0 - fy) + (dd - cc) * fy) * lv.w as f64;
+                            }
+                            if t.live[q].1 {
+                                *gv += g * ((cc - a) * (1.0 - fx) + (dd - b) * fx) * lv.h as f64;
+                            }
                         }
                     }
                 }
-                d[0] = T::from_f64(gu);
-                d[1] = T::from_f64(gv);
+                for (q, &(gu, gv)) in guv[..np].iter().enumerate() {
+                    d[2 * q] = T::from_f64(gu);
+                    d[2 * q + 1] = T::from_f64(gv);
+                }
             });
         }
     }
