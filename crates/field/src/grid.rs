@@ -101,7 +101,7 @@ impl<T: Real> MultiGrid2D<T> {
     }
 
     /// Features of the points `uv` (np x 2) into `out` (np x n_out). The taps of TB points are
-    /// computed together (`batch_taps`, vectorisable), then the c-wide cells blended per point.
+    /// computed together (`BatchTaps`, vectorisable), then the c-wide cells blended per point.
     pub(crate) fn encode_points(&self, uv: &[T], out: &mut [T]) {
         let (c, no) = (self.c, self.n_out());
         let mut t = BatchTaps::default();

@@ -77,11 +77,6 @@ pub struct MlpCache<T> {
 /// Number of super-chunks the backward reduction is split into (fixed for determinism).
 const CHUNKS: usize = 16;
 
-/// (inputs, outputs) of layer l.
-fn dims_of(dims: &[usize], l: usize) -> (usize, usize) {
-    (dims[l], dims[l + 1])
-}
-
 impl<T: Real> Mlp<T> {
     /// Xavier-normal weights with gain sqrt(2) (MAtCha), zero biases, ResField c and M drawn
     /// from 0.01 * N(0, 1) (ResFields).
@@ -152,7 +147,7 @@ impl<T: Real> Mlp<T> {
         self.effective_weights(frame, &mut cache.wt);
         cache.wtt.resize(nl, Vec::new());
         for (l, t) in cache.wtt.iter_mut().enumerate() {
-            let (fi, fo) = dims_of(&self.dims, l);
+            let (fi, fo) = (self.dims[l], self.dims[l + 1]);
             t.resize(fi * fo, T::ZERO);
             for o in 0..fo {
                 for i in 0..fi {
@@ -265,18 +260,16 @@ impl<T: Real> Mlp<T> {
                         }
                         // d_prev = d W   (rows x fo)(fo x fi)
                         let dp = &mut nxt[..rows * fi];
-                        if fo < thin::MAX_WIDTH && (l > 0 || dxc.is_some()) {
-                            let act = (l > 0).then(|| &acts[l][r0 * fi..(r0 + rows) * fi]);
+                        // ReLU below the output: gradient passes where the activation was positive.
+                        let act = (l > 0).then(|| &acts[l][r0 * fi..(r0 + rows) * fi]);
+                        if fo < thin::MAX_WIDTH {
                             thin::input_grad(d, rows, fo, &wt[l], fi, act, dp);
-                            if let (0, Some(dxs)) = (l, dxc.as_deref_mut()) {
-                                let off = (r0 - c * bpc * BLOCK) * fi;
-                                dxs[off..off + rows * fi].copy_from_slice(dp);
-                            }
-                        } else if l > 0 {
-                            // ReLU: gradient passes where the activation was positive.
-                            T::gemm_fused(rows, fo, fi, d, fo as isize, 1, &wt[l], fi as isize, 1, Epilogue::ReluMask { act: &acts[l][r0 * fi..(r0 + rows) * fi] }, dp, fi);
-                        } else if let Some(dxs) = dxc.as_deref_mut() {
+                        } else if let Some(act) = act {
+                            T::gemm_fused(rows, fo, fi, d, fo as isize, 1, &wt[l], fi as isize, 1, Epilogue::ReluMask { act }, dp, fi);
+                        } else {
                             T::gemm(rows, fo, fi, T::ONE, d, fo as isize, 1, &wt[l], fi as isize, 1, T::ZERO, dp, fi as isize, 1);
+                        }
+                        if let (0, Some(dxs)) = (l, dxc.as_deref_mut()) {
                             let off = (r0 - c * bpc * BLOCK) * fi;
                             dxs[off..off + rows * fi].copy_from_slice(dp);
                         }
