@@ -51,8 +51,8 @@ pub fn from_depth(g: &mut Gaussians, cam: &Camera, depth: &[f32], img: &RgbImage
 /// Adds splats for surfaces that frame `f` reveals behind frame 0's (static cameras: the pixel's
 /// depth grew by more than 5 %), so that the background an actor uncovers is represented.
 pub fn disoccluded(g: &mut Gaussians, cam: &Camera, depth0: &[f32], depth_f: &[f32], img: &RgbImage, stride: usize) {
-    let masked: Vec<f32> = depth_f.iter().zip(depth0).map(|(&df, &d0)| if df > 1.05 * d0 { df } else { 0.0 }).collect();
-    from_depth(g, cam, &masked, img, stride);
+    let mask: Vec<bool> = depth_f.iter().zip(depth0).map(|(&df, &d0)| df > 1.05 * d0).collect();
+    from_masked_depth(g, cam, depth_f, &mask, img, stride);
 }
 
 /// Where a camera's frames differ from its static background (static cameras): a pixel whose
@@ -113,8 +113,9 @@ impl Background {
     }
 }
 
-/// Splats of one frame's moving parts: `from_depth` on the masked depth; returns how many were added.
-pub fn dynamic(g: &mut Gaussians, cam: &Camera, depth: &[f32], mask: &[bool], img: &RgbImage, stride: usize) -> usize {
+/// `from_depth` on the pixels of `mask` only (a frame's moving parts, a disocclusion); returns
+/// how many splats were added.
+pub fn from_masked_depth(g: &mut Gaussians, cam: &Camera, depth: &[f32], mask: &[bool], img: &RgbImage, stride: usize) -> usize {
     let masked: Vec<f32> = depth.iter().zip(mask).map(|(&d, &m)| if m { d } else { 0.0 }).collect();
     let n0 = g.len();
     from_depth(g, cam, &masked, img, stride);

@@ -230,7 +230,7 @@ pub fn train(
                 life.resize(g.len(), [0.0, 0.0]);
                 for (fi, &f) in frames.iter().enumerate() {
                     let mask = bg.dynamic_mask(depths[fi], images[fi], cfg.dynamic_depth_tol as f32, cfg.dynamic_colour_tol as f32);
-                    let k = init::dynamic(&mut g, cam, depths[fi], &mask, images[fi], cfg.dynamic_stride);
+                    let k = init::from_masked_depth(&mut g, cam, depths[fi], &mask, images[fi], cfg.dynamic_stride);
                     life.extend(std::iter::repeat_n([f as f64, 1.0 / cfg.dynamic_sigma], k));
                 }
             }
