@@ -312,6 +312,7 @@ fn bench_quality(a: &Args) -> Result<()> {
                     scene: scene_dir.clone(),
                     depth,
                     out: sd.join(format!("train_{label}")),
+                    schedule: None,
                     iters: Some(a.train_iters),
                     holdout_frame_stride: None,
                     seed: Some(seed),

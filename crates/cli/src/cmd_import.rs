@@ -8,8 +8,19 @@ use uf_io::import::{self, Background};
 pub struct Args {
     /// A nerfstudio / Blender transforms.json (OpenGL camera axes). For transforms_train.json the
     /// sibling transforms_val/test.json become the test split.
-    #[arg(long, conflicts_with = "colmap")]
+    #[arg(long, conflicts_with_all = ["colmap", "d3dgs"])]
     nerfstudio: Option<PathBuf>,
+    /// A Dynamic 3D Gaussians capture directory (train_meta.json, test_meta.json, ims/, seg/;
+    /// e.g. the CMU Panoptic sequences): train / test cameras from the two files, foreground
+    /// masks as the dynamic-region masks.
+    #[arg(long, conflicts_with = "colmap")]
+    d3dgs: Option<PathBuf>,
+    /// Frames to import, A:B or A:B:step (B exclusive; --d3dgs).
+    #[arg(long, value_parser = import::d3dgs::FrameRange::parse)]
+    frames: Option<import::d3dgs::FrameRange>,
+    /// Shrink images by this integer factor (--d3dgs; intrinsics scaled to match).
+    #[arg(long, default_value_t = 1)]
+    downscale: usize,
     /// A COLMAP sparse model directory (cameras, images, points3D as .bin or .txt).
     #[arg(long, requires = "images")]
     colmap: Option<PathBuf>,
@@ -32,10 +43,14 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let bg = if a.background == "black" { Background::Black } else { Background::White };
-    let rep = match (&a.nerfstudio, &a.colmap) {
-        (Some(t), None) => import::import_nerfstudio(t, &a.out, bg)?,
-        (None, Some(s)) => import::import_colmap(s, a.images.as_deref().unwrap(), a.llff.as_deref(), &a.out, a.test_every)?,
-        _ => bail!("give --nerfstudio <transforms.json> or --colmap <sparse dir> --images <dir>"),
+    if a.d3dgs.is_none() && (a.frames.is_some() || a.downscale != 1) {
+        bail!("--frames and --downscale apply to --d3dgs imports");
+    }
+    let rep = match (&a.nerfstudio, &a.colmap, &a.d3dgs) {
+        (Some(t), None, None) => import::import_nerfstudio(t, &a.out, bg)?,
+        (None, Some(s), None) => import::import_colmap(s, a.images.as_deref().unwrap(), a.llff.as_deref(), &a.out, a.test_every)?,
+        (None, None, Some(d)) => import::import_d3dgs(d, &a.out, a.frames.unwrap_or(import::d3dgs::FrameRange::ALL), a.downscale)?,
+        _ => bail!("give --nerfstudio <transforms.json>, --colmap <sparse dir> --images <dir> or --d3dgs <dir>"),
     };
     for n in &rep.notes {
         println!("note: {n}");

@@ -15,6 +15,10 @@ pub struct TrainArgs {
     pub depth: String,
     #[arg(long)]
     pub out: PathBuf,
+    /// Training length: fast, default or full (2DGS's 30,000 iterations); density control,
+    /// SH and normal schedules scale with it. `--iters` overrides the length.
+    #[arg(long, value_enum)]
+    pub schedule: Option<uf_recon::ScheduleName>,
     #[arg(long)]
     pub iters: Option<usize>,
     /// Hold out frames with index % N == 1 (the paper's Ego-Exo4D protocol uses 3).
@@ -64,7 +68,10 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     let mut cfg = TrainConfig::default();
     if let Some(p) = &a.config {
         let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-        cfg = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+        cfg = TrainConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+    }
+    if let Some(s) = a.schedule {
+        cfg.iterations = s.iterations();
     }
     if let Some(v) = a.iters {
         cfg.iterations = v;
@@ -78,12 +85,10 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     if cfg.iterations == 0 {
         bail!("--iters must be positive");
     }
-    if let Some(p) = &a.config {
-        if cfg.init_stride == 0 || cfg.dynamic_stride == 0 {
-            bail!("{}: init_stride and dynamic_stride must be at least 1", p.display());
-        }
-        if !(cfg.dynamic_sigma > 0.0 && cfg.dynamic_sigma.is_finite()) {
-            bail!("{}: dynamic_sigma must be a positive number of frames", p.display());
+    if let Err(e) = cfg.validate() {
+        match &a.config {
+            Some(p) => bail!("{}: {e}", p.display()),
+            None => bail!("{e}"),
         }
     }
     let scene = uf_io::Scene::open(&a.scene)?;

@@ -16,6 +16,28 @@ pub fn scene_extent(cams: &[Camera]) -> (f64, DVec3) {
     (1.1 * r, mean)
 }
 
+/// The point nearest (least squares) to all cameras' optical axes: where a ring or dome of
+/// cameras looks. None when the axes are (nearly) parallel, as in a forward-facing capture.
+pub fn axes_focus(cams: &[Camera]) -> Option<DVec3> {
+    let mut a = glam::DMat3::ZERO;
+    let mut b = DVec3::ZERO;
+    for c in cams {
+        let d = c.rotation().z_axis.normalize_or_zero();
+        // (I - d d^T) projects onto the plane normal to the axis.
+        let p = glam::DMat3::IDENTITY - glam::DMat3::from_cols(d * d.x, d * d.y, d * d.z);
+        a += p;
+        b += p * c.center();
+    }
+    // Parallel axes leave a rank-2 system; require a clearly invertible one.
+    let det = a.determinant();
+    let scale = (cams.len() as f64).powi(3);
+    if cams.len() < 2 || !(det.abs() > 1e-3 * scale) {
+        return None;
+    }
+    let x = a.inverse() * b;
+    x.is_finite().then_some(x)
+}
+
 /// A similarity transform p' = scale * (p - center) applied to the world.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Normalization {
@@ -61,6 +83,22 @@ impl Normalization {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_focus_of_a_camera_ring_is_where_it_looks() {
+        let target = DVec3::new(0.5, -0.2, 0.3);
+        let cams: Vec<Camera> = (0..5)
+            .map(|i| {
+                let a = i as f64 * 1.3;
+                let eye = target + DVec3::new(4.0 * a.cos(), 4.0 * a.sin(), 1.0 + 0.3 * i as f64);
+                Camera::look_at("c", crate::Split::Train, 8, 8, 60.0, eye, target, DVec3::Z)
+            })
+            .collect();
+        assert!((axes_focus(&cams).unwrap() - target).length() < 1e-9);
+        // Forward-facing: all axes parallel, no focus.
+        let fwd: Vec<Camera> = (0..4).map(|i| Camera::look_at("c", crate::Split::Train, 8, 8, 60.0, DVec3::new(i as f64, 0.0, 0.0), DVec3::new(i as f64, 5.0, 0.0), DVec3::Z)).collect();
+        assert!(axes_focus(&fwd).is_none());
+    }
     use crate::Split;
     use glam::DVec2;
 

@@ -177,3 +177,36 @@ fn timed_nerfstudio_frames_become_synchronised_cameras() {
     let e = import::import_nerfstudio(&tj, &d.path().join("s2"), Background::Black).unwrap_err().to_string();
     assert!(e.contains("synchronised"), "{e}");
 }
+
+#[test]
+fn panoptic_d3dgs_capture_imports_with_a_test_ring_and_masks() {
+    let Some(root) = shared() else { return };
+    let src = root.join("panoptic_basketball");
+    let d = tempfile::tempdir().unwrap();
+    let frames = import::d3dgs::FrameRange::parse("0:6:2").unwrap();
+    let rep = import::import_d3dgs(&src, d.path(), frames, 2).unwrap();
+    assert_eq!((rep.cameras, rep.frames), (8, 3));
+    let scene = Scene::open(d.path()).unwrap();
+    assert_eq!(scene.train_indices().len(), 4);
+    assert_eq!(scene.split_indices(uf_geom::Split::Test).len(), 4);
+    let names: Vec<&str> = scene.cameras.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, ["cam16", "cam29", "cam26", "cam3", "cam8", "cam13", "cam12", "cam1"]);
+    let c = &scene.cameras[0];
+    assert_eq!((c.width, c.height), (320, 180));
+    // The dome's cameras look at its centre: the optical axes meet within a metre or so of
+    // one another (world units of the capture), and each sees the others' focus in front of it.
+    let focus = uf_geom::axes_focus(&scene.cameras).expect("a ring of cameras has a focus");
+    for cam in &scene.cameras {
+        let (p, _) = cam.project(focus).expect("the focus projects into every camera");
+        assert!(p.x > 0.0 && p.x < cam.width as f64 && p.y > 0.0 && p.y < cam.height as f64, "{}: focus at {p:?}", cam.name);
+    }
+    // Foreground masks: the players cover a small, non-empty part of every image.
+    for ci in 0..scene.cameras.len() {
+        let m = scene.gt_mask(ci, 1).unwrap().expect("mask imported");
+        let frac = m.iter().filter(|&&v| v).count() as f64 / m.len() as f64;
+        assert!(frac > 0.001 && frac < 0.3, "camera {ci}: mask covers {frac}");
+    }
+    // Bad selections are one-line errors naming the file.
+    let e = import::import_d3dgs(&src, d.path(), import::d3dgs::FrameRange::parse("500:600").unwrap(), 1).unwrap_err().to_string();
+    assert!(e.contains("train_meta.json") && e.contains("no frame"), "{e}");
+}

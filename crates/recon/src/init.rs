@@ -122,8 +122,11 @@ pub fn from_masked_depth(g: &mut Gaussians, cam: &Camera, depth: &[f32], mask: &
     g.len() - n0
 }
 
-/// `n` random splats inside a box, random orientation, grey.
-pub fn random(g: &mut Gaussians, lo: DVec3, hi: DVec3, n: usize, scale: f64, rng: &mut impl Rng) {
+/// `n` random splats inside a box, random orientation, grey, sized to their mean spacing
+/// (3DGS's nearest-neighbour scale of a uniform cloud: (volume / n)^(1/3)).
+pub fn random(g: &mut Gaussians, lo: DVec3, hi: DVec3, n: usize, rng: &mut impl Rng) {
+    let v = hi - lo;
+    let scale = (v.x * v.y * v.z / n.max(1) as f64).cbrt().max(1e-6);
     for _ in 0..n {
         let p = DVec3::new(rng.gen_range(lo.x..hi.x), rng.gen_range(lo.y..hi.y), rng.gen_range(lo.z..hi.z));
         let q = [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)];

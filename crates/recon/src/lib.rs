@@ -2,6 +2,8 @@
 //! initialised from Stage 1's aligned depth, a HexPlane deformation over time, photometric and
 //! depth supervision, normal consistency and normal priors, per-frame surfels with lifespans for moving parts, densification and pruning; evaluation on held-out cameras and frames.
 
+pub mod config;
+pub mod density;
 pub mod init;
 pub mod loss;
 pub mod model;
@@ -9,6 +11,7 @@ pub mod normals;
 pub mod temporal;
 pub mod train;
 
-pub use train::{train, DepthSource, TrainConfig, Trainer};
+pub use config::{ScheduleName, TrainConfig};
+pub use train::{train, DepthSource, Trainer};
 pub mod eval;
 pub mod model_io;

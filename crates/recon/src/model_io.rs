@@ -4,7 +4,8 @@
 
 use crate::model::{DeformCache, Deformation};
 use crate::temporal::{self, Lifespan};
-use crate::train::{TrainConfig, Trainer};
+use crate::config::TrainConfig;
+use crate::train::Trainer;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use uf_io::Error;

@@ -36,14 +36,7 @@ pub fn active(life: &[Lifespan], frame: usize) -> (Vec<usize>, Vec<f64>) {
 
 /// The splats `idx` of `g`, in that order.
 pub fn select(g: &Gaussians, idx: &[usize]) -> Gaussians {
-    Gaussians {
-        mean: idx.iter().map(|&i| g.mean[i]).collect(),
-        quat: idx.iter().map(|&i| g.quat[i]).collect(),
-        log_scale: idx.iter().map(|&i| g.log_scale[i]).collect(),
-        opacity: idx.iter().map(|&i| g.opacity[i]).collect(),
-        sh: idx.iter().map(|&i| g.sh[i]).collect(),
-        sh_degree: g.sh_degree,
-    }
+    g.gather(idx)
 }
 
 fn sigmoid(x: f64) -> f64 {
@@ -58,6 +51,12 @@ pub fn fade(g: &mut Gaussians, fac: &[f64]) {
             *o = (a / (1.0 - a)).ln();
         }
     }
+}
+
+/// `fade` by value.
+pub fn faded(mut g: Gaussians, fac: &[f64]) -> Gaussians {
+    fade(&mut g, fac);
+    g
 }
 
 /// Chains opacity gradients through `fade`: d logit(s f) / d o = (1 - s) / (1 - s f), with s =

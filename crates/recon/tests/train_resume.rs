@@ -11,7 +11,9 @@ fn resumed_training_continues_the_same_loss_curve() {
     sc.seed = 9;
     uf_synth::generate(&sc, d.path(), &|| {}).unwrap();
     let scene = uf_io::Scene::open(d.path()).unwrap();
-    let cfg = TrainConfig { iterations: 60, densify_from: 10, densify_every: 10, checkpoint_every: 30, ..Default::default() };
+    // Density control at 10 and 20 (5,000 and 15,000 reference iterations scaled to 60), an
+    // opacity reset at 20 and size pruning after it.
+    let cfg = TrainConfig { iterations: 60, densify_from: 5_000, densify_every: 10, opacity_reset_every: 20, checkpoint_every: 30, ..Default::default() };
     // The ground-truth depth stands in for an alignment (same layout: depth/<camera>/<frame>.npy),
     // so the per-frame surfels of the moving actor and their lifespans are part of the state.
     let gt = d.path().join("gt");
@@ -34,8 +36,10 @@ fn resumed_training_continues_the_same_loss_curve() {
     let n = done.gauss.len();
     assert_eq!(done.adam.m[0].len(), 3 * n);
     assert_eq!(done.adam.m[3].len(), n);
-    // SH DC plus the degree-1 coefficients (3 + 9 per splat) in one tensor.
-    assert_eq!(done.adam.v[4].len(), 12 * n);
+    // SH DC plus the coefficients up to degree 3 (3 + 45 per splat) in one tensor.
+    assert_eq!(done.adam.v[4].len(), 48 * n);
+    assert_eq!(done.rounds.iter().map(|r| r.0).collect::<Vec<_>>(), vec![10, 20]);
+    assert_eq!(done.rounds, full.rounds);
     assert_eq!(done.life.len(), n);
     assert!(done.life.iter().any(|l| l[1] > 0.0), "no per-frame surfels for the moving actor");
     assert_eq!(done.life, full.life);

@@ -41,20 +41,17 @@ impl Gaussians {
         self.sh.push(s);
     }
 
-    /// Keeps the splats where `keep` is true (used by pruning and densification).
-    pub fn retain(&mut self, keep: &[bool]) {
-        fn keep_where<T>(v: &mut Vec<T>, keep: &[bool]) {
-            let mut i = 0;
-            v.retain(|_| {
-                i += 1;
-                keep[i - 1]
-            });
+    /// The splats `src` of `self`, in that order (repeats allowed): selection by lifespan,
+    /// pruning and cloning are all this gather, one per parameter of `params::NAMES`.
+    pub fn gather(&self, src: &[usize]) -> Gaussians {
+        Gaussians {
+            mean: src.iter().map(|&i| self.mean[i]).collect(),
+            quat: src.iter().map(|&i| self.quat[i]).collect(),
+            log_scale: src.iter().map(|&i| self.log_scale[i]).collect(),
+            opacity: src.iter().map(|&i| self.opacity[i]).collect(),
+            sh: src.iter().map(|&i| self.sh[i]).collect(),
+            sh_degree: self.sh_degree,
         }
-        keep_where(&mut self.mean, keep);
-        keep_where(&mut self.quat, keep);
-        keep_where(&mut self.log_scale, keep);
-        keep_where(&mut self.opacity, keep);
-        keep_where(&mut self.sh, keep);
     }
 
     /// Unit normal (third rotation column) of splat i.

@@ -4,6 +4,7 @@
 //! hand-written backward for every parameter and output; the 3DGS/2DGS PLY layout.
 
 pub mod gaussians;
+pub mod params;
 pub mod project;
 pub mod raster;
 pub mod sh;

@@ -116,6 +116,9 @@ pub struct Proj {
     pub alpha0: f64,
     /// rho beyond which alpha0 exp(-rho / 2) < 1/255 (skip without evaluating exp).
     pub rho_cut: f64,
+    /// Screen radius in pixels: the larger half-extent of the projected 3-sigma ellipse (the
+    /// `radii` 3DGS / 2DGS prune by screen size); 0 when that ellipse is not bounded.
+    pub radius: f64,
     pub color: V3,
     pub normal: V3,
     /// Internal: whether each colour channel was clamped at 0, the normal flip sign.
@@ -179,11 +182,14 @@ pub fn project(g: &Gaussians, i: usize, cam: &RCam) -> Proj {
     let am = mv(&cam.a, mean);
     let ac = [am[0] + cam.b[0], am[1] + cam.b[1], am[2] + cam.b[2]];
     p.t = [[au[0], av[0], ac[0]], [au[1], av[1], ac[1]], [au[2], av[2], ac[2]]];
-    let Some((c2d, _)) = ellipse(&p.t, CUTOFF) else { return p };
+    let Some((c2d, half3)) = ellipse(&p.t, CUTOFF) else { return p };
     if !(c2d[0].is_finite() && c2d[1].is_finite()) {
         return p;
     }
     p.c2d = c2d;
+    if half3[0] >= 0.0 && half3[1] >= 0.0 && p.t[2][2] - CUTOFF * p.t[2][0].hypot(p.t[2][1]) > 1e-9 {
+        p.radius = half3[0].max(half3[1]).sqrt();
+    }
     let op = g.opacity[i].clamp(-60.0, 60.0);
     p.alpha0 = 1.0 / (1.0 + (-op).exp());
     p.projectable = true;
@@ -264,6 +270,11 @@ pub struct ParamGrad {
     pub log_scale: [f64; 2],
     pub opacity: f64,
     pub sh: [[f64; 3]; 16],
+    /// Not a parameter: dL / d(projected centre) in pixels, the change of the loss when the
+    /// splat's centre moves one pixel on screen at fixed depth (T's third column moved by
+    /// (dx, dy) * T22, low-pass centre included). The densification statistic of 3DGS / 2DGS
+    /// (2DGS computes it as dL/dT02 * T22 in `preprocessCUDA`, then scales to NDC by W/2, H/2).
+    pub mean2d: [f64; 2],
 }
 
 /// Backward of `project` for splat i.
@@ -285,6 +296,7 @@ pub fn project_backward(g: &Gaussians, i: usize, cam: &RCam, p: &Proj, dp: &Proj
         dt[2][k] += d12 * p.t[1][k] * dg[k];
         dt[2][k] += 2.0 * d22 * p.t[2][k] * dg[k];
     }
+    out.mean2d = [dt[0][2] * p.t[2][2], dt[1][2] * p.t[2][2]];
     // T columns: A t_u, A t_v, A mean + b.
     let col = |c: usize| [dt[0][c], dt[1][c], dt[2][c]];
     let dtu = mtv(&cam.a, col(0));

@@ -218,6 +218,22 @@ pub fn render(g: &Gaussians, cam: &Camera, s: &Settings) -> Render {
     r
 }
 
+impl Render {
+    /// Whether splat i took part in this render's tiles (3DGS's `radii > 0` visibility filter).
+    pub fn visible(&self, i: usize) -> bool {
+        self.proj[i].visible
+    }
+
+    /// Screen radius of splat i in pixels (`Proj::radius`; 0 when not visible).
+    pub fn radius(&self, i: usize) -> f64 {
+        if self.proj[i].visible {
+            self.proj[i].radius
+        } else {
+            0.0
+        }
+    }
+}
+
 /// Back-propagates output gradients to the splat parameters.
 pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec<ParamGrad> {
     let rc = RCam::new(cam);

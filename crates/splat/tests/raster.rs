@@ -288,3 +288,44 @@ fn ply_round_trip_keeps_every_parameter() {
         assert!((back.opacity[i] - g.opacity[i]).abs() < 1e-6);
     }
 }
+
+#[test]
+fn screen_space_gradient_matches_finite_differences() {
+    // The densification statistic `mean2d`: dL / d(projected centre, pixels) at fixed depth.
+    // Moving the mean by (dx z / fx) along the camera's x axis moves T's third column by
+    // (dx z, 0, 0), i.e. the projected centre by dx pixels at depth z (likewise y). SH degree 0,
+    // so the colour does not depend on the view direction the move also changes.
+    let c = cam(28, 20);
+    let rc = RCam::new(&c);
+    let s = Settings { background: [0.3, 0.2, 0.1] };
+    let mut checked = 0;
+    for seed in [21, 22, 23] {
+        let g = random_scene(6, seed, 0, 0.6);
+        let r = render(&g, &c, &s);
+        let wg = weights(&r, seed);
+        let grads = backward(&g, &c, &r, &wg);
+        let f = |g2: &Gaussians| loss(&render(g2, &c, &s), &wg);
+        let h = 1e-5;
+        for i in 0..g.len() {
+            if !r.visible(i) {
+                assert_eq!(grads[i].mean2d, [0.0, 0.0]);
+                continue;
+            }
+            let m = g.mean[i];
+            let z = (0..3).map(|k| rc.r_wc[2][k] * m[k]).sum::<f64>() + rc.t_wc[2];
+            for (axis, focal) in [(0, c.fx), (1, c.fy)] {
+                let moved = |d: f64| {
+                    let mut p = g.clone();
+                    (0..3).for_each(|k| p.mean[i][k] += rc.r_wc[axis][k] * d * z / focal);
+                    f(&p)
+                };
+                let fd = (moved(h) - moved(-h)) / (2.0 * h);
+                let an = grads[i].mean2d[axis];
+                assert!((fd - an).abs() <= 1e-5 * fd.abs().max(an.abs()).max(1e-2), "seed {seed} splat {i} axis {axis}: analytic {an} vs fd {fd}");
+                checked += 1;
+            }
+            assert!(r.radius(i) > 0.0);
+        }
+    }
+    assert!(checked >= 12, "only {checked} visible splats checked");
+}

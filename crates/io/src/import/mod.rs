@@ -2,6 +2,7 @@
 //! Imported scenes are static (one frame) unless the source carries per-image time.
 
 pub mod colmap;
+pub mod d3dgs;
 pub mod llff;
 pub mod nerfstudio;
 
@@ -81,6 +82,61 @@ pub fn import_nerfstudio(transforms: &Path, out: &Path, bg: Background) -> Resul
     extra.insert("source".into(), format!("nerfstudio:{}", transforms.display()).into());
     let json = write_scene(out, &views, frames, 30.0, bg, extra)?;
     Ok(ImportReport { cameras: json.cameras.len(), frames, points: 0, notes: vec![] })
+}
+
+/// Reads an RGB image and shrinks it by an integer factor (area-weighted, `Triangle` filter).
+fn read_downscaled(path: &Path, factor: usize) -> Result<RgbImage> {
+    let img = read_flattened(path, Background::Black)?;
+    if factor <= 1 {
+        return Ok(img);
+    }
+    let (w, h) = ((img.width / factor).max(1), (img.height / factor).max(1));
+    let buf = image::Rgb32FImage::from_raw(img.width as u32, img.height as u32, img.data).expect("buffer size");
+    let small = image::imageops::resize(&buf, w as u32, h as u32, image::imageops::FilterType::Triangle);
+    Ok(RgbImage { width: w, height: h, data: small.into_raw() })
+}
+
+/// `unifusion import --d3dgs <dir> [--frames A:B[:step]] [--downscale N]`: a Dynamic 3D
+/// Gaussians capture (train / test cameras from the two metadata files); its foreground masks
+/// become the scene's dynamic-region masks (`gt/mask/`), used to score the moving region.
+pub fn import_d3dgs(root: &Path, out: &Path, frames: d3dgs::FrameRange, downscale: usize) -> Result<ImportReport> {
+    if downscale == 0 || downscale > 64 {
+        return Err(Error::new(root, format!("downscale {downscale} outside 1..=64")));
+    }
+    let (cams, n) = d3dgs::read(root, frames)?;
+    let layout = Layout { root: out.to_path_buf() };
+    let mut jsons = Vec::new();
+    let mut masks = 0;
+    for c in &cams {
+        let mut cam = c.camera.clone();
+        let s = downscale as f64;
+        (cam.width, cam.height) = ((cam.width / downscale).max(1), (cam.height / downscale).max(1));
+        (cam.fx, cam.fy, cam.cx, cam.cy) = (cam.fx / s, cam.fy / s, cam.cx / s, cam.cy / s);
+        for (f, (img, mask)) in c.images.iter().zip(&c.masks).enumerate() {
+            let im = read_downscaled(img, downscale)?;
+            if (im.width, im.height) != (cam.width, cam.height) {
+                return Err(Error::new(img, format!("image is {}x{} but the metadata gives {}x{} (after downscale {downscale})", im.width, im.height, cam.width, cam.height)));
+            }
+            im.write(&layout.image(&cam.name, f))?;
+            if let Some(m) = mask {
+                let mi = read_downscaled(m, downscale)?;
+                if (mi.width, mi.height) != (cam.width, cam.height) {
+                    return Err(Error::new(m, format!("mask is {}x{} but the image is {}x{}", mi.width, mi.height, cam.width, cam.height)));
+                }
+                let bits: Vec<bool> = mi.data.chunks(3).map(|p| p[0] > 0.5).collect();
+                crate::images::write_mask(&layout.gt_mask(&cam.name, f), cam.width, cam.height, &bits)?;
+                masks += 1;
+            }
+        }
+        jsons.push(CameraJson::from_camera(&cam));
+    }
+    let mut extra = serde_json::Map::new();
+    extra.insert("source".into(), format!("d3dgs:{}", root.display()).into());
+    // Panoptic captures run at 30 frames per second.
+    let json = SceneJson { version: 1, frames: n, fps: 30.0 / frames.step as f64, mono_kind: MonoKind::Disparity, cameras: jsons, extra };
+    write_scene_json(out, &json)?;
+    let notes = vec![format!("{masks} foreground masks written to gt/mask (the dynamic region)")];
+    Ok(ImportReport { cameras: cams.len(), frames: n, points: 0, notes })
 }
 
 /// Image files in a folder, sorted by name (LLFF's ordering).

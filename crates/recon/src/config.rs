@@ -1,0 +1,292 @@
+//! Stage 2 training configuration (paper §3.3, appendix A.1; 2DGS, 3DGS and 4DGaussians
+//! defaults), its schedules and its validation. Where density control starts and stops, the SH
+//! schedule and the start of the normal terms are given at 2DGS's 30,000-iteration schedule and
+//! scale with `iterations` (gsplat's `steps_scaler`); the density-control interval (100) and the
+//! opacity-reset interval (3,000) stay absolute, as in 3DGS: scaled down, each round sees too
+//! few views and the resets leave too little recovery (measured on lego, docs/BENCHMARKS.md).
+
+use serde::{Deserialize, Serialize};
+
+/// The iteration count the schedule fields below are stated at (2DGS / 3DGS: 30,000).
+pub const REFERENCE_ITERATIONS: usize = 30_000;
+
+/// Named training lengths (`--schedule`). `full` is 2DGS / 3DGS's 30,000; `default` and `fast`
+/// are the lengths chosen by measurement on this CPU (docs/BENCHMARKS.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ScheduleName {
+    Fast,
+    Default,
+    Full,
+}
+
+impl ScheduleName {
+    pub fn iterations(self) -> usize {
+        match self {
+            ScheduleName::Fast => 1_500,
+            ScheduleName::Default => 5_000,
+            ScheduleName::Full => REFERENCE_ITERATIONS,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    pub iterations: usize,
+    /// Fraction of iterations in the static coarse stage (4DGaussians' coarse stage). A scene
+    /// with one frame trains without deformation whatever this is.
+    pub coarse_fraction: f64,
+    /// D-SSIM weight (3DGS: 0.2).
+    pub lambda_dssim: f64,
+    /// Depth supervision weight at the start and at the end (exponential decay).
+    pub depth_weight: f64,
+    pub depth_weight_final: f64,
+    /// 2DGS distortion weight (0 = off).
+    pub distortion_weight: f64,
+    /// 2DGS normal-consistency weight (2DGS `lambda_normal` = 0.05).
+    pub normal_weight: f64,
+    /// Iteration (of the reference schedule) from which normal consistency is on (2DGS: 7,000).
+    pub normal_from: usize,
+    /// Priors from the aligned depth's normals (DESIGN.md §3, MAtCha's schedule): on the
+    /// rendered normal and on the normal of the rendered depth; they decay with the depth weight.
+    pub normal_prior_weight: f64,
+    pub depth_normal_prior_weight: f64,
+    /// Pixel stride of the initialisation from depth.
+    pub init_stride: usize,
+    /// Per-frame surfels for moving parts (`temporal`; our extension for large motion): static
+    /// splats from the per-pixel temporal median of the aligned depth, and at every training
+    /// frame splats where that frame's depth is nearer than the median by `dynamic_depth_tol`
+    /// or its colour differs by `dynamic_colour_tol`, shown near their frame with a Gaussian
+    /// lifespan of `dynamic_sigma` frames. `false`: the paper's single canonical-time init.
+    pub dynamic_splats: bool,
+    pub dynamic_depth_tol: f64,
+    pub dynamic_colour_tol: f64,
+    pub dynamic_stride: usize,
+    pub dynamic_sigma: f64,
+    /// Splats of the random initialisation (`--depth none` without reference geometry; 3DGS
+    /// uses 100,000 on NeRF-synthetic).
+    pub random_init: usize,
+    /// Pixel stride of the initialisation from reference points seen in a training camera.
+    pub reference_stride: usize,
+    pub max_sh_degree: usize,
+    /// Raise the SH degree every N reference iterations (3DGS: 1000).
+    pub sh_interval: usize,
+    /// Adaptive density control (3DGS / 2DGS `densify_and_prune`) from 500 until 15,000
+    /// reference iterations (scaled), every 100 iterations (absolute).
+    pub densify_from: usize,
+    pub densify_until: usize,
+    pub densify_every: usize,
+    /// Opacity reset interval in iterations (absolute; 3DGS: 3,000), while densifying.
+    pub opacity_reset_every: usize,
+    /// Mean norm of the screen-space gradient of a splat's projected centre over the views it
+    /// was visible in, in NDC units (pixels x 2 / W and 2 / H, as 3DGS's viewspace gradient),
+    /// above which it is cloned or split (3DGS / 2DGS: 0.0002).
+    pub densify_grad_threshold: f64,
+    /// Clone when the larger scale is at most this fraction of the extent, else split into two
+    /// children sampled from the splat with scales / 1.6 (3DGS percent_dense 0.01).
+    pub percent_dense: f64,
+    /// Prune splats below this opacity (3DGS and gsplat: 0.005, under the 0.01 an opacity reset
+    /// leaves, so a reset does not prune by itself; 2DGS: 0.05, which relies on 100 iterations of
+    /// recovery before the next round, too few in a scaled schedule).
+    pub prune_opacity: f64,
+    /// After the first opacity reset, also prune splats whose screen radius exceeded this many
+    /// pixels (3DGS / 2DGS: 20) or whose larger scale exceeds this fraction of the extent (0.1).
+    pub prune_screen_radius: f64,
+    pub prune_world_fraction: f64,
+    /// Memory guard only: densification stops growing the model here (reported when hit).
+    pub max_splats: usize,
+    /// 3DGS learning rates; positions are scaled by the scene extent.
+    pub lr_position: f64,
+    pub lr_position_final: f64,
+    pub lr_rotation: f64,
+    pub lr_scaling: f64,
+    pub lr_opacity: f64,
+    pub lr_sh: f64,
+    /// 4DGaussians: grid 1.6e-3 -> 1.6e-4, deformation MLP 1.6e-4 -> 1.6e-5 (exponential),
+    /// both times the scene extent (its `spatial_lr_scale`).
+    pub lr_grid: f64,
+    pub lr_grid_final: f64,
+    pub lr_deform: f64,
+    pub lr_deform_final: f64,
+    pub background: [f64; 3],
+    pub seed: u64,
+    /// Hold out every frame with index % stride == 1 (0 = none).
+    pub holdout_frame_stride: usize,
+    /// Checkpoint every N iterations (0 = never).
+    pub checkpoint_every: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            iterations: ScheduleName::Default.iterations(),
+            coarse_fraction: 0.2,
+            lambda_dssim: 0.2,
+            depth_weight: 1.0,
+            depth_weight_final: 0.05,
+            distortion_weight: 0.0,
+            normal_weight: 0.05,
+            normal_from: 7_000,
+            normal_prior_weight: 0.2,
+            depth_normal_prior_weight: 0.2,
+            init_stride: 4,
+            dynamic_splats: true,
+            dynamic_depth_tol: 0.1,
+            dynamic_colour_tol: 0.1,
+            dynamic_stride: 2,
+            dynamic_sigma: 0.6,
+            random_init: 100_000,
+            reference_stride: 2,
+            max_sh_degree: 3,
+            sh_interval: 1_000,
+            densify_from: 500,
+            densify_until: 15_000,
+            densify_every: 100,
+            opacity_reset_every: 3_000,
+            densify_grad_threshold: 0.0002,
+            percent_dense: 0.01,
+            prune_opacity: 0.005,
+            prune_screen_radius: 20.0,
+            prune_world_fraction: 0.1,
+            max_splats: 2_000_000,
+            lr_position: 1.6e-4,
+            lr_position_final: 1.6e-6,
+            lr_rotation: 1e-3,
+            lr_scaling: 5e-3,
+            lr_opacity: 5e-2,
+            lr_sh: 2.5e-3,
+            lr_grid: 1.6e-3,
+            lr_grid_final: 1.6e-4,
+            lr_deform: 1.6e-4,
+            lr_deform_final: 1.6e-5,
+            background: [0.0; 3],
+            seed: 0,
+            holdout_frame_stride: 0,
+            checkpoint_every: 500,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Reads TOML overrides of the defaults (unknown fields are errors).
+    pub fn from_toml(text: &str) -> Result<TrainConfig, String> {
+        toml::from_str(text).map_err(|e: toml::de::Error| {
+            let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+            let at = line.map(|l| format!("line {l}: ")).unwrap_or_default();
+            format!("{at}{}", e.message().lines().next().unwrap_or("invalid TOML"))
+        })
+    }
+
+    /// A reference-schedule iteration count scaled to this run (at least 1).
+    pub fn steps(&self, reference: usize) -> usize {
+        ((reference as f64 * self.iterations as f64 / REFERENCE_ITERATIONS as f64).round() as usize).max(1)
+    }
+
+    /// Whether density control runs after iteration `iter` (1-based count of finished steps).
+    pub fn densify_now(&self, iter: usize) -> bool {
+        iter >= self.steps(self.densify_from) && iter < self.steps(self.densify_until) && iter % self.densify_every == 0
+    }
+
+    /// Whether opacities are reset after iteration `iter` (3DGS: every `opacity_reset_every`
+    /// while densifying, and once at `densify_from` on a white background).
+    pub fn reset_now(&self, iter: usize, white_background: bool) -> bool {
+        let until = self.steps(self.densify_until);
+        iter < until && (iter % self.opacity_reset_every == 0 || (white_background && iter == self.steps(self.densify_from)))
+    }
+
+    /// Every problem with the values, as one line (the caller names the file).
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |name: &str, v: f64| if v > 0.0 && v.is_finite() { Ok(()) } else { Err(format!("{name} must be a positive number, got {v}")) };
+        let nonneg = |name: &str, v: f64| if v >= 0.0 && v.is_finite() { Ok(()) } else { Err(format!("{name} must be a non-negative number, got {v}")) };
+        let frac = |name: &str, v: f64| if (0.0..=1.0).contains(&v) { Ok(()) } else { Err(format!("{name} must lie in [0, 1], got {v}")) };
+        if self.iterations == 0 || self.iterations > 10_000_000 {
+            return Err(format!("iterations must lie in 1..=10000000, got {}", self.iterations));
+        }
+        if self.init_stride == 0 || self.dynamic_stride == 0 || self.reference_stride == 0 {
+            return Err("init_stride, dynamic_stride and reference_stride must be at least 1".into());
+        }
+        if self.init_stride > 4096 || self.dynamic_stride > 4096 || self.reference_stride > 4096 {
+            return Err("init_stride, dynamic_stride and reference_stride must be at most 4096".into());
+        }
+        if self.sh_interval == 0 || self.densify_every == 0 || self.opacity_reset_every == 0 {
+            return Err("sh_interval, densify_every and opacity_reset_every must be at least 1".into());
+        }
+        if self.max_sh_degree > 3 {
+            return Err(format!("max_sh_degree must be at most 3, got {}", self.max_sh_degree));
+        }
+        if self.random_init > 10_000_000 || self.max_splats > 50_000_000 {
+            return Err("random_init must be at most 10000000 and max_splats at most 50000000".into());
+        }
+        if self.dynamic_sigma <= 0.0 || !self.dynamic_sigma.is_finite() {
+            return Err(format!("dynamic_sigma must be a positive number of frames, got {}", self.dynamic_sigma));
+        }
+        frac("coarse_fraction", self.coarse_fraction)?;
+        frac("lambda_dssim", self.lambda_dssim)?;
+        frac("percent_dense", self.percent_dense)?;
+        frac("prune_opacity", self.prune_opacity)?;
+        pos("prune_world_fraction", self.prune_world_fraction)?;
+        pos("prune_screen_radius", self.prune_screen_radius)?;
+        pos("densify_grad_threshold", self.densify_grad_threshold)?;
+        for (n, v) in [
+            ("depth_weight", self.depth_weight),
+            ("distortion_weight", self.distortion_weight),
+            ("normal_weight", self.normal_weight),
+            ("normal_prior_weight", self.normal_prior_weight),
+            ("depth_normal_prior_weight", self.depth_normal_prior_weight),
+            ("dynamic_depth_tol", self.dynamic_depth_tol),
+            ("dynamic_colour_tol", self.dynamic_colour_tol),
+        ] {
+            nonneg(n, v)?;
+        }
+        for (n, v) in [
+            ("depth_weight_final", self.depth_weight_final),
+            ("lr_position", self.lr_position),
+            ("lr_position_final", self.lr_position_final),
+            ("lr_rotation", self.lr_rotation),
+            ("lr_scaling", self.lr_scaling),
+            ("lr_opacity", self.lr_opacity),
+            ("lr_sh", self.lr_sh),
+            ("lr_grid", self.lr_grid),
+            ("lr_grid_final", self.lr_grid_final),
+            ("lr_deform", self.lr_deform),
+            ("lr_deform_final", self.lr_deform_final),
+        ] {
+            pos(n, v)?;
+        }
+        if self.background.iter().any(|v| !(0.0..=1.0).contains(v)) {
+            return Err("background components must lie in [0, 1]".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schedules_scale_from_the_reference_and_keep_their_shape() {
+        let full = TrainConfig { iterations: 30_000, ..Default::default() };
+        assert_eq!(full.steps(500), 500);
+        assert!(full.densify_now(500) && full.densify_now(14_900) && !full.densify_now(15_000) && !full.densify_now(550));
+        assert!(full.reset_now(3_000, false) && full.reset_now(500, true) && !full.reset_now(500, false) && !full.reset_now(18_000, false));
+        // Shorter: start and stop scale, the intervals do not (no reset before 3,000).
+        let short = TrainConfig { iterations: 3_000, ..Default::default() };
+        assert_eq!((short.steps(500), short.steps(15_000)), (50, 1_500));
+        assert!(!short.densify_now(50) && short.densify_now(100) && short.densify_now(1_400) && !short.densify_now(1_500) && !short.densify_now(110));
+        assert!(short.reset_now(50, true) && !short.reset_now(300, false) && !short.reset_now(1_000, false));
+    }
+
+    #[test]
+    fn validation_names_the_bad_field() {
+        assert!(TrainConfig::default().validate().is_ok());
+        let bad = TrainConfig { max_sh_degree: 4, ..Default::default() };
+        assert!(bad.validate().unwrap_err().contains("max_sh_degree"));
+        let bad = TrainConfig { lr_opacity: f64::NAN, ..Default::default() };
+        assert!(bad.validate().unwrap_err().contains("lr_opacity"));
+        let bad = TrainConfig { prune_opacity: 1.5, ..Default::default() };
+        assert!(bad.validate().unwrap_err().contains("prune_opacity"));
+        assert!(TrainConfig::from_toml("no_such_field = 1").unwrap_err().contains("no_such_field"));
+    }
+}
