@@ -318,6 +318,7 @@ fn bench_quality(a: &Args) -> Result<()> {
                     seed: Some(seed),
                     config: None,
                     background: "black".into(),
+                    canonical_init: false,
                     resume: false,
                 };
                 res.push(crate::cmd_train::run_train(&args)?);

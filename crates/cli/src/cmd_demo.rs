@@ -28,10 +28,10 @@ pub fn run(a: Args) -> Result<()> {
     let t0 = std::time::Instant::now();
     let o = |p: &str| a.out.join(p).display().to_string();
     let scene = o("scene");
-    eprintln!("[1/5] synth -> {scene}");
+    eprintln!("[1/4] synth -> {scene}");
     let preset = if a.quick { "tiny" } else { "default" };
     crate::cmd_synth::run(crate::SynthOnly::parse_from(sh(&["x", "--out", &scene, "--preset", preset])).a)?;
-    eprintln!("[2/5] align ({})", a.align_preset);
+    eprintln!("[2/4] align ({})", a.align_preset);
     let mut al = sh(&["x", "--scene", &scene, "--out", &o("align"), "--preset", &a.align_preset]);
     if a.quick {
         al.extend(sh(&["--iters", "20"]));
@@ -41,19 +41,27 @@ pub fn run(a: Args) -> Result<()> {
     // Both models render what no training camera saw (the ceiling above them all) in the
     // training images' mean colour rather than black.
     let bg = ["--background", "mean"];
-    eprintln!("[3/5] train with aligned depth");
-    let ta = crate::cmd_train::run_train(&crate::TrainOnly::parse_from(sh(&["x", "--scene", &scene, "--depth", &o("align"), "--out", &o("train_aligned"), "--iters", &iters, bg[0], bg[1]])).a)?;
-    eprintln!("[4/5] train without depth (Def-2DGS baseline)");
-    let tn = crate::cmd_train::run_train(&crate::TrainOnly::parse_from(sh(&["x", "--scene", &scene, "--depth", "none", "--out", &o("train_none"), "--iters", &iters, bg[0], bg[1]])).a)?;
-    eprintln!("[5/5] report");
+    let train = |depth: &str, dir: &str, extra: &[&str]| {
+        let mut args = sh(&["x", "--scene", &scene, "--depth", depth, "--out", &o(dir), "--iters", &iters, bg[0], bg[1]]);
+        args.extend(sh(extra));
+        crate::cmd_train::run_train(&crate::TrainOnly::parse_from(args).a)
+    };
+    eprintln!("[3/4] train: (1) Def-2DGS without depth, (2) + aligned depth with the canonical init, (3) + per-frame surfels");
+    let tn = train("none", "train_none", &[])?;
+    let tc = train(&o("align"), "train_canonical", &["--canonical-init"])?;
+    let ta = train(&o("align"), "train_aligned", &[])?;
+    eprintln!("[4/4] report");
     let report = a.out.join("report.html");
     crate::cmd_report::write_report(&a.out, &report)?;
     println!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
     // All three held-out figures: PSNR alone rewards blur.
-    let (va, vn) = (&ta.novel_view, &tn.novel_view);
-    println!("held-out cameras PSNR: aligned depth {:.2} dB vs none {:.2} dB ({:+.2} dB)", va.psnr, vn.psnr, va.psnr - vn.psnr);
     let rel = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{x:.4}"));
-    println!("held-out cameras SSIM: aligned depth {:.3} vs none {:.3}; depth AbsRel: {} vs {}", va.ssim, vn.ssim, rel(va.depth_abs_rel), rel(vn.depth_abs_rel));
+    println!("| variant | held-out cams PSNR | SSIM | depth AbsRel | train views PSNR | splats |");
+    for (lab, r) in [("(1) Def-2DGS", &tn), ("(2) + aligned depth, canonical init", &tc), ("(3) + per-frame surfels", &ta)] {
+        let v = &r.novel_view;
+        println!("| {lab} | {:.2} | {:.3} | {} | {:.2} | {} |", v.psnr, v.ssim, rel(v.depth_abs_rel), r.train_views.psnr, r.splats);
+    }
+    println!("held-out cameras PSNR: aligned depth {:.2} dB vs none {:.2} dB ({:+.2} dB)", ta.novel_view.psnr, tn.novel_view.psnr, ta.novel_view.psnr - tn.novel_view.psnr);
     println!("report: {}", report.display());
     Ok(())
 }

@@ -1,6 +1,6 @@
 //! `unifusion report --run <dir>`: a self-contained HTML page (images embedded as base64 PNG,
 //! plots as inline SVG drawn with plotters) from a run directory holding scene/, align/,
-//! train_aligned/ and train_none/ (any may be missing).
+//! train_none/, train_canonical/ and train_aligned/ (any may be missing).
 
 use anyhow::{Context, Result};
 use base64::Engine;
@@ -160,20 +160,21 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
             }
         }
     }
-    let tr_a = read_json(&run.join("train_aligned/metrics.json"));
-    let tr_n = read_json(&run.join("train_none/metrics.json"));
-    if tr_a.is_some() || tr_n.is_some() {
-        h.push_str("<h2>Stage 2: deformable 2DGS</h2><table><tr><th>depth supervision</th><th>held-out cams PSNR</th><th>SSIM</th><th>LPIPS</th><th>depth AbsRel</th><th>dynamic PSNR</th><th>held-out frames PSNR</th><th>train views PSNR</th><th>splats</th><th>ms / iter</th></tr>");
-        for (lab, m) in [("aligned (UniFusion)", &tr_a), ("none (Def-2DGS)", &tr_n)] {
-            if let Some(m) = m {
-                let _ = write!(h, "<tr><th>{lab}</th><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>", fmt(&m["novel_view"]["psnr"]), fmt(&m["novel_view"]["ssim"]), fmt(&m["novel_view"]["lpips"]), fmt(&m["novel_view"]["depth_abs_rel"]), fmt(&m["novel_view"]["dynamic_psnr"]), fmt(&m["novel_time"]["psnr"]), fmt(&m["train_views"]["psnr"]), m["splats"], fmt(&m["ms_per_iter"]));
-            }
+    // The three Stage 2 variants (issue 16): Def-2DGS, + aligned depth with the paper's
+    // canonical init, + our per-frame surfels.
+    let variants = [("train_none", "(1) Def-2DGS (no depth)"), ("train_canonical", "(2) + aligned depth, canonical init"), ("train_aligned", "(3) + per-frame surfels (UniFusion)")];
+    let metrics: Vec<(&str, &str, serde_json::Value)> = variants.iter().filter_map(|&(d, lab)| read_json(&run.join(d).join("metrics.json")).map(|m| (d, lab, m))).collect();
+    if !metrics.is_empty() {
+        h.push_str("<h2>Stage 2: deformable 2DGS</h2><table><tr><th>variant</th><th>held-out cams PSNR</th><th>SSIM</th><th>LPIPS</th><th>depth AbsRel</th><th>dynamic PSNR</th><th>held-out frames PSNR</th><th>train views PSNR</th><th>splats</th><th>ms / iter</th></tr>");
+        for (_, lab, m) in &metrics {
+            let _ = write!(h, "<tr><th>{lab}</th><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>", fmt(&m["novel_view"]["psnr"]), fmt(&m["novel_view"]["ssim"]), fmt(&m["novel_view"]["lpips"]), fmt(&m["novel_view"]["depth_abs_rel"]), fmt(&m["novel_view"]["dynamic_psnr"]), fmt(&m["novel_time"]["psnr"]), fmt(&m["train_views"]["psnr"]), m["splats"], fmt(&m["ms_per_iter"]));
         }
         h.push_str("</table>");
         let curve = |d: &str| -> Vec<(f64, f64)> {
             read_json(&run.join(d).join("model.json")).and_then(|m| m["loss_curve"].as_array().map(|a| a.iter().filter_map(|p| Some((p[0].as_f64()?, p[1].as_f64()?))).collect())).unwrap_or_default()
         };
-        h.push_str(&svg_curve("Stage 2 training loss", &[("aligned", curve("train_aligned")), ("none", curve("train_none"))]));
+        let curves: Vec<(&str, Vec<(f64, f64)>)> = metrics.iter().map(|(d, _, _)| (d.trim_start_matches("train_"), curve(d))).collect();
+        h.push_str(&svg_curve("Stage 2 training loss", &curves));
         if let Some(s) = &scene {
             if let Some(&c) = s.split_indices(uf_geom::Split::Test).first() {
                 let name = &s.cameras[c].name;
@@ -183,7 +184,7 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
                 let _ = write!(h, "<div><b>{name}</b>, frame {f}<br>");
                 if let Some((g, w, hh)) = &gt {
                     let _ = write!(h, "<figure>{}<figcaption>ground truth</figcaption></figure>", png_b64(*w, *hh, g.iter().map(|v| (v * 255.0) as u8).collect()));
-                    for d in ["train_aligned", "train_none"] {
+                    for (d, _, _) in &metrics {
                         if let Some((r, _, _)) = rgb_img(&run.join(d).join("renders/test").join(name).join(format!("{f:05}.png"))) {
                             let _ = write!(h, "<figure>{}<figcaption>{d}</figcaption></figure>", png_b64(*w, *hh, r.iter().map(|v| (v * 255.0) as u8).collect()));
                             let e: Vec<f32> = (0..w * hh).map(|i| (0..3).map(|k| (r[3 * i + k] - g[3 * i + k]).abs()).sum::<f32>() / 3.0 + 1e-6).collect();

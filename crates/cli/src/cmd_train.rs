@@ -34,6 +34,10 @@ pub struct TrainArgs {
     /// colour instead of black).
     #[arg(long, default_value = "black", value_parser = ["white", "black", "mean"])]
     pub background: String,
+    /// With aligned depth: the paper's single canonical-time initialisation instead of our
+    /// per-frame surfels for moving parts (`dynamic_splats = false`).
+    #[arg(long)]
+    pub canonical_init: bool,
     /// Continue from <out>/checkpoint.bin when it exists.
     #[arg(long)]
     pub resume: bool,
@@ -44,6 +48,9 @@ pub struct TrainReport {
     pub seconds: f64,
     pub ms_per_iter: f64,
     pub splats: usize,
+    /// Splats at the start and what each density-control round did (iteration, counts).
+    pub initial_splats: usize,
+    pub density_rounds: Vec<(usize, uf_recon::density::Round)>,
     pub novel_view: SplitMetrics,
     pub novel_time: Option<SplitMetrics>,
     pub train_views: SplitMetrics,
@@ -81,6 +88,9 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     }
     if let Some(v) = a.seed {
         cfg.seed = v;
+    }
+    if a.canonical_init {
+        cfg.dynamic_splats = false;
     }
     if cfg.iterations == 0 {
         bail!("--iters must be positive");
@@ -151,11 +161,16 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
         seconds: secs,
         ms_per_iter: 1e3 * secs / tr.iter.max(1) as f64,
         splats: tr.gauss.len(),
+        initial_splats: tr.initial_splats,
+        density_rounds: tr.rounds.clone(),
         novel_view: render_and_score(&scene, &model, &test_pairs, cfg.background, Some(&a.out.join("renders/test")))?,
         novel_time: if held.is_empty() { None } else { Some(render_and_score(&scene, &model, &held, cfg.background, None)?) },
         train_views: render_and_score(&scene, &model, &train_pairs, cfg.background, None)?,
     };
     uf_io::atomic::write_json(&a.out.join("metrics.json"), &rep)?;
+    if tr.capped() > 0 {
+        eprintln!("warning: the memory guard (max_splats = {}) left {} densification candidates out", cfg.max_splats, tr.capped());
+    }
     println!(
         "trained {} splats in {secs:.1} s ({:.0} ms/iter); held-out cameras: PSNR {:.2} SSIM {:.3} depth AbsRel {}; train views PSNR {:.2}",
         rep.splats,

@@ -372,6 +372,38 @@ impl Scene {
         }
     }
 
+    /// The reference points as one canonical set: one point per track (at its earliest frame)
+    /// when the file has a `track` column (4-D tracks from `prepare --reference triangulate`),
+    /// else the points of `frame` when it has a `frame` column, else all of them; with their
+    /// colours when the file has them.
+    pub fn reference_points_canonical(&self, frame: usize) -> Result<Option<(Vec<[f64; 3]>, Option<Vec<[u8; 3]>>)>> {
+        let Some(rel) = self.reference_points_rel() else { return Ok(None) };
+        let path = self.layout.reference_points(&rel);
+        let t = crate::ply::read_vertices(&path)?;
+        let col = |n: &str| t.column(n).ok_or_else(|| Error::new(&path, format!("PLY vertex has no '{n}' property")));
+        let (x, y, z) = (col("x")?, col("y")?, col("z")?);
+        let finite = |i: usize| x[i].is_finite() && y[i].is_finite() && z[i].is_finite();
+        let keep: Vec<usize> = match (t.column("track"), t.column("frame")) {
+            (Some(track), fcol) => {
+                let mut first: std::collections::BTreeMap<i64, usize> = std::collections::BTreeMap::new();
+                for i in (0..t.len()).filter(|&i| finite(i)) {
+                    let key = track[i].round() as i64;
+                    let f = |j: usize| fcol.map_or(0.0, |f| f[j]);
+                    let e = first.entry(key).or_insert(i);
+                    if f(i) < f(*e) {
+                        *e = i;
+                    }
+                }
+                first.into_values().collect()
+            }
+            (None, Some(f)) => (0..t.len()).filter(|&i| finite(i) && f[i].round() as i64 == frame as i64).collect(),
+            (None, None) => (0..t.len()).filter(|&i| finite(i)).collect(),
+        };
+        let pts = keep.iter().map(|&i| [x[i] as f64, y[i] as f64, z[i] as f64]).collect();
+        let rgb = t.rgb.as_ref().map(|c| keep.iter().map(|&i| c[i]).collect());
+        Ok(Some((pts, rgb)))
+    }
+
     pub fn gt_depth(&self, cam: usize, f: usize) -> Result<Option<Array2<f32>>> {
         let c = &self.cameras[cam];
         let p = self.layout.gt_depth(&c.name, f);

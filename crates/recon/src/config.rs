@@ -67,7 +67,8 @@ pub struct TrainConfig {
     /// Splats of the random initialisation (`--depth none` without reference geometry; 3DGS
     /// uses 100,000 on NeRF-synthetic).
     pub random_init: usize,
-    /// Pixel stride of the initialisation from reference points seen in a training camera.
+    /// Pixel stride of the initialisation from per-camera reference depth maps (scenes without
+    /// reference points: the synth scenes' simulated references), as before this setting existed.
     pub reference_stride: usize,
     pub max_sh_degree: usize,
     /// Raise the SH degree every N reference iterations (3DGS: 1000).
@@ -137,7 +138,7 @@ impl Default for TrainConfig {
             dynamic_stride: 2,
             dynamic_sigma: 0.6,
             random_init: 100_000,
-            reference_stride: 2,
+            reference_stride: 8,
             max_sh_degree: 3,
             sh_interval: 1_000,
             densify_from: 500,

@@ -122,6 +122,27 @@ pub fn from_masked_depth(g: &mut Gaussians, cam: &Camera, depth: &[f32], mask: &
     g.len() - n0
 }
 
+/// One splat per point (3DGS / 2DGS from SfM points): scale the root of the mean squared
+/// distance to the 3 nearest other points (3DGS `distCUDA2`, floored at 1e-7), random
+/// orientation (2DGS), opacity 0.1, the given colour.
+pub fn from_points(g: &mut Gaussians, points: &[[f64; 3]], colours: &[[f64; 3]], rng: &mut impl Rng) {
+    use kiddo::{ImmutableKdTree, SquaredEuclidean};
+    if points.is_empty() {
+        return;
+    }
+    let tree: ImmutableKdTree<f64, 3> = ImmutableKdTree::new_from_slice(points);
+    let k = points.len().min(4);
+    for (p, c) in points.iter().zip(colours) {
+        // The query point itself comes back first (distance 0).
+        let nn = tree.nearest_n::<SquaredEuclidean>(p, std::num::NonZero::new(k).expect("k >= 1"));
+        let others: Vec<f64> = nn.iter().skip(1).map(|n| n.distance).collect();
+        let d2 = if others.is_empty() { 1e-2 } else { others.iter().sum::<f64>() / others.len() as f64 };
+        let s = d2.max(1e-7).sqrt().ln();
+        let q = [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)];
+        g.push(*p, q, [s, s], INIT_OPACITY_LOGIT, *c);
+    }
+}
+
 /// `n` random splats inside a box, random orientation, grey, sized to their mean spacing
 /// (3DGS's nearest-neighbour scale of a uniform cloud: (volume / n)^(1/3)).
 pub fn random(g: &mut Gaussians, lo: DVec3, hi: DVec3, n: usize, rng: &mut impl Rng) {
@@ -164,6 +185,23 @@ mod tests {
                 assert_eq!(m[y * w + x], (1..=4).contains(&x) && (2..=5).contains(&y), "({x}, {y})");
             }
         }
+    }
+
+    #[test]
+    fn point_splats_are_sized_by_their_three_nearest_neighbours() {
+        // A unit-spaced 3 x 3 x 3 lattice: the centre's 3 nearest are at distance 1; a corner's too.
+        let pts: Vec<[f64; 3]> = (0..27).map(|i| [(i % 3) as f64, ((i / 3) % 3) as f64, (i / 9) as f64]).collect();
+        let mut g = Gaussians::default();
+        from_points(&mut g, &pts, &vec![[0.2, 0.4, 0.6]; 27], &mut rand_pcg::Pcg64::new(1, 1));
+        assert_eq!(g.len(), 27);
+        assert!(g.log_scale.iter().all(|s| s[0].abs() < 1e-12 && s[1].abs() < 1e-12));
+        assert_eq!(g.mean[13], [1.0, 1.0, 1.0]);
+        let rgb = 0.5 + uf_splat::sh::C0 * g.sh[0][0][1];
+        assert!((rgb - 0.4).abs() < 1e-12);
+        // Coincident points are floored, not zero.
+        let mut g = Gaussians::default();
+        from_points(&mut g, &[[0.0; 3]; 5], &[[0.5; 3]; 5], &mut rand_pcg::Pcg64::new(1, 1));
+        assert!(g.log_scale.iter().all(|s| (s[0] - 1e-7f64.sqrt().ln()).abs() < 1e-9));
     }
 
     #[test]

@@ -44,6 +44,7 @@ pub struct Trainer {
     /// Density-control statistics since the last round, and what each round did.
     pub stats: Stats,
     pub rounds: Vec<(usize, Round)>,
+    pub initial_splats: usize,
     extent: f64,
     /// Remaining shuffled training pairs of the current epoch.
     order: Vec<usize>,
@@ -122,6 +123,21 @@ fn aligned(t: &Target) -> Option<&[f32]> {
 fn initial_splats(scene: &Scene, data: &Data, cfg: &TrainConfig, rng: &mut Pcg64) -> Result<(Gaussians, Vec<Lifespan>), Error> {
     let mut g = Gaussians { sh_degree: 0, ..Default::default() };
     let mut life: Vec<Lifespan> = Vec::new();
+    if data.targets[0].depth.is_none() {
+        // Def-2DGS: from the scene's reference points (SfM / triangulation), as 3DGS and
+        // 4DGaussians initialise from COLMAP points.
+        if let Some((pts, rgb)) = scene.reference_points_canonical(data.frames[0])? {
+            if !pts.is_empty() {
+                let colours = match rgb {
+                    Some(c) if c.iter().any(|v| v.iter().any(|&b| b > 0)) => c.iter().map(|v| v.map(|b| b as f64 / 255.0)).collect(),
+                    _ => point_colours(scene, data, &pts),
+                };
+                init::from_points(&mut g, &pts, &colours, rng);
+                life.resize(g.len(), [0.0, 0.0]);
+                return Ok((g, life));
+            }
+        }
+    }
     for (ci, &c) in data.cams.iter().enumerate() {
         let cam = &scene.cameras[c];
         let nf = data.frames.len();
@@ -165,6 +181,26 @@ fn initial_splats(scene: &Scene, data: &Data, cfg: &TrainConfig, rng: &mut Pcg64
     }
     life.resize(g.len(), [0.0, 0.0]); // splats added without a lifespan are static
     Ok((g, life))
+}
+
+/// Mean colour of each point over the training images (first training frame) it projects into.
+fn point_colours(scene: &Scene, data: &Data, pts: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    pts.iter()
+        .map(|p| {
+            let (mut sum, mut n) = ([0.0; 3], 0.0);
+            for (ci, &c) in data.cams.iter().enumerate() {
+                let cam = &scene.cameras[c];
+                if let Some((px, _)) = cam.project(DVec3::from_array(*p)) {
+                    if px.x >= 0.0 && px.y >= 0.0 && px.x < cam.width as f64 && px.y < cam.height as f64 {
+                        let v = data.at(ci, 0).image.get(px.x as usize, px.y as usize);
+                        (0..3).for_each(|k| sum[k] += v[k] as f64);
+                        n += 1.0;
+                    }
+                }
+            }
+            if n > 0.0 { sum.map(|v| v / n) } else { [0.5; 3] }
+        })
+        .collect()
 }
 
 /// The deformation field over the initial splats' bounds, padded by 10 %.
@@ -222,7 +258,7 @@ pub fn train(
             let deform = new_deformation(&gauss, scene.frames(), &mut rng);
             let stats = Stats::new(gauss.len());
             let adam = optimizer(cfg, data.extent);
-            Trainer { cfg: cfg.clone(), gauss, deform, adam, iter: 0, rng, curve: Vec::new(), life, stats, rounds: Vec::new(), extent: data.extent, order: Vec::new() }
+            Trainer { cfg: cfg.clone(), initial_splats: gauss.len(), gauss, deform, adam, iter: 0, rng, curve: Vec::new(), life, stats, rounds: Vec::new(), extent: data.extent, order: Vec::new() }
         }
     };
     // A single-frame scene is static 2DGS: no deformation stage.

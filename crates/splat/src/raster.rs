@@ -112,6 +112,19 @@ fn hit(p: &Proj, x: f64, y: f64) -> Hit {
     Hit { alpha: a.min(0.99), live: a < 0.99, use3d, u, v, z, g }
 }
 
+/// Pixel rectangle [x0, x1) x [y0, y1) of tile `ti`.
+fn tile_rect(ti: usize, tw: usize, w: usize, h: usize) -> [usize; 4] {
+    let (tx, ty) = (ti % tw, ti / tw);
+    [tx * TILE, ((tx + 1) * TILE).min(w), ty * TILE, ((ty + 1) * TILE).min(h)]
+}
+
+/// Intersection of a splat's box with a tile's rectangle, when not empty.
+#[inline]
+fn overlap(b: [usize; 4], r: [usize; 4]) -> Option<[usize; 4]> {
+    let o = [b[0].max(r[0]), b[1].min(r[1]), b[2].max(r[2]), b[3].min(r[3])];
+    (o[0] < o[1] && o[2] < o[3]).then_some(o)
+}
+
 fn bin(proj: &[Proj], w: usize, h: usize) -> Vec<Vec<u32>> {
     let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
     let mut tiles: Vec<Vec<u32>> = vec![Vec::new(); tw * th];
@@ -141,44 +154,57 @@ pub fn render(g: &Gaussians, cam: &Camera, s: &Settings) -> Render {
         .par_iter()
         .enumerate()
         .map(|(ti, list)| {
-            let (tx, ty) = (ti % tw, ti / tw);
-            let mut out = Vec::with_capacity(TILE * TILE);
-            for py in ty * TILE..((ty + 1) * TILE).min(h) {
-                for px in tx * TILE..((tx + 1) * TILE).min(w) {
-                    let (x, y) = (px as f64 + 0.5, py as f64 + 0.5);
-                    let mut acc = [0.0; CH];
-                    let mut t = 1.0;
-                    let (mut last, mut med_idx, mut med) = (0u32, u32::MAX, 0.0);
-                    for (k, &si) in list.iter().enumerate() {
-                        let p = &proj[si as usize];
-                        if !p.covers(px, py) {
+            let rect = tile_rect(ti, tw, w, h);
+            let tile_w = rect[1] - rect[0];
+            let np = tile_w * (rect[3] - rect[2]);
+            // Per-pixel state; splats are visited once each, front to back, over the pixels of
+            // their box (the same per-pixel sequence as a pixel-major walk, without testing
+            // every splat of the list at every pixel).
+            let mut acc = vec![[0.0; CH]; np];
+            let mut t = vec![1.0; np];
+            let mut last = vec![0u32; np];
+            let mut med_idx = vec![u32::MAX; np];
+            let mut med = vec![0.0; np];
+            let mut done = vec![false; np];
+            let mut n_done = 0;
+            for (k, &si) in list.iter().enumerate() {
+                if n_done == np {
+                    break;
+                }
+                let p = &proj[si as usize];
+                let Some([x0, x1, y0, y1]) = overlap(p.bbox, rect) else { continue };
+                for py in y0..y1 {
+                    for px in x0..x1 {
+                        let j = (py - rect[2]) * tile_w + (px - rect[0]);
+                        if done[j] {
                             continue;
                         }
-                        let hh = hit(p, x, y);
+                        let hh = hit(p, px as f64 + 0.5, py as f64 + 0.5);
                         if hh.alpha < ALPHA_MIN {
                             continue;
                         }
-                        let test_t = t * (1.0 - hh.alpha);
+                        let test_t = t[j] * (1.0 - hh.alpha);
                         if test_t < T_MIN {
-                            break;
+                            done[j] = true;
+                            n_done += 1;
+                            continue;
                         }
-                        let wgt = hh.alpha * t;
+                        let wgt = hh.alpha * t[j];
                         let (m, _) = dist_m(hh.z);
                         let f = [p.color[0], p.color[1], p.color[2], 1.0, hh.z, p.normal[0], p.normal[1], p.normal[2], m, m * m];
                         for c in 0..CH {
-                            acc[c] += wgt * f[c];
+                            acc[j][c] += wgt * f[c];
                         }
-                        if t > 0.5 {
-                            med = hh.z;
-                            med_idx = k as u32;
+                        if t[j] > 0.5 {
+                            med[j] = hh.z;
+                            med_idx[j] = k as u32;
                         }
-                        last = k as u32 + 1;
-                        t = test_t;
+                        last[j] = k as u32 + 1;
+                        t[j] = test_t;
                     }
-                    out.push((py * w + px, acc, t, last, med_idx, med));
                 }
             }
-            out
+            (0..np).map(|j| ((rect[2] + j / tile_w) * w + rect[0] + j % tile_w, acc[j], t[j], last[j], med_idx[j], med[j])).collect()
         })
         .collect();
     let n = w * h;
@@ -245,46 +271,60 @@ pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec
         .par_iter()
         .enumerate()
         .map(|(ti, list)| {
+            let rect = tile_rect(ti, tw, w, h);
+            let tile_w = rect[1] - rect[0];
+            let np = tile_w * (rect[3] - rect[2]);
+            // Per-pixel state of the back-to-front walk: channel gradients, transmittance and
+            // the suffix sums of what lies behind; splats are visited once each, back to front.
+            let mut gcs = vec![[0.0; CH]; np];
+            let mut gmeds = vec![0.0; np];
+            let mut live = vec![false; np];
+            let mut ts = vec![0.0; np];
+            let mut suffixes = vec![[0.0; CH]; np];
+            for j in 0..np {
+                let i = (rect[2] + j / tile_w) * w + rect[0] + j % tile_w;
+                let acc = &r.acc[i];
+                // Channel gradients; colour clipped to [0, 1] passes no gradient.
+                let gc = &mut gcs[j];
+                for c in 0..3 {
+                    let v = acc[c] + r.final_t[i] * r.bg[c];
+                    if (0.0..=1.0).contains(&v) && !dr.rgb.is_empty() {
+                        gc[c] = dr.rgb[3 * i + c];
+                    }
+                    gc[5 + c] = get(&dr.normal_sum, 3 * i + c);
+                }
+                let gd = get(&dr.distortion, i);
+                gc[3] = get(&dr.alpha, i) + gd * acc[9];
+                gc[4] = get(&dr.depth_sum, i);
+                gc[8] = -2.0 * acc[8] * gd;
+                gc[9] = acc[3] * gd;
+                gmeds[j] = get(&dr.median, i);
+                live[j] = !(gc.iter().all(|&v| v == 0.0) && gmeds[j] == 0.0);
+                ts[j] = r.final_t[i];
+                for c in 0..3 {
+                    suffixes[j][c] = ts[j] * r.bg[c];
+                }
+            }
             let mut grads = vec![ProjGrad::default(); list.len()];
-            let (tx, ty) = (ti % tw, ti / tw);
-            for py in ty * TILE..((ty + 1) * TILE).min(h) {
-                for px in tx * TILE..((tx + 1) * TILE).min(w) {
-                    let i = py * w + px;
-                    let (x, y) = (px as f64 + 0.5, py as f64 + 0.5);
-                    let acc = &r.acc[i];
-                    // Channel gradients; colour clipped to [0, 1] passes no gradient.
-                    let mut gc = [0.0; CH];
-                    for c in 0..3 {
-                        let v = acc[c] + r.final_t[i] * r.bg[c];
-                        if (0.0..=1.0).contains(&v) && !dr.rgb.is_empty() {
-                            gc[c] = dr.rgb[3 * i + c];
-                        }
-                        gc[5 + c] = get(&dr.normal_sum, 3 * i + c);
-                    }
-                    let gd = get(&dr.distortion, i);
-                    gc[3] = get(&dr.alpha, i) + gd * acc[9];
-                    gc[4] = get(&dr.depth_sum, i);
-                    gc[8] = -2.0 * acc[8] * gd;
-                    gc[9] = acc[3] * gd;
-                    let gmed = get(&dr.median, i);
-                    if gc.iter().all(|&v| v == 0.0) && gmed == 0.0 {
-                        continue;
-                    }
-                    let mut t = r.final_t[i];
-                    let mut suffix = [0.0; CH];
-                    for c in 0..3 {
-                        suffix[c] = t * r.bg[c];
-                    }
-                    for k in (0..r.last[i] as usize).rev() {
-                        let p = &r.proj[list[k] as usize];
-                        if !p.covers(px, py) {
+            for k in (0..list.len()).rev() {
+                let p = &r.proj[list[k] as usize];
+                let Some([x0, x1, y0, y1]) = overlap(p.bbox, rect) else { continue };
+                let pg = &mut grads[k];
+                for py in y0..y1 {
+                    for px in x0..x1 {
+                        let j = (py - rect[2]) * tile_w + (px - rect[0]);
+                        let i = py * w + px;
+                        if !live[j] || k >= r.last[i] as usize {
                             continue;
                         }
+                        let (x, y) = (px as f64 + 0.5, py as f64 + 0.5);
                         let hh = hit(p, x, y);
                         if hh.alpha < ALPHA_MIN {
                             continue;
                         }
-                        let t_before = t / (1.0 - hh.alpha);
+                        let gc = &gcs[j];
+                        let suffix = &mut suffixes[j];
+                        let t_before = ts[j] / (1.0 - hh.alpha);
                         let wgt = hh.alpha * t_before;
                         let (m, dm) = dist_m(hh.z);
                         let f = [p.color[0], p.color[1], p.color[2], 1.0, hh.z, p.normal[0], p.normal[1], p.normal[2], m, m * m];
@@ -293,14 +333,13 @@ pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec
                             dalpha += gc[c] * (t_before * f[c] - suffix[c] / (1.0 - hh.alpha));
                             suffix[c] += wgt * f[c];
                         }
-                        let pg = &mut grads[k];
                         for c in 0..3 {
                             pg.color[c] += wgt * gc[c];
                             pg.normal[c] += wgt * gc[5 + c];
                         }
                         let mut dz = wgt * (gc[4] + gc[8] * dm + gc[9] * 2.0 * m * dm);
                         if r.median_idx[i] == k as u32 {
-                            dz += gmed;
+                            dz += gmeds[j];
                         }
                         let mut drho = 0.0;
                         if hh.live {
@@ -330,7 +369,7 @@ pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec
                             pg.c2d[1] += drho * -4.0 * (y - p.c2d[1]);
                             pg.t[2][2] += dz;
                         }
-                        t = t_before;
+                        ts[j] = t_before;
                     }
                 }
             }

@@ -1,0 +1,58 @@
+//! Stage 2 on a real capture (the CMU Panoptic sequence in ../shared/data/real, Dynamic 3D
+//! Gaussians layout): the Def-2DGS baseline (`--depth none`) from triangulated reference points
+//! must end with a real model, not a collapsed one (a handful of splats rendering a flat
+//! image): enough splats, training views clearly better than their mean colour, renders with
+//! structure.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn shared() -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real/panoptic_basketball");
+    if p.is_dir() {
+        return Some(p);
+    }
+    assert!(std::env::var("UNIFUSION_SKIP_SHARED").is_ok(), "../shared/data/real not found (set UNIFUSION_SKIP_SHARED=1 to skip)");
+    None
+}
+
+fn run_ok(args: &[&str]) -> String {
+    let o = Command::new(env!("CARGO_BIN_EXE_unifusion")).args(args).output().unwrap();
+    assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// PSNR of an image against its own mean colour: what a flat render would score.
+fn flat_psnr(img: &[f32]) -> f64 {
+    let n = img.len() / 3;
+    let mean: Vec<f64> = (0..3).map(|c| img.iter().skip(c).step_by(3).map(|&v| v as f64).sum::<f64>() / n as f64).collect();
+    let mse = img.iter().enumerate().map(|(i, &v)| (v as f64 - mean[i % 3]).powi(2)).sum::<f64>() / img.len() as f64;
+    -10.0 * mse.log10()
+}
+
+#[test]
+fn def_2dgs_on_a_real_capture_does_not_collapse() {
+    let Some(src) = shared() else { return };
+    let d = tempfile::tempdir().unwrap();
+    let scene = d.path().join("scene");
+    let s = scene.to_str().unwrap();
+    run_ok(&["import", "--d3dgs", src.to_str().unwrap(), "--frames", "0:4", "--downscale", "4", "--out", s]);
+    run_ok(&["prepare", "--scene", s, "--reference", "triangulate"]);
+    let out = d.path().join("none");
+    run_ok(&["train", "--scene", s, "--depth", "none", "--out", out.to_str().unwrap(), "--iters", "600", "--background", "mean"]);
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let splats = m["splats"].as_u64().unwrap();
+    let initial = m["initial_splats"].as_u64().unwrap();
+    assert!(splats >= 2 * initial && splats >= 1_000, "{initial} -> {splats} splats: the model did not grow");
+    // Flat images of the training views' own mean colours score this (averaged over views).
+    let sc = uf_io::Scene::open(&scene).unwrap();
+    let flats: Vec<f64> = sc.train_indices().iter().flat_map(|&c| (0..4).map(move |f| (c, f))).map(|(c, f)| flat_psnr(&sc.image(c, f).unwrap().data)).collect();
+    let flat = flats.iter().sum::<f64>() / flats.len() as f64;
+    let train_psnr = m["train_views"]["psnr"].as_f64().unwrap();
+    assert!(train_psnr > flat + 4.0, "training views {train_psnr:.2} dB against {flat:.2} dB for flat images");
+    // A held-out render has structure: its pixels vary like a photograph's, not a flat fill.
+    let cam = &sc.cameras[sc.split_indices(uf_geom::Split::Test)[0]];
+    let img = uf_io::RgbImage::read(&out.join("renders/test").join(&cam.name).join("00000.png"), Some((cam.width, cam.height))).unwrap();
+    let psnr_flat_render = flat_psnr(&img.data);
+    assert!(psnr_flat_render < 25.0, "held-out render is nearly flat (PSNR against its mean {psnr_flat_render:.1} dB)");
+}
