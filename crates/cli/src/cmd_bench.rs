@@ -307,7 +307,9 @@ fn bench_quality(a: &Args) -> Result<()> {
         }
         if a.train_iters > 0 {
             let mut res = Vec::new();
-            for (label, depth) in [("aligned", sd.join("ablation-e").display().to_string()), ("none", "none".to_string())] {
+            // The three variants of issue 16: Def-2DGS, + aligned depth (canonical init), + per-frame surfels.
+            let aligned = sd.join("ablation-e").display().to_string();
+            for (label, depth, canonical) in [("none", "none".to_string(), false), ("canonical", aligned.clone(), true), ("aligned", aligned.clone(), false)] {
                 let args = crate::cmd_train::TrainArgs {
                     scene: scene_dir.clone(),
                     depth,
@@ -318,7 +320,7 @@ fn bench_quality(a: &Args) -> Result<()> {
                     seed: Some(seed),
                     config: None,
                     background: "black".into(),
-                    canonical_init: false,
+                    canonical_init: canonical,
                     resume: false,
                 };
                 res.push(crate::cmd_train::run_train(&args)?);
@@ -335,16 +337,18 @@ fn bench_quality(a: &Args) -> Result<()> {
         println!("| {l} | {:.4} | {:.2}% | {:.4} | {:.0} |", mean(&table[ri], 0), 100.0 * mean(&table[ri], 1), mean(&table[ri], 2), mean(&table[ri], 3));
     }
     if !stage2.is_empty() {
-        println!("\n| Stage 2 depth | held-out cams PSNR | SSIM | depth AbsRel | held-out frames PSNR | ms/iter |\n|---|---|---|---|---|---|");
-        for (k, l) in ["aligned (UniFusion)", "none (Def-2DGS)"].iter().enumerate() {
+        println!("\n| Stage 2 variant | held-out cams PSNR | SSIM | depth AbsRel | held-out frames PSNR | train views PSNR | splats | ms/iter |\n|---|---|---|---|---|---|---|---|");
+        for (k, l) in ["(1) Def-2DGS", "(2) + aligned depth, canonical init", "(3) + per-frame surfels (UniFusion)"].iter().enumerate() {
             let m = stage2.len() as f64;
             let avg = |f: &dyn Fn(&crate::cmd_train::TrainReport) -> f64| stage2.iter().map(|r| f(&r[k])).sum::<f64>() / m;
             println!(
-                "| {l} | {:.2} | {:.3} | {:.4} | {} | {:.0} |",
+                "| {l} | {:.2} | {:.3} | {:.4} | {} | {:.2} | {:.0} | {:.0} |",
                 avg(&|r| r.novel_view.psnr),
                 avg(&|r| r.novel_view.ssim),
                 avg(&|r| r.novel_view.depth_abs_rel.unwrap_or(f64::NAN)),
                 if stage2[0][k].novel_time.is_some() { format!("{:.2}", avg(&|r| r.novel_time.as_ref().map(|m| m.psnr).unwrap_or(f64::NAN))) } else { "-".into() },
+                avg(&|r| r.train_views.psnr),
+                avg(&|r| r.splats as f64),
                 avg(&|r| r.ms_per_iter)
             );
         }

@@ -178,7 +178,7 @@ mod tests {
 
     #[test]
     fn rules_clone_small_split_large_and_prune() {
-        let cfg = TrainConfig::default();
+        let cfg = TrainConfig { densify_grad_threshold: 2e-4, ..Default::default() };
         let extent = 10.0; // small / large boundary at 0.01 * 10 = 0.1
         let mut g = Gaussians::default();
         splat(&mut g, 0.0, 0.05f64.ln(), 0.5); // 0: high gradient, small -> cloned
@@ -211,7 +211,7 @@ mod tests {
 
     #[test]
     fn the_memory_guard_keeps_the_strongest_gradients_and_reports_the_rest() {
-        let cfg = TrainConfig { max_splats: 5, ..Default::default() };
+        let cfg = TrainConfig { max_splats: 5, densify_grad_threshold: 2e-4, ..Default::default() };
         let mut g = Gaussians::default();
         for x in 0..4 {
             splat(&mut g, x as f64, 0.01f64.ln(), 0.5);

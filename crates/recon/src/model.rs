@@ -23,11 +23,52 @@ pub struct Deformation<T = f32> {
 /// Outputs per splat: delta mean (3), delta quaternion (4), delta log-scale (2).
 pub const DOUT: usize = 9;
 
+/// Sizes of the deformation field. `Default` is our small field; `four_dgaussians()` holds
+/// 4DGaussians' defaults (`arguments/__init__.py`: kplanes output_coordinate_dim 32,
+/// resolution [64, 64, 64, 25], multires [1, 2], net_width 64).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DeformSizes {
+    /// Features per plane and level (4DGaussians: 32).
+    pub features: usize,
+    /// Spatial resolution per level (4DGaussians: 64 x multires [1, 2]).
+    pub resolutions: Vec<usize>,
+    /// Time resolution of every level (0 = the number of frames; 4DGaussians: 25).
+    pub time_resolution: usize,
+    /// Width of the two hidden layers (4DGaussians: net_width 64).
+    pub width: usize,
+}
+
+impl Default for DeformSizes {
+    fn default() -> Self {
+        DeformSizes { features: 8, resolutions: vec![24, 48], time_resolution: 0, width: 64 }
+    }
+}
+
+impl DeformSizes {
+    pub fn four_dgaussians() -> DeformSizes {
+        DeformSizes { features: 32, resolutions: vec![64, 128], time_resolution: 25, width: 64 }
+    }
+
+    /// Bounds against configs that would allocate without limit.
+    pub fn validate(&self) -> Result<(), String> {
+        let cells: usize = self.resolutions.iter().map(|&r| 3 * r * r + 3 * r * self.time_resolution.max(2)).sum::<usize>();
+        if self.features == 0 || self.features > 256 || self.resolutions.is_empty() || self.resolutions.len() > 8 || self.resolutions.iter().any(|&r| !(2..=1024).contains(&r)) || self.time_resolution > 4096 || !(1..=1024).contains(&self.width) {
+            return Err("deform: features 1..=256, 1..=8 resolutions in 2..=1024, time_resolution <= 4096, width 1..=1024".into());
+        }
+        if cells.saturating_mul(self.features) > 200_000_000 {
+            return Err("deform: the planes would hold more than 200 million values".into());
+        }
+        Ok(())
+    }
+}
+
 impl<T: Real> Deformation<T> {
-    pub fn new(lo: [f64; 3], hi: [f64; 3], frames: usize, rng: &mut impl Rng) -> Deformation<T> {
-        let rt = frames.max(2);
-        let planes = HexPlane::new(8, &[(24, rt), (48, rt)], rng);
-        let mut mlp = Mlp::new(&[planes.n_out(), 64, 64, DOUT], None, rng);
+    pub fn new(lo: [f64; 3], hi: [f64; 3], frames: usize, sizes: &DeformSizes, rng: &mut impl Rng) -> Deformation<T> {
+        let rt = if sizes.time_resolution > 0 { sizes.time_resolution.max(2) } else { frames.max(2) };
+        let res: Vec<(usize, usize)> = sizes.resolutions.iter().map(|&r| (r, rt)).collect();
+        let planes = HexPlane::new(sizes.features, &res, rng);
+        let mut mlp = Mlp::new(&[planes.n_out(), sizes.width, sizes.width, DOUT], None, rng);
         // Start from the identity deformation.
         mlp.w.last_mut().unwrap().iter_mut().for_each(|v| *v = T::ZERO);
         Deformation { planes, mlp, lo, hi, frames }
@@ -128,7 +169,7 @@ mod tests {
     #[test]
     fn deformation_gradients_match_finite_differences() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(4);
-        let mut d: Deformation<f64> = Deformation::new([-1.0; 3], [1.0; 3], 5, &mut rng);
+        let mut d: Deformation<f64> = Deformation::new([-1.0; 3], [1.0; 3], 5, &DeformSizes::default(), &mut rng);
         // A non-trivial field: random last layer and perturbed planes.
         for v in d.mlp.w.last_mut().unwrap().iter_mut() {
             *v = rng.gen_range(-0.5..0.5);

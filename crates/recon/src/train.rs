@@ -204,7 +204,7 @@ fn point_colours(scene: &Scene, data: &Data, pts: &[[f64; 3]]) -> Vec<[f64; 3]> 
 }
 
 /// The deformation field over the initial splats' bounds, padded by 10 %.
-fn new_deformation(g: &Gaussians, frames: usize, rng: &mut Pcg64) -> Deformation {
+fn new_deformation(g: &Gaussians, frames: usize, cfg: &TrainConfig, rng: &mut Pcg64) -> Deformation {
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
     for m in &g.mean {
@@ -218,7 +218,7 @@ fn new_deformation(g: &Gaussians, frames: usize, rng: &mut Pcg64) -> Deformation
         lo[k] -= pad;
         hi[k] += pad;
     }
-    Deformation::new(lo, hi, frames, rng)
+    Deformation::new(lo, hi, frames, &cfg.deform, rng)
 }
 
 /// 3DGS / 4DGaussians learning rates per group (the per-splat groups of `params::table`,
@@ -255,7 +255,7 @@ pub fn train(
         None => {
             let mut rng = Pcg64::seed_from_u64(cfg.seed);
             let (gauss, life) = initial_splats(scene, &data, cfg, &mut rng)?;
-            let deform = new_deformation(&gauss, scene.frames(), &mut rng);
+            let deform = new_deformation(&gauss, scene.frames(), cfg, &mut rng);
             let stats = Stats::new(gauss.len());
             let adam = optimizer(cfg, data.extent);
             Trainer { cfg: cfg.clone(), initial_splats: gauss.len(), gauss, deform, adam, iter: 0, rng, curve: Vec::new(), life, stats, rounds: Vec::new(), extent: data.extent, order: Vec::new() }

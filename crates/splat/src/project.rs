@@ -12,8 +12,12 @@ pub type V3 = [f64; 3];
 
 /// Culling distance on the camera-space centre z (2DGS).
 pub const NEAR: f64 = 0.2;
-/// Cutoff radius (in splat sigmas) of the ellipse whose centre feeds the low-pass filter (2DGS).
+/// Cutoff radius (in splat sigmas) of the ellipse that gives the screen radius (3 sigma, 2DGS).
 pub const CUTOFF: f64 = 3.0;
+/// The low-pass filter is centred on the projected centre of the 1-sigma conic, as the 2DGS
+/// CUDA rasteriser (`compute_aabb`, `temp_point {1, 1, -1}`) and gsplat's 2DGS do; under
+/// perspective it differs from the 3-sigma ellipse's centre for oblique splats.
+pub const FILTER_CONIC: f64 = 1.0;
 /// Alpha below which a contribution is skipped.
 pub const ALPHA_MIN: f64 = 1.0 / 255.0;
 
@@ -107,7 +111,7 @@ pub struct Proj {
     pub visible: bool,
     /// Rows of the homography: screen (x w, y w, w) = T (u, v, 1).
     pub t: M3,
-    /// Centre of the projected 3-sigma ellipse (low-pass filter centre).
+    /// Centre of the projected 1-sigma conic (low-pass filter centre, 2DGS `point_image`).
     pub c2d: [f64; 2],
     /// Screen bounding box [x0, x1) x [y0, y1) in pixels where alpha can exceed 1/255.
     pub bbox: [usize; 4],
@@ -182,11 +186,12 @@ pub fn project(g: &Gaussians, i: usize, cam: &RCam) -> Proj {
     let am = mv(&cam.a, mean);
     let ac = [am[0] + cam.b[0], am[1] + cam.b[1], am[2] + cam.b[2]];
     p.t = [[au[0], av[0], ac[0]], [au[1], av[1], ac[1]], [au[2], av[2], ac[2]]];
-    let Some((c2d, half3)) = ellipse(&p.t, CUTOFF) else { return p };
+    let Some((c2d, _)) = ellipse(&p.t, FILTER_CONIC) else { return p };
     if !(c2d[0].is_finite() && c2d[1].is_finite()) {
         return p;
     }
     p.c2d = c2d;
+    let half3 = ellipse(&p.t, CUTOFF).map_or([-1.0; 2], |e| e.1);
     if half3[0] >= 0.0 && half3[1] >= 0.0 && p.t[2][2] - CUTOFF * p.t[2][0].hypot(p.t[2][1]) > 1e-9 {
         p.radius = half3[0].max(half3[1]).sqrt();
     }
@@ -286,7 +291,7 @@ pub fn project_backward(g: &Gaussians, i: usize, cam: &RCam, p: &Proj, dp: &Proj
     let mean = g.mean[i];
     let mut dt = dp.t;
     // Ellipse centre c = (C02 / C22, C12 / C22), C = T diag(c^2, c^2, -1) T^T.
-    let Conic { dg, c02, c12, c22, .. } = Conic::new(&p.t, CUTOFF);
+    let Conic { dg, c02, c12, c22, .. } = Conic::new(&p.t, FILTER_CONIC);
     let (d02, d12) = (dp.c2d[0] / c22, dp.c2d[1] / c22);
     let d22 = -(dp.c2d[0] * c02 + dp.c2d[1] * c12) / (c22 * c22);
     for k in 0..3 {

@@ -329,3 +329,29 @@ fn screen_space_gradient_matches_finite_differences() {
     }
     assert!(checked >= 12, "only {checked} visible splats checked");
 }
+
+#[test]
+fn low_pass_centre_follows_the_2dgs_formula() {
+    // 2DGS `compute_aabb`: with T's rows T0, T1, T2 and temp = (1, 1, -1),
+    // point_image = (sum(f T0 T2), sum(f T1 T2)), f = temp / sum(T2 T2 temp). Written from the
+    // formula, not from the code under test.
+    let c = cam(64, 48);
+    let rc = RCam::new(&c);
+    let g = random_scene(200, 31, 1, 1.0);
+    let mut checked = 0;
+    for i in 0..g.len() {
+        let p = project(&g, i, &rc);
+        if !p.projectable {
+            continue;
+        }
+        let t = p.t;
+        let temp = [1.0, 1.0, -1.0];
+        let dist: f64 = (0..3).map(|k| t[2][k] * t[2][k] * temp[k]).sum();
+        let cx: f64 = (0..3).map(|k| temp[k] / dist * t[0][k] * t[2][k]).sum();
+        let cy: f64 = (0..3).map(|k| temp[k] / dist * t[1][k] * t[2][k]).sum();
+        let scale = cx.abs().max(cy.abs()).max(1.0);
+        assert!((p.c2d[0] - cx).abs() < 1e-9 * scale && (p.c2d[1] - cy).abs() < 1e-9 * scale, "splat {i}: {:?} vs ({cx}, {cy})", p.c2d);
+        checked += 1;
+    }
+    assert!(checked > 150);
+}
