@@ -54,5 +54,9 @@ fn def_2dgs_on_a_real_capture_does_not_collapse() {
     let cam = &sc.cameras[sc.split_indices(uf_geom::Split::Test)[0]];
     let img = uf_io::RgbImage::read(&out.join("renders/test").join(&cam.name).join("00000.png"), Some((cam.width, cam.height))).unwrap();
     let psnr_flat_render = flat_psnr(&img.data);
-    assert!(psnr_flat_render < 25.0, "held-out render is nearly flat (PSNR against its mean {psnr_flat_render:.1} dB)");
+    // The photograph itself scores ~19 dB against its mean; a collapsed model's near-uniform
+    // render scores 35 dB and more. Renders are smoother than photographs, hence the margin.
+    let gt_flat = flat_psnr(&sc.image(sc.split_indices(uf_geom::Split::Test)[0], 0).unwrap().data);
+    eprintln!("real capture: {initial} -> {splats} splats, training views {train_psnr:.2} dB (flat {flat:.2} dB), held-out render against its mean {psnr_flat_render:.1} dB, held-out PSNR {:.2}", m["novel_view"]["psnr"].as_f64().unwrap());
+    assert!(psnr_flat_render < gt_flat + 10.0, "held-out render is nearly flat (PSNR against its mean {psnr_flat_render:.1} dB, the photograph's {gt_flat:.1} dB)");
 }

@@ -1,9 +1,10 @@
 //! Stage 2 training configuration (paper §3.3, appendix A.1; 2DGS, 3DGS and 4DGaussians
 //! defaults), its schedules and its validation. Where density control starts and stops, the SH
 //! schedule and the start of the normal terms are given at 2DGS's 30,000-iteration schedule and
-//! scale with `iterations` (gsplat's `steps_scaler`); the density-control interval (100) and the
-//! opacity-reset interval (3,000) stay absolute, as in 3DGS: scaled down, each round sees too
-//! few views and the resets leave too little recovery (measured on lego, docs/BENCHMARKS.md).
+//! scale with `iterations` (gsplat's `steps_scaler`); the density-control interval (one epoch of
+//! the training views, at most 100) and the opacity-reset interval (3,000) do not: scaled down,
+//! each round sees too few views and the resets leave too little recovery (measured on lego,
+//! docs/BENCHMARKS.md).
 
 use serde::{Deserialize, Serialize};
 
@@ -74,7 +75,9 @@ pub struct TrainConfig {
     /// Raise the SH degree every N reference iterations (3DGS: 1000).
     pub sh_interval: usize,
     /// Adaptive density control (3DGS / 2DGS `densify_and_prune`) from 500 until 15,000
-    /// reference iterations (scaled), every 100 iterations (absolute).
+    /// reference iterations (scaled), every `densify_every` iterations (absolute; 0 = one epoch
+    /// of the training views, at most 100: 3DGS's 100 is one epoch of NeRF-synthetic's 100 views,
+    /// and a round should average the gradient over the views once).
     pub densify_from: usize,
     pub densify_until: usize,
     pub densify_every: usize,
@@ -147,7 +150,7 @@ impl Default for TrainConfig {
             sh_interval: 1_000,
             densify_from: 500,
             densify_until: 15_000,
-            densify_every: 100,
+            densify_every: 0,
             opacity_reset_every: 3_000,
             densify_grad_threshold: 0.0005,
             percent_dense: 0.01,
@@ -189,9 +192,18 @@ impl TrainConfig {
         ((reference as f64 * self.iterations as f64 / REFERENCE_ITERATIONS as f64).round() as usize).max(1)
     }
 
+    /// Iterations between density-control rounds with `views` training views.
+    pub fn densify_interval(&self, views: usize) -> usize {
+        if self.densify_every > 0 {
+            self.densify_every
+        } else {
+            views.clamp(1, 100)
+        }
+    }
+
     /// Whether density control runs after iteration `iter` (1-based count of finished steps).
-    pub fn densify_now(&self, iter: usize) -> bool {
-        iter >= self.steps(self.densify_from) && iter < self.steps(self.densify_until) && iter % self.densify_every == 0
+    pub fn densify_now(&self, iter: usize, views: usize) -> bool {
+        iter >= self.steps(self.densify_from) && iter < self.steps(self.densify_until) && iter % self.densify_interval(views) == 0
     }
 
     /// Whether opacities are reset after iteration `iter` (3DGS: every `opacity_reset_every`
@@ -215,8 +227,8 @@ impl TrainConfig {
         if self.init_stride > 4096 || self.dynamic_stride > 4096 || self.reference_stride > 4096 {
             return Err("init_stride, dynamic_stride and reference_stride must be at most 4096".into());
         }
-        if self.sh_interval == 0 || self.densify_every == 0 || self.opacity_reset_every == 0 {
-            return Err("sh_interval, densify_every and opacity_reset_every must be at least 1".into());
+        if self.sh_interval == 0 || self.opacity_reset_every == 0 {
+            return Err("sh_interval and opacity_reset_every must be at least 1".into());
         }
         if self.max_sh_degree > 3 {
             return Err(format!("max_sh_degree must be at most 3, got {}", self.max_sh_degree));
@@ -276,12 +288,16 @@ mod tests {
     fn schedules_scale_from_the_reference_and_keep_their_shape() {
         let full = TrainConfig { iterations: 30_000, ..Default::default() };
         assert_eq!(full.steps(500), 500);
-        assert!(full.densify_now(500) && full.densify_now(14_900) && !full.densify_now(15_000) && !full.densify_now(550));
+        // 100 views (NeRF-synthetic): every 100 iterations, as 3DGS.
+        assert!(full.densify_now(500, 100) && full.densify_now(14_900, 100) && !full.densify_now(15_000, 100) && !full.densify_now(550, 100));
+        // 16 views: one epoch; 400 views: at most 100; a set interval wins.
+        assert_eq!((full.densify_interval(16), full.densify_interval(400)), (16, 100));
+        assert_eq!(TrainConfig { densify_every: 7, ..Default::default() }.densify_interval(100), 7);
         assert!(full.reset_now(3_000, false) && full.reset_now(500, true) && !full.reset_now(500, false) && !full.reset_now(18_000, false));
         // Shorter: start and stop scale, the intervals do not (no reset before 3,000).
         let short = TrainConfig { iterations: 3_000, ..Default::default() };
         assert_eq!((short.steps(500), short.steps(15_000)), (50, 1_500));
-        assert!(!short.densify_now(50) && short.densify_now(100) && short.densify_now(1_400) && !short.densify_now(1_500) && !short.densify_now(110));
+        assert!(!short.densify_now(50, 100) && short.densify_now(100, 100) && short.densify_now(1_400, 100) && !short.densify_now(1_500, 100) && !short.densify_now(110, 100));
         assert!(short.reset_now(50, true) && !short.reset_now(300, false) && !short.reset_now(1_000, false));
     }
 

@@ -272,7 +272,7 @@ pub fn train(
         if t.iter % 10 == 0 {
             t.curve.push((t.iter, loss));
         }
-        if cfg.densify_now(t.iter) {
+        if cfg.densify_now(t.iter, data.targets.len()) {
             t.densify_and_prune();
         }
         if cfg.reset_now(t.iter, white) {
