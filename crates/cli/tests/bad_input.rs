@@ -159,7 +159,15 @@ fn bad_importer_inputs_give_one_line_errors() {
 fn bad_training_configs_give_one_line_errors() {
     let base = base_scene();
     let scene = base.path().join("s");
-    for (text, word) in [("dynamic_sigma = 0.0\n", "dynamic_sigma"), ("dynamic_stride = 0\n", "stride"), ("no_such_field = 1\n", "no_such_field")] {
+    for (text, word) in [
+        ("dynamic_sigma = 0.0\n", "dynamic_sigma"),
+        ("dynamic_stride = 0\n", "stride"),
+        ("no_such_field = 1\n", "no_such_field"),
+        ("max_sh_degree = 4\n", "max_sh_degree"),
+        ("densify_grad_threshold = -1.0\n", "densify_grad_threshold"),
+        ("[deform]\nfeatures = 100000\n", "deform"),
+        ("random_init = 100000000000\n", "random_init"),
+    ] {
         let cfg = base.path().join("bad.toml");
         std::fs::write(&cfg, text).unwrap();
         let out = bin().args(["train", "--depth", "none", "--iters", "2", "--scene"]).arg(&scene).arg("--config").arg(&cfg).arg("--out").arg(base.path().join("t")).output().unwrap();
