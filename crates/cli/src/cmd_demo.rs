@@ -56,10 +56,11 @@ pub fn run(a: Args) -> Result<()> {
     println!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
     // All three held-out figures: PSNR alone rewards blur.
     let rel = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{x:.4}"));
-    println!("| variant | held-out cams PSNR | SSIM | depth AbsRel | train views PSNR | splats |");
+    println!("| variant | held-out cams PSNR | SSIM | LPIPS | depth AbsRel | train views PSNR | splats |");
     for (lab, r) in [("(1) Def-2DGS", &tn), ("(2) + aligned depth, canonical init", &tc), ("(3) + per-frame surfels", &ta)] {
         let v = &r.novel_view;
-        println!("| {lab} | {:.2} | {:.3} | {} | {:.2} | {} |", v.psnr, v.ssim, rel(v.depth_abs_rel), r.train_views.psnr, r.splats);
+        let lp = v.lpips.map_or("n/a (UNIFUSION_LPIPS unset)".to_string(), |x| format!("{x:.3}"));
+        println!("| {lab} | {:.2} | {:.3} | {lp} | {} | {:.2} | {} |", v.psnr, v.ssim, rel(v.depth_abs_rel), r.train_views.psnr, r.splats);
     }
     println!("held-out cameras PSNR: aligned depth {:.2} dB vs none {:.2} dB ({:+.2} dB)", ta.novel_view.psnr, tn.novel_view.psnr, ta.novel_view.psnr - tn.novel_view.psnr);
     println!("report: {}", report.display());
