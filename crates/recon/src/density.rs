@@ -112,10 +112,9 @@ pub fn densify_and_prune(g: &Gaussians, stats: &Stats, cfg: &TrainConfig, extent
         // Scales / (0.8 N) with N = 2 children.
         out.log_scale[j] = g.log_scale[i].map(|v| v - 1.6f64.ln());
     }
-    let sigmoid = |x: f64| 1.0 / (1.0 + (-x).exp());
     let keep: Vec<bool> = (0..out.len())
         .map(|j| {
-            let transparent = sigmoid(out.opacity[j]) < cfg.prune_opacity;
+            let transparent = crate::temporal::sigmoid(out.opacity[j]) < cfg.prune_opacity;
             // Only the originals carry screen statistics (new splats start at 0, as in 3DGS).
             let big_screen = prune_large && !src[j].1 && stats.max_radius[idx[j]] > cfg.prune_screen_radius;
             let big_world = prune_large && out.log_scale[j][0].max(out.log_scale[j][1]).exp() > cfg.prune_world_fraction * extent;

@@ -39,7 +39,8 @@ pub fn select(g: &Gaussians, idx: &[usize]) -> Gaussians {
     g.gather(idx)
 }
 
-fn sigmoid(x: f64) -> f64 {
+/// The logistic function (opacity logits to opacities).
+pub(crate) fn sigmoid(x: f64) -> f64 {
     1.0 / (1.0 + (-x).exp())
 }
 

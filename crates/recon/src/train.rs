@@ -190,12 +190,10 @@ fn point_colours(scene: &Scene, data: &Data, pts: &[[f64; 3]]) -> Vec<[f64; 3]> 
             let (mut sum, mut n) = ([0.0; 3], 0.0);
             for (ci, &c) in data.cams.iter().enumerate() {
                 let cam = &scene.cameras[c];
-                if let Some((px, _)) = cam.project(DVec3::from_array(*p)) {
-                    if px.x >= 0.0 && px.y >= 0.0 && px.x < cam.width as f64 && px.y < cam.height as f64 {
-                        let v = data.at(ci, 0).image.get(px.x as usize, px.y as usize);
-                        (0..3).for_each(|k| sum[k] += v[k] as f64);
-                        n += 1.0;
-                    }
+                if let Some((px, _)) = cam.project(DVec3::from_array(*p)).filter(|(px, _)| cam.contains(*px)) {
+                    let v = data.at(ci, 0).image.get(px.x as usize, px.y as usize);
+                    (0..3).for_each(|k| sum[k] += v[k] as f64);
+                    n += 1.0;
                 }
             }
             if n > 0.0 { sum.map(|v| v / n) } else { [0.5; 3] }
@@ -249,7 +247,7 @@ pub fn train(
     let data = Data::load(scene, &depth, cfg)?;
     let mut t = match resume {
         Some(r) => {
-            r.check_matches(scene)?;
+            r.check_matches(scene, data.extent)?;
             r
         }
         None => {
@@ -410,13 +408,12 @@ impl Trainer {
     }
 
     /// A checkpoint of another scene is refused (its cameras and frames differ, so its state
-    /// would not fit this training).
-    fn check_matches(&self, scene: &Scene) -> Result<(), Error> {
+    /// would not fit this training); `extent` is this scene's training-camera extent.
+    fn check_matches(&self, scene: &Scene, extent: f64) -> Result<(), Error> {
         let n = self.gauss.len();
         let sizes_ok = self.life.len() == n && self.stats.views.len() == n && self.deform.frames == scene.frames().max(1);
         let table = params::table(self.cfg.max_sh_degree);
         let adam_ok = self.adam.m.is_empty() || table.iter().enumerate().all(|(k, s)| self.adam.m.get(k).is_some_and(|m| m.len() == s.width * n));
-        let (extent, _) = uf_geom::scene_extent(&scene.train_indices().iter().map(|&c| scene.cameras[c].clone()).collect::<Vec<_>>());
         if !sizes_ok || !adam_ok || (extent - self.extent).abs() > 1e-9 * extent.max(1.0) {
             return Err(Error::new(scene.root(), "checkpoint was written for another scene (cameras, frames or splat state differ)"));
         }

@@ -160,15 +160,6 @@ impl Conic {
     }
 }
 
-impl Proj {
-    /// Whether pixel (px, py) lies in the conservative box outside which alpha < 1/255.
-    #[inline]
-    pub fn covers(&self, px: usize, py: usize) -> bool {
-        let [x0, x1, y0, y1] = self.bbox;
-        px >= x0 && px < x1 && py >= y0 && py < y1
-    }
-}
-
 /// Forward preprocessing of splat i.
 pub fn project(g: &Gaussians, i: usize, cam: &RCam) -> Proj {
     let mean = g.mean[i];
