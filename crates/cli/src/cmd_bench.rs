@@ -228,13 +228,17 @@ fn bench_field(a: &Args) -> Result<()> {
 }
 
 /// Forward and forward+backward of the 2DGS rasteriser at 512x288 with random surfels in
-/// front of the camera (`--points` gives the splat counts; default 10k and 100k).
+/// front of the camera (`--points` gives the splat counts; default 10k, 100k and 300k): the
+/// f64 reference and the f32 path in the same run, their ratio, and the GEMM peak of this run
+/// so figures from a busy machine can be told apart.
 fn bench_splat(a: &Args) -> Result<()> {
     use uf_geom::{Camera, DVec3, Split};
-    let counts: Vec<usize> = if a.points == [65536, 262144] { vec![10_000, 100_000] } else { a.points.clone() };
+    use uf_splat::{Precision, Settings};
+    let counts: Vec<usize> = if a.points == [65536, 262144] { vec![10_000, 100_000, 300_000] } else { a.points.clone() };
     let cam = Camera::look_at("bench", Split::Train, 512, 288, 60.0, DVec3::new(0.0, -4.0, 1.0), DVec3::new(0.0, 0.0, 0.5), DVec3::Z);
     let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
-    println!("bench splat: 512x288, threads={}", rayon::current_num_threads());
+    let simd = uf_splat::Simd::detect();
+    println!("bench splat: 512x288, threads={} simd={} gemm_peak_gflops={:.1}", rayon::current_num_threads(), simd.name(), gemm_peak());
     for n in counts {
         let mut g = uf_splat::Gaussians { sh_degree: 1, ..Default::default() };
         // Surfels spread through a 3 m cube, sized so that the image is well covered.
@@ -248,24 +252,30 @@ fn bench_splat(a: &Args) -> Result<()> {
                 [rng.gen(), rng.gen(), rng.gen()],
             );
         }
-        let settings = uf_splat::Settings::default();
         let steps = a.steps.max(1);
-        let _ = uf_splat::render(&g, &cam, &settings);
-        let t0 = Instant::now();
-        let mut r = uf_splat::render(&g, &cam, &settings);
-        for _ in 1..steps {
-            r = uf_splat::render(&g, &cam, &settings);
+        let mut times = Vec::new();
+        for precision in [Precision::F64, Precision::F32] {
+            let settings = Settings { precision, ..Settings::default() };
+            let mut r = uf_splat::render(&g, &cam, &settings);
+            let t0 = Instant::now();
+            for _ in 0..steps {
+                r = uf_splat::render(&g, &cam, &settings);
+            }
+            let fwd = 1e3 * t0.elapsed().as_secs_f64() / steps as f64;
+            let dr = uf_splat::RenderGrad { rgb: vec![1e-3; r.rgb.len()], depth_sum: vec![1e-3; r.alpha.len()], ..Default::default() };
+            let t1 = Instant::now();
+            for _ in 0..steps {
+                let r = uf_splat::render(&g, &cam, &settings);
+                std::hint::black_box(uf_splat::backward(&g, &cam, &r, &dr));
+            }
+            let fb = 1e3 * t1.elapsed().as_secs_f64() / steps as f64;
+            let cover = r.alpha.iter().filter(|&&x| x > 0.5).count() as f64 / r.alpha.len() as f64;
+            let name = if precision == Precision::F64 { "f64-reference" } else { "f32" };
+            let work = r.work().map(|w| format!(" tile_pairs={} tile_rows={}", w.pairs, w.rows)).unwrap_or_default();
+            println!("splat splats={n} path={name} forward_ms={fwd:.1} forward_backward_ms={fb:.1} coverage={:.0}%{work}", 100.0 * cover);
+            times.push((fwd, fb));
         }
-        let fwd = 1e3 * t0.elapsed().as_secs_f64() / steps as f64;
-        let dr = uf_splat::RenderGrad { rgb: vec![1e-3; r.rgb.len()], depth_sum: vec![1e-3; r.alpha.len()], ..Default::default() };
-        let t1 = Instant::now();
-        for _ in 0..steps {
-            let r = uf_splat::render(&g, &cam, &settings);
-            std::hint::black_box(uf_splat::backward(&g, &cam, &r, &dr));
-        }
-        let fb = 1e3 * t1.elapsed().as_secs_f64() / steps as f64;
-        let cover = r.alpha.iter().filter(|&&x| x > 0.5).count() as f64 / r.alpha.len() as f64;
-        println!("splat splats={n} forward_ms={fwd:.1} forward_backward_ms={fb:.1} coverage={:.0}%", 100.0 * cover);
+        println!("splat splats={n} speedup_f32_over_f64 forward={:.2}x forward_backward={:.2}x", times[0].0 / times[1].0, times[0].1 / times[1].1);
     }
     Ok(())
 }

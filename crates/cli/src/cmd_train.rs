@@ -240,7 +240,7 @@ fn run_orbit(scene: &uf_io::Scene, model: &Model, n: usize, bg: [f64; 3], out: &
     let mut frames = Vec::new();
     for (i, cam) in cams.iter().enumerate() {
         let g = model.at(i % scene.frames());
-        let r = uf_splat::render(&g, cam, &uf_splat::Settings { background: bg });
+        let r = uf_splat::render(&g, cam, &uf_splat::Settings::new(bg));
         let img = uf_io::RgbImage { width: cam.width, height: cam.height, data: r.rgb.iter().map(|&v| v as f32).collect() };
         img.write(&out.join(format!("orbit_{i:03}.png")))?;
         let rgba: Vec<u8> = img.data.chunks(3).flat_map(|p| [(p[0] * 255.0) as u8, (p[1] * 255.0) as u8, (p[2] * 255.0) as u8, 255]).collect();
@@ -277,7 +277,7 @@ fn encode_mp4(dir: &Path, pattern: &str, mp4: &Path) {
 }
 
 fn write_static(g: &uf_splat::Gaussians, cam: &uf_geom::Camera, out: &Path, bg: [f64; 3]) -> Result<()> {
-    let r = uf_splat::render(g, cam, &uf_splat::Settings { background: bg });
+    let r = uf_splat::render(g, cam, &uf_splat::Settings::new(bg));
     let (w, h) = (cam.width, cam.height);
     let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
     let img = uf_io::RgbImage { width: w, height: h, data: f(&r.rgb) };

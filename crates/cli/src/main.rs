@@ -20,6 +20,19 @@ use clap::{Parser, Subcommand};
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+/// `mi_option_purge_delay` in mimalloc 3's `mi_option_e` (the -sys crate names no constant).
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+
+/// Freed memory stays with the process instead of going back to the kernel after mimalloc's
+/// purge delay: a Stage 2 step frees and re-allocates ~100 MB at 100,000 splats (gradients,
+/// projections), and faulting those pages in again cost as much as the rasteriser backward
+/// (`bench splat`: 68 -> 9 ms in the projection backward). The resident size stays at the
+/// run's peak, which a batch run reaches anyway.
+fn keep_freed_memory() {
+    // Safety: sets an allocator option before any thread is started.
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
+}
+
 #[derive(Parser)]
 #[command(name = "unifusion", version, about = "4D reconstruction of dynamic scenes from a few wide-baseline cameras (UniFusion)")]
 struct Cli {
@@ -74,6 +87,7 @@ struct TrainOnly {
 }
 
 fn main() {
+    keep_freed_memory();
     let cli = Cli::parse();
     let res = match cli.cmd {
         Cmd::Synth(a) => cmd_synth::run(a),

@@ -38,7 +38,7 @@ pub fn render_and_score(scene: &Scene, model: &Model, pairs: &[(usize, usize)], 
             last_frame = f;
         }
         let cam = &scene.cameras[c];
-        let r = render(&g, cam, &Settings { background: bg });
+        let r = render(&g, cam, &Settings::new(bg));
         let img = RgbImage { width: cam.width, height: cam.height, data: r.rgb.iter().map(|&v| v as f32).collect() };
         let depth: Vec<f32> = r.depth_sum.iter().zip(&r.alpha).map(|(&d, &a)| if a > 1e-3 { (d / a) as f32 } else { 0.0 }).collect();
         if let Some(dir) = out {

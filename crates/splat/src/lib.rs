@@ -6,9 +6,11 @@
 pub mod gaussians;
 pub mod params;
 pub mod project;
+pub mod fast;
 pub mod raster;
 pub mod sh;
 
 pub use gaussians::Gaussians;
 pub use project::ParamGrad;
-pub use raster::{backward, render, Render, RenderGrad, Settings};
+pub use fast::Simd;
+pub use raster::{backward, render, Precision, Render, RenderGrad, Settings};

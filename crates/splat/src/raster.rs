@@ -12,22 +12,40 @@ use rayon::prelude::*;
 use uf_geom::Camera;
 
 pub const TILE: usize = 16;
-const T_MIN: f64 = 1e-4;
+pub(crate) const T_MIN: f64 = 1e-4;
 /// Near / far of the 2DGS distortion depth mapping.
-const DIST_NEAR: f64 = 0.2;
-const DIST_FAR: f64 = 100.0;
+pub(crate) const DIST_NEAR: f64 = 0.2;
+pub(crate) const DIST_FAR: f64 = 100.0;
 
 /// Accumulated channels: r g b, W (alpha), sum w z, sum w n (3), S1 = sum w m, S2 = sum w m^2.
 pub const CH: usize = 10;
 
-#[derive(Clone, Debug)]
-pub struct Settings {
-    pub background: [f64; 3],
+/// Which rasteriser runs: the f32 SIMD path (`fast`, what train, render and bench use) or
+/// this module's f64 scalar reference (what the finite-difference tests run on).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Precision {
+    #[default]
+    F32,
+    F64,
 }
 
-impl Default for Settings {
-    fn default() -> Self {
-        Settings { background: [0.0; 3] }
+#[derive(Clone, Debug, Default)]
+pub struct Settings {
+    pub background: [f64; 3],
+    pub precision: Precision,
+    /// Instruction set of the f32 path; None picks the best the CPU has.
+    pub simd: Option<crate::fast::Simd>,
+}
+
+impl Settings {
+    /// The f32 path on `background`.
+    pub fn new(background: [f64; 3]) -> Settings {
+        Settings { background, ..Default::default() }
+    }
+
+    /// The f64 reference on `background`.
+    pub fn reference(background: [f64; 3]) -> Settings {
+        Settings { background, precision: Precision::F64, simd: None }
     }
 }
 
@@ -48,14 +66,20 @@ pub struct Render {
     /// 2DGS depth distortion sum_{i<j} w_i w_j (m_i - m_j)^2 = W S2 - S1^2 (W = alpha,
     /// S1 = sum w m, S2 = sum w m^2, m the NDC-mapped depth).
     pub distortion: Vec<f64>,
-    // Saved for backward.
+    // Saved for backward: the projections, and the per-pixel state of whichever path ran.
+    pub(crate) proj: Vec<Proj>,
+    pub(crate) bg: [f64; 3],
+    reference: Option<Saved64>,
+    pub(crate) fast: Option<Box<crate::fast::Saved>>,
+}
+
+#[derive(Clone, Debug, Default)]
+struct Saved64 {
     acc: Vec<[f64; CH]>,
     final_t: Vec<f64>,
     last: Vec<u32>,
     median_idx: Vec<u32>,
-    proj: Vec<Proj>,
     tiles: Vec<Vec<u32>>,
-    bg: [f64; 3],
 }
 
 /// Gradients of a loss with respect to the render outputs (same shapes; empty = zero).
@@ -69,7 +93,7 @@ pub struct RenderGrad {
     pub distortion: Vec<f64>,
 }
 
-fn dist_m(z: f64) -> (f64, f64) {
+pub(crate) fn dist_m(z: f64) -> (f64, f64) {
     let k = DIST_FAR / (DIST_FAR - DIST_NEAR);
     (k * (1.0 - DIST_NEAR / z), k * DIST_NEAR / (z * z))
 }
@@ -143,11 +167,37 @@ fn bin(proj: &[Proj], w: usize, h: usize) -> Vec<Vec<u32>> {
     tiles
 }
 
-/// Renders all splats seen by `cam`.
+/// Renders all splats seen by `cam` with the path `s.precision` names.
 pub fn render(g: &Gaussians, cam: &Camera, s: &Settings) -> Render {
     let rc = RCam::new(cam);
-    let (w, h) = (cam.width, cam.height);
     let proj: Vec<Proj> = (0..g.len()).into_par_iter().map(|i| project(g, i, &rc)).collect();
+    match s.precision {
+        Precision::F32 => crate::fast::render(proj, cam, s),
+        Precision::F64 => render_reference(proj, cam, s),
+    }
+}
+
+/// An empty render of `cam`'s size holding `proj`, for either path to fill.
+pub(crate) fn empty_render(proj: Vec<Proj>, w: usize, h: usize, bg: [f64; 3]) -> Render {
+    let n = w * h;
+    Render {
+        width: w,
+        height: h,
+        rgb: vec![0.0; 3 * n],
+        alpha: vec![0.0; n],
+        depth_sum: vec![0.0; n],
+        median: vec![0.0; n],
+        normal_sum: vec![0.0; 3 * n],
+        distortion: vec![0.0; n],
+        proj,
+        bg,
+        reference: None,
+        fast: None,
+    }
+}
+
+fn render_reference(proj: Vec<Proj>, cam: &Camera, s: &Settings) -> Render {
+    let (w, h) = (cam.width, cam.height);
     let tiles = bin(&proj, w, h);
     let tw = w.div_ceil(TILE);
     let per_tile: Vec<Vec<(usize, [f64; CH], f64, u32, u32, f64)>> = tiles
@@ -208,23 +258,8 @@ pub fn render(g: &Gaussians, cam: &Camera, s: &Settings) -> Render {
         })
         .collect();
     let n = w * h;
-    let mut r = Render {
-        width: w,
-        height: h,
-        rgb: vec![0.0; 3 * n],
-        alpha: vec![0.0; n],
-        depth_sum: vec![0.0; n],
-        median: vec![0.0; n],
-        normal_sum: vec![0.0; 3 * n],
-        distortion: vec![0.0; n],
-        acc: vec![[0.0; CH]; n],
-        final_t: vec![1.0; n],
-        last: vec![0; n],
-        median_idx: vec![u32::MAX; n],
-        proj,
-        tiles,
-        bg: s.background,
-    };
+    let mut r = empty_render(proj, w, h, s.background);
+    let mut sv = Saved64 { acc: vec![[0.0; CH]; n], final_t: vec![1.0; n], last: vec![0; n], median_idx: vec![u32::MAX; n], tiles };
     for tile in per_tile {
         for (i, acc, t, last, mi, med) in tile {
             for c in 0..3 {
@@ -235,12 +270,13 @@ pub fn render(g: &Gaussians, cam: &Camera, s: &Settings) -> Render {
             r.depth_sum[i] = acc[4];
             r.median[i] = med;
             r.distortion[i] = acc[3] * acc[9] - acc[8] * acc[8];
-            r.acc[i] = acc;
-            r.final_t[i] = t;
-            r.last[i] = last;
-            r.median_idx[i] = mi;
+            sv.acc[i] = acc;
+            sv.final_t[i] = t;
+            sv.last[i] = last;
+            sv.median_idx[i] = mi;
         }
     }
+    r.reference = Some(sv);
     r
 }
 
@@ -248,6 +284,11 @@ impl Render {
     /// Whether splat i took part in this render's tiles (3DGS's `radii > 0` visibility filter).
     pub fn visible(&self, i: usize) -> bool {
         self.proj[i].visible
+    }
+
+    /// The f32 path's work for this render (None for the reference).
+    pub fn work(&self) -> Option<crate::fast::Work> {
+        self.fast.as_ref().map(|f| f.work(self.width, self.height))
     }
 
     /// Screen radius of splat i in pixels (`Proj::radius`; 0 when not visible).
@@ -260,13 +301,23 @@ impl Render {
     }
 }
 
-/// Back-propagates output gradients to the splat parameters.
+/// Back-propagates output gradients to the splat parameters, on the path that rendered `r`.
 pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec<ParamGrad> {
     let rc = RCam::new(cam);
+    let sum = match (&r.reference, &r.fast) {
+        (Some(sv), _) => backward_reference(g, r, sv, dr),
+        (None, Some(fs)) => crate::fast::backward(g.len(), r, fs, dr),
+        (None, None) => vec![ProjGrad::default(); g.len()],
+    };
+    (0..g.len()).into_par_iter().map(|i| project_backward(g, i, &rc, &r.proj[i], &sum[i])).collect()
+}
+
+/// The f64 reference backward: per-splat gradients of the projected quantities.
+fn backward_reference(g: &Gaussians, r: &Render, sv: &Saved64, dr: &RenderGrad) -> Vec<ProjGrad> {
     let (w, h) = (r.width, r.height);
     let tw = w.div_ceil(TILE);
     let get = |v: &Vec<f64>, i: usize| if v.is_empty() { 0.0 } else { v[i] };
-    let per_tile: Vec<Vec<ProjGrad>> = r
+    let per_tile: Vec<Vec<ProjGrad>> = sv
         .tiles
         .par_iter()
         .enumerate()
@@ -283,11 +334,11 @@ pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec
             let mut suffixes = vec![[0.0; CH]; np];
             for j in 0..np {
                 let i = (rect[2] + j / tile_w) * w + rect[0] + j % tile_w;
-                let acc = &r.acc[i];
+                let acc = &sv.acc[i];
                 // Channel gradients; colour clipped to [0, 1] passes no gradient.
                 let gc = &mut gcs[j];
                 for c in 0..3 {
-                    let v = acc[c] + r.final_t[i] * r.bg[c];
+                    let v = acc[c] + sv.final_t[i] * r.bg[c];
                     if (0.0..=1.0).contains(&v) && !dr.rgb.is_empty() {
                         gc[c] = dr.rgb[3 * i + c];
                     }
@@ -300,7 +351,7 @@ pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec
                 gc[9] = acc[3] * gd;
                 gmeds[j] = get(&dr.median, i);
                 live[j] = !(gc.iter().all(|&v| v == 0.0) && gmeds[j] == 0.0);
-                ts[j] = r.final_t[i];
+                ts[j] = sv.final_t[i];
                 for c in 0..3 {
                     suffixes[j][c] = ts[j] * r.bg[c];
                 }
@@ -314,7 +365,7 @@ pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec
                     for px in x0..x1 {
                         let j = (py - rect[2]) * tile_w + (px - rect[0]);
                         let i = py * w + px;
-                        if !live[j] || k >= r.last[i] as usize {
+                        if !live[j] || k >= sv.last[i] as usize {
                             continue;
                         }
                         let (x, y) = (px as f64 + 0.5, py as f64 + 0.5);
@@ -338,7 +389,7 @@ pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec
                             pg.normal[c] += wgt * gc[5 + c];
                         }
                         let mut dz = wgt * (gc[4] + gc[8] * dm + gc[9] * 2.0 * m * dm);
-                        if r.median_idx[i] == k as u32 {
+                        if sv.median_idx[i] == k as u32 {
                             dz += gmeds[j];
                         }
                         let mut drho = 0.0;
@@ -377,10 +428,10 @@ pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec
         })
         .collect();
     let mut sum = vec![ProjGrad::default(); g.len()];
-    for (list, grads) in r.tiles.iter().zip(&per_tile) {
+    for (list, grads) in sv.tiles.iter().zip(&per_tile) {
         for (&si, pg) in list.iter().zip(grads) {
             sum[si as usize].add(pg);
         }
     }
-    (0..g.len()).into_par_iter().map(|i| project_backward(g, i, &rc, &r.proj[i], &sum[i])).collect()
+    sum
 }

@@ -2,111 +2,12 @@
 //! space, global depth order, no tiles, no bounding boxes), finite differences for every
 //! parameter and output channel, and degenerate splats.
 
+mod common;
+
+use common::{brute, cam, random_scene, Maps};
 use rand::{Rng, SeedableRng};
-use uf_geom::{Camera, DVec2, DVec3, Split};
-use uf_splat::project::{normalize_quat, project, rotation, RCam, ALPHA_MIN};
+use uf_splat::project::{project, RCam};
 use uf_splat::{backward, render, Gaussians, Render, RenderGrad, Settings};
-
-fn cam(w: usize, h: usize) -> Camera {
-    Camera::look_at("c", Split::Train, w, h, 60.0, DVec3::new(0.3, -4.0, 1.2), DVec3::new(0.0, 0.0, 0.3), DVec3::Z)
-}
-
-fn random_scene(n: usize, seed: u64, degree: usize, spread: f64) -> Gaussians {
-    let mut r = rand_pcg::Pcg64::seed_from_u64(seed);
-    let mut g = Gaussians { sh_degree: degree, ..Default::default() };
-    for _ in 0..n {
-        g.push(
-            [r.gen_range(-spread..spread), r.gen_range(-spread..spread), r.gen_range(-spread..spread) + 0.3],
-            [r.gen_range(-1.0..1.0), r.gen_range(-1.0..1.0), r.gen_range(-1.0..1.0), r.gen_range(-1.0..1.0)],
-            [r.gen_range(-2.0..-0.5), r.gen_range(-2.0..-0.5)],
-            r.gen_range(-1.0..2.0),
-            [r.gen(), r.gen(), r.gen()],
-        );
-        let last = g.sh.len() - 1;
-        for k in 1..16 {
-            for c in 0..3 {
-                g.sh[last][k][c] = if k < (degree + 1) * (degree + 1) { r.gen_range(-0.3..0.3) } else { 0.0 };
-            }
-        }
-    }
-    g
-}
-
-/// Independent per-pixel renderer: world-space ray / splat-plane intersection.
-/// The output maps of the brute-force renderer.
-struct Maps {
-    rgb: Vec<f64>,
-    alpha: Vec<f64>,
-    depth_sum: Vec<f64>,
-    median: Vec<f64>,
-    normal_sum: Vec<f64>,
-    distortion: Vec<f64>,
-}
-
-fn brute(g: &Gaussians, c: &Camera, bg: [f64; 3]) -> Maps {
-    let rc = RCam::new(c);
-    let (w, h) = (c.width, c.height);
-    let proj: Vec<_> = (0..g.len()).map(|i| project(g, i, &rc)).collect();
-    let mut order: Vec<usize> = (0..g.len()).filter(|&i| proj[i].projectable && proj[i].alpha0 >= ALPHA_MIN).collect();
-    order.sort_by(|&a, &b| proj[a].depth.total_cmp(&proj[b].depth).then(a.cmp(&b)));
-    let mut out = Maps { rgb: vec![0.0; 3 * w * h], alpha: vec![0.0; w * h], depth_sum: vec![0.0; w * h], median: vec![0.0; w * h], normal_sum: vec![0.0; 3 * w * h], distortion: vec![0.0; w * h] };
-    for py in 0..h {
-        for px in 0..w {
-            let i = py * w + px;
-            let (o, d) = c.ray(DVec2::new(px as f64 + 0.5, py as f64 + 0.5));
-            let (mut t, mut acc, mut s1, mut s2) = (1.0, [0.0; 8], 0.0, 0.0);
-            for &s in &order {
-                let p = &proj[s];
-                let (q, _) = normalize_quat(g.quat[s]);
-                let r = rotation(q);
-                let col = |k: usize| DVec3::new(r[0][k], r[1][k], r[2][k]);
-                let mu = DVec3::from_array(g.mean[s]);
-                let n = col(2);
-                let su = g.log_scale[s][0].exp();
-                let sv = g.log_scale[s][1].exp();
-                let denom = n.dot(d);
-                let (rho3d, zhit) = if denom.abs() > 1e-14 {
-                    let tt = n.dot(mu - o) / denom;
-                    let x = o + d * tt;
-                    let (u, v) = ((x - mu).dot(col(0)) / su, (x - mu).dot(col(1)) / sv);
-                    (u * u + v * v, tt)
-                } else {
-                    (f64::INFINITY, 0.0)
-                };
-                let (dx, dy) = (px as f64 + 0.5 - p.c2d[0], py as f64 + 0.5 - p.c2d[1]);
-                let rho2d = 2.0 * (dx * dx + dy * dy);
-                let (rho, z) = if rho3d <= rho2d { (rho3d, zhit) } else { (rho2d, p.depth) };
-                let a = (p.alpha0 * (-0.5 * rho).exp()).min(0.99);
-                if a < ALPHA_MIN {
-                    continue;
-                }
-                if t * (1.0 - a) < 1e-4 {
-                    break;
-                }
-                let wgt = a * t;
-                let m = 100.0 / 99.8 * (1.0 - 0.2 / z);
-                let f = [p.color[0], p.color[1], p.color[2], 1.0, z, p.normal[0], p.normal[1], p.normal[2]];
-                for k in 0..8 {
-                    acc[k] += wgt * f[k];
-                }
-                s1 += wgt * m;
-                s2 += wgt * m * m;
-                if t > 0.5 {
-                    out.median[i] = z;
-                }
-                t *= 1.0 - a;
-            }
-            for k in 0..3 {
-                out.rgb[3 * i + k] = (acc[k] + t * bg[k]).clamp(0.0, 1.0);
-                out.normal_sum[3 * i + k] = acc[5 + k];
-            }
-            out.alpha[i] = acc[3];
-            out.depth_sum[i] = acc[4];
-            out.distortion[i] = acc[3] * s2 - s1 * s1;
-        }
-    }
-    out
-}
 
 fn max_diff(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
@@ -141,7 +42,7 @@ fn tiled_renderer_matches_brute_force() {
         g.push([0.0, 1.0, 0.3], [0.9, 0.1, 0.3, 0.0], [0.8, 0.5], 0.5, [0.5, 0.5, 0.1]);
         g.push([30.0, 0.0, 0.3], [1.0, 0.0, 0.0, 0.0], [-1.0, -1.0], 2.0, [0.5, 0.5, 0.1]);
         let c = cam(70, 45);
-        let s = Settings { background: bg };
+        let s = Settings::reference(bg);
         let t = render(&g, &c, &s);
         let b = brute(&g, &c, bg);
         assert_match(&t, &b, &format!("seed {seed}"));
@@ -154,7 +55,14 @@ fn weights(r: &Render, seed: u64) -> RenderGrad {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     let mut v = |n: usize| (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect::<Vec<f64>>();
     let n = r.width * r.height;
-    RenderGrad { rgb: v(3 * n), alpha: v(n), depth_sum: v(n), median: v(n), normal_sum: v(3 * n), distortion: v(n) }
+    RenderGrad {
+        rgb: v(3 * n),
+        alpha: v(n),
+        depth_sum: v(n),
+        median: v(n),
+        normal_sum: v(3 * n),
+        distortion: v(n),
+    }
 }
 
 fn loss(r: &Render, wg: &RenderGrad) -> f64 {
@@ -165,7 +73,7 @@ fn loss(r: &Render, wg: &RenderGrad) -> f64 {
 #[test]
 fn gradients_match_finite_differences_for_every_parameter() {
     let c = cam(28, 20);
-    let s = Settings { background: [0.3, 0.2, 0.1] };
+    let s = Settings::reference([0.3, 0.2, 0.1]);
     for seed in [11, 12] {
         let g = random_scene(5, seed, 3, 0.6);
         let r = render(&g, &c, &s);
@@ -209,14 +117,21 @@ fn gradients_match_finite_differences_for_every_parameter() {
 fn each_output_channel_has_correct_gradients() {
     // One channel at a time, so a wrong channel cannot hide behind the others.
     let c = cam(24, 18);
-    let s = Settings { background: [0.0; 3] };
+    let s = Settings::reference([0.0; 3]);
     let g = random_scene(4, 21, 1, 0.5);
     let r = render(&g, &c, &s);
     let full = weights(&r, 3);
     let n = r.width * r.height;
     let only = |k: usize| -> RenderGrad {
         let z = |len: usize| vec![0.0; len];
-        let mut wg = RenderGrad { rgb: z(3 * n), alpha: z(n), depth_sum: z(n), median: z(n), normal_sum: z(3 * n), distortion: z(n) };
+        let mut wg = RenderGrad {
+            rgb: z(3 * n),
+            alpha: z(n),
+            depth_sum: z(n),
+            median: z(n),
+            normal_sum: z(3 * n),
+            distortion: z(n),
+        };
         match k {
             0 => wg.rgb = full.rgb.clone(),
             1 => wg.alpha = full.alpha.clone(),
@@ -254,15 +169,17 @@ fn degenerate_splats_give_finite_outputs_and_gradients() {
     g.push([0.0, 0.2, 0.3], [1.0, 0.0, 0.0, 0.0], [40.0, 40.0], 1.0, [0.5; 3]); // huge scale
     g.push([0.2, 0.1, 0.3], [1.0, 0.2, 0.0, 0.0], [-1.0, -1.0], -1000.0, [0.5; 3]); // opacity 0
     g.push([-0.2, 0.1, 0.3], [1.0, 0.0, 0.2, 0.0], [-1.0, -1.0], 1000.0, [0.5; 3]); // opacity 1
-    let r = render(&g, &c, &Settings::default());
-    for v in r.rgb.iter().chain(&r.alpha).chain(&r.depth_sum).chain(&r.median).chain(&r.normal_sum).chain(&r.distortion) {
-        assert!(v.is_finite());
-    }
-    let grads = backward(&g, &c, &r, &weights(&r, 1));
-    for gr in &grads {
-        let vals = gr.mean.iter().chain(&gr.quat).chain(&gr.log_scale).chain(std::iter::once(&gr.opacity)).chain(gr.sh.iter().flatten());
-        for v in vals {
-            assert!(v.is_finite(), "{gr:?}");
+    for s in [Settings::reference([0.0; 3]), Settings::default()] {
+        let r = render(&g, &c, &s);
+        for v in r.rgb.iter().chain(&r.alpha).chain(&r.depth_sum).chain(&r.median).chain(&r.normal_sum).chain(&r.distortion) {
+            assert!(v.is_finite());
+        }
+        let grads = backward(&g, &c, &r, &weights(&r, 1));
+        for gr in &grads {
+            let vals = gr.mean.iter().chain(&gr.quat).chain(&gr.log_scale).chain(std::iter::once(&gr.opacity)).chain(gr.sh.iter().flatten());
+            for v in vals {
+                assert!(v.is_finite(), "{gr:?}");
+            }
         }
     }
 }
@@ -297,7 +214,7 @@ fn screen_space_gradient_matches_finite_differences() {
     // so the colour does not depend on the view direction the move also changes.
     let c = cam(28, 20);
     let rc = RCam::new(&c);
-    let s = Settings { background: [0.3, 0.2, 0.1] };
+    let s = Settings::reference([0.3, 0.2, 0.1]);
     let mut checked = 0;
     for seed in [21, 22, 23] {
         let g = random_scene(6, seed, 0, 0.6);
@@ -321,7 +238,10 @@ fn screen_space_gradient_matches_finite_differences() {
                 };
                 let fd = (moved(h) - moved(-h)) / (2.0 * h);
                 let an = grads[i].mean2d[axis];
-                assert!((fd - an).abs() <= 1e-5 * fd.abs().max(an.abs()).max(1e-2), "seed {seed} splat {i} axis {axis}: analytic {an} vs fd {fd}");
+                assert!(
+                    (fd - an).abs() <= 1e-5 * fd.abs().max(an.abs()).max(1e-2),
+                    "seed {seed} splat {i} axis {axis}: analytic {an} vs fd {fd}"
+                );
                 checked += 1;
             }
             assert!(r.radius(i) > 0.0);

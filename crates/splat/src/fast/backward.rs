@@ -1,0 +1,122 @@
+//! The f32 backward kernel of one tile: splats back to front, each over the rows its box
+//! covers, 16 pixels in lanes; each pixel recovers its transmittance by division and keeps
+//! the suffix sums of what lies behind (2DGS's backward order). A splat's gradient is summed
+//! over the tile's lanes in a fixed order and written to its slot of the sorted pair list,
+//! so the result never depends on which thread ran which tile.
+
+use super::forward::{TileRect, TileState};
+use super::lanes::{dist_m, hit, multiversion, row_span, Rows, ALPHA_MIN, LANES};
+use super::pack::Splat32;
+use crate::raster::CH;
+
+/// Per-pair gradient of the projected quantities (in the shifted frame of `Splat32`):
+/// colour (3), normal (3), alpha0, t0' (3), t1' (3), t2 (3), c2d (2).
+pub const G: usize = 18;
+pub type PairGrad = [f32; G];
+
+/// Per-pixel loss gradients of one tile: dL/d(accumulated channel), dL/d(median depth), and
+/// whether the pixel has any.
+pub struct TileGrad {
+    pub gc: [Rows; CH],
+    pub gmed: Rows,
+    pub live: Rows,
+}
+
+impl TileGrad {
+    pub fn new() -> Box<TileGrad> {
+        let z = [[0.0; LANES]; LANES];
+        Box::new(TileGrad { gc: [z; CH], gmed: z, live: z })
+    }
+}
+
+#[inline(always)]
+fn backward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) {
+    let mut t = st.t;
+    let mut suffix: [Rows; CH] = [[[0.0; LANES]; LANES]; CH];
+    for c in 0..3 {
+        for (srow, trow) in suffix[c].iter_mut().zip(&t) {
+            for l in 0..LANES {
+                srow[l] = trow[l] * bg[c];
+            }
+        }
+    }
+    let (ox, oy) = (rect.ox as f32 + 0.5, rect.oy as f32 + 0.5);
+    // Per row, one past the last list position any of its live pixels composited: a splat
+    // at or beyond it contributes to no pixel of the row.
+    let mut row_end = [0u32; LANES];
+    for r in 0..rect.rows {
+        row_end[r] = (0..LANES).map(|l| if gr.live[r][l] > 0.0 { st.last[r][l] } else { 0 }).max().unwrap_or(0);
+    }
+    for k in (0..list.len()).rev() {
+        let s = &splats[list[k] as usize];
+        let (r0, r1) = row_span(s, rect.oy, rect.rows);
+        let kk = k as u32;
+        let mut acc = [[0.0f32; LANES]; G];
+        let f_const = [s.color[0], s.color[1], s.color[2], 1.0, 0.0, s.normal[0], s.normal[1], s.normal[2]];
+        for r in r0..r1 {
+            if kk >= row_end[r] {
+                continue;
+            }
+            let dy = oy + r as f32 - s.c[1];
+            let hv = [dy * s.t2[0] - s.t1[0], dy * s.t2[1] - s.t1[1], dy * s.t2[2] - s.t1[2]];
+            let (t_row, live, last, med_idx, gmed) = (&mut t[r], &gr.live[r], &st.last[r], &st.med_idx[r], &gr.gmed[r]);
+            let gcr: [&[f32; LANES]; CH] = gr.gc.each_ref().map(|a| &a[r]);
+            let suffix: [&mut [f32; LANES]; CH] = suffix.each_mut().map(|a| &mut a[r]);
+            for l in 0..LANES {
+                let dx = ox + l as f32 - s.c[0];
+                let h = hit(s, dx, dy, hv);
+                let ok = live[l] > 0.0 && kk < last[l] && h.alpha >= ALPHA_MIN;
+                // One division for the transmittance and the ten suffix terms.
+                let inv_one_m = 1.0 / (1.0 - h.alpha);
+                let tb = t_row[l] * inv_one_m;
+                let w = h.alpha * tb;
+                let (m, dm) = dist_m(h.z);
+                let mut f = [0.0f32; CH];
+                f[..8].copy_from_slice(&f_const);
+                f[4] = h.z;
+                f[8] = m;
+                f[9] = m * m;
+                let mut dalpha = 0.0f32;
+                for c in 0..CH {
+                    dalpha += gcr[c][l] * (tb * f[c] - suffix[c][l] * inv_one_m);
+                    suffix[c][l] += if ok { w * f[c] } else { 0.0 };
+                }
+                for c in 0..3 {
+                    acc[c][l] += if ok { w * gcr[c][l] } else { 0.0 };
+                    acc[3 + c][l] += if ok { w * gcr[5 + c][l] } else { 0.0 };
+                }
+                let gc = |c: usize| gcr[c][l];
+                let mut dz = w * (gc(4) + gc(8) * dm + gc(9) * 2.0 * m * dm);
+                dz += if med_idx[l] == kk { gmed[l] } else { 0.0 };
+                let drho = if h.live { -0.5 * h.alpha * dalpha } else { 0.0 };
+                acc[6][l] += if ok && h.live { dalpha * h.g } else { 0.0 };
+                // Through the ray-splat intersection (u, v) = (q0, q1) / q2, q = hu x hv.
+                let ok3 = ok && h.use3d;
+                let du = 2.0 * h.u * drho + dz * s.t2[0];
+                let dv = 2.0 * h.v * drho + dz * s.t2[1];
+                let inv = 1.0 / if ok3 { h.q[2] } else { 1.0 };
+                let dq = [du * inv, dv * inv, -(du * h.q[0] + dv * h.q[1]) * inv * inv];
+                let dhu = [hv[1] * dq[2] - hv[2] * dq[1], hv[2] * dq[0] - hv[0] * dq[2], hv[0] * dq[1] - hv[1] * dq[0]];
+                let dhv = [dq[1] * h.hu[2] - dq[2] * h.hu[1], dq[2] * h.hu[0] - dq[0] * h.hu[2], dq[0] * h.hu[1] - dq[1] * h.hu[0]];
+                let direct = [dz * h.u, dz * h.v, dz];
+                for c in 0..3 {
+                    acc[7 + c][l] += if ok3 { -dhu[c] } else { 0.0 };
+                    acc[10 + c][l] += if ok3 { -dhv[c] } else { 0.0 };
+                    acc[13 + c][l] += if ok3 { direct[c] + dx * dhu[c] + dy * dhv[c] } else { 0.0 };
+                }
+                // Through the low-pass disc rho = 2 |x - c|^2 at depth t22 (slot 15: t2's third).
+                let ok2 = ok && !h.use3d;
+                acc[15][l] += if ok2 { dz } else { 0.0 };
+                acc[16][l] += if ok2 { -4.0 * drho * dx } else { 0.0 };
+                acc[17][l] += if ok2 { -4.0 * drho * dy } else { 0.0 };
+                t_row[l] = if ok { tb } else { t_row[l] };
+            }
+        }
+        let o = &mut out[k];
+        for (c, lanes) in acc.iter().enumerate() {
+            o[c] = lanes.iter().sum();
+        }
+    }
+}
+
+multiversion!(pub fn backward_tile(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) = backward_body);

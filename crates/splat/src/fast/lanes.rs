@@ -1,0 +1,170 @@
+//! What the f32 kernels share: the instruction-set choice made at run time (as the GEMM
+//! kernels choose theirs), a branch-free exp the compiler vectorises, and the per-pixel
+//! ray-splat evaluation of one tile row. Kernels are written as loops over the 16 pixels of a
+//! tile row with selects instead of branches; each is compiled three times (AVX-512, AVX2 +
+//! FMA, baseline) and the same operations in the same order run on every level, so the three
+//! give bit-identical results (Rust never contracts a * b + c into an FMA on its own).
+
+use super::pack::Splat32;
+
+/// Pixels of a tile row: the SIMD lanes of the kernels.
+pub const LANES: usize = crate::raster::TILE;
+/// Per-pixel values of a tile, by row.
+pub type Rows = [[f32; LANES]; LANES];
+
+/// Instruction set of the f32 kernels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Simd {
+    /// 16 f32 lanes per instruction (one tile row).
+    Avx512,
+    /// 8 f32 lanes.
+    Avx2,
+    /// Whatever the build target allows without run-time detection.
+    Baseline,
+}
+
+impl Simd {
+    /// The widest level this CPU runs.
+    pub fn detect() -> Simd {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") && std::is_x86_feature_detected!("avx512dq") {
+                return Simd::Avx512;
+            }
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                return Simd::Avx2;
+            }
+        }
+        Simd::Baseline
+    }
+
+    /// `self` if this CPU runs it, else the best level it does run.
+    pub fn supported(self) -> Simd {
+        let best = Simd::detect();
+        let rank = |s: Simd| match s {
+            Simd::Avx512 => 2,
+            Simd::Avx2 => 1,
+            Simd::Baseline => 0,
+        };
+        if rank(self) <= rank(best) {
+            self
+        } else {
+            best
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Simd::Avx512 => "avx512",
+            Simd::Avx2 => "avx2",
+            Simd::Baseline => "baseline",
+        }
+    }
+}
+
+/// Defines `$name(simd, args..)` that runs `$body(args..)` compiled for the chosen level.
+macro_rules! multiversion {
+    ($vis:vis fn $name:ident($($arg:ident: $ty:ty),*) = $body:ident) => {
+        $vis fn $name(simd: $crate::fast::Simd, $($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,fma")]
+                unsafe fn avx512($($arg: $ty),*) { $body($($arg),*) }
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn avx2($($arg: $ty),*) { $body($($arg),*) }
+                // Safety: `Simd::supported` only names levels this CPU reports.
+                match simd.supported() {
+                    $crate::fast::Simd::Avx512 => return unsafe { avx512($($arg),*) },
+                    $crate::fast::Simd::Avx2 => return unsafe { avx2($($arg),*) },
+                    $crate::fast::Simd::Baseline => {}
+                }
+            }
+            $body($($arg),*)
+        }
+    };
+}
+pub(crate) use multiversion;
+
+/// e^x for x <= 0: range reduction by ln 2 and a degree-6 Taylor polynomial on
+/// |r| <= ln2 / 2, relative error under 2e-7; exactly 0 below -30 (e^-30 ~ 1e-13, far below
+/// any alpha that counts). That flush matters for
+/// speed: most lanes of a row lie far outside a splat, and e^-87 ~ 1e-38 would make the
+/// products that follow subnormal, which costs ~100 cycles per vector operation.
+#[inline(always)]
+pub fn exp_neg(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    let far = x < -30.0;
+    let x = x.max(-30.0);
+    let n = (x * LOG2E + 0.5).floor();
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    // Safety: n is an integer in [-44, 0] (x was clamped), so the conversion is exact; the
+    // checked `as` cast would not vectorise (it tests every lane for NaN and range).
+    let ni: i32 = unsafe { n.to_int_unchecked() };
+    let e = p * f32::from_bits(((ni + 127) as u32) << 23);
+    if far {
+        0.0
+    } else {
+        e
+    }
+}
+
+pub const ALPHA_MIN: f32 = crate::project::ALPHA_MIN as f32;
+pub const T_MIN: f32 = crate::raster::T_MIN as f32;
+const DIST_K: f32 = (crate::raster::DIST_FAR / (crate::raster::DIST_FAR - crate::raster::DIST_NEAR)) as f32;
+const DIST_NEAR: f32 = crate::raster::DIST_NEAR as f32;
+
+/// The 2DGS NDC-mapped depth m(z) and dm/dz (`raster::dist_m` in f32), with one division
+/// (a 16-lane division costs as much as a dozen multiplications).
+#[inline(always)]
+pub fn dist_m(z: f32) -> (f32, f32) {
+    let iz = 1.0 / z;
+    (DIST_K * (1.0 - DIST_NEAR * iz), DIST_K * DIST_NEAR * iz * iz)
+}
+
+/// One pixel against one splat (`raster::hit` in f32, in coordinates relative to the
+/// splat's screen centre: dx = x - c.x, hv = dy t2 - t1').
+#[derive(Clone, Copy)]
+pub struct Hit {
+    /// min(0.99, alpha0 exp(-rho / 2)).
+    pub alpha: f32,
+    /// exp(-rho / 2).
+    pub g: f32,
+    /// The unclamped alpha was below 0.99 (alpha passes gradient to opacity and rho).
+    pub live: bool,
+    /// The ray-splat intersection won over the low-pass disc.
+    pub use3d: bool,
+    pub u: f32,
+    pub v: f32,
+    pub z: f32,
+    pub q: [f32; 3],
+    pub hu: [f32; 3],
+}
+
+#[inline(always)]
+pub fn hit(s: &Splat32, dx: f32, dy: f32, hv: [f32; 3]) -> Hit {
+    let hu = [dx * s.t2[0] - s.t0[0], dx * s.t2[1] - s.t0[1], dx * s.t2[2] - s.t0[2]];
+    let q = [hu[1] * hv[2] - hu[2] * hv[1], hu[2] * hv[0] - hu[0] * hv[2], hu[0] * hv[1] - hu[1] * hv[0]];
+    let ok3 = q[2].abs() > 1e-12;
+    let inv = 1.0 / if ok3 { q[2] } else { 1.0 };
+    let (u, v) = (q[0] * inv, q[1] * inv);
+    let rho3d = if ok3 { u * u + v * v } else { f32::INFINITY };
+    let rho2d = 2.0 * (dx * dx + dy * dy);
+    let use3d = rho3d <= rho2d;
+    let rho = if use3d { rho3d } else { rho2d };
+    let g = exp_neg(-0.5 * rho);
+    let a = s.alpha0 * g;
+    let z = if use3d { s.t2[0] * u + s.t2[1] * v + s.t2[2] } else { s.t2[2] };
+    Hit { alpha: a.min(0.99), g, live: a < 0.99, use3d, u, v, z, q, hu }
+}
+
+/// Rows [r0, r1) of a tile (rows relative to its origin `oy`, `rows` valid) that splat `s`'s
+/// box covers.
+#[inline(always)]
+pub fn row_span(s: &Splat32, oy: usize, rows: usize) -> (usize, usize) {
+    let r0 = (s.rows[0] as usize).max(oy) - oy;
+    let r1 = (s.rows[1] as usize).min(oy + rows).max(oy) - oy;
+    (r0, r1.max(r0))
+}

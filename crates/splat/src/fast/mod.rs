@@ -1,0 +1,205 @@
+//! The f32 rasteriser that train, render and bench use (the f64 `raster` module is the
+//! reference the tests compare it with). Per view: splats projected once (`project`), packed
+//! into f32 records, binned to the tiles their alpha >= 1/255 region really meets and sorted
+//! once by (tile, depth); per tile, a forward and a backward kernel over 16-pixel rows in
+//! SIMD lanes (AVX-512, AVX2 or baseline, chosen at run time). Per-splat gradients are written
+//! per (tile, splat) pair and reduced in pair order in f64: the same output for any number of
+//! threads and any instruction set.
+
+mod backward;
+mod cull;
+mod forward;
+mod lanes;
+mod pack;
+
+pub use cull::tiles_touched;
+pub use lanes::Simd;
+
+use crate::project::{Proj, ProjGrad};
+use crate::raster::{empty_render, Render, RenderGrad, Settings, CH, TILE};
+use backward::{backward_tile, PairGrad, TileGrad, G};
+use forward::{forward_tile, TileRect, TileState};
+use pack::Splat32;
+use rayon::prelude::*;
+use uf_geom::Camera;
+
+/// What the f32 forward leaves for its backward.
+pub struct Saved {
+    simd: Simd,
+    /// Splat index of each visible splat.
+    vis: Vec<u32>,
+    splats: Vec<Splat32>,
+    bins: cull::Bins,
+    tiles: Vec<Box<TileState>>,
+}
+
+impl std::fmt::Debug for Saved {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "fast::Saved({} visible splats, {} pairs, {})", self.vis.len(), self.bins.pairs.len(), self.simd.name())
+    }
+}
+
+impl Clone for Saved {
+    fn clone(&self) -> Saved {
+        Saved { simd: self.simd, vis: self.vis.clone(), splats: self.splats.clone(), bins: cull::Bins { pairs: self.bins.pairs.clone(), ranges: self.bins.ranges.clone() }, tiles: self.tiles.clone() }
+    }
+}
+
+/// Work of one f32 render: (tile, splat) pairs, and tile rows those pairs cover.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Work {
+    pub pairs: usize,
+    pub rows: usize,
+}
+
+impl Saved {
+    pub fn work(&self, w: usize, h: usize) -> Work {
+        let rows = (self.bins.ranges.par_iter().enumerate())
+            .map(|(ti, &(a, b))| {
+                let rect = tile_rect(ti, w, h);
+                self.bins.pairs[a..b].iter().map(|&v| { let (r0, r1) = lanes::row_span(&self.splats[v as usize], rect.oy, rect.rows); r1 - r0 }).sum::<usize>()
+            })
+            .sum();
+        Work { pairs: self.bins.pairs.len(), rows }
+    }
+}
+
+fn tile_rect(ti: usize, w: usize, h: usize) -> TileRect {
+    let tw = w.div_ceil(TILE);
+    let (ox, oy) = ((ti % tw) * TILE, (ti / tw) * TILE);
+    TileRect { ox, oy, cols: (w - ox).min(TILE), rows: (h - oy).min(TILE) }
+}
+
+pub(crate) fn render(proj: Vec<Proj>, cam: &Camera, s: &Settings) -> Render {
+    let (w, h) = (cam.width, cam.height);
+    let simd = s.simd.unwrap_or_else(Simd::detect).supported();
+    let vis: Vec<u32> = (0..proj.len() as u32).filter(|&i| proj[i as usize].visible).collect();
+    let splats: Vec<Splat32> = vis.par_iter().map(|&i| Splat32::new(&proj[i as usize])).collect();
+    let bins = cull::bin(&proj, &vis, w, h);
+    let tiles: Vec<Box<TileState>> = bins
+        .ranges
+        .par_iter()
+        .enumerate()
+        .map(|(ti, &(a, b))| {
+            let mut st = TileState::new();
+            forward_tile(simd, &splats, &bins.pairs[a..b], tile_rect(ti, w, h), &mut st);
+            st
+        })
+        .collect();
+    let mut r = empty_render(proj, w, h, s.background);
+    write_maps(&mut r, &tiles, s.background);
+    r.fast = Some(Box::new(Saved { simd, vis, splats, bins, tiles }));
+    r
+}
+
+/// The render's maps from the tiles' accumulators, one band of tile rows per task.
+fn write_maps(r: &mut Render, tiles: &[Box<TileState>], bg: [f64; 3]) {
+    let (w, h) = (r.width, r.height);
+    debug_assert_eq!(tiles.len(), w.div_ceil(TILE) * h.div_ceil(TILE));
+    let tw = w.div_ceil(TILE);
+    let band = TILE * w;
+    let bands = r.rgb.par_chunks_mut(3 * band).zip(r.alpha.par_chunks_mut(band)).zip(r.depth_sum.par_chunks_mut(band)).zip(r.median.par_chunks_mut(band)).zip(r.normal_sum.par_chunks_mut(3 * band)).zip(r.distortion.par_chunks_mut(band));
+    bands.enumerate().for_each(|(ty, (((((rgb, alpha), depth), median), normal), dist))| {
+        for tx in 0..tw {
+            let st = &tiles[ty * tw + tx];
+            let rect = tile_rect(ty * tw + tx, w, h);
+            for rr in 0..rect.rows {
+                for l in 0..rect.cols {
+                    let i = rr * w + rect.ox + l;
+                    let a = |c: usize| st.acc[c][rr][l] as f64;
+                    for c in 0..3 {
+                        rgb[3 * i + c] = (a(c) + st.t[rr][l] as f64 * bg[c]).clamp(0.0, 1.0);
+                        normal[3 * i + c] = a(5 + c);
+                    }
+                    alpha[i] = a(3);
+                    depth[i] = a(4);
+                    median[i] = st.med[rr][l] as f64;
+                    dist[i] = a(3) * a(9) - a(8) * a(8);
+                }
+            }
+        }
+    });
+}
+
+/// The per-pixel loss gradients of tile `ti` (`raster::backward_reference`'s set-up in f32).
+fn tile_grad(ti: usize, r: &Render, st: &TileState, dr: &RenderGrad) -> Box<TileGrad> {
+    let (w, h) = (r.width, r.height);
+    let rect = tile_rect(ti, w, h);
+    let get = |v: &Vec<f64>, i: usize| if v.is_empty() { 0.0 } else { v[i] };
+    let mut g = TileGrad::new();
+    for rr in 0..rect.rows {
+        for l in 0..rect.cols {
+            let i = (rect.oy + rr) * w + rect.ox + l;
+            let acc = |c: usize| st.acc[c][rr][l] as f64;
+            let mut gc = [0.0f64; CH];
+            for c in 0..3 {
+                let v = acc(c) + st.t[rr][l] as f64 * r.bg[c];
+                if (0.0..=1.0).contains(&v) && !dr.rgb.is_empty() {
+                    gc[c] = dr.rgb[3 * i + c];
+                }
+                gc[5 + c] = get(&dr.normal_sum, 3 * i + c);
+            }
+            let gd = get(&dr.distortion, i);
+            gc[3] = get(&dr.alpha, i) + gd * acc(9);
+            gc[4] = get(&dr.depth_sum, i);
+            gc[8] = -2.0 * acc(8) * gd;
+            gc[9] = acc(3) * gd;
+            let gmed = get(&dr.median, i);
+            for c in 0..CH {
+                g.gc[c][rr][l] = gc[c] as f32;
+            }
+            g.gmed[rr][l] = gmed as f32;
+            g.live[rr][l] = if gc.iter().all(|&v| v == 0.0) && gmed == 0.0 { 0.0 } else { 1.0 };
+        }
+    }
+    g
+}
+
+/// Per-splat gradients of the projected quantities (indexed by splat, `n` of them).
+pub(crate) fn backward(n: usize, r: &Render, sv: &Saved, dr: &RenderGrad) -> Vec<ProjGrad> {
+    let (w, h) = (r.width, r.height);
+    let bg = [r.bg[0] as f32, r.bg[1] as f32, r.bg[2] as f32];
+    let mut pair_grads: Vec<PairGrad> = vec![[0.0; G]; sv.bins.pairs.len()];
+    // One disjoint slice of the pair list per tile.
+    let mut slices: Vec<&mut [PairGrad]> = Vec::with_capacity(sv.bins.ranges.len());
+    let mut rest: &mut [PairGrad] = &mut pair_grads;
+    for &(a, b) in &sv.bins.ranges {
+        let (mine, tail) = std::mem::take(&mut rest).split_at_mut(b - a);
+        slices.push(mine);
+        rest = tail;
+    }
+    slices.into_par_iter().enumerate().for_each(|(ti, out)| {
+        if out.is_empty() {
+            return;
+        }
+        let (a, b) = sv.bins.ranges[ti];
+        let st = &sv.tiles[ti];
+        let gr = tile_grad(ti, r, st, dr);
+        backward_tile(sv.simd, &sv.splats, &sv.bins.pairs[a..b], tile_rect(ti, w, h), st, &gr, bg, out);
+    });
+    // Sum per visible splat in pair order (tile order), in f64.
+    let mut sums = vec![[0.0f64; G]; sv.vis.len()];
+    for (&v, pg) in sv.bins.pairs.iter().zip(&pair_grads) {
+        let s = &mut sums[v as usize];
+        for c in 0..G {
+            s[c] += pg[c] as f64;
+        }
+    }
+    let mut out = vec![ProjGrad::default(); n];
+    for (v, s) in sums.iter().enumerate() {
+        let sp = &sv.splats[v];
+        let (cx, cy) = (sp.c[0] as f64, sp.c[1] as f64);
+        let pg = &mut out[sv.vis[v] as usize];
+        pg.color = [s[0], s[1], s[2]];
+        pg.normal = [s[3], s[4], s[5]];
+        pg.alpha0 = s[6];
+        // Undo the shift t0' = t0 - cx t2, t1' = t1 - cy t2.
+        for c in 0..3 {
+            pg.t[0][c] = s[7 + c];
+            pg.t[1][c] = s[10 + c];
+            pg.t[2][c] = s[13 + c] - cx * s[7 + c] - cy * s[10 + c];
+        }
+        pg.c2d = [s[16], s[17]];
+    }
+    out
+}

@@ -1,0 +1,202 @@
+//! The f32 rasteriser against the f64 reference and the brute-force renderer: outputs and
+//! every parameter gradient within bounds set by f32 rounding, exact tile culling that never
+//! drops a touched pixel, and results independent of thread count and instruction set.
+
+mod common;
+
+use common::{brute, cam, random_scene};
+use rand::{Rng, SeedableRng};
+use uf_geom::{Camera, DVec2, DVec3};
+use uf_splat::fast::tiles_touched;
+use uf_splat::project::{normalize_quat, project, rotation, RCam, ALPHA_MIN};
+use uf_splat::raster::TILE;
+use uf_splat::{backward, render, Gaussians, ParamGrad, Render, RenderGrad, Settings, Simd};
+
+/// A scene with the cases the kernels must get right: many overlapping splats (saturating
+/// pixels), edge-on and oblique surfels, splats behind the camera, large and off-screen ones.
+fn hard_scene(seed: u64, n: usize) -> Gaussians {
+    let mut g = random_scene(n, seed, 3, 1.4);
+    g.push([0.1, 0.0, 0.4], [0.7071, 0.7071, 0.0, 0.0], [-0.5, -0.6], 1.5, [0.9, 0.1, 0.1]);
+    g.push([0.3, -3.9, 1.2], [1.0, 0.0, 0.0, 0.0], [-1.0, -1.0], 2.0, [0.1, 0.9, 0.1]);
+    g.push([0.0, 1.0, 0.3], [0.9, 0.1, 0.3, 0.0], [0.8, 0.5], 0.5, [0.5, 0.5, 0.1]);
+    g.push([30.0, 0.0, 0.3], [1.0, 0.0, 0.0, 0.0], [-1.0, -1.0], 2.0, [0.5, 0.5, 0.1]);
+    g
+}
+
+fn weights(r: &Render, seed: u64) -> RenderGrad {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    let mut v = |n: usize| (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect::<Vec<f64>>();
+    let n = r.width * r.height;
+    RenderGrad { rgb: v(3 * n), alpha: v(n), depth_sum: v(n), median: v(n), normal_sum: v(3 * n), distortion: v(n) }
+}
+
+fn maps(r: &Render) -> [(&'static str, &Vec<f64>); 6] {
+    [("rgb", &r.rgb), ("alpha", &r.alpha), ("depth", &r.depth_sum), ("median", &r.median), ("normal", &r.normal_sum), ("distortion", &r.distortion)]
+}
+
+#[test]
+fn f32_outputs_match_the_f64_reference() {
+    // Where both paths take the same per-pixel decisions the difference is rounding: inputs
+    // rounded to f32 (relative 6e-8), amplified by the ray-splat solve, the exp polynomial
+    // (2e-7) and ~100 compositing steps: a few 1e-7 on values of order 1 (measured: <= 5e-7;
+    // depth ~ 4 is scaled by 5; distortion W S2 - S1^2 is a difference of terms of order 1,
+    // so its error is absolute), so 1e-5 leaves a margin of 20.
+    // Where a contribution sits within rounding of the alpha >= 1/255 or the transmittance
+    // cut, the two may decide differently; the pixel then moves by about one contribution,
+    // alpha T f <= 2/255 f. Such pixels must be rare (< 0.2 %; none in these scenes today).
+    let bg = [0.2, 0.4, 0.9];
+    for seed in 0..3 {
+        let g = hard_scene(seed, 400);
+        let c = cam(97, 61);
+        let a = render(&g, &c, &Settings::reference(bg));
+        let b = render(&g, &c, &Settings::new(bg));
+        for ((name, x), (_, y)) in maps(&a).into_iter().zip(maps(&b)) {
+            let scale = if matches!(name, "depth" | "median") { 5.0 } else { 1.0 };
+            let diffs: Vec<f64> = x.iter().zip(y.iter()).map(|(p, q)| (p - q).abs() / scale).collect();
+            let off = diffs.iter().filter(|&&d| d > 1e-5).count();
+            let worst = diffs.iter().cloned().fold(0.0, f64::max);
+            assert!((off as f64) < 2e-3 * diffs.len() as f64, "seed {seed} {name}: {off} of {} values differ by > 1e-5 x {scale}", diffs.len());
+            let bound = if name == "median" { 1.0 } else { 0.05 };
+            assert!(worst < bound, "seed {seed} {name}: worst difference {worst} x {scale}");
+        }
+        assert!(b.alpha.iter().filter(|&&v| v > 0.9).count() > b.alpha.len() / 4, "scene too sparse to test saturation");
+    }
+}
+
+#[test]
+fn f32_matches_the_brute_force_renderer() {
+    // Independent of both implementations; same bounds as against the f64 reference.
+    let bg = [0.1, 0.1, 0.1];
+    let g = hard_scene(7, 150);
+    let c = cam(70, 45);
+    let r = render(&g, &c, &Settings::new(bg));
+    let b = brute(&g, &c, bg);
+    for (name, x, y) in [("rgb", &r.rgb, &b.rgb), ("alpha", &r.alpha, &b.alpha), ("normal", &r.normal_sum, &b.normal_sum)] {
+        let off = x.iter().zip(y).filter(|(p, q)| (*p - *q).abs() > 1e-4).count();
+        assert!((off as f64) < 5e-3 * x.len() as f64, "{name}: {off} of {} values differ", x.len());
+    }
+}
+
+/// Parameter gradients flattened per group (mean, quat, scale, opacity, sh).
+fn groups(gr: &[ParamGrad]) -> [(&'static str, Vec<f64>); 5] {
+    [
+        ("mean", gr.iter().flat_map(|p| p.mean).collect()),
+        ("quat", gr.iter().flat_map(|p| p.quat).collect()),
+        ("scale", gr.iter().flat_map(|p| p.log_scale).collect()),
+        ("opacity", gr.iter().map(|p| p.opacity).collect()),
+        ("sh", gr.iter().flat_map(|p| p.sh.into_iter().flatten()).collect()),
+    ]
+}
+
+#[test]
+fn f32_gradients_match_the_f64_reference() {
+    // Per parameter group, |g32 - g64| / |g64| over all splats. Rounding alone gives ~1e-6
+    // (f32 per-pixel terms, up to 256 summed per tile, per-tile sums added in f64; measured
+    // 2e-7 to 2e-6); a threshold decision taken differently (see the forward test) would add
+    // one pixel's contribution out of thousands. Bounds: 1e-4 per group, and 1e-3 for each
+    // splat whose mean gradient is above 1 % of the largest.
+    for seed in 0..3 {
+        let g = hard_scene(10 + seed, 300);
+        let c = cam(80, 56);
+        let a = render(&g, &c, &Settings::reference([0.3, 0.2, 0.1]));
+        let b = render(&g, &c, &Settings::new([0.3, 0.2, 0.1]));
+        let wg = weights(&a, seed);
+        let (ga, gb) = (backward(&g, &c, &a, &wg), backward(&g, &c, &b, &wg));
+        for ((name, x), (_, y)) in groups(&ga).into_iter().zip(groups(&gb)) {
+            let norm = x.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let err = x.iter().zip(&y).map(|(p, q)| (p - q).powi(2)).sum::<f64>().sqrt();
+            assert!(norm > 0.0 && err < 1e-4 * norm, "seed {seed} {name}: relative error {}", err / norm);
+        }
+        let mean = |p: &ParamGrad| p.mean.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let top = ga.iter().map(mean).fold(0.0, f64::max);
+        let mut checked = 0;
+        for (p, q) in ga.iter().zip(&gb) {
+            if mean(p) > 1e-2 * top {
+                let d = (0..3).map(|k| (p.mean[k] - q.mean[k]).powi(2)).sum::<f64>().sqrt();
+                assert!(d < 1e-3 * mean(p), "seed {seed}: splat mean gradient {:?} vs {:?}", p.mean, q.mean);
+                checked += 1;
+            }
+        }
+        assert!(checked > 50, "only {checked} splats checked");
+    }
+}
+
+/// alpha of splat i at pixel (px, py) from the world-space ray (as `common::brute`).
+fn brute_alpha(g: &Gaussians, c: &Camera, rc: &RCam, i: usize, px: usize, py: usize) -> f64 {
+    let p = project(g, i, rc);
+    if !p.projectable {
+        return 0.0;
+    }
+    let (o, d) = c.ray(DVec2::new(px as f64 + 0.5, py as f64 + 0.5));
+    let r = rotation(normalize_quat(g.quat[i]).0);
+    let col = |k: usize| DVec3::new(r[0][k], r[1][k], r[2][k]);
+    let mu = DVec3::from_array(g.mean[i]);
+    let denom = col(2).dot(d);
+    let rho3d = if denom.abs() > 1e-14 {
+        let x = o + d * (col(2).dot(mu - o) / denom);
+        let (u, v) = ((x - mu).dot(col(0)) / g.log_scale[i][0].exp(), (x - mu).dot(col(1)) / g.log_scale[i][1].exp());
+        u * u + v * v
+    } else {
+        f64::INFINITY
+    };
+    let (dx, dy) = (px as f64 + 0.5 - p.c2d[0], py as f64 + 0.5 - p.c2d[1]);
+    let rho = rho3d.min(2.0 * (dx * dx + dy * dy));
+    (p.alpha0 * (-0.5 * rho).exp()).min(0.99)
+}
+
+#[test]
+fn exact_tile_culling_never_drops_a_touched_pixel() {
+    let (w, h) = (90, 70);
+    let c = cam(w, h);
+    let rc = RCam::new(&c);
+    let tw = w.div_ceil(TILE);
+    let mut g = hard_scene(3, 120);
+    // Long thin and steeply oblique surfels, where a box is loose and the conic is not an
+    // axis-aligned shape.
+    g.push([0.0, 0.0, 0.3], [0.92, 0.0, 0.0, 0.38], [0.2, -3.0], 2.0, [0.5; 3]);
+    g.push([-0.4, 0.5, 0.5], [0.6, 0.6, 0.2, 0.1], [-0.3, -2.5], 2.0, [0.5; 3]);
+    let (mut touched_tiles, mut box_tiles) = (0, 0);
+    for i in 0..g.len() {
+        let p = project(&g, i, &rc);
+        let mut kept = Vec::new();
+        tiles_touched(&p, w, h, &mut kept);
+        if p.visible {
+            let [x0, x1, y0, y1] = p.bbox;
+            box_tiles += ((x1 - 1) / TILE - x0 / TILE + 1) * ((y1 - 1) / TILE - y0 / TILE + 1);
+        }
+        touched_tiles += kept.len();
+        for py in 0..h {
+            for px in 0..w {
+                if brute_alpha(&g, &c, &rc, i, px, py) >= ALPHA_MIN {
+                    let tile = (py / TILE * tw + px / TILE) as u32;
+                    assert!(kept.contains(&tile), "splat {i} touches pixel ({px}, {py}) but its tile {tile} was culled");
+                }
+            }
+        }
+    }
+    assert!(touched_tiles < box_tiles, "exact culling kept {touched_tiles} of {box_tiles} box tiles");
+}
+
+fn run(g: &Gaussians, c: &Camera, s: &Settings, threads: usize) -> (Render, Vec<ParamGrad>) {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| {
+        let r = render(g, c, s);
+        let gr = backward(g, c, &r, &weights(&r, 5));
+        (r, gr)
+    })
+}
+
+#[test]
+fn same_results_for_any_thread_count_and_instruction_set() {
+    let g = hard_scene(4, 500);
+    let c = cam(100, 70);
+    let (r1, g1) = run(&g, &c, &Settings::new([0.1; 3]), 1);
+    for (threads, simd) in [(2, None), (3, None), (2, Some(Simd::Avx2)), (1, Some(Simd::Baseline))] {
+        let s = Settings { simd, ..Settings::new([0.1; 3]) };
+        let (r2, g2) = run(&g, &c, &s, threads);
+        for ((name, x), (_, y)) in maps(&r1).into_iter().zip(maps(&r2)) {
+            assert!(x == y, "{name} differs with {threads} threads, {simd:?}");
+        }
+        assert!(g1 == g2, "gradients differ with {threads} threads, {simd:?}");
+    }
+}
