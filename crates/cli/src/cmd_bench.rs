@@ -256,19 +256,26 @@ fn bench_splat(a: &Args) -> Result<()> {
         let mut times = Vec::new();
         for precision in [Precision::F64, Precision::F32] {
             let settings = Settings { precision, ..Settings::default() };
+            // Median over the timed steps: this machine is shared, and single steps vary by 30 %.
+            let median = |mut v: Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
             let mut r = uf_splat::render(&g, &cam, &settings);
-            let t0 = Instant::now();
+            let (mut fwd, mut fb) = (Vec::new(), Vec::new());
             for _ in 0..steps {
+                let t0 = Instant::now();
                 r = uf_splat::render(&g, &cam, &settings);
+                fwd.push(1e3 * t0.elapsed().as_secs_f64());
             }
-            let fwd = 1e3 * t0.elapsed().as_secs_f64() / steps as f64;
             let dr = uf_splat::RenderGrad { rgb: vec![1e-3; r.rgb.len()], depth_sum: vec![1e-3; r.alpha.len()], ..Default::default() };
-            let t1 = Instant::now();
             for _ in 0..steps {
+                let t1 = Instant::now();
                 let r = uf_splat::render(&g, &cam, &settings);
                 std::hint::black_box(uf_splat::backward(&g, &cam, &r, &dr));
+                fb.push(1e3 * t1.elapsed().as_secs_f64());
             }
-            let fb = 1e3 * t1.elapsed().as_secs_f64() / steps as f64;
+            let (fwd, fb) = (median(fwd), median(fb));
             let cover = r.alpha.iter().filter(|&&x| x > 0.5).count() as f64 / r.alpha.len() as f64;
             let name = if precision == Precision::F64 { "f64-reference" } else { "f32" };
             let work = r.work().map(|w| format!(" tile_pairs={} tile_rows={}", w.pairs, w.rows)).unwrap_or_default();

@@ -118,6 +118,9 @@ pub struct TrainConfig {
     /// for 4DGaussians' own).
     pub deform: crate::model::DeformSizes,
     pub background: [f64; 3],
+    /// Rasteriser: "f32" (the SIMD path, default) or "f64" (the scalar reference the
+    /// gradient tests check; 2-4x slower, for comparisons).
+    pub rasteriser: uf_splat::Precision,
     pub seed: u64,
     /// Hold out every frame with index % stride == 1 (0 = none).
     pub holdout_frame_stride: usize,
@@ -170,6 +173,7 @@ impl Default for TrainConfig {
             lr_deform_final: 1.6e-5,
             deform: Default::default(),
             background: [0.0; 3],
+            rasteriser: uf_splat::Precision::F32,
             seed: 0,
             holdout_frame_stride: 0,
             checkpoint_every: 500,

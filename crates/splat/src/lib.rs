@@ -1,7 +1,9 @@
 //! Differentiable 2D Gaussian splatting on the CPU (DESIGN.md §3): surfels with position,
 //! quaternion, two log-scales, logit opacity and SH colour up to degree 3; a tile-based
 //! forward rasteriser (colour, alpha, expected and median depth, normals, distortion) and a
-//! hand-written backward for every parameter and output; the 3DGS/2DGS PLY layout.
+//! hand-written backward for every parameter and output; the 3DGS/2DGS PLY layout. Two paths
+//! compute the same function: `fast` (f32, SIMD, exact tile culling; what the tools use) and
+//! `raster` (f64, scalar; the reference the finite-difference tests check).
 
 pub mod gaussians;
 pub mod params;

@@ -22,7 +22,8 @@ pub const CH: usize = 10;
 
 /// Which rasteriser runs: the f32 SIMD path (`fast`, what train, render and bench use) or
 /// this module's f64 scalar reference (what the finite-difference tests run on).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Precision {
     #[default]
     F32,

@@ -4,7 +4,7 @@
 //! over the tile's lanes in a fixed order and written to its slot of the sorted pair list,
 //! so the result never depends on which thread ran which tile.
 
-use super::forward::{TileRect, TileState};
+use super::forward::{pass, Pass, TileRect, TileState};
 use super::lanes::{dist_m, hit, multiversion, row_span, Rows, ALPHA_MIN, LANES};
 use super::pack::Splat32;
 use crate::raster::CH;
@@ -52,70 +52,101 @@ fn backward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileStat
         let (r0, r1) = row_span(s, rect.oy, rect.rows);
         let kk = k as u32;
         let mut acc = [[0.0f32; LANES]; G];
-        let f_const = [s.color[0], s.color[1], s.color[2], 1.0, 0.0, s.normal[0], s.normal[1], s.normal[2]];
+        let base = ox - s.c[0];
+        let p = pass(s, rect.ox, rect.cols);
         for r in r0..r1 {
             if kk >= row_end[r] {
                 continue;
             }
             let dy = oy + r as f32 - s.c[1];
             let hv = [dy * s.t2[0] - s.t1[0], dy * s.t2[1] - s.t1[1], dy * s.t2[2] - s.t1[2]];
-            let (t_row, live, last, med_idx, gmed) = (&mut t[r], &gr.live[r], &st.last[r], &st.med_idx[r], &gr.gmed[r]);
-            let gcr: [&[f32; LANES]; CH] = gr.gc.each_ref().map(|a| &a[r]);
-            let suffix: [&mut [f32; LANES]; CH] = suffix.each_mut().map(|a| &mut a[r]);
-            for l in 0..LANES {
-                let dx = ox + l as f32 - s.c[0];
-                let h = hit(s, dx, dy, hv);
-                let ok = live[l] > 0.0 && kk < last[l] && h.alpha >= ALPHA_MIN;
-                // One division for the transmittance and the ten suffix terms.
-                let inv_one_m = 1.0 / (1.0 - h.alpha);
-                let tb = t_row[l] * inv_one_m;
-                let w = h.alpha * tb;
-                let (m, dm) = dist_m(h.z);
-                let mut f = [0.0f32; CH];
-                f[..8].copy_from_slice(&f_const);
-                f[4] = h.z;
-                f[8] = m;
-                f[9] = m * m;
-                let mut dalpha = 0.0f32;
-                for c in 0..CH {
-                    dalpha += gcr[c][l] * (tb * f[c] - suffix[c][l] * inv_one_m);
-                    suffix[c][l] += if ok { w * f[c] } else { 0.0 };
-                }
-                for c in 0..3 {
-                    acc[c][l] += if ok { w * gcr[c][l] } else { 0.0 };
-                    acc[3 + c][l] += if ok { w * gcr[5 + c][l] } else { 0.0 };
-                }
-                let gc = |c: usize| gcr[c][l];
-                let mut dz = w * (gc(4) + gc(8) * dm + gc(9) * 2.0 * m * dm);
-                dz += if med_idx[l] == kk { gmed[l] } else { 0.0 };
-                let drho = if h.live { -0.5 * h.alpha * dalpha } else { 0.0 };
-                acc[6][l] += if ok && h.live { dalpha * h.g } else { 0.0 };
-                // Through the ray-splat intersection (u, v) = (q0, q1) / q2, q = hu x hv.
-                let ok3 = ok && h.use3d;
-                let du = 2.0 * h.u * drho + dz * s.t2[0];
-                let dv = 2.0 * h.v * drho + dz * s.t2[1];
-                let inv = 1.0 / if ok3 { h.q[2] } else { 1.0 };
-                let dq = [du * inv, dv * inv, -(du * h.q[0] + dv * h.q[1]) * inv * inv];
-                let dhu = [hv[1] * dq[2] - hv[2] * dq[1], hv[2] * dq[0] - hv[0] * dq[2], hv[0] * dq[1] - hv[1] * dq[0]];
-                let dhv = [dq[1] * h.hu[2] - dq[2] * h.hu[1], dq[2] * h.hu[0] - dq[0] * h.hu[2], dq[0] * h.hu[1] - dq[1] * h.hu[0]];
-                let direct = [dz * h.u, dz * h.v, dz];
-                for c in 0..3 {
-                    acc[7 + c][l] += if ok3 { -dhu[c] } else { 0.0 };
-                    acc[10 + c][l] += if ok3 { -dhv[c] } else { 0.0 };
-                    acc[13 + c][l] += if ok3 { direct[c] + dx * dhu[c] + dy * dhv[c] } else { 0.0 };
-                }
-                // Through the low-pass disc rho = 2 |x - c|^2 at depth t22 (slot 15: t2's third).
-                let ok2 = ok && !h.use3d;
-                acc[15][l] += if ok2 { dz } else { 0.0 };
-                acc[16][l] += if ok2 { -4.0 * drho * dx } else { 0.0 };
-                acc[17][l] += if ok2 { -4.0 * drho * dy } else { 0.0 };
-                t_row[l] = if ok { tb } else { t_row[l] };
+            let mut row = BackRow {
+                t: &mut t[r],
+                suffix: suffix.each_mut().map(|a| &mut a[r]),
+                gc: gr.gc.each_ref().map(|a| &a[r]),
+                live: &gr.live[r],
+                last: &st.last[r],
+                med_idx: &st.med_idx[r],
+                gmed: &gr.gmed[r],
+            };
+            match p {
+                Pass::Skip => {}
+                Pass::Half(0) => accumulate::<{ LANES / 2 }, 0>(s, kk, base, dy, hv, &mut row, &mut acc),
+                Pass::Half(_) => accumulate::<{ LANES / 2 }, { LANES / 2 }>(s, kk, base, dy, hv, &mut row, &mut acc),
+                Pass::Row => accumulate::<LANES, 0>(s, kk, base, dy, hv, &mut row, &mut acc),
             }
         }
         let o = &mut out[k];
         for (c, lanes) in acc.iter().enumerate() {
             o[c] = lanes.iter().sum();
         }
+    }
+}
+
+/// One tile row's state in the backward walk.
+struct BackRow<'a> {
+    t: &'a mut [f32; LANES],
+    suffix: [&'a mut [f32; LANES]; CH],
+    gc: [&'a [f32; LANES]; CH],
+    live: &'a [f32; LANES],
+    last: &'a [u32; LANES],
+    med_idx: &'a [u32; LANES],
+    gmed: &'a [f32; LANES],
+}
+
+/// Splat `s`'s gradient terms at lanes [OFF, OFF + N) of a row, added to `acc`'s lanes.
+#[inline(always)]
+fn accumulate<const N: usize, const OFF: usize>(s: &Splat32, kk: u32, base: f32, dy: f32, hv: [f32; 3], row: &mut BackRow, acc: &mut [[f32; LANES]; G]) {
+    let f_const = [s.color[0], s.color[1], s.color[2], 1.0, 0.0, s.normal[0], s.normal[1], s.normal[2]];
+    for i in 0..N {
+        let l = OFF + i;
+        let dx = base + l as f32;
+        let h = hit(s, dx, dy, hv);
+        let ok = row.live[l] > 0.0 && kk < row.last[l] && h.alpha >= ALPHA_MIN;
+        // One division for the transmittance and the ten suffix terms.
+        let inv_one_m = 1.0 / (1.0 - h.alpha);
+        let tb = row.t[l] * inv_one_m;
+        let w = h.alpha * tb;
+        let (m, dm) = dist_m(h.z);
+        let mut f = [0.0f32; CH];
+        f[..8].copy_from_slice(&f_const);
+        f[4] = h.z;
+        f[8] = m;
+        f[9] = m * m;
+        let mut dalpha = 0.0f32;
+        for c in 0..CH {
+            dalpha += row.gc[c][l] * (tb * f[c] - row.suffix[c][l] * inv_one_m);
+            row.suffix[c][l] += if ok { w * f[c] } else { 0.0 };
+        }
+        for c in 0..3 {
+            acc[c][l] += if ok { w * row.gc[c][l] } else { 0.0 };
+            acc[3 + c][l] += if ok { w * row.gc[5 + c][l] } else { 0.0 };
+        }
+        let gc = |c: usize| row.gc[c][l];
+        let mut dz = w * (gc(4) + gc(8) * dm + gc(9) * 2.0 * m * dm);
+        dz += if row.med_idx[l] == kk { row.gmed[l] } else { 0.0 };
+        let drho = if h.live { -0.5 * h.alpha * dalpha } else { 0.0 };
+        acc[6][l] += if ok && h.live { dalpha * h.g } else { 0.0 };
+        // Through the ray-splat intersection (u, v) = (q0, q1) / q2, q = hu x hv.
+        let ok3 = ok && h.use3d;
+        let du = 2.0 * h.u * drho + dz * s.t2[0];
+        let dv = 2.0 * h.v * drho + dz * s.t2[1];
+        let inv = 1.0 / if ok3 { h.q[2] } else { 1.0 };
+        let dq = [du * inv, dv * inv, -(du * h.q[0] + dv * h.q[1]) * inv * inv];
+        let dhu = [hv[1] * dq[2] - hv[2] * dq[1], hv[2] * dq[0] - hv[0] * dq[2], hv[0] * dq[1] - hv[1] * dq[0]];
+        let dhv = [dq[1] * h.hu[2] - dq[2] * h.hu[1], dq[2] * h.hu[0] - dq[0] * h.hu[2], dq[0] * h.hu[1] - dq[1] * h.hu[0]];
+        let direct = [dz * h.u, dz * h.v, dz];
+        for c in 0..3 {
+            acc[7 + c][l] += if ok3 { -dhu[c] } else { 0.0 };
+            acc[10 + c][l] += if ok3 { -dhv[c] } else { 0.0 };
+            acc[13 + c][l] += if ok3 { direct[c] + dx * dhu[c] + dy * dhv[c] } else { 0.0 };
+        }
+        // Through the low-pass disc rho = 2 |x - c|^2 at depth t22 (slot 15: t2's third).
+        let ok2 = ok && !h.use3d;
+        acc[15][l] += if ok2 { dz } else { 0.0 };
+        acc[16][l] += if ok2 { -4.0 * drho * dx } else { 0.0 };
+        acc[17][l] += if ok2 { -4.0 * drho * dy } else { 0.0 };
+        row.t[l] = if ok { tb } else { row.t[l] };
     }
 }
 

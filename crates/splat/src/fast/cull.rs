@@ -100,18 +100,22 @@ pub struct Bins {
 
 pub fn bin(proj: &[Proj], vis: &[u32], w: usize, h: usize) -> Bins {
     let n_tiles = w.div_ceil(TILE) * h.div_ceil(TILE);
-    let mut keys: Vec<(u64, u32)> = vis
+    // Tiles per splat in parallel, then the keys at their exact size (growing one vector of
+    // ~10^6 keys by doubling re-faults its pages at every step).
+    let lists: Vec<Vec<u32>> = vis
         .par_iter()
-        .enumerate()
-        .flat_map_iter(|(v, &i)| {
-            let p = &proj[i as usize];
+        .map(|&i| {
             let mut t = Vec::new();
-            tiles_touched(p, w, h, &mut t);
-            // Visible splats lie beyond the near plane, so depth > 0 and its bits sort as it does.
-            let d = (p.depth as f32).to_bits() as u64;
-            t.into_iter().map(move |tile| (((tile as u64) << 32) | d, v as u32))
+            tiles_touched(&proj[i as usize], w, h, &mut t);
+            t
         })
         .collect();
+    let mut keys: Vec<(u64, u32)> = Vec::with_capacity(lists.iter().map(Vec::len).sum());
+    for (v, (tiles, &i)) in lists.iter().zip(vis).enumerate() {
+        // Visible splats lie beyond the near plane, so depth > 0 and its bits sort as it does.
+        let d = (proj[i as usize].depth as f32).to_bits() as u64;
+        keys.extend(tiles.iter().map(|&tile| (((tile as u64) << 32) | d, v as u32)));
+    }
     keys.par_sort_unstable();
     // Consecutive ranges in tile order (empty ones included), for the backward to split on.
     let mut ranges = Vec::with_capacity(n_tiles);

@@ -36,6 +36,86 @@ pub struct TileRect {
     pub rows: usize,
 }
 
+/// Lanes [start, start + N) of a tile's per-pixel state (N = 16: a row, 8: half of one).
+struct View<'a, const N: usize> {
+    active: &'a mut [f32; N],
+    t: &'a mut [f32; N],
+    med: &'a mut [f32; N],
+    med_idx: &'a mut [u32; N],
+    last: &'a mut [u32; N],
+    acc: [&'a mut [f32; N]; CH],
+}
+
+fn lanes_of<const N: usize, T>(rows: &mut [[T; LANES]; LANES], start: usize) -> &mut [T; N] {
+    (&mut rows.as_flattened_mut()[start..start + N]).try_into().unwrap()
+}
+
+impl<'a, const N: usize> View<'a, N> {
+    fn new(active: &'a mut Rows, st: &'a mut TileState, start: usize) -> View<'a, N> {
+        View { active: lanes_of(active, start), t: lanes_of(&mut st.t, start), med: lanes_of(&mut st.med, start), med_idx: lanes_of(&mut st.med_idx, start), last: lanes_of(&mut st.last, start), acc: st.acc.each_mut().map(|a| lanes_of(a, start)) }
+    }
+}
+
+/// Composites splat `s` (list position kk) over the N lanes of `v`, the first at offset
+/// (dx0, dy) from the splat's centre; returns how many lanes saturated.
+#[inline(always)]
+fn composite<const N: usize>(s: &Splat32, kk: u32, dx0: f32, dy: f32, v: &mut View<N>) -> u32 {
+    let f_const = [s.color[0], s.color[1], s.color[2], 1.0, 0.0, s.normal[0], s.normal[1], s.normal[2]];
+    let hv = [dy * s.t2[0] - s.t1[0], dy * s.t2[1] - s.t1[1], dy * s.t2[2] - s.t1[2]];
+    let mut ended = 0u32;
+    for i in 0..N {
+        let h = hit(s, dx0 + i as f32, dy, hv);
+        let t = v.t[i];
+        let ok = v.active[i] > 0.0 && h.alpha >= ALPHA_MIN;
+        let test_t = t * (1.0 - h.alpha);
+        let end = ok && test_t < T_MIN;
+        let contrib = ok && !end;
+        ended += end as u32;
+        v.active[i] = if end { 0.0 } else { v.active[i] };
+        let w = h.alpha * t;
+        let (m, _) = dist_m(h.z);
+        let mut f = [0.0f32; CH];
+        f[..8].copy_from_slice(&f_const);
+        f[4] = h.z;
+        f[8] = m;
+        f[9] = m * m;
+        for c in 0..CH {
+            v.acc[c][i] += if contrib { w * f[c] } else { 0.0 };
+        }
+        let median = contrib && t > 0.5;
+        v.med[i] = if median { h.z } else { v.med[i] };
+        v.med_idx[i] = if median { kk } else { v.med_idx[i] };
+        v.last[i] = if contrib { kk + 1 } else { v.last[i] };
+        v.t[i] = if contrib { test_t } else { t };
+    }
+    ended
+}
+
+/// Which lanes of a tile row a splat's box needs: none, one half (8 lanes, from lane `off`),
+/// or the whole row. Small splats fit one half, and half the lanes cost half the work.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub enum Pass {
+    Skip,
+    Half(usize),
+    Row,
+}
+
+/// The pass for the columns splat `s`'s box covers in a tile at column `ox` (`cols` valid).
+#[inline(always)]
+pub fn pass(s: &Splat32, ox: usize, cols: usize) -> Pass {
+    let l0 = (s.cols[0] as usize).max(ox) - ox;
+    let l1 = (s.cols[1] as usize).min(ox + cols).max(ox) - ox;
+    if l0 >= l1 {
+        Pass::Skip
+    } else if l1 <= LANES / 2 {
+        Pass::Half(0)
+    } else if l0 >= LANES / 2 {
+        Pass::Half(LANES / 2)
+    } else {
+        Pass::Row
+    }
+}
+
 #[inline(always)]
 fn forward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &mut TileState) {
     let mut active: Rows = [[0.0; LANES]; LANES];
@@ -51,42 +131,18 @@ fn forward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &mut TileS
         let s = &splats[si as usize];
         let (r0, r1) = row_span(s, rect.oy, rect.rows);
         let kk = k as u32;
-        let f_const = [s.color[0], s.color[1], s.color[2], 1.0, 0.0, s.normal[0], s.normal[1], s.normal[2]];
+        let p = pass(s, rect.ox, rect.cols);
         for r in r0..r1 {
             if row_live[r] == 0 {
                 continue;
             }
             let dy = oy + r as f32 - s.c[1];
-            let hv = [dy * s.t2[0] - s.t1[0], dy * s.t2[1] - s.t1[1], dy * s.t2[2] - s.t1[2]];
-            let mut ended = 0u32;
-            let (active, t_row, med, med_idx, last) = (&mut active[r], &mut st.t[r], &mut st.med[r], &mut st.med_idx[r], &mut st.last[r]);
-            let acc: [&mut [f32; LANES]; CH] = st.acc.each_mut().map(|a| &mut a[r]);
-            for l in 0..LANES {
-                let dx = ox + l as f32 - s.c[0];
-                let h = hit(s, dx, dy, hv);
-                let t = t_row[l];
-                let ok = active[l] > 0.0 && h.alpha >= ALPHA_MIN;
-                let test_t = t * (1.0 - h.alpha);
-                let end = ok && test_t < T_MIN;
-                let contrib = ok && !end;
-                ended += end as u32;
-                active[l] = if end { 0.0 } else { active[l] };
-                let w = h.alpha * t;
-                let (m, _) = dist_m(h.z);
-                let mut f = [0.0f32; CH];
-                f[..8].copy_from_slice(&f_const);
-                f[4] = h.z;
-                f[8] = m;
-                f[9] = m * m;
-                for c in 0..CH {
-                    acc[c][l] += if contrib { w * f[c] } else { 0.0 };
-                }
-                let median = contrib && t > 0.5;
-                med[l] = if median { h.z } else { med[l] };
-                med_idx[l] = if median { kk } else { med_idx[l] };
-                last[l] = if contrib { kk + 1 } else { last[l] };
-                t_row[l] = if contrib { test_t } else { t };
-            }
+            let at = r * LANES;
+            let ended = match p {
+                Pass::Skip => 0,
+                Pass::Half(off) => composite::<{ LANES / 2 }>(s, kk, ox + off as f32 - s.c[0], dy, &mut View::new(&mut active, st, at + off)),
+                Pass::Row => composite::<LANES>(s, kk, ox - s.c[0], dy, &mut View::new(&mut active, st, at)),
+            };
             row_live[r] -= ended;
             remaining -= ended;
         }

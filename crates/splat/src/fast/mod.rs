@@ -177,29 +177,50 @@ pub(crate) fn backward(n: usize, r: &Render, sv: &Saved, dr: &RenderGrad) -> Vec
         let gr = tile_grad(ti, r, st, dr);
         backward_tile(sv.simd, &sv.splats, &sv.bins.pairs[a..b], tile_rect(ti, w, h), st, &gr, bg, out);
     });
-    // Sum per visible splat in pair order (tile order), in f64.
-    let mut sums = vec![[0.0f64; G]; sv.vis.len()];
-    for (&v, pg) in sv.bins.pairs.iter().zip(&pair_grads) {
-        let s = &mut sums[v as usize];
-        for c in 0..G {
-            s[c] += pg[c] as f64;
-        }
+    // Each visible splat's pairs in pair order (= tile order), by a counting sort; then the
+    // sums per splat in f64, in parallel over splats and in that order whatever the threads.
+    let nv = sv.vis.len();
+    let mut start = vec![0u32; nv + 1];
+    for &v in &sv.bins.pairs {
+        start[v as usize + 1] += 1;
     }
-    let mut out = vec![ProjGrad::default(); n];
-    for (v, s) in sums.iter().enumerate() {
-        let sp = &sv.splats[v];
-        let (cx, cy) = (sp.c[0] as f64, sp.c[1] as f64);
-        let pg = &mut out[sv.vis[v] as usize];
-        pg.color = [s[0], s[1], s[2]];
-        pg.normal = [s[3], s[4], s[5]];
-        pg.alpha0 = s[6];
-        // Undo the shift t0' = t0 - cx t2, t1' = t1 - cy t2.
-        for c in 0..3 {
-            pg.t[0][c] = s[7 + c];
-            pg.t[1][c] = s[10 + c];
-            pg.t[2][c] = s[13 + c] - cx * s[7 + c] - cy * s[10 + c];
-        }
-        pg.c2d = [s[16], s[17]];
+    for v in 0..nv {
+        start[v + 1] += start[v];
     }
-    out
+    let mut fill = start.clone();
+    let mut order = vec![0u32; sv.bins.pairs.len()];
+    for (pi, &v) in sv.bins.pairs.iter().enumerate() {
+        order[fill[v as usize] as usize] = pi as u32;
+        fill[v as usize] += 1;
+    }
+    let mut slot = vec![u32::MAX; n];
+    for (v, &i) in sv.vis.iter().enumerate() {
+        slot[i as usize] = v as u32;
+    }
+    (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let v = slot[i];
+            if v == u32::MAX {
+                return ProjGrad::default();
+            }
+            let v = v as usize;
+            let mut s = [0.0f64; G];
+            for &pi in &order[start[v] as usize..start[v + 1] as usize] {
+                for (acc, &x) in s.iter_mut().zip(&pair_grads[pi as usize]) {
+                    *acc += x as f64;
+                }
+            }
+            let sp = &sv.splats[v];
+            let (cx, cy) = (sp.c[0] as f64, sp.c[1] as f64);
+            let mut pg = ProjGrad { color: [s[0], s[1], s[2]], normal: [s[3], s[4], s[5]], alpha0: s[6], c2d: [s[16], s[17]], ..Default::default() };
+            // Undo the shift t0' = t0 - cx t2, t1' = t1 - cy t2.
+            for c in 0..3 {
+                pg.t[0][c] = s[7 + c];
+                pg.t[1][c] = s[10 + c];
+                pg.t[2][c] = s[13 + c] - cx * s[7 + c] - cy * s[10 + c];
+            }
+            pg
+        })
+        .collect()
 }

@@ -19,8 +19,9 @@ pub struct Splat32 {
     pub alpha0: f32,
     pub color: [f32; 3],
     pub normal: [f32; 3],
-    /// Pixel rows [y0, y1) of the splat's box.
+    /// Pixel rows [y0, y1) and columns [x0, x1) of the splat's box.
     pub rows: [u32; 2],
+    pub cols: [u32; 2],
 }
 
 impl Splat32 {
@@ -38,6 +39,7 @@ impl Splat32 {
             color: f(p.color),
             normal: f(p.normal),
             rows: [p.bbox[2] as u32, p.bbox[3] as u32],
+            cols: [p.bbox[0] as u32, p.bbox[1] as u32],
         }
     }
 }
