@@ -110,22 +110,37 @@ pub fn bin(proj: &[Proj], vis: &[u32], w: usize, h: usize) -> Bins {
             t
         })
         .collect();
-    let mut keys: Vec<(u64, u32)> = Vec::with_capacity(lists.iter().map(Vec::len).sum());
+    // Bucket the pairs by tile (a counting sort, in splat order), then sort each tile's
+    // bucket by (depth, splat) in parallel: a few hundred keys per tile sort in cache, where
+    // one global sort of all pairs does not.
+    let mut ranges = vec![(0usize, 0usize); n_tiles];
+    for tiles in &lists {
+        for &t in tiles {
+            ranges[t as usize].1 += 1;
+        }
+    }
+    let mut at = 0;
+    for r in ranges.iter_mut() {
+        *r = (at, at + r.1);
+        at = r.1;
+    }
+    let mut fill: Vec<usize> = ranges.iter().map(|r| r.0).collect();
+    let mut keys = vec![0u64; at];
     for (v, (tiles, &i)) in lists.iter().zip(vis).enumerate() {
         // Visible splats lie beyond the near plane, so depth > 0 and its bits sort as it does.
-        let d = (proj[i as usize].depth as f32).to_bits() as u64;
-        keys.extend(tiles.iter().map(|&tile| (((tile as u64) << 32) | d, v as u32)));
-    }
-    keys.par_sort_unstable();
-    // Consecutive ranges in tile order (empty ones included), for the backward to split on.
-    let mut ranges = Vec::with_capacity(n_tiles);
-    let mut at = 0;
-    for tile in 0..n_tiles as u64 {
-        let start = at;
-        while at < keys.len() && keys[at].0 >> 32 == tile {
-            at += 1;
+        let d = ((proj[i as usize].depth as f32).to_bits() as u64) << 32;
+        for &t in tiles {
+            keys[fill[t as usize]] = d | v as u64;
+            fill[t as usize] += 1;
         }
-        ranges.push((start, at));
     }
-    Bins { pairs: keys.into_iter().map(|k| k.1).collect(), ranges }
+    let mut buckets: Vec<&mut [u64]> = Vec::with_capacity(n_tiles);
+    let mut rest: &mut [u64] = &mut keys;
+    for &(a, b) in &ranges {
+        let (mine, tail) = std::mem::take(&mut rest).split_at_mut(b - a);
+        buckets.push(mine);
+        rest = tail;
+    }
+    buckets.into_par_iter().for_each(|b| b.sort_unstable());
+    Bins { pairs: keys.into_iter().map(|k| k as u32).collect(), ranges }
 }
