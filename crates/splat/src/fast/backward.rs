@@ -54,10 +54,12 @@ fn backward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileStat
         let mut acc = [[0.0f32; LANES]; G];
         let base = ox - s.c[0];
         let p = pass(s, rect.ox, rect.cols);
+        let mut touched = false;
         for r in r0..r1 {
-            if kk >= row_end[r] {
+            if kk >= row_end[r] || p == Pass::Skip {
                 continue;
             }
+            touched = true;
             let dy = oy + r as f32 - s.c[1];
             let hv = [dy * s.t2[0] - s.t1[0], dy * s.t2[1] - s.t1[1], dy * s.t2[2] - s.t1[2]];
             let mut row = BackRow {
@@ -76,11 +78,25 @@ fn backward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileStat
                 Pass::Row => accumulate::<LANES, 0>(s, kk, base, dy, hv, &mut row, &mut acc),
             }
         }
-        let o = &mut out[k];
-        for (c, lanes) in acc.iter().enumerate() {
-            o[c] = lanes.iter().sum();
-        }
+        out[k] = if touched { lane_sums(&acc) } else { [0.0; G] };
     }
+}
+
+/// Each slot's 16 lanes summed by a fixed halving tree (8 + 8, 4 + 4, 2 + 2, 1 + 1): in
+/// vector adds rather than 16 dependent scalar ones per slot, and in the same order always.
+#[inline(always)]
+fn lane_sums(acc: &[[f32; LANES]; G]) -> PairGrad {
+    let mut v = *acc;
+    let mut half = LANES / 2;
+    while half > 0 {
+        for row in v.iter_mut() {
+            for i in 0..half {
+                row[i] += row[i + half];
+            }
+        }
+        half /= 2;
+    }
+    v.map(|row| row[0])
 }
 
 /// One tile row's state in the backward walk.
