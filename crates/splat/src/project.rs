@@ -192,19 +192,6 @@ pub fn project(g: &Gaussians, i: usize, cam: &RCam) -> Proj {
     if p.alpha0 < ALPHA_MIN {
         return p;
     }
-    // Normal facing the camera.
-    let n = [r[0][2], r[1][2], r[2][2]];
-    p.flip = if dot(n, sub(mean, cam.center)) > 0.0 { -1.0 } else { 1.0 };
-    p.normal = scale(n, p.flip);
-    // Colour: max(0.5 + SH(dir), 0).
-    let dv = sub(mean, cam.center);
-    let dl = dot(dv, dv).sqrt().max(1e-12);
-    let (b, _) = sh::basis(scale(dv, 1.0 / dl), g.sh_degree);
-    for ch in 0..3 {
-        let v: f64 = 0.5 + (0..sh::coeffs(g.sh_degree)).map(|k| b[k] * g.sh[i][k][ch]).sum::<f64>();
-        p.clamped[ch] = v < 0.0;
-        p.color[ch] = v.max(0.0);
-    }
     // Conservative box: where rho <= rho_max with alpha0 exp(-rho/2) >= 1/255, from the splat
     // ellipse at that cutoff (when the disc lies wholly in front of the camera) and the
     // low-pass disc around c2d; otherwise the whole image.
@@ -228,6 +215,19 @@ pub fn project(g: &Gaussians, i: usize, cam: &RCam) -> Proj {
         return p;
     }
     p.visible = true;
+    // Normal facing the camera (only splats that can be seen need it and the colour).
+    let n = [r[0][2], r[1][2], r[2][2]];
+    p.flip = if dot(n, sub(mean, cam.center)) > 0.0 { -1.0 } else { 1.0 };
+    p.normal = scale(n, p.flip);
+    // Colour: max(0.5 + SH(dir), 0).
+    let dv = sub(mean, cam.center);
+    let dl = dot(dv, dv).sqrt().max(1e-12);
+    let b = sh::values(scale(dv, 1.0 / dl), g.sh_degree);
+    for ch in 0..3 {
+        let v: f64 = 0.5 + (0..sh::coeffs(g.sh_degree)).map(|k| b[k] * g.sh[i][k][ch]).sum::<f64>();
+        p.clamped[ch] = v < 0.0;
+        p.color[ch] = v.max(0.0);
+    }
     p
 }
 
@@ -276,7 +276,8 @@ pub struct ParamGrad {
 /// Backward of `project` for splat i.
 pub fn project_backward(g: &Gaussians, i: usize, cam: &RCam, p: &Proj, dp: &ProjGrad) -> ParamGrad {
     let mut out = ParamGrad::default();
-    if !p.projectable {
+    // A splat no tile saw has no gradient.
+    if !p.visible {
         return out;
     }
     let mean = g.mean[i];

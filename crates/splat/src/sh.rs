@@ -11,6 +11,36 @@ pub fn coeffs(degree: usize) -> usize {
     (degree + 1) * (degree + 1)
 }
 
+/// Basis values b[k] for k < coeffs(degree) (the forward pass needs no gradients).
+pub fn values(d: [f64; 3], degree: usize) -> [f64; 16] {
+    let [x, y, z] = d;
+    let mut b = [0.0; 16];
+    b[0] = C0;
+    if degree >= 1 {
+        b[1] = -C1 * y;
+        b[2] = C1 * z;
+        b[3] = -C1 * x;
+    }
+    if degree >= 2 {
+        let (xx, yy, zz) = (x * x, y * y, z * z);
+        b[4] = C2[0] * x * y;
+        b[5] = C2[1] * y * z;
+        b[6] = C2[2] * (2.0 * zz - xx - yy);
+        b[7] = C2[3] * x * z;
+        b[8] = C2[4] * (xx - yy);
+        if degree >= 3 {
+            b[9] = C3[0] * y * (3.0 * xx - yy);
+            b[10] = C3[1] * x * y * z;
+            b[11] = C3[2] * y * (4.0 * zz - xx - yy);
+            b[12] = C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy);
+            b[13] = C3[4] * x * (4.0 * zz - xx - yy);
+            b[14] = C3[5] * z * (xx - yy);
+            b[15] = C3[6] * x * (xx - 3.0 * yy);
+        }
+    }
+    b
+}
+
 /// Basis values b[k] and their gradients db[k] = d b_k / d(x, y, z) for k < coeffs(degree).
 pub fn basis(d: [f64; 3], degree: usize) -> ([f64; 16], [[f64; 3]; 16]) {
     let [x, y, z] = d;
@@ -60,6 +90,15 @@ pub fn basis(d: [f64; 3], degree: usize) -> ([f64; 16], [[f64; 3]; 16]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn values_are_the_basis_without_gradients() {
+        for d in [[0.3, -0.5, 0.81], [1.0, 0.0, 0.0], [-0.2, 0.9, -0.38]] {
+            for degree in 0..=3 {
+                assert_eq!(values(d, degree), basis(d, degree).0);
+            }
+        }
+    }
 
     #[test]
     fn basis_gradients_match_finite_differences() {
