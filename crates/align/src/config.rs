@@ -188,7 +188,14 @@ impl AlignConfig {
         if self.hidden.is_empty() || self.grid_levels.is_empty() || self.grid_channels == 0 || self.depth_bins < 2 {
             return Err("model sizes must be positive".into());
         }
-        for (n, v) in [("w_struct", self.w_struct), ("w_match", self.w_match), ("w_order", self.w_order), ("w_ssi", self.w_ssi), ("lr_mlp", self.lr_mlp), ("lr_encoding", self.lr_encoding)] {
+        for (n, v) in [
+            ("w_struct", self.w_struct),
+            ("w_match", self.w_match),
+            ("w_order", self.w_order),
+            ("w_ssi", self.w_ssi),
+            ("lr_mlp", self.lr_mlp),
+            ("lr_encoding", self.lr_encoding),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{n} must be finite and non-negative"));
             }
@@ -207,7 +214,10 @@ mod tests {
             AlignConfig::preset(p).unwrap().validate().unwrap();
         }
         let paper = AlignConfig::preset("paper").unwrap();
-        assert_eq!((paper.w_struct, paper.w_match, paper.w_order, paper.w_ssi, paper.rank, paper.iterations), (4.0, 5.0, 5.0, 1.0, 8, 10_000));
+        assert_eq!(
+            (paper.w_struct, paper.w_match, paper.w_order, paper.w_ssi, paper.rank, paper.iterations),
+            (4.0, 5.0, 5.0, 1.0, 8, 10_000)
+        );
         let c = paper.with_toml("iterations = 7\nw_order = 2.5\n").unwrap();
         assert_eq!((c.iterations, c.w_order, c.rank), (7, 2.5, 8));
         assert!(paper.with_toml("no_such_field = 1").is_err());

@@ -102,7 +102,15 @@ pub fn apply_affine(mono: &[f32], kind: MonoKind, f: &Affine, max_depth: f64) ->
     m.iter()
         .map(|&x| {
             let v = f.a + f.b * x;
-            let z = if kind == MonoKind::Disparity { if v > 1.0 / max_depth { 1.0 / v } else { max_depth } } else { v };
+            let z = if kind == MonoKind::Disparity {
+                if v > 1.0 / max_depth {
+                    1.0 / v
+                } else {
+                    max_depth
+                }
+            } else {
+                v
+            };
             z.clamp(MIN_DEPTH, max_depth)
         })
         .collect()

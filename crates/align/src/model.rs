@@ -54,7 +54,8 @@ fn time_features(t: f64) -> [f32; TIME_EMBED] {
 impl DepthField {
     /// A field for a w x h view; `frames` is the number of ResField frames (1 = static).
     pub fn new(cfg: &AlignConfig, w: usize, h: usize, frames: usize, rng: &mut impl Rng) -> DepthField {
-        let sizes: Vec<(usize, usize)> = cfg.grid_levels.iter().map(|s| (((s * w as f64).round() as usize).max(2), ((s * h as f64).round() as usize).max(2))).collect();
+        let sizes: Vec<(usize, usize)> =
+            cfg.grid_levels.iter().map(|s| (((s * w as f64).round() as usize).max(2), ((s * h as f64).round() as usize).max(2))).collect();
         let grid = MultiGrid2D::new(&sizes, cfg.grid_channels, 1e-4, rng);
         let c = grid.n_out();
         let zgrid = Grid1D::new(cfg.depth_bins, c, 1e-4, rng);
@@ -65,7 +66,8 @@ impl DepthField {
         let nl = dims.len() - 1;
         // Residuals on the hidden layers' weights (eq. 5), optionally also the output layer.
         let layers: Vec<usize> = (0..nl).filter(|&l| l + 1 < nl || cfg.resfield_on_output).collect();
-        let res = (cfg.temporal == Temporal::ResField && frames > 1 && cfg.rank > 0).then(|| ResFieldConfig { rank: cfg.rank, frames, layers });
+        let res =
+            (cfg.temporal == Temporal::ResField && frames > 1 && cfg.rank > 0).then_some(ResFieldConfig { rank: cfg.rank, frames, layers });
         DepthField { grid, zgrid, mlp: Mlp::new(&dims, res.as_ref(), rng), time_embed }
     }
 

@@ -2,7 +2,13 @@
 //! (with all their views) per iteration, Adam with per-group learning rates and cosine decay.
 
 use crate::config::{AlignConfig, SsiKind, Temporal};
-use crate::losses::{fit::fit, matching::matching, order::order, ssi, structure::{structure, StructWeights}};
+use crate::losses::{
+    fit::fit,
+    matching::matching,
+    order::order,
+    ssi,
+    structure::{structure, StructWeights},
+};
 use crate::model::{DepthField, FieldGrad, Workspace};
 use crate::problem::Problem;
 use rand::seq::SliceRandom;
@@ -68,7 +74,10 @@ pub fn batch_loss(p: &Problem, frames: &[usize], depths: &[Vec<f64>], thetas: &[
                 ones = c.dref.iter().map(|&d| if d > 0.0 { 1.0 } else { 0.0 }).collect::<Vec<f64>>();
                 &ones
             };
-            let mut lp = LossParts { fit: fit(&depths[b], &c.dref, wref, &thetas[b], cfg.fit_alpha, chart_w, &mut gd, &mut gt), ..Default::default() };
+            let mut lp = LossParts {
+                fit: fit(&depths[b], &c.dref, wref, &thetas[b], cfg.fit_alpha, chart_w, &mut gd, &mut gt),
+                ..Default::default()
+            };
             if cfg.w_struct > 0.0 {
                 lp.structure = structure(&depths[b], &c.d0, &g.rays, g.cam.width, g.cam.height, sw, cfg.w_struct * chart_w, &mut gd);
             }
@@ -190,7 +199,13 @@ impl State {
                 let ws = &mut wss[b];
                 ws.dout.clear();
                 // D = D0 + E out / |r|, and D was clamped below at 1e-3.
-                ws.dout.extend(gds[b].iter().zip(&p.inv_rnorm[v]).zip(&depths[b]).map(|((&g, &ir), &d)| if d > 1e-3 { (g * e * ir) as f32 } else { 0.0 }));
+                ws.dout.extend(
+                    gds[b]
+                        .iter()
+                        .zip(&p.inv_rnorm[v])
+                        .zip(&depths[b])
+                        .map(|((&g, &ir), &d)| if d > 1e-3 { (g * e * ir) as f32 } else { 0.0 }),
+                );
                 let (fi, _) = field_of(cfg, p.frames, v, f);
                 self.fields[fi].backward(&p.uv[v], &p.chart(v, f).zq, ws, &mut grads[fi]);
                 let ci = v * p.frames + f;
@@ -239,11 +254,11 @@ impl State {
         let mut wss = Vec::new();
         while self.iter < p.cfg.iterations {
             let lp = self.step(p, &mut wss);
-            if self.iter % p.cfg.log_every.max(1) == 0 || self.iter == 1 {
+            if self.iter.is_multiple_of(p.cfg.log_every.max(1)) || self.iter == 1 {
                 self.curve.push(LogRow { iter: self.iter, total: lp.total(), parts: lp });
             }
             on_step(self, &lp);
-            if p.cfg.checkpoint_every > 0 && self.iter % p.cfg.checkpoint_every == 0 && self.iter < p.cfg.iterations {
+            if p.cfg.checkpoint_every > 0 && self.iter.is_multiple_of(p.cfg.checkpoint_every) && self.iter < p.cfg.iterations {
                 on_checkpoint(self);
             }
         }

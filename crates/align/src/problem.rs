@@ -106,7 +106,13 @@ impl Problem {
                         .min_by_key(|x| (x.0, x.1))
                         .ok_or_else(|| {
                             let c = &scene.cameras[scene_views[v]];
-                            Error::new(scene.layout.reference(&c.name, f), format!("camera '{}' has no usable reference geometry in any frame (all-zero or missing reference)", c.name))
+                            Error::new(
+                                scene.layout.reference(&c.name, f),
+                                format!(
+                                    "camera '{}' has no usable reference geometry in any frame (all-zero or missing reference)",
+                                    c.name
+                                ),
+                            )
                         })?;
                     let msg = format!("camera '{}' frame {f}: no usable reference, using the affine fit of frame {}", cams[v].name, near.1);
                     notes.push(msg.clone());
@@ -142,7 +148,14 @@ impl Problem {
                 for i in 0..nv {
                     for j in 0..nv {
                         if i != j {
-                            let pix = build(&views[i], &views[j], &charts[i * frames + f].dref, &charts[j * frames + f].dref, tol, cfg.max_matches);
+                            let pix = build(
+                                &views[i],
+                                &views[j],
+                                &charts[i * frames + f].dref,
+                                &charts[j * frames + f].dref,
+                                tol,
+                                cfg.max_matches,
+                            );
                             sets.push(Matches { i, j, pix });
                         }
                     }
@@ -153,7 +166,10 @@ impl Problem {
         for v in 0..nv {
             let n: usize = matches.iter().flatten().filter(|m| m.i == v || m.j == v).map(|m| m.pix.len()).sum();
             if n == 0 {
-                notes.push(format!("camera '{}' has no correspondences with any other camera (no overlap in the reference geometry); L_match ignores it", cams[v].name));
+                notes.push(format!(
+                    "camera '{}' has no correspondences with any other camera (no overlap in the reference geometry); L_match ignores it",
+                    cams[v].name
+                ));
             }
         }
         Ok(Problem { cfg: cfg.clone(), scene_views, cams, norm, views, frames, charts, uv, inv_rnorm, matches, notes })

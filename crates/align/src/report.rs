@@ -127,7 +127,14 @@ pub struct Metrics<'a> {
 }
 
 /// Writes depth/, confidence/, init/ (affine initialisation), points/ and metrics.json.
-pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, preset: &str, seconds: f64) -> Result<(Option<GtMetrics>, Option<GtMetrics>), Error> {
+pub fn write_outputs(
+    scene: &Scene,
+    p: &Problem,
+    state: &State,
+    out: &Path,
+    preset: &str,
+    seconds: f64,
+) -> Result<(Option<GtMetrics>, Option<GtMetrics>), Error> {
     let res = state.results(p);
     let aligned: Vec<Vec<f32>> = res.iter().map(|(d, _)| to_scene_units(p, d)).collect();
     let init: Vec<Vec<f32>> = p.charts.iter().map(|c| to_scene_units(p, &c.d0)).collect();
@@ -135,10 +142,19 @@ pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, pres
     for (ci, c) in p.charts.iter().enumerate() {
         let cam = &p.cams[c.view];
         let (w, h) = (cam.width, cam.height);
-        arrays::write_f32_2d(&out.join("depth").join(&cam.name).join(format!("{:05}.npy", c.frame)), &arrays::from_vec(h, w, aligned[ci].clone()))?;
-        arrays::write_f32_2d(&out.join("confidence").join(&cam.name).join(format!("{:05}.npy", c.frame)), &arrays::from_vec(h, w, res[ci].1.clone()))?;
+        arrays::write_f32_2d(
+            &out.join("depth").join(&cam.name).join(format!("{:05}.npy", c.frame)),
+            &arrays::from_vec(h, w, aligned[ci].clone()),
+        )?;
+        arrays::write_f32_2d(
+            &out.join("confidence").join(&cam.name).join(format!("{:05}.npy", c.frame)),
+            &arrays::from_vec(h, w, res[ci].1.clone()),
+        )?;
         // The affine initialisation, for reports and comparisons (an extension of DESIGN.md §8).
-        arrays::write_f32_2d(&out.join("init").join(&cam.name).join(format!("{:05}.npy", c.frame)), &arrays::from_vec(h, w, init[ci].clone()))?;
+        arrays::write_f32_2d(
+            &out.join("init").join(&cam.name).join(format!("{:05}.npy", c.frame)),
+            &arrays::from_vec(h, w, init[ci].clone()),
+        )?;
     }
     for f in 0..t {
         let mut pc = PointCloud::default();

@@ -23,7 +23,14 @@ fn total_batch_gradient_matches_finite_differences() {
     let nv = p.views.len();
     // Perturbed depths so that every loss is active.
     let depths: Vec<Vec<f64>> = (0..frames.len() * nv)
-        .map(|b| p.chart(b % nv, frames[b / nv]).d0.iter().enumerate().map(|(i, &z)| z * (1.0 + 0.05 * ((i * 7919 + b) as f64 * 0.37).sin())).collect())
+        .map(|b| {
+            p.chart(b % nv, frames[b / nv])
+                .d0
+                .iter()
+                .enumerate()
+                .map(|(i, &z)| z * (1.0 + 0.05 * ((i * 7919 + b) as f64 * 0.37).sin()))
+                .collect()
+        })
         .collect();
     let thetas: Vec<Vec<f64>> = depths.iter().map(|d| (0..d.len()).map(|i| (i as f64 * 0.1).cos()).collect()).collect();
     let (parts, gd, gt) = batch_loss(&p, &frames, &depths, &thetas);

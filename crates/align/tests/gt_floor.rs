@@ -10,7 +10,8 @@ fn ground_truth_depth_has_near_zero_alignment_errors() {
     uf_synth::generate(&cfg, d.path(), &|| {}).unwrap();
     let scene = uf_io::Scene::open(d.path()).unwrap();
     let p = Problem::new(&scene, &AlignConfig::preset("fast").unwrap()).unwrap();
-    let gts: Vec<Vec<f32>> = p.charts.iter().map(|c| scene.gt_depth(p.scene_views[c.view], c.frame).unwrap().unwrap().iter().copied().collect()).collect();
+    let gts: Vec<Vec<f32>> =
+        p.charts.iter().map(|c| scene.gt_depth(p.scene_views[c.view], c.frame).unwrap().unwrap().iter().copied().collect()).collect();
     let m = gt_metrics(&scene, &p, &gts).unwrap().unwrap();
     eprintln!("GT metrics: {m:?}");
     assert!(m.abs_rel < 1e-9 && m.delta1 == 1.0);

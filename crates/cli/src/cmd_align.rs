@@ -57,7 +57,9 @@ pub fn config_from(a: &Args) -> Result<AlignConfig> {
     if let Some(v) = a.rank {
         cfg.rank = v;
     }
-    for (dst, v) in [(&mut cfg.w_order, a.w_order), (&mut cfg.w_ssi, a.w_ssi), (&mut cfg.w_match, a.w_match), (&mut cfg.w_struct, a.w_struct)] {
+    for (dst, v) in
+        [(&mut cfg.w_order, a.w_order), (&mut cfg.w_ssi, a.w_ssi), (&mut cfg.w_match, a.w_match), (&mut cfg.w_struct, a.w_struct)]
+    {
         if let Some(v) = v {
             *dst = v;
         }
@@ -106,7 +108,13 @@ pub fn run(a: Args) -> Result<()> {
     let (gi, ga) = uf_align::report::write_outputs(&scene, &problem, &state, &a.out, &a.preset, secs)?;
     // The run is complete: its checkpoint is no longer needed.
     let _ = std::fs::remove_file(&ckpt);
-    println!("aligned {} views x {} frames in {secs:.1} s ({} iterations) -> {}", problem.views.len(), problem.frames, state.iter, a.out.display());
+    println!(
+        "aligned {} views x {} frames in {secs:.1} s ({} iterations) -> {}",
+        problem.views.len(),
+        problem.frames,
+        state.iter,
+        a.out.display()
+    );
     if let (Some(i), Some(g)) = (gi, ga) {
         println!(
             "AbsRel {:.4} -> {:.4}, delta<1.25 {:.3} -> {:.3}, order violations {:.2}% -> {:.2}%, reprojection {:.2} -> {:.2} px, flicker {:.4} -> {:.4}",

@@ -98,7 +98,13 @@ fn gemm_shapes() {
                 best = best.min(t0.elapsed().as_secs_f64());
             }
             let gf = 2.0 * (m * k * n) as f64 * reps as f64 / best / 1e9;
-            let label = if plain { "matrixmultiply" } else if uf_field::narrow::available() { "narrow" } else { "default(matrixmultiply)" };
+            let label = if plain {
+                "matrixmultiply"
+            } else if uf_field::narrow::available() {
+                "narrow"
+            } else {
+                "default(matrixmultiply)"
+            };
             line += &format!(" {label}_gflops={gf:.1}");
         }
         println!("{line}");
@@ -154,7 +160,8 @@ fn bench_field(a: &Args) -> Result<()> {
         let mut g = mlp.zero_grad();
         let mut gg = vec![0.0f32; grid.data.len()];
         let mut gz = vec![0.0f32; zgrid.data.len()];
-        let mut adam = Adam::new(AdamConfig { beta1: 0.9, beta2: 0.999, eps: 1e-15, lr: vec![1e-3, 1e-2], schedule: vec![Schedule::Constant; 2] });
+        let mut adam =
+            Adam::new(AdamConfig { beta1: 0.9, beta2: 0.999, eps: 1e-15, lr: vec![1e-3, 1e-2], schedule: vec![Schedule::Constant; 2] });
         let mut mlp_times = Vec::new();
         let mut totals = Vec::new();
         let (mut enc_times, mut adam_times) = (Vec::new(), Vec::new());
@@ -282,7 +289,11 @@ fn bench_splat(a: &Args) -> Result<()> {
             println!("splat splats={n} path={name} forward_ms={fwd:.1} forward_backward_ms={fb:.1} coverage={:.0}%{work}", 100.0 * cover);
             times.push((fwd, fb));
         }
-        println!("splat splats={n} speedup_f32_over_f64 forward={:.2}x forward_backward={:.2}x", times[0].0 / times[1].0, times[0].1 / times[1].1);
+        println!(
+            "splat splats={n} speedup_f32_over_f64 forward={:.2}x forward_backward={:.2}x",
+            times[0].0 / times[1].0,
+            times[0].1 / times[1].1
+        );
     }
     Ok(())
 }
@@ -319,14 +330,21 @@ fn bench_quality(a: &Args) -> Result<()> {
             if ri == 0 {
                 init_rows.push((gi.abs_rel, gi.order_violation, gi.flicker));
             }
-            eprintln!("seed {seed} {name}: AbsRel {:.4} violations {:.2}% flicker {:.4} ({secs:.0} s)", ga.abs_rel, 100.0 * ga.order_violation, ga.flicker);
+            eprintln!(
+                "seed {seed} {name}: AbsRel {:.4} violations {:.2}% flicker {:.4} ({secs:.0} s)",
+                ga.abs_rel,
+                100.0 * ga.order_violation,
+                ga.flicker
+            );
             table[ri].push((ga.abs_rel, ga.order_violation, ga.flicker, secs));
         }
         if a.train_iters > 0 {
             let mut res = Vec::new();
             // The three variants of issue 16: Def-2DGS, + aligned depth (canonical init), + per-frame surfels.
             let aligned = sd.join("ablation-e").display().to_string();
-            for (label, depth, canonical) in [("none", "none".to_string(), false), ("canonical", aligned.clone(), true), ("aligned", aligned.clone(), false)] {
+            for (label, depth, canonical) in
+                [("none", "none".to_string(), false), ("canonical", aligned.clone(), true), ("aligned", aligned.clone(), false)]
+            {
                 let args = crate::cmd_train::TrainArgs {
                     scene: scene_dir.clone(),
                     depth,
@@ -348,10 +366,27 @@ fn bench_quality(a: &Args) -> Result<()> {
     let mean = |v: &[(f64, f64, f64, f64)], k: usize| v.iter().map(|r| [r.0, r.1, r.2, r.3][k]).sum::<f64>() / v.len().max(1) as f64;
     println!("\n| row | AbsRel | order violations | flicker | wall s |\n|---|---|---|---|---|");
     let n = init_rows.len().max(1) as f64;
-    println!("| affine init | {:.4} | {:.2}% | {:.4} | - |", init_rows.iter().map(|r| r.0).sum::<f64>() / n, 100.0 * init_rows.iter().map(|r| r.1).sum::<f64>() / n, init_rows.iter().map(|r| r.2).sum::<f64>() / n);
-    let labels = ["(a) per-frame MAtCha", "(b) shared field + time embedding", "(c) shared field + residual weights", "(d) (c) + L_order", "(e) (d) + L_ssi (full)"];
+    println!(
+        "| affine init | {:.4} | {:.2}% | {:.4} | - |",
+        init_rows.iter().map(|r| r.0).sum::<f64>() / n,
+        100.0 * init_rows.iter().map(|r| r.1).sum::<f64>() / n,
+        init_rows.iter().map(|r| r.2).sum::<f64>() / n
+    );
+    let labels = [
+        "(a) per-frame MAtCha",
+        "(b) shared field + time embedding",
+        "(c) shared field + residual weights",
+        "(d) (c) + L_order",
+        "(e) (d) + L_ssi (full)",
+    ];
     for (ri, l) in labels.iter().enumerate() {
-        println!("| {l} | {:.4} | {:.2}% | {:.4} | {:.0} |", mean(&table[ri], 0), 100.0 * mean(&table[ri], 1), mean(&table[ri], 2), mean(&table[ri], 3));
+        println!(
+            "| {l} | {:.4} | {:.2}% | {:.4} | {:.0} |",
+            mean(&table[ri], 0),
+            100.0 * mean(&table[ri], 1),
+            mean(&table[ri], 2),
+            mean(&table[ri], 3)
+        );
     }
     if !stage2.is_empty() {
         println!("\n| Stage 2 variant | held-out cams PSNR | SSIM | depth AbsRel | held-out frames PSNR | train views PSNR | splats | ms/iter |\n|---|---|---|---|---|---|---|---|");
@@ -363,7 +398,11 @@ fn bench_quality(a: &Args) -> Result<()> {
                 avg(&|r| r.novel_view.psnr),
                 avg(&|r| r.novel_view.ssim),
                 avg(&|r| r.novel_view.depth_abs_rel.unwrap_or(f64::NAN)),
-                if stage2[0][k].novel_time.is_some() { format!("{:.2}", avg(&|r| r.novel_time.as_ref().map(|m| m.psnr).unwrap_or(f64::NAN))) } else { "-".into() },
+                if stage2[0][k].novel_time.is_some() {
+                    format!("{:.2}", avg(&|r| r.novel_time.as_ref().map(|m| m.psnr).unwrap_or(f64::NAN)))
+                } else {
+                    "-".into()
+                },
                 avg(&|r| r.train_views.psnr),
                 avg(&|r| r.splats as f64),
                 avg(&|r| r.ms_per_iter)

@@ -62,7 +62,12 @@ pub fn run(a: Args) -> Result<()> {
         let lp = v.lpips.map_or("n/a (UNIFUSION_LPIPS unset)".to_string(), |x| format!("{x:.3}"));
         println!("| {lab} | {:.2} | {:.3} | {lp} | {} | {:.2} | {} |", v.psnr, v.ssim, rel(v.depth_abs_rel), r.train_views.psnr, r.splats);
     }
-    println!("held-out cameras PSNR: aligned depth {:.2} dB vs none {:.2} dB ({:+.2} dB)", ta.novel_view.psnr, tn.novel_view.psnr, ta.novel_view.psnr - tn.novel_view.psnr);
+    println!(
+        "held-out cameras PSNR: aligned depth {:.2} dB vs none {:.2} dB ({:+.2} dB)",
+        ta.novel_view.psnr,
+        tn.novel_view.psnr,
+        ta.novel_view.psnr - tn.novel_view.psnr
+    );
     println!("report: {}", report.display());
     Ok(())
 }

@@ -48,10 +48,19 @@ pub fn run(a: Args) -> Result<()> {
     match a.reference.as_str() {
         "none" => {}
         "triangulate" => {
-            let cfg = TriangulateConfig { track_radius: if a.no_temporal { 0 } else { TriangulateConfig::default().track_radius }, grid: a.grid, ..Default::default() };
+            let cfg = TriangulateConfig {
+                track_radius: if a.no_temporal { 0 } else { TriangulateConfig::default().track_radius },
+                grid: a.grid,
+                ..Default::default()
+            };
             let images: Vec<Vec<Grey>> = train
                 .iter()
-                .map(|&c| (0..scene.frames()).into_par_iter().map(|f| scene.image(c, f).map(|i| Grey::from_rgb(&i))).collect::<uf_io::Result<Vec<_>>>())
+                .map(|&c| {
+                    (0..scene.frames())
+                        .into_par_iter()
+                        .map(|f| scene.image(c, f).map(|i| Grey::from_rgb(&i)))
+                        .collect::<uf_io::Result<Vec<_>>>()
+                })
                 .collect::<uf_io::Result<_>>()?;
             let cams: Vec<_> = train.iter().map(|&c| scene.cameras[c].clone()).collect();
             let (e, _) = uf_geom::scene_extent(&cams);
@@ -128,5 +137,8 @@ fn mono(scene: &mut Scene, weights: &std::path::Path, encoder: Option<&str>, inp
 
 #[cfg(not(feature = "dav2"))]
 fn mono(_: &mut Scene, weights: &std::path::Path, _: Option<&str>, _: usize) -> Result<()> {
-    bail!("{}: this build has no Depth Anything V2 support; rebuild with `cargo build --release -p unifusion --features dav2`", weights.display())
+    bail!(
+        "{}: this build has no Depth Anything V2 support; rebuild with `cargo build --release -p unifusion --features dav2`",
+        weights.display()
+    )
 }

@@ -40,7 +40,10 @@ fn png_b64(w: usize, h: usize, rgb: Vec<u8>) -> String {
 
 /// Colour-mapped map with a shared [lo, hi] range (values <= 0 drawn black).
 fn map_img(v: &[f32], w: usize, h: usize, lo: f64, hi: f64) -> String {
-    let rgb = v.iter().flat_map(|&x| if x > 0.0 && x.is_finite() { colormap((x as f64 - lo) / (hi - lo).max(1e-9)) } else { [0, 0, 0] }).collect();
+    let rgb = v
+        .iter()
+        .flat_map(|&x| if x > 0.0 && x.is_finite() { colormap((x as f64 - lo) / (hi - lo).max(1e-9)) } else { [0, 0, 0] })
+        .collect();
     png_b64(w, h, rgb)
 }
 
@@ -63,7 +66,13 @@ fn svg_curve(title: &str, series: &[(&str, Vec<(f64, f64)>)]) -> String {
         let xmax = series.iter().flat_map(|(_, v)| v.iter().map(|p| p.0)).fold(1.0, f64::max);
         let ys: Vec<f64> = series.iter().flat_map(|(_, v)| v.iter().map(|p| p.1.max(1e-6))).collect();
         let (ymin, ymax) = (ys.iter().copied().fold(f64::INFINITY, f64::min).max(1e-6), ys.iter().copied().fold(1e-6, f64::max));
-        if let Ok(mut chart) = ChartBuilder::on(&root).caption(title, ("sans-serif", 16)).margin(8).x_label_area_size(30).y_label_area_size(50).build_cartesian_2d(0f64..xmax, (ymin * 0.9..ymax * 1.1).log_scale()) {
+        if let Ok(mut chart) = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0f64..xmax, (ymin * 0.9..ymax * 1.1).log_scale())
+        {
             let _ = chart.configure_mesh().x_desc("iteration").draw();
             for (k, (name, v)) in series.iter().enumerate() {
                 let c = Palette99::pick(k).to_rgba();
@@ -94,18 +103,47 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
     let scene = uf_io::Scene::open(&run.join("scene")).ok();
     if let Some(m) = read_json(&run.join("align/metrics.json")) {
         h.push_str("<h2>Stage 1: depth alignment</h2>");
-        let _ = write!(h, "<p>preset <b>{}</b>, {} iterations in {} s</p>", m["preset"].as_str().unwrap_or("?"), m["iterations"], fmt(&m["seconds"]));
+        let _ = write!(
+            h,
+            "<p>preset <b>{}</b>, {} iterations in {} s</p>",
+            m["preset"].as_str().unwrap_or("?"),
+            m["iterations"],
+            fmt(&m["seconds"])
+        );
         if m["init"].is_object() {
             h.push_str("<table><tr><th>depth</th><th>AbsRel</th><th>&delta;&lt;1.25</th><th>AbsRel static</th><th>AbsRel dynamic</th><th>order violations</th><th>reprojection (px)</th><th>flow-warped</th><th>flicker</th></tr>");
             for k in ["init", "aligned"] {
                 let r = &m[k];
-                let _ = write!(h, "<tr><th>{}</th><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2}%</td><td>{}</td><td>{}</td><td>{}</td></tr>", if k == "init" { "affine init" } else { "aligned" }, fmt(&r["abs_rel"]), fmt(&r["delta1"]), fmt(&r["abs_rel_static"]), fmt(&r["abs_rel_dynamic"]), 100.0 * r["order_violation"].as_f64().unwrap_or(f64::NAN), fmt(&r["reprojection_px"]), fmt(&r["flow_warped"]), fmt(&r["flicker"]));
+                let _ = write!(
+                    h,
+                    "<tr><th>{}</th><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.2}%</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                    if k == "init" { "affine init" } else { "aligned" },
+                    fmt(&r["abs_rel"]),
+                    fmt(&r["delta1"]),
+                    fmt(&r["abs_rel_static"]),
+                    fmt(&r["abs_rel_dynamic"]),
+                    100.0 * r["order_violation"].as_f64().unwrap_or(f64::NAN),
+                    fmt(&r["reprojection_px"]),
+                    fmt(&r["flow_warped"]),
+                    fmt(&r["flicker"])
+                );
             }
             h.push_str("</table>");
         }
         if let Some(curve) = m["loss_curve"].as_array() {
-            let pick = |key: &str| -> Vec<(f64, f64)> { curve.iter().filter_map(|r| Some((r["iter"].as_f64()?, if key == "total" { r["total"].as_f64()? } else { r["parts"][key].as_f64()? }))).collect() };
-            let series: Vec<(&str, Vec<(f64, f64)>)> = ["total", "fit", "structure", "matching", "order", "ssi"].iter().map(|k| (*k, pick(k))).filter(|(_, v)| v.iter().any(|p| p.1 > 0.0)).collect();
+            let pick = |key: &str| -> Vec<(f64, f64)> {
+                curve
+                    .iter()
+                    .filter_map(|r| {
+                        Some((r["iter"].as_f64()?, if key == "total" { r["total"].as_f64()? } else { r["parts"][key].as_f64()? }))
+                    })
+                    .collect()
+            };
+            let series: Vec<(&str, Vec<(f64, f64)>)> = ["total", "fit", "structure", "matching", "order", "ssi"]
+                .iter()
+                .map(|k| (*k, pick(k)))
+                .filter(|(_, v)| v.iter().any(|p| p.1 > 0.0))
+                .collect();
             h.push_str(&svg_curve("Stage 1 losses", &series));
         }
         if let Some(s) = &scene {
@@ -119,13 +157,17 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
                 let al = npy(&run.join("align/depth").join(name).join(format!("{f:05}.npy")));
                 let mono = npy(&s.layout.mono(name, f));
                 let Some((g, w, hh)) = gt.or(al.clone()) else { continue };
-                let (lo, hi) = (g.iter().copied().filter(|&v| v > 0.0).fold(f32::INFINITY, f32::min) as f64, g.iter().copied().fold(0.0f32, f32::max) as f64);
+                let (lo, hi) = (
+                    g.iter().copied().filter(|&v| v > 0.0).fold(f32::INFINITY, f32::min) as f64,
+                    g.iter().copied().fold(0.0f32, f32::max) as f64,
+                );
                 let _ = write!(h, "<div><b>{name}</b>, frame {f}<br>");
                 let _ = write!(h, "<figure>{}<figcaption>ground truth</figcaption></figure>", map_img(&g, w, hh, lo, hi));
                 if let Some((m, _, _)) = mono {
                     let (a, b) = (m.iter().copied().fold(f32::INFINITY, f32::min) as f64, m.iter().copied().fold(0.0f32, f32::max) as f64);
                     let inv: Vec<f32> = m.iter().map(|&v| (hi - (v as f64 - a) / (b - a).max(1e-9) * (hi - lo)) as f32).collect();
-                    let _ = write!(h, "<figure>{}<figcaption>prior (disparity, inverted)</figcaption></figure>", map_img(&inv, w, hh, lo, hi));
+                    let _ =
+                        write!(h, "<figure>{}<figcaption>prior (disparity, inverted)</figcaption></figure>", map_img(&inv, w, hh, lo, hi));
                 }
                 for (lab, d) in [("affine init", &init), ("aligned", &al)] {
                     if let Some((d, _, _)) = d {
@@ -133,7 +175,8 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
                     }
                 }
                 if let Some((d, _, _)) = &al {
-                    let err: Vec<f32> = d.iter().zip(&g).map(|(&a, &b)| if b > 0.0 { ((a - b).abs() / b).max(1e-6) } else { 0.0 }).collect();
+                    let err: Vec<f32> =
+                        d.iter().zip(&g).map(|(&a, &b)| if b > 0.0 { ((a - b).abs() / b).max(1e-6) } else { 0.0 }).collect();
                     let _ = write!(h, "<figure>{}<figcaption>AbsRel error (0..0.2)</figcaption></figure>", map_img(&err, w, hh, 0.0, 0.2));
                 }
                 h.push_str("</div>");
@@ -156,14 +199,23 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
                     let i = (y.min(ph - 1) * pw + x.min(pw - 1)) * 3;
                     img[i..i + 3].copy_from_slice(c);
                 }
-                let _ = write!(h, "<h3>Fused point cloud, frame {f} (top view)</h3><figure>{}</figure>", png_b64(pw, ph, img).replace(&format!("width=\"{}\"", pw * 2), &format!("width=\"{pw}\"")));
+                let _ = write!(
+                    h,
+                    "<h3>Fused point cloud, frame {f} (top view)</h3><figure>{}</figure>",
+                    png_b64(pw, ph, img).replace(&format!("width=\"{}\"", pw * 2), &format!("width=\"{pw}\""))
+                );
             }
         }
     }
     // The three Stage 2 variants (issue 16): Def-2DGS, + aligned depth with the paper's
     // canonical init, + our per-frame surfels.
-    let variants = [("train_none", "(1) Def-2DGS (no depth)"), ("train_canonical", "(2) + aligned depth, canonical init"), ("train_aligned", "(3) + per-frame surfels (UniFusion)")];
-    let metrics: Vec<(&str, &str, serde_json::Value)> = variants.iter().filter_map(|&(d, lab)| read_json(&run.join(d).join("metrics.json")).map(|m| (d, lab, m))).collect();
+    let variants = [
+        ("train_none", "(1) Def-2DGS (no depth)"),
+        ("train_canonical", "(2) + aligned depth, canonical init"),
+        ("train_aligned", "(3) + per-frame surfels (UniFusion)"),
+    ];
+    let metrics: Vec<(&str, &str, serde_json::Value)> =
+        variants.iter().filter_map(|&(d, lab)| read_json(&run.join(d).join("metrics.json")).map(|m| (d, lab, m))).collect();
     if !metrics.is_empty() {
         h.push_str("<h2>Stage 2: deformable 2DGS</h2><table><tr><th>variant</th><th>held-out cams PSNR</th><th>SSIM</th><th>LPIPS</th><th>depth AbsRel</th><th>dynamic PSNR</th><th>held-out frames PSNR</th><th>train views PSNR</th><th>splats</th><th>ms / iter</th></tr>");
         for (_, lab, m) in &metrics {
@@ -171,7 +223,9 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
         }
         h.push_str("</table>");
         let curve = |d: &str| -> Vec<(f64, f64)> {
-            read_json(&run.join(d).join("model.json")).and_then(|m| m["loss_curve"].as_array().map(|a| a.iter().filter_map(|p| Some((p[0].as_f64()?, p[1].as_f64()?))).collect())).unwrap_or_default()
+            read_json(&run.join(d).join("model.json"))
+                .and_then(|m| m["loss_curve"].as_array().map(|a| a.iter().filter_map(|p| Some((p[0].as_f64()?, p[1].as_f64()?))).collect()))
+                .unwrap_or_default()
         };
         let curves: Vec<(&str, Vec<(f64, f64)>)> = metrics.iter().map(|(d, _, _)| (d.trim_start_matches("train_"), curve(d))).collect();
         h.push_str(&svg_curve("Stage 2 training loss", &curves));
@@ -183,12 +237,26 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
                 let gt = rgb_img(&s.layout.image(name, f));
                 let _ = write!(h, "<div><b>{name}</b>, frame {f}<br>");
                 if let Some((g, w, hh)) = &gt {
-                    let _ = write!(h, "<figure>{}<figcaption>ground truth</figcaption></figure>", png_b64(*w, *hh, g.iter().map(|v| (v * 255.0) as u8).collect()));
+                    let _ = write!(
+                        h,
+                        "<figure>{}<figcaption>ground truth</figcaption></figure>",
+                        png_b64(*w, *hh, g.iter().map(|v| (v * 255.0) as u8).collect())
+                    );
                     for (d, _, _) in &metrics {
                         if let Some((r, _, _)) = rgb_img(&run.join(d).join("renders/test").join(name).join(format!("{f:05}.png"))) {
-                            let _ = write!(h, "<figure>{}<figcaption>{d}</figcaption></figure>", png_b64(*w, *hh, r.iter().map(|v| (v * 255.0) as u8).collect()));
-                            let e: Vec<f32> = (0..w * hh).map(|i| (0..3).map(|k| (r[3 * i + k] - g[3 * i + k]).abs()).sum::<f32>() / 3.0 + 1e-6).collect();
-                            let _ = write!(h, "<figure>{}<figcaption>|error| {d} (0..0.25)</figcaption></figure>", map_img(&e, *w, *hh, 0.0, 0.25));
+                            let _ = write!(
+                                h,
+                                "<figure>{}<figcaption>{d}</figcaption></figure>",
+                                png_b64(*w, *hh, r.iter().map(|v| (v * 255.0) as u8).collect())
+                            );
+                            let e: Vec<f32> = (0..w * hh)
+                                .map(|i| (0..3).map(|k| (r[3 * i + k] - g[3 * i + k]).abs()).sum::<f32>() / 3.0 + 1e-6)
+                                .collect();
+                            let _ = write!(
+                                h,
+                                "<figure>{}<figcaption>|error| {d} (0..0.25)</figcaption></figure>",
+                                map_img(&e, *w, *hh, 0.0, 0.25)
+                            );
                         }
                     }
                 }

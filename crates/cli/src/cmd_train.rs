@@ -153,10 +153,16 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     let _ = std::fs::remove_file(&ckpt);
     let model = Model::load(&a.out)?;
     let frames = scene.frames();
-    let test_pairs: Vec<(usize, usize)> = scene.split_indices(uf_geom::Split::Test).into_iter().flat_map(|c| (0..frames).map(move |f| (c, f))).collect();
+    let test_pairs: Vec<(usize, usize)> =
+        scene.split_indices(uf_geom::Split::Test).into_iter().flat_map(|c| (0..frames).map(move |f| (c, f))).collect();
     let train_frames = uf_recon::train::train_frames(&cfg, frames);
-    let held: Vec<(usize, usize)> = scene.train_indices().into_iter().flat_map(|c| (0..frames).filter(|f| !train_frames.contains(f)).map(move |f| (c, f))).collect::<Vec<_>>();
-    let train_pairs: Vec<(usize, usize)> = scene.train_indices().into_iter().flat_map(|c| train_frames.iter().map(move |&f| (c, f))).collect();
+    let held: Vec<(usize, usize)> = scene
+        .train_indices()
+        .into_iter()
+        .flat_map(|c| (0..frames).filter(|f| !train_frames.contains(f)).map(move |f| (c, f)))
+        .collect::<Vec<_>>();
+    let train_pairs: Vec<(usize, usize)> =
+        scene.train_indices().into_iter().flat_map(|c| train_frames.iter().map(move |&f| (c, f))).collect();
     let rep = TrainReport {
         seconds: secs,
         ms_per_iter: 1e3 * secs / tr.iter.max(1) as f64,
@@ -228,7 +234,16 @@ fn orbit_cameras(scene: &uf_io::Scene, target: uf_geom::DVec3, n: usize) -> Vec<
         .map(|i| {
             let a = a0 + std::f64::consts::TAU * i as f64 / n as f64;
             let eye = uf_geom::DVec3::new(target.x + r * a.cos(), target.y + r * a.sin(), hgt);
-            uf_geom::Camera::look_at(&format!("orbit{i:03}"), uf_geom::Split::Test, c0.width, c0.height, fov, eye, target, uf_geom::DVec3::Z)
+            uf_geom::Camera::look_at(
+                &format!("orbit{i:03}"),
+                uf_geom::Split::Test,
+                c0.width,
+                c0.height,
+                fov,
+                eye,
+                target,
+                uf_geom::DVec3::Z,
+            )
         })
         .collect()
 }
@@ -243,8 +258,14 @@ fn run_orbit(scene: &uf_io::Scene, model: &Model, n: usize, bg: [f64; 3], out: &
         let r = uf_splat::render(&g, cam, &uf_splat::Settings::new(bg));
         let img = uf_io::RgbImage { width: cam.width, height: cam.height, data: r.rgb.iter().map(|&v| v as f32).collect() };
         img.write(&out.join(format!("orbit_{i:03}.png")))?;
-        let rgba: Vec<u8> = img.data.chunks(3).flat_map(|p| [(p[0] * 255.0) as u8, (p[1] * 255.0) as u8, (p[2] * 255.0) as u8, 255]).collect();
-        frames.push(image::Frame::from_parts(image::RgbaImage::from_raw(cam.width as u32, cam.height as u32, rgba).unwrap(), 0, 0, image::Delay::from_numer_denom_ms(100, 1)));
+        let rgba: Vec<u8> =
+            img.data.chunks(3).flat_map(|p| [(p[0] * 255.0) as u8, (p[1] * 255.0) as u8, (p[2] * 255.0) as u8, 255]).collect();
+        frames.push(image::Frame::from_parts(
+            image::RgbaImage::from_raw(cam.width as u32, cam.height as u32, rgba).unwrap(),
+            0,
+            0,
+            image::Delay::from_numer_denom_ms(100, 1),
+        ));
     }
     let mut bytes = Vec::new();
     {
@@ -307,7 +328,8 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
     if let (Some(ply), Some(cp)) = (&a.ply, &a.camera) {
         let g = uf_splat::Gaussians::read_ply(ply)?;
         let text = std::fs::read_to_string(cp).with_context(|| format!("{}: cannot read", cp.display()))?;
-        let cj: uf_io::scene::CameraJson = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: invalid camera: {e}", cp.display()))?;
+        let cj: uf_io::scene::CameraJson =
+            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: invalid camera: {e}", cp.display()))?;
         let cam = cj.to_camera();
         if !(cam.fx > 0.0 && cam.fy > 0.0 && cam.width > 0 && cam.height > 0 && cam.pose_is_rigid(1e-4)) {
             bail!("{}: camera must have positive fx, fy, size and a rigid camera_to_world", cp.display());
@@ -316,7 +338,9 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
         println!("rendered {} splats -> {}", g.len(), a.out.display());
         return Ok(());
     }
-    let (Some(md), Some(sd)) = (&a.model, &a.scene) else { bail!("give --ply <file> --camera <camera.json>, or --model <dir> --scene <dir>") };
+    let (Some(md), Some(sd)) = (&a.model, &a.scene) else {
+        bail!("give --ply <file> --camera <camera.json>, or --model <dir> --scene <dir>")
+    };
     let scene = uf_io::Scene::open(sd)?;
     let model = Model::load(md)?;
     let bg = fixed.unwrap_or(model.background);

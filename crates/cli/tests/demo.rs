@@ -19,16 +19,39 @@ fn quick_demo_runs_the_whole_pipeline() {
     for needle in ["Stage 1", "Stage 2", "affine init", "data:image/png;base64", "<svg"] {
         assert!(html.contains(needle), "report lacks {needle}");
     }
-    for p in ["align/metrics.json", "align/points/00000.ply", "train_aligned/gaussians.ply", "train_aligned/model.json", "train_none/metrics.json", "train_aligned/renders/test/test00/00000.png"] {
+    for p in [
+        "align/metrics.json",
+        "align/points/00000.ply",
+        "train_aligned/gaussians.ply",
+        "train_aligned/model.json",
+        "train_none/metrics.json",
+        "train_aligned/renders/test/test00/00000.png",
+    ] {
         assert!(out.join(p).exists(), "missing {p}");
     }
     // Render the trained model and export a frame as a standard PLY.
     let rd = d.path().join("renders");
-    let r = bin().args(["render", "--model"]).arg(out.join("train_aligned")).arg("--scene").arg(out.join("scene")).args(["--split", "train", "--frames", "0,2", "--out"]).arg(&rd).output().unwrap();
+    let r = bin()
+        .args(["render", "--model"])
+        .arg(out.join("train_aligned"))
+        .arg("--scene")
+        .arg(out.join("scene"))
+        .args(["--split", "train", "--frames", "0,2", "--out"])
+        .arg(&rd)
+        .output()
+        .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert!(rd.join("cam00/00002.png").exists() && rd.join("cam00/00002.depth.npy").exists());
     let orb = d.path().join("orbit");
-    let r = bin().args(["render", "--model"]).arg(out.join("train_aligned")).arg("--scene").arg(out.join("scene")).args(["--orbit", "4", "--out"]).arg(&orb).output().unwrap();
+    let r = bin()
+        .args(["render", "--model"])
+        .arg(out.join("train_aligned"))
+        .arg("--scene")
+        .arg(out.join("scene"))
+        .args(["--orbit", "4", "--out"])
+        .arg(&orb)
+        .output()
+        .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert!(orb.join("orbit.gif").exists() && orb.join("orbit_003.png").exists());
     // With ffmpeg on PATH (a stand-in that records its arguments and writes the output file),
@@ -40,11 +63,21 @@ fn quick_demo_runs_the_whole_pipeline() {
         std::fs::create_dir_all(&fake).unwrap();
         let script = fake.join("ffmpeg");
         let log = d.path().join("ffmpeg_args.txt");
-        std::fs::write(&script, format!("#!/bin/sh\necho \"$@\" > '{}'\nfor a; do last=$a; done\ntouch \"$last\"\n", log.display())).unwrap();
+        std::fs::write(&script, format!("#!/bin/sh\necho \"$@\" > '{}'\nfor a; do last=$a; done\ntouch \"$last\"\n", log.display()))
+            .unwrap();
         std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
         let path = format!("{}:{}", fake.display(), std::env::var("PATH").unwrap_or_default());
         let orb2 = d.path().join("orbit2");
-        let r = bin().env("PATH", path).args(["render", "--model"]).arg(out.join("train_aligned")).arg("--scene").arg(out.join("scene")).args(["--orbit", "4", "--out"]).arg(&orb2).output().unwrap();
+        let r = bin()
+            .env("PATH", path)
+            .args(["render", "--model"])
+            .arg(out.join("train_aligned"))
+            .arg("--scene")
+            .arg(out.join("scene"))
+            .args(["--orbit", "4", "--out"])
+            .arg(&orb2)
+            .output()
+            .unwrap();
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
         let args = std::fs::read_to_string(&log).unwrap();
         assert!(args.contains("orbit_%03d.png") && args.contains("libx264") && args.contains("yuv420p"), "{args}");

@@ -46,7 +46,12 @@ fn def_2dgs_on_a_real_capture_does_not_collapse() {
     assert!(splats >= 2 * initial && splats >= 1_000, "{initial} -> {splats} splats: the model did not grow");
     // Flat images of the training views' own mean colours score this (averaged over views).
     let sc = uf_io::Scene::open(&scene).unwrap();
-    let flats: Vec<f64> = sc.train_indices().iter().flat_map(|&c| (0..4).map(move |f| (c, f))).map(|(c, f)| flat_psnr(&sc.image(c, f).unwrap().data)).collect();
+    let flats: Vec<f64> = sc
+        .train_indices()
+        .iter()
+        .flat_map(|&c| (0..4).map(move |f| (c, f)))
+        .map(|(c, f)| flat_psnr(&sc.image(c, f).unwrap().data))
+        .collect();
     let flat = flats.iter().sum::<f64>() / flats.len() as f64;
     let train_psnr = m["train_views"]["psnr"].as_f64().unwrap();
     assert!(train_psnr > flat + 4.0, "training views {train_psnr:.2} dB against {flat:.2} dB for flat images");
@@ -58,5 +63,8 @@ fn def_2dgs_on_a_real_capture_does_not_collapse() {
     // render scores 35 dB and more. Renders are smoother than photographs, hence the margin.
     let gt_flat = flat_psnr(&sc.image(sc.split_indices(uf_geom::Split::Test)[0], 0).unwrap().data);
     eprintln!("real capture: {initial} -> {splats} splats, training views {train_psnr:.2} dB (flat {flat:.2} dB), held-out render against its mean {psnr_flat_render:.1} dB, held-out PSNR {:.2}", m["novel_view"]["psnr"].as_f64().unwrap());
-    assert!(psnr_flat_render < gt_flat + 10.0, "held-out render is nearly flat (PSNR against its mean {psnr_flat_render:.1} dB, the photograph's {gt_flat:.1} dB)");
+    assert!(
+        psnr_flat_render < gt_flat + 10.0,
+        "held-out render is nearly flat (PSNR against its mean {psnr_flat_render:.1} dB, the photograph's {gt_flat:.1} dB)"
+    );
 }

@@ -64,7 +64,15 @@ fn killed_align_resumes_to_the_same_result() {
     }
     child.kill().unwrap();
     child.wait().unwrap();
-    let r = bin().args(["align", "--preset", "fast", "--iters", "301", "--resume", "--scene"]).arg(&scene).arg("--out").arg(&other).arg("--config").arg(&cfg).output().unwrap();
+    let r = bin()
+        .args(["align", "--preset", "fast", "--iters", "301", "--resume", "--scene"])
+        .arg(&scene)
+        .arg("--out")
+        .arg(&other)
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success() && err.contains("checkpoint.bin") && err.contains("different configuration"), "{err}");
 }

@@ -9,9 +9,15 @@ use serde::{Deserialize, Serialize};
 pub enum Schedule {
     Constant,
     /// Cosine from lr to `final_lr` over `steps`.
-    Cosine { final_lr: f64, steps: usize },
+    Cosine {
+        final_lr: f64,
+        steps: usize,
+    },
     /// exp(lerp(ln lr, ln final_lr, step / steps)), then held.
-    Exponential { final_lr: f64, steps: usize },
+    Exponential {
+        final_lr: f64,
+        steps: usize,
+    },
 }
 
 impl Schedule {
@@ -71,10 +77,17 @@ impl Adam {
     /// ones) change only in `rows`, which must be strictly increasing: the selective Adam of
     /// gsplat / Taming 3DGS, for splats absent from a view. Their gradients are compact, one
     /// row of `width` per entry of `rows`. The two kinds may differ in precision.
-    pub fn update_rows<S: Real, T: Real>(&mut self, sparse: &mut [RowTensor<S>], rows: &[usize], dense: &mut [(&mut [T], &[T], usize)], grad_scale: f64) {
+    pub fn update_rows<S: Real, T: Real>(
+        &mut self,
+        sparse: &mut [RowTensor<S>],
+        rows: &[usize],
+        dense: &mut [(&mut [T], &[T], usize)],
+        grad_scale: f64,
+    ) {
         let cfg = self.cfg.clone().expect("configured");
         if self.m.len() != sparse.len() + dense.len() {
-            let lens: Vec<usize> = sparse.iter().map(|t| t.param.len() / t.stride * t.width).chain(dense.iter().map(|t| t.0.len())).collect();
+            let lens: Vec<usize> =
+                sparse.iter().map(|t| t.param.len() / t.stride * t.width).chain(dense.iter().map(|t| t.0.len())).collect();
             self.m = lens.iter().map(|&n| vec![0.0; n]).collect();
             self.v = self.m.clone();
         }
@@ -102,7 +115,8 @@ impl Adam {
             for (j, &r) in rows.iter().enumerate() {
                 for c in 0..w {
                     let lr = if c < at { lr0 } else { lr1 };
-                    rt.param[r * rt.stride + rt.offset + c] -= S::from_f64(one(&mut m[r * w + c], &mut v[r * w + c], rt.grad[j * w + c].to_f64(), lr));
+                    rt.param[r * rt.stride + rt.offset + c] -=
+                        S::from_f64(one(&mut m[r * w + c], &mut v[r * w + c], rt.grad[j * w + c].to_f64(), lr));
                 }
             }
         });
@@ -140,11 +154,11 @@ mod tests {
         let mut a = Adam::new(cfg);
         let mut x = vec![3.0f64, -2.0];
         // Bias-corrected first step is lr * sign(g).
-        let g = vec![2.0 * x[0], 2.0 * x[1]];
+        let g = [2.0 * x[0], 2.0 * x[1]];
         a.update(&mut [(&mut x[..], &g[..], 0)], 1.0);
         assert!((x[0] - 2.9).abs() < 1e-12 && (x[1] + 1.9).abs() < 1e-12);
         for _ in 0..2000 {
-            let g = vec![2.0 * x[0], 2.0 * x[1]];
+            let g = [2.0 * x[0], 2.0 * x[1]];
             a.update(&mut [(&mut x[..], &g[..], 0)], 1.0);
         }
         assert!(x[0].abs() < 1e-2 && x[1].abs() < 1e-2, "{x:?}");
@@ -152,7 +166,13 @@ mod tests {
 
     #[test]
     fn row_updates_match_dense_updates_on_the_rows_and_leave_the_rest() {
-        let cfg = AdamConfig { beta1: 0.9, beta2: 0.999, eps: 1e-15, lr: vec![0.1, 0.01], schedule: vec![Schedule::Constant, Schedule::Constant] };
+        let cfg = AdamConfig {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-15,
+            lr: vec![0.1, 0.01],
+            schedule: vec![Schedule::Constant, Schedule::Constant],
+        };
         // Four rows of stride 3; the tensor is columns 1..3; rows 1 and 3 get gradients.
         let x0: Vec<f64> = (0..12).map(|i| i as f64 * 0.1).collect();
         let (mut dense_x, mut row_x) = (x0.clone(), x0.clone());
@@ -163,7 +183,7 @@ mod tests {
             let g_rows = [0.3 + s as f64, -0.2, 0.5, 0.1 * s as f64];
             // The dense equivalent: full-size gradient, zero outside rows 1 and 3; only the
             // updated rows are compared (dense Adam also moves zero-gradient entries by momentum).
-            let mut g_dense = vec![0.0; 8];
+            let mut g_dense = [0.0; 8];
             g_dense[2..4].copy_from_slice(&g_rows[..2]);
             g_dense[6..8].copy_from_slice(&g_rows[2..]);
             let mut cols: Vec<f64> = (0..4).flat_map(|r| [dense_x[3 * r + 1], dense_x[3 * r + 2]]).collect();

@@ -31,7 +31,16 @@ pub struct EncodingScratch<T> {
 
 /// Accumulates dL/d(grid data) into `g_grid` and dL/d(zgrid data) into `g_z` from dout.
 #[allow(clippy::too_many_arguments)]
-pub fn backward<T: Real>(grid: &MultiGrid2D<T>, zgrid: &Grid1D<T>, uv: &[T], u: &[T], dout: &[T], g_grid: &mut [T], g_z: &mut [T], scratch: &mut EncodingScratch<T>) {
+pub fn backward<T: Real>(
+    grid: &MultiGrid2D<T>,
+    zgrid: &Grid1D<T>,
+    uv: &[T],
+    u: &[T],
+    dout: &[T],
+    g_grid: &mut [T],
+    g_z: &mut [T],
+    scratch: &mut EncodingScratch<T>,
+) {
     let no = grid.n_out();
     let n = u.len();
     let per = n.div_ceil(CHUNKS).max(1);

@@ -56,7 +56,6 @@ impl BatchTaps {
     }
 }
 
-
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Level {
     pub w: usize,
@@ -157,7 +156,9 @@ impl<T: Real> MultiGrid2D<T> {
     pub fn backward(&self, uv: &[T], dout: &[T], grad: &mut [T], duv: Option<&mut [T]>) {
         let no = self.n_out();
         let c = self.c;
-        Scratch::default().scatter_reduce(self.data.len(), uv.len() / 2, grad, |p, acc| self.scatter_point(uv[2 * p], uv[2 * p + 1], &dout[p * no..(p + 1) * no], acc));
+        Scratch::default().scatter_reduce(self.data.len(), uv.len() / 2, grad, |p, acc| {
+            self.scatter_point(uv[2 * p], uv[2 * p + 1], &dout[p * no..(p + 1) * no], acc)
+        });
         if let Some(duv) = duv {
             duv.par_chunks_mut(2 * TB).enumerate().for_each(|(bi, d)| {
                 let p0 = bi * TB;
@@ -254,14 +255,17 @@ impl<T: Real> Grid1D<T> {
     /// Accumulates dL/d(data); writes dL/du when given.
     pub fn backward(&self, u: &[T], dout: &[T], grad: &mut [T], du: Option<&mut [T]>) {
         let c = self.c;
-        Scratch::default().scatter_reduce(self.data.len(), u.len(), grad, |p, acc| self.scatter_point(u[p], &dout[p * c..(p + 1) * c], acc));
+        Scratch::default()
+            .scatter_reduce(self.data.len(), u.len(), grad, |p, acc| self.scatter_point(u[p], &dout[p * c..(p + 1) * c], acc));
         if let Some(du) = du {
             du.par_iter_mut().enumerate().for_each(|(p, d)| {
                 let (i0, i1, _, live) = tap1(u[p].to_f64(), self.n);
                 let mut s = 0.0;
                 if live {
                     for ch in 0..c {
-                        s += dout[p * c + ch].to_f64() * (self.data[i1 * c + ch].to_f64() - self.data[i0 * c + ch].to_f64()) * (self.n - 1) as f64;
+                        s += dout[p * c + ch].to_f64()
+                            * (self.data[i1 * c + ch].to_f64() - self.data[i0 * c + ch].to_f64())
+                            * (self.n - 1) as f64;
                     }
                 }
                 *d = T::from_f64(s);
@@ -324,7 +328,8 @@ mod tests {
                 let (x0, y0) = (x.floor() as usize, y.floor() as usize);
                 let (fx, fy) = (x - x0 as f64, y - y0 as f64);
                 for ch in 0..g.c {
-                    let want = (1.0 - fy) * ((1.0 - fx) * at(x0, y0, ch) + fx * at(x0 + 1, y0, ch)) + fy * ((1.0 - fx) * at(x0, y0 + 1, ch) + fx * at(x0 + 1, y0 + 1, ch));
+                    let want = (1.0 - fy) * ((1.0 - fx) * at(x0, y0, ch) + fx * at(x0 + 1, y0, ch))
+                        + fy * ((1.0 - fx) * at(x0, y0 + 1, ch) + fx * at(x0 + 1, y0 + 1, ch));
                     let got = out[p * g.n_out() + li * g.c + ch];
                     assert!((got - want).abs() < 1e-12, "point {p} level {li} ch {ch}: {got} vs {want}");
                 }

@@ -60,7 +60,12 @@ impl<T: Real> HexPlane<T> {
     }
 
     /// Per-plane bilinear values at one point for one scale: 6 x c, plus the taps.
-    fn sample(&self, s: usize, q: [f64; 4], vals: &mut [[f64; 64]; 6]) -> [([usize; 4], [f64; 4], (f64, f64), (bool, bool), usize, usize); 6] {
+    fn sample(
+        &self,
+        s: usize,
+        q: [f64; 4],
+        vals: &mut [[f64; 64]; 6],
+    ) -> [([usize; 4], [f64; 4], (f64, f64), (bool, bool), usize, usize); 6] {
         let c = self.c;
         let mut taps = [([0; 4], [0.0; 4], (0.0, 0.0), (false, false), 0, 0); 6];
         for (p, &(a, b)) in PLANES.iter().enumerate() {
@@ -103,12 +108,12 @@ impl<T: Real> HexPlane<T> {
 
     /// `backward` with the per-chunk accumulators kept in `scratch` between calls (no
     /// allocation in the steady state).
-    pub fn backward_with(&self, coords: &[T], dout: &[T], grad: &mut [T], mut dcoords: Option<&mut [T]>, scratch: &mut Scratch<T>) {
+    pub fn backward_with(&self, coords: &[T], dout: &[T], grad: &mut [T], dcoords: Option<&mut [T]>, scratch: &mut Scratch<T>) {
         let (no, c) = (self.n_out(), self.c);
         let n = coords.len() / 4;
         let per = n.div_ceil(CHUNKS).max(1);
         let accs = scratch.reset(self.data.len());
-        let mut dcs: Vec<Option<&mut [T]>> = match dcoords.as_deref_mut() {
+        let mut dcs: Vec<Option<&mut [T]>> = match dcoords {
             Some(d) => {
                 let mut v: Vec<Option<&mut [T]>> = d.chunks_mut(per * 4).map(Some).collect();
                 v.resize_with(CHUNKS, || None);

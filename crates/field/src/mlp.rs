@@ -88,11 +88,20 @@ impl<T: Real> Mlp<T> {
         for l in 0..nl {
             let (fi, fo) = (dims[l], dims[l + 1]);
             let std = 2f64.sqrt() * (2.0 / (fi + fo) as f64).sqrt();
-            w.push((0..fi * fo).map(|_| T::from_f64(std * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng))).collect::<Vec<_>>());
+            w.push(
+                (0..fi * fo)
+                    .map(|_| T::from_f64(std * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng)))
+                    .collect::<Vec<_>>(),
+            );
             b.push(vec![T::ZERO; fo]);
             rs.push(res.filter(|r| r.layers.contains(&l) && r.rank > 0).map(|r| {
                 let mut g = || T::from_f64(0.01 * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng));
-                Res { rank: r.rank, frames: r.frames, c: (0..r.frames * r.rank).map(|_| g()).collect(), m: (0..r.rank * fi * fo).map(|_| g()).collect() }
+                Res {
+                    rank: r.rank,
+                    frames: r.frames,
+                    c: (0..r.frames * r.rank).map(|_| g()).collect(),
+                    m: (0..r.rank * fi * fo).map(|_| g()).collect(),
+                }
             }));
         }
         Mlp { dims: dims.to_vec(), w, b, res: rs }
@@ -181,7 +190,20 @@ impl<T: Real> Mlp<T> {
                 if fo < thin::MAX_WIDTH {
                     thin::forward(inp, rows, fi, &wt[l], &b[l], fo, l + 1 < nl, out);
                 } else {
-                    T::gemm_fused(rows, fi, fo, inp, fi as isize, 1, &wtt[l], fo as isize, 1, Epilogue::BiasRelu { bias: &b[l], relu: l + 1 < nl }, out, fo);
+                    T::gemm_fused(
+                        rows,
+                        fi,
+                        fo,
+                        inp,
+                        fi as isize,
+                        1,
+                        &wtt[l],
+                        fo as isize,
+                        1,
+                        Epilogue::BiasRelu { bias: &b[l], relu: l + 1 < nl },
+                        out,
+                        fo,
+                    );
                 }
             }
         });

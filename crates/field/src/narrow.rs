@@ -42,7 +42,21 @@ pub enum Epi<'a> {
 /// the operands' extents and `applies`. B is read in place when its rows are contiguous
 /// (csb = 1), else packed first.
 #[allow(clippy::too_many_arguments)]
-pub fn sgemm(m: usize, k: usize, n: usize, alpha: f32, a: &[f32], rsa: isize, csa: isize, b: &[f32], rsb: isize, csb: isize, beta: f32, c: &mut [f32], rsc: isize) {
+pub fn sgemm(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    rsa: isize,
+    csa: isize,
+    b: &[f32],
+    rsb: isize,
+    csb: isize,
+    beta: f32,
+    c: &mut [f32],
+    rsc: isize,
+) {
     sgemm_epi(m, k, n, a, rsa, csa, b, rsb, csb, Epi::Scale { alpha, beta }, c, rsc)
 }
 
@@ -57,7 +71,20 @@ const KC: usize = 128;
 /// `sgemm` with an epilogue; BiasRelu and Mask need `fuses(k)`, the extents of bias (n) and
 /// act (as C) checked by the caller.
 #[allow(clippy::too_many_arguments)]
-pub fn sgemm_epi(m: usize, k: usize, n: usize, a: &[f32], rsa: isize, csa: isize, b: &[f32], rsb: isize, csb: isize, epi: Epi, c: &mut [f32], rsc: isize) {
+pub fn sgemm_epi(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    rsa: isize,
+    csa: isize,
+    b: &[f32],
+    rsb: isize,
+    csb: isize,
+    epi: Epi,
+    c: &mut [f32],
+    rsc: isize,
+) {
     assert!(matches!(epi, Epi::Scale { .. }) || fuses(k), "fused epilogue needs k <= {KC}");
     #[cfg(target_arch = "x86_64")]
     {
@@ -90,7 +117,13 @@ pub fn sgemm_epi(m: usize, k: usize, n: usize, a: &[f32], rsa: isize, csa: isize
         })
     }
     #[cfg(not(target_arch = "x86_64"))]
-    unreachable!("narrow::sgemm without x86_64 ({m}x{k}x{n} {rsa} {csa} {rsb} {csb} {rsc} {} {} {} {})", a.len(), b.len(), c.len(), matches!(epi, Epi::Scale { .. }));
+    unreachable!(
+        "narrow::sgemm without x86_64 ({m}x{k}x{n} {rsa} {csa} {rsb} {csb} {rsc} {} {} {} {})",
+        a.len(),
+        b.len(),
+        c.len(),
+        matches!(epi, Epi::Scale { .. })
+    );
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -104,7 +137,19 @@ mod x86 {
     /// one. B is row-major with leading dimension ldb (>= n).
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
-    pub unsafe fn run<const NV: usize>(m: usize, k: usize, n: usize, a: &[f32], rsa: isize, csa: isize, b: &[f32], ldb: usize, epi: Epi, c: &mut [f32], rsc: isize) {
+    pub unsafe fn run<const NV: usize>(
+        m: usize,
+        k: usize,
+        n: usize,
+        a: &[f32],
+        rsa: isize,
+        csa: isize,
+        b: &[f32],
+        ldb: usize,
+        epi: Epi,
+        c: &mut [f32],
+        rsc: isize,
+    ) {
         let tail = n - 16 * (NV - 1);
         let mask: __mmask16 = if tail == 16 { 0xffff } else { (1u16 << tail) - 1 };
         let mut k0 = 0;
@@ -143,7 +188,17 @@ mod x86 {
     #[target_feature(enable = "avx512f")]
     #[inline]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn block<const R: usize, const NV: usize>(i0: usize, s: &Slice, a: &[f32], rsa: isize, csa: isize, b: &[f32], ldb: usize, c: &mut [f32], rsc: isize) {
+    unsafe fn block<const R: usize, const NV: usize>(
+        i0: usize,
+        s: &Slice,
+        a: &[f32],
+        rsa: isize,
+        csa: isize,
+        b: &[f32],
+        ldb: usize,
+        c: &mut [f32],
+        rsc: isize,
+    ) {
         let mut acc = [[_mm512_setzero_ps(); NV]; R];
         let ap = a.as_ptr();
         let bptr = b.as_ptr();
@@ -168,7 +223,7 @@ mod x86 {
             let off = ((i0 + r) as isize * rsc) as usize;
             let crow = &mut c[off..off + s.n];
             match s.epi {
-                Epi::Scale { alpha, beta } if beta == 0.0 => {
+                Epi::Scale { alpha, beta: 0.0 } => {
                     for (o, &t) in crow.iter_mut().zip(&tmp) {
                         *o = alpha * t;
                     }
@@ -224,14 +279,19 @@ mod tests {
                     for j in 0..n + 3 {
                         let idx = i * (n + 3) + j;
                         let want = if j < n {
-                            let s: f64 = (0..k).map(|p| a[(i as isize * rsa + p as isize * csa) as usize] as f64 * b[p * n + j] as f64).sum();
+                            let s: f64 =
+                                (0..k).map(|p| a[(i as isize * rsa + p as isize * csa) as usize] as f64 * b[p * n + j] as f64).sum();
                             1.5 * s + beta as f64 * c0[idx] as f64
                         } else {
                             c0[idx] as f64 // padding columns untouched
                         };
                         // f32 accumulation over k terms of magnitude <= 0.25: k * eps * 0.25.
                         let tol = 1e-6 + (k as f64) * 0.25 * 1.5 * f32::EPSILON as f64 * 2.0;
-                        assert!((c[idx] as f64 - want).abs() <= tol, "{m}x{k}x{n} t={transposed_a} beta={beta} [{i},{j}] {} vs {want}", c[idx]);
+                        assert!(
+                            (c[idx] as f64 - want).abs() <= tol,
+                            "{m}x{k}x{n} t={transposed_a} beta={beta} [{i},{j}] {} vs {want}",
+                            c[idx]
+                        );
                     }
                 }
             }

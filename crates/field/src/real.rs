@@ -33,11 +33,39 @@ pub trait Real:
     fn min(self, o: Self) -> Self;
     /// C = alpha * A B + beta * C, with A m x k, B k x n, C m x n, arbitrary (row, col) strides.
     #[allow(clippy::too_many_arguments)]
-    fn gemm(m: usize, k: usize, n: usize, alpha: Self, a: &[Self], rsa: isize, csa: isize, b: &[Self], rsb: isize, csb: isize, beta: Self, c: &mut [Self], rsc: isize, csc: isize);
+    fn gemm(
+        m: usize,
+        k: usize,
+        n: usize,
+        alpha: Self,
+        a: &[Self],
+        rsa: isize,
+        csa: isize,
+        b: &[Self],
+        rsb: isize,
+        csb: isize,
+        beta: Self,
+        c: &mut [Self],
+        rsc: isize,
+        csc: isize,
+    );
     /// C (m x n, row-major with leading dimension ldc) = epilogue(A B): the MLP's layer
     /// products, fused into the narrow kernel where it applies.
     #[allow(clippy::too_many_arguments)]
-    fn gemm_fused(m: usize, k: usize, n: usize, a: &[Self], rsa: isize, csa: isize, b: &[Self], rsb: isize, csb: isize, epi: Epilogue<Self>, c: &mut [Self], ldc: usize);
+    fn gemm_fused(
+        m: usize,
+        k: usize,
+        n: usize,
+        a: &[Self],
+        rsa: isize,
+        csa: isize,
+        b: &[Self],
+        rsb: isize,
+        csb: isize,
+        epi: Epilogue<Self>,
+        c: &mut [Self],
+        ldc: usize,
+    );
 }
 
 /// What happens to a layer product before it is stored.
@@ -51,7 +79,20 @@ pub enum Epilogue<'a, T> {
 
 /// `gemm_fused` as a GEMM plus one pass over C.
 #[allow(clippy::too_many_arguments)]
-fn gemm_fused_default<T: Real>(m: usize, k: usize, n: usize, a: &[T], rsa: isize, csa: isize, b: &[T], rsb: isize, csb: isize, epi: Epilogue<T>, c: &mut [T], ldc: usize) {
+fn gemm_fused_default<T: Real>(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[T],
+    rsa: isize,
+    csa: isize,
+    b: &[T],
+    rsb: isize,
+    csb: isize,
+    epi: Epilogue<T>,
+    c: &mut [T],
+    ldc: usize,
+) {
     match epi {
         Epilogue::BiasRelu { bias, relu } => {
             for r in 0..m {
@@ -88,11 +129,39 @@ fn check_extent(len: usize, rows: usize, cols: usize, rs: isize, cs: isize) {
 /// Per-type fast path for narrow products (f32 only); returns whether it ran.
 trait Narrow: Sized {
     #[allow(clippy::too_many_arguments)]
-    fn narrow(_m: usize, _k: usize, _n: usize, _alpha: Self, _a: &[Self], _rsa: isize, _csa: isize, _b: &[Self], _rsb: isize, _csb: isize, _beta: Self, _c: &mut [Self], _rsc: isize, _csc: isize) -> bool {
+    fn narrow(
+        _m: usize,
+        _k: usize,
+        _n: usize,
+        _alpha: Self,
+        _a: &[Self],
+        _rsa: isize,
+        _csa: isize,
+        _b: &[Self],
+        _rsb: isize,
+        _csb: isize,
+        _beta: Self,
+        _c: &mut [Self],
+        _rsc: isize,
+        _csc: isize,
+    ) -> bool {
         false
     }
     #[allow(clippy::too_many_arguments)]
-    fn fused(_m: usize, _k: usize, _n: usize, _a: &[Self], _rsa: isize, _csa: isize, _b: &[Self], _rsb: isize, _csb: isize, _epi: Epilogue<Self>, _c: &mut [Self], _ldc: usize) -> bool {
+    fn fused(
+        _m: usize,
+        _k: usize,
+        _n: usize,
+        _a: &[Self],
+        _rsa: isize,
+        _csa: isize,
+        _b: &[Self],
+        _rsb: isize,
+        _csb: isize,
+        _epi: Epilogue<Self>,
+        _c: &mut [Self],
+        _ldc: usize,
+    ) -> bool {
         false
     }
 }
@@ -100,7 +169,22 @@ trait Narrow: Sized {
 impl Narrow for f64 {}
 
 impl Narrow for f32 {
-    fn narrow(m: usize, k: usize, n: usize, alpha: f32, a: &[f32], rsa: isize, csa: isize, b: &[f32], rsb: isize, csb: isize, beta: f32, c: &mut [f32], rsc: isize, csc: isize) -> bool {
+    fn narrow(
+        m: usize,
+        k: usize,
+        n: usize,
+        alpha: f32,
+        a: &[f32],
+        rsa: isize,
+        csa: isize,
+        b: &[f32],
+        rsb: isize,
+        csb: isize,
+        beta: f32,
+        c: &mut [f32],
+        rsc: isize,
+        csc: isize,
+    ) -> bool {
         if !crate::narrow::applies(m, n, csc) {
             return false;
         }
@@ -108,7 +192,20 @@ impl Narrow for f32 {
         true
     }
 
-    fn fused(m: usize, k: usize, n: usize, a: &[f32], rsa: isize, csa: isize, b: &[f32], rsb: isize, csb: isize, epi: Epilogue<f32>, c: &mut [f32], ldc: usize) -> bool {
+    fn fused(
+        m: usize,
+        k: usize,
+        n: usize,
+        a: &[f32],
+        rsa: isize,
+        csa: isize,
+        b: &[f32],
+        rsb: isize,
+        csb: isize,
+        epi: Epilogue<f32>,
+        c: &mut [f32],
+        ldc: usize,
+    ) -> bool {
         if !crate::narrow::applies(m, n, 1) || !crate::narrow::fuses(k) {
             return false;
         }
@@ -159,7 +256,22 @@ macro_rules! impl_real {
             fn min(self, o: Self) -> Self {
                 <$t>::min(self, o)
             }
-            fn gemm(m: usize, k: usize, n: usize, alpha: Self, a: &[Self], rsa: isize, csa: isize, b: &[Self], rsb: isize, csb: isize, beta: Self, c: &mut [Self], rsc: isize, csc: isize) {
+            fn gemm(
+                m: usize,
+                k: usize,
+                n: usize,
+                alpha: Self,
+                a: &[Self],
+                rsa: isize,
+                csa: isize,
+                b: &[Self],
+                rsb: isize,
+                csb: isize,
+                beta: Self,
+                c: &mut [Self],
+                rsc: isize,
+                csc: isize,
+            ) {
                 check_extent(a.len(), m, k, rsa, csa);
                 check_extent(b.len(), k, n, rsb, csb);
                 check_extent(c.len(), m, n, rsc, csc);
@@ -172,7 +284,20 @@ macro_rules! impl_real {
                 // SAFETY: the extents of all three operands were checked above.
                 unsafe { matrixmultiply::$f(m, k, n, alpha, a.as_ptr(), rsa, csa, b.as_ptr(), rsb, csb, beta, c.as_mut_ptr(), rsc, csc) }
             }
-            fn gemm_fused(m: usize, k: usize, n: usize, a: &[Self], rsa: isize, csa: isize, b: &[Self], rsb: isize, csb: isize, epi: Epilogue<Self>, c: &mut [Self], ldc: usize) {
+            fn gemm_fused(
+                m: usize,
+                k: usize,
+                n: usize,
+                a: &[Self],
+                rsa: isize,
+                csa: isize,
+                b: &[Self],
+                rsb: isize,
+                csb: isize,
+                epi: Epilogue<Self>,
+                c: &mut [Self],
+                ldc: usize,
+            ) {
                 if m == 0 || n == 0 {
                     return;
                 }
@@ -187,7 +312,22 @@ macro_rules! impl_real {
 /// `matrixmultiply`'s sgemm with the same checks, bypassing the narrow kernel (for benchmark
 /// comparisons).
 #[allow(clippy::too_many_arguments)]
-pub fn sgemm_plain(m: usize, k: usize, n: usize, alpha: f32, a: &[f32], rsa: isize, csa: isize, b: &[f32], rsb: isize, csb: isize, beta: f32, c: &mut [f32], rsc: isize, csc: isize) {
+pub fn sgemm_plain(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f32,
+    a: &[f32],
+    rsa: isize,
+    csa: isize,
+    b: &[f32],
+    rsb: isize,
+    csb: isize,
+    beta: f32,
+    c: &mut [f32],
+    rsc: isize,
+    csc: isize,
+) {
     check_extent(a.len(), m, k, rsa, csa);
     check_extent(b.len(), k, n, rsb, csb);
     check_extent(c.len(), m, n, rsc, csc);

@@ -42,12 +42,7 @@ impl Camera {
         let r = self.rotation();
         let rt = r.transpose();
         let t = -(rt * self.center());
-        DMat4::from_cols(
-            rt.x_axis.extend(0.0),
-            rt.y_axis.extend(0.0),
-            rt.z_axis.extend(0.0),
-            t.extend(1.0),
-        )
+        DMat4::from_cols(rt.x_axis.extend(0.0), rt.y_axis.extend(0.0), rt.z_axis.extend(0.0), t.extend(1.0))
     }
 
     /// World point to camera coordinates.
@@ -103,16 +98,7 @@ impl Camera {
     /// Builds a camera at `eye` looking at `target` with world `up` (OpenCV axes: y down in the
     /// image, so the camera y axis points along -up).
     #[allow(clippy::too_many_arguments)]
-    pub fn look_at(
-        name: &str,
-        split: Split,
-        width: usize,
-        height: usize,
-        fov_x_deg: f64,
-        eye: DVec3,
-        target: DVec3,
-        up: DVec3,
-    ) -> Camera {
+    pub fn look_at(name: &str, split: Split, width: usize, height: usize, fov_x_deg: f64, eye: DVec3, target: DVec3, up: DVec3) -> Camera {
         let z = (target - eye).normalize();
         let x = z.cross(up).normalize();
         let y = z.cross(x);
@@ -132,11 +118,7 @@ impl Camera {
 
     /// Intrinsic matrix K.
     pub fn k(&self) -> DMat3 {
-        DMat3::from_cols(
-            DVec3::new(self.fx, 0.0, 0.0),
-            DVec3::new(0.0, self.fy, 0.0),
-            DVec3::new(self.cx, self.cy, 1.0),
-        )
+        DMat3::from_cols(DVec3::new(self.fx, 0.0, 0.0), DVec3::new(0.0, self.fy, 0.0), DVec3::new(self.cx, self.cy, 1.0))
     }
 
     /// Whether the rotation block is orthonormal with determinant +1 (within `tol`) and all
@@ -149,10 +131,7 @@ impl Camera {
         let r = self.rotation();
         let rrt = r * r.transpose();
         let id = DMat3::IDENTITY;
-        let err = (0..3)
-            .flat_map(|i| (0..3).map(move |j| (i, j)))
-            .map(|(i, j)| (rrt.col(i)[j] - id.col(i)[j]).abs())
-            .fold(0.0, f64::max);
+        let err = (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| (rrt.col(i)[j] - id.col(i)[j]).abs()).fold(0.0, f64::max);
         let bottom = DVec3::new(m.x_axis.w, m.y_axis.w, m.z_axis.w);
         err < tol && (r.determinant() - 1.0).abs() < tol && bottom.length() < tol && (m.w_axis.w - 1.0).abs() < tol
     }

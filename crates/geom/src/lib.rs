@@ -11,5 +11,5 @@ mod normalize;
 pub mod sampling;
 
 pub use camera::{Camera, Split};
-pub use normalize::{axes_focus, scene_extent, Normalization};
 pub use glam::{DMat3, DMat4, DQuat, DVec2, DVec3, DVec4};
+pub use normalize::{axes_focus, scene_extent, Normalization};

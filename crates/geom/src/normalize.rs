@@ -96,7 +96,20 @@ mod tests {
             .collect();
         assert!((axes_focus(&cams).unwrap() - target).length() < 1e-9);
         // Forward-facing: all axes parallel, no focus.
-        let fwd: Vec<Camera> = (0..4).map(|i| Camera::look_at("c", crate::Split::Train, 8, 8, 60.0, DVec3::new(i as f64, 0.0, 0.0), DVec3::new(i as f64, 5.0, 0.0), DVec3::Z)).collect();
+        let fwd: Vec<Camera> = (0..4)
+            .map(|i| {
+                Camera::look_at(
+                    "c",
+                    crate::Split::Train,
+                    8,
+                    8,
+                    60.0,
+                    DVec3::new(i as f64, 0.0, 0.0),
+                    DVec3::new(i as f64, 5.0, 0.0),
+                    DVec3::Z,
+                )
+            })
+            .collect();
         assert!(axes_focus(&fwd).is_none());
     }
     use crate::Split;

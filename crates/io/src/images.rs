@@ -48,8 +48,7 @@ impl RgbImage {
     pub fn write(&self, path: &Path) -> Result<()> {
         let buf = image::RgbImage::from_raw(self.width as u32, self.height as u32, self.to_u8()).expect("buffer size");
         let mut bytes = Vec::new();
-        buf.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-            .map_err(|e| Error::new(path, e.to_string()))?;
+        buf.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| Error::new(path, e.to_string()))?;
         atomic::write_bytes(path, &bytes)
     }
 }
@@ -72,8 +71,7 @@ pub fn write_mask(path: &Path, width: usize, height: usize, mask: &[bool]) -> Re
     let buf = image::GrayImage::from_raw(width as u32, height as u32, mask.iter().map(|&m| if m { 255 } else { 0 }).collect())
         .expect("buffer size");
     let mut bytes = Vec::new();
-    buf.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-        .map_err(|e| Error::new(path, e.to_string()))?;
+    buf.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| Error::new(path, e.to_string()))?;
     atomic::write_bytes(path, &bytes)
 }
 

@@ -90,9 +90,7 @@ fn scalar(p: &Property) -> Option<f64> {
 pub fn read_vertices(path: &Path) -> Result<VertexTable> {
     let f = std::fs::File::open(path).map_err(|e| Error::new(path, format!("cannot open: {e}")))?;
     let mut r = std::io::BufReader::new(f);
-    let ply = Parser::<DefaultElement>::new()
-        .read_ply(&mut r)
-        .map_err(|e| Error::new(path, format!("not a readable PLY file ({e})")))?;
+    let ply = Parser::<DefaultElement>::new().read_ply(&mut r).map_err(|e| Error::new(path, format!("not a readable PLY file ({e})")))?;
     let el = ply.header.elements.get("vertex").ok_or_else(|| Error::new(path, "PLY has no vertex element"))?;
     let rows = ply.payload.get("vertex").map(|v| v.as_slice()).unwrap_or(&[]);
     if rows.is_empty() {
@@ -107,11 +105,7 @@ pub fn read_vertices(path: &Path) -> Result<VertexTable> {
         }
     }
     let has_rgb = ["red", "green", "blue"].iter().all(|c| cols.contains_key(c));
-    let rgb = has_rgb.then(|| {
-        (0..rows.len())
-            .map(|i| [cols["red"][i] as u8, cols["green"][i] as u8, cols["blue"][i] as u8])
-            .collect()
-    });
+    let rgb = has_rgb.then(|| (0..rows.len()).map(|i| [cols["red"][i] as u8, cols["green"][i] as u8, cols["blue"][i] as u8]).collect());
     let columns = names
         .iter()
         .filter(|n| !(has_rgb && matches!(n.as_str(), "red" | "green" | "blue")))
@@ -167,7 +161,11 @@ mod tests {
         assert!(PointCloud::read(&p).unwrap_err().to_string().contains("no vertices"));
         std::fs::write(&p, "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n").unwrap();
         assert!(PointCloud::read(&p).unwrap_err().to_string().contains("'y'"));
-        std::fs::write(&p, "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 nan 2\n").unwrap();
+        std::fs::write(
+            &p,
+            "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 nan 2\n",
+        )
+        .unwrap();
         assert!(PointCloud::read(&p).is_err());
     }
 }

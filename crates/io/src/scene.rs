@@ -171,7 +171,10 @@ fn check_cameras(path: &Path, j: &SceneJson) -> Result<()> {
             return Err(Error::new(path, format!("{who}: cx and cy must be finite")));
         }
         if !c.to_camera().pose_is_rigid(1e-4) {
-            return Err(Error::new(path, format!("{who}: camera_to_world is not a finite rigid transform (rotation must be orthonormal, det +1, last row 0 0 0 1)")));
+            return Err(Error::new(
+                path,
+                format!("{who}: camera_to_world is not a finite rigid transform (rotation must be orthonormal, det +1, last row 0 0 0 1)"),
+            ));
         }
     }
     let n_train = j.cameras.iter().filter(|c| c.split == Split::Train).count();
@@ -193,7 +196,10 @@ fn check_frames_contiguous(dir: &Path, ext: &str, frames: usize) -> Result<()> {
         match stem.parse::<usize>() {
             Ok(f) if f < frames && stem.len() == 5 => {}
             Ok(f) => {
-                return Err(Error::new(dir.join(&name), format!("frame {f} is outside the scene's {frames} frames (scene.json \"frames\" disagrees with the files)")))
+                return Err(Error::new(
+                    dir.join(&name),
+                    format!("frame {f} is outside the scene's {frames} frames (scene.json \"frames\" disagrees with the files)"),
+                ))
             }
             Err(_) => {}
         }

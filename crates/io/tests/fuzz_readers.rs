@@ -38,7 +38,8 @@ fn valid_cameras_bin() -> Vec<u8> {
 }
 
 const SCENE_JSON: &str = r#"{"version":1,"frames":2,"fps":10,"mono_kind":"disparity","cameras":[{"name":"a","split":"train","width":4,"height":3,"fx":3,"fy":3,"cx":2,"cy":1.5,"camera_to_world":[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]}"#;
-const TRANSFORMS: &str = r#"{"camera_angle_x":0.7,"frames":[{"file_path":"a","transform_matrix":[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]}"#;
+const TRANSFORMS: &str =
+    r#"{"camera_angle_x":0.7,"frames":[{"file_path":"a","transform_matrix":[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]}"#;
 
 fn mutate(base: &[u8], flips: &[(usize, u8)], cut: usize) -> Vec<u8> {
     let mut v = base.to_vec();

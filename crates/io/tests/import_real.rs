@@ -160,7 +160,11 @@ fn timed_nerfstudio_frames_become_synchronised_cameras() {
         }
     }
     let tj = d.path().join("transforms.json");
-    std::fs::write(&tj, serde_json::json!({"fl_x": 10.0, "fl_y": 11.0, "cx": 4.0, "cy": 3.0, "w": 8, "h": 6, "frames": frames}).to_string()).unwrap();
+    std::fs::write(
+        &tj,
+        serde_json::json!({"fl_x": 10.0, "fl_y": 11.0, "cx": 4.0, "cy": 3.0, "w": 8, "h": 6, "frames": frames}).to_string(),
+    )
+    .unwrap();
     let out = d.path().join("scene");
     let rep = import::import_nerfstudio(&tj, &out, Background::Black).unwrap();
     assert_eq!((rep.cameras, rep.frames), (2, 3));

@@ -138,7 +138,16 @@ pub fn reprojection_consistency(pairs: &[(usize, usize, Vec<(usize, DVec2)>)], c
 /// truth flow; the predicted temporal change of depth is compared with the true change,
 /// relative to the true depth. `static_mask` restricts to static pixels (flicker) when given.
 /// Pixels whose GT target is occluded (GT depth change above 10 %) are skipped.
-pub fn flow_warped_error(pred_t: &[f32], pred_t1: &[f32], gt_t: &[f32], gt_t1: &[f32], flow: &[f32], w: usize, h: usize, static_mask: Option<&[bool]>) -> (f64, usize) {
+pub fn flow_warped_error(
+    pred_t: &[f32],
+    pred_t1: &[f32],
+    gt_t: &[f32],
+    gt_t1: &[f32],
+    flow: &[f32],
+    w: usize,
+    h: usize,
+    static_mask: Option<&[bool]>,
+) -> (f64, usize) {
     let (mut s, mut n) = (0.0, 0usize);
     for i in 0..w * h {
         if let Some(m) = static_mask {
@@ -189,7 +198,11 @@ mod tests {
                 .map(|i| {
                     let (o, d) = c.ray(DVec2::new((i % c.width) as f64 + 0.5, (i / c.width) as f64 + 0.5));
                     let t = -o.y / d.y;
-                    if t > 0.0 { t as f32 } else { 0.0 }
+                    if t > 0.0 {
+                        t as f32
+                    } else {
+                        0.0
+                    }
                 })
                 .collect()
         };

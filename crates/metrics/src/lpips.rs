@@ -61,7 +61,24 @@ fn conv(x: &Map, w: &[f32], b: &[f32], k: usize, cout: usize, stride: usize, pad
     out.par_chunks_mut(block * cout).zip(col.par_chunks(block * kk)).for_each(|(o, c)| {
         let m = o.len() / cout;
         // SAFETY: all slices have the extents given (m x kk, kk x cout, m x cout).
-        unsafe { matrixmultiply::sgemm(m, kk, cout, 1.0, c.as_ptr(), kk as isize, 1, w.as_ptr(), cout as isize, 1, 0.0, o.as_mut_ptr(), cout as isize, 1) };
+        unsafe {
+            matrixmultiply::sgemm(
+                m,
+                kk,
+                cout,
+                1.0,
+                c.as_ptr(),
+                kk as isize,
+                1,
+                w.as_ptr(),
+                cout as isize,
+                1,
+                0.0,
+                o.as_mut_ptr(),
+                cout as isize,
+                1,
+            )
+        };
     });
     let mut d = vec![0.0f32; cout * rows];
     for p in 0..rows {
@@ -99,8 +116,14 @@ impl Lpips {
         let mut z = NpzReader::new(f).map_err(|x| e(format!("not an npz file: {x}")))?;
         let prefix = if net == Net::Alex { "AlexNet_0" } else { "VGG16_0" };
         let mut conv_op = |i: usize, stride: usize, pad: usize| -> Result<Op, String> {
-            let w: Array4<f32> = z.by_name(&format!("{prefix}.Conv_{i}.kernel.npy")).or_else(|_| z.by_name(&format!("{prefix}.Conv_{i}.kernel"))).map_err(|x| e(format!("conv {i} kernel: {x}")))?;
-            let b: Array1<f32> = z.by_name(&format!("{prefix}.Conv_{i}.bias.npy")).or_else(|_| z.by_name(&format!("{prefix}.Conv_{i}.bias"))).map_err(|x| e(format!("conv {i} bias: {x}")))?;
+            let w: Array4<f32> = z
+                .by_name(&format!("{prefix}.Conv_{i}.kernel.npy"))
+                .or_else(|_| z.by_name(&format!("{prefix}.Conv_{i}.kernel")))
+                .map_err(|x| e(format!("conv {i} kernel: {x}")))?;
+            let b: Array1<f32> = z
+                .by_name(&format!("{prefix}.Conv_{i}.bias.npy"))
+                .or_else(|_| z.by_name(&format!("{prefix}.Conv_{i}.bias")))
+                .map_err(|x| e(format!("conv {i} bias: {x}")))?;
             let (k, _, _cin, cout) = w.dim();
             Ok(Op::Conv { w: w.as_standard_layout().iter().copied().collect(), b: b.to_vec(), k, cout, stride, pad })
         };
@@ -133,7 +156,10 @@ impl Lpips {
         let mut t = 0;
         for op in ops.iter_mut() {
             if let Op::Tap(w) = op {
-                let lin: Array4<f32> = z.by_name(&format!("NetLinLayer_{t}.Conv_0.kernel.npy")).or_else(|_| z.by_name(&format!("NetLinLayer_{t}.Conv_0.kernel"))).map_err(|x| e(format!("linear layer {t}: {x}")))?;
+                let lin: Array4<f32> = z
+                    .by_name(&format!("NetLinLayer_{t}.Conv_0.kernel.npy"))
+                    .or_else(|_| z.by_name(&format!("NetLinLayer_{t}.Conv_0.kernel")))
+                    .map_err(|x| e(format!("linear layer {t}: {x}")))?;
                 *w = lin.iter().copied().collect();
                 t += 1;
             }

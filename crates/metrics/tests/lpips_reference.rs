@@ -43,7 +43,8 @@ fn vgg_loads_and_behaves_like_a_distance() {
         return;
     }
     let net = Lpips::load(&dir.join("lpips_vgg16_v0.1_hwio.npz"), Net::Vgg).unwrap();
-    let (r, p0, p1) = (uf_io_free_read(&dir.join("ex_ref.png")), uf_io_free_read(&dir.join("ex_p0.png")), uf_io_free_read(&dir.join("ex_p1.png")));
+    let (r, p0, p1) =
+        (uf_io_free_read(&dir.join("ex_ref.png")), uf_io_free_read(&dir.join("ex_p0.png")), uf_io_free_read(&dir.join("ex_p1.png")));
     let (d0, d1) = (net.distance(&r, &p0, 64, 64), net.distance(&r, &p1, 64, 64));
     eprintln!("LPIPS vgg d(ref,p0) = {d0:.4}, d(ref,p1) = {d1:.4}");
     assert!(net.distance(&r, &r, 64, 64) < 1e-9);

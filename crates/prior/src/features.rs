@@ -96,7 +96,8 @@ pub fn corners(g: &Grey, max_n: usize) -> Vec<(usize, usize)> {
                 continue;
             }
             let is_max = (y.saturating_sub(3)..=(y + 3).min(h - 1)).all(|yy| {
-                (x.saturating_sub(3)..=(x + 3).min(w - 1)).all(|xx| (xx, yy) == (x, y) || score[yy * w + xx] < s || (score[yy * w + xx] == s && (yy, xx) > (y, x)))
+                (x.saturating_sub(3)..=(x + 3).min(w - 1))
+                    .all(|xx| (xx, yy) == (x, y) || score[yy * w + xx] < s || (score[yy * w + xx] == s && (yy, xx) > (y, x)))
             });
             if is_max {
                 out.push((s, x, y));
@@ -130,7 +131,11 @@ mod tests {
     fn checker(w: usize, h: usize, ox: usize, oy: usize) -> Grey {
         let v = (0..w * h).map(|i| {
             let (x, y) = ((i % w + ox) / 8, (i / w + oy) / 8);
-            if (x + y) % 2 == 0 { 0.2 } else { 0.8 }
+            if (x + y) % 2 == 0 {
+                0.2
+            } else {
+                0.8
+            }
         });
         Grey { w, h, v: v.collect() }
     }
@@ -147,7 +152,7 @@ mod tests {
             assert!(near(x) && near(y), "({x},{y})");
         }
         let shifted = checker(64, 48, 3, 2); // content moves by (-3, -2)
-        // A corner away from the border, so that the shifted patch stays inside the image.
+                                             // A corner away from the border, so that the shifted patch stays inside the image.
         let &(x, y) = c.iter().find(|&&(x, y)| (16..48).contains(&x) && (16..32).contains(&y)).unwrap();
         let d = descriptor(&g, x, y).unwrap();
         let (x2, y2, s) = search(&shifted, &d, x, y, 4).unwrap();

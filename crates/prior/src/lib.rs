@@ -8,9 +8,9 @@
 //!   corners matched along epipolar lines between training cameras, tracked through time within
 //!   each camera, triangulated with per-point confidence and written as the scene's reference.
 
-pub mod interp;
 #[cfg(feature = "dav2")]
 pub mod dav2;
 pub mod features;
+pub mod interp;
 pub mod reference;
 pub mod triangulate;

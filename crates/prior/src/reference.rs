@@ -161,7 +161,9 @@ pub fn read_points(path: &Path, frames: usize) -> Result<Points> {
         return Err(Error::new(path, "PLY has no points"));
     }
     let frame = match t.column("frame") {
-        Some(c) if c.iter().all(|v| v.fract() == 0.0 && *v >= 0.0 && (*v as usize) < frames) => Some(c.iter().map(|v| *v as usize).collect()),
+        Some(c) if c.iter().all(|v| v.fract() == 0.0 && *v >= 0.0 && (*v as usize) < frames) => {
+            Some(c.iter().map(|v| *v as usize).collect())
+        }
         Some(_) => return Err(Error::new(path, format!("'frame' must be whole numbers below the scene's {frames} frames"))),
         None => None,
     };

@@ -185,7 +185,16 @@ const SWEEP: usize = 96;
 
 /// Plane sweep of corner `k` of `a` (camera `ci`) into camera `cj`: (point, ncc, normal) at the
 /// best depth, when it beats `min_ncc` and every peak farther than 4 samples by `margin`.
-fn sweep(a: &Image, k: usize, ci: &Camera, cj: &Camera, gj: &Grey, range: (f64, f64), up: DVec3, cfg: &TriangulateConfig) -> Option<(DVec3, f32, DVec3)> {
+fn sweep(
+    a: &Image,
+    k: usize,
+    ci: &Camera,
+    cj: &Camera,
+    gj: &Grey,
+    range: (f64, f64),
+    up: DVec3,
+    cfg: &TriangulateConfig,
+) -> Option<(DVec3, f32, DVec3)> {
     let p = a.corners[k];
     let d = &a.desc[k];
     let (o, dir) = ci.ray(centre(p));
@@ -223,17 +232,23 @@ pub struct Stats {
 pub fn reference_points(cams: &[Camera], images: Vec<Vec<Grey>>, extent: f64, cfg: &TriangulateConfig) -> (Vec<Point>, Stats) {
     let frames = images.first().map_or(0, |v| v.len());
     let range = (cfg.near_far.0 * extent, cfg.near_far.1 * extent);
-    let prepared: Vec<Vec<Image>> = images.into_iter().map(|v| v.into_par_iter().map(|g| prepare(g, cfg.corners, cfg.grid)).collect()).collect();
+    let prepared: Vec<Vec<Image>> =
+        images.into_iter().map(|v| v.into_par_iter().map(|g| prepare(g, cfg.corners, cfg.grid)).collect()).collect();
     let pairs: Vec<(usize, usize, usize)> =
         (0..frames).flat_map(|f| (0..cams.len()).flat_map(move |i| (i + 1..cams.len()).map(move |j| (f, i, j)))).collect();
     // World up from the cameras (OpenCV: image y points down), for the floor-like planes.
     let up = (-cams.iter().map(|c| c.rotation().col(1)).sum::<DVec3>()).normalize_or(DVec3::Y);
     // 1. Plane-sweep matches of every corner of camera i into every other camera j.
-    let candidates: Vec<(usize, usize, usize, usize)> =
-        pairs.iter().flat_map(|&(f, i, j)| [(f, i, j), (f, j, i)]).flat_map(|(f, i, j)| (0..prepared[i][f].corners.len()).map(move |k| (f, i, j, k))).collect();
+    let candidates: Vec<(usize, usize, usize, usize)> = pairs
+        .iter()
+        .flat_map(|&(f, i, j)| [(f, i, j), (f, j, i)])
+        .flat_map(|(f, i, j)| (0..prepared[i][f].corners.len()).map(move |k| (f, i, j, k)))
+        .collect();
     let found: Vec<Option<(usize, usize, usize, usize, DVec3, f32, DVec3)>> = candidates
         .par_iter()
-        .map(|&(f, i, j, k)| sweep(&prepared[i][f], k, &cams[i], &cams[j], &prepared[j][f].grey, range, up, cfg).map(|(x, c, n)| (f, i, j, k, x, c, n)))
+        .map(|&(f, i, j, k)| {
+            sweep(&prepared[i][f], k, &cams[i], &cams[j], &prepared[j][f].grey, range, up, cfg).map(|(x, c, n)| (f, i, j, k, x, c, n))
+        })
         .collect();
     let mut stats = Stats { matches: found.iter().flatten().count(), ..Stats::default() };
     // 2. Confirm in a third view, triangulate; remember which pixels they occupy.
@@ -311,7 +326,18 @@ fn refine(ci: &Camera, pa: (usize, usize), d: &[f32], x: DVec3, n: DVec3, cj: &C
 /// Other training cameras that see the point (in front, inside the image) and whose image,
 /// read through the matched plane, correlates with the seed patch.
 #[allow(clippy::too_many_arguments)]
-fn support(cams: &[Camera], imgs: &[Vec<Image>], f: usize, i: usize, pa: (usize, usize), d: &[f32], x: DVec3, n: DVec3, pair: (usize, usize), cfg: &TriangulateConfig) -> Vec<(usize, DVec2)> {
+fn support(
+    cams: &[Camera],
+    imgs: &[Vec<Image>],
+    f: usize,
+    i: usize,
+    pa: (usize, usize),
+    d: &[f32],
+    x: DVec3,
+    n: DVec3,
+    pair: (usize, usize),
+    cfg: &TriangulateConfig,
+) -> Vec<(usize, DVec2)> {
     let mut out = Vec::new();
     for (k, cam) in cams.iter().enumerate() {
         if k == pair.0 || k == pair.1 {
@@ -383,7 +409,8 @@ mod tests {
     #[test]
     fn rays_through_a_point_intersect_there() {
         let p = DVec3::new(0.3, -0.2, 2.0);
-        let rays: Vec<_> = [DVec3::new(0.0, 0.0, 0.0), DVec3::new(1.0, 0.0, 0.5), DVec3::new(-1.0, 1.0, 0.0)].iter().map(|&o| (o, p - o)).collect();
+        let rays: Vec<_> =
+            [DVec3::new(0.0, 0.0, 0.0), DVec3::new(1.0, 0.0, 0.5), DVec3::new(-1.0, 1.0, 0.0)].iter().map(|&o| (o, p - o)).collect();
         assert!((intersect(&rays).unwrap() - p).length() < 1e-9);
         // Parallel rays have no intersection.
         assert!(intersect(&[(DVec3::ZERO, DVec3::Z), (DVec3::X, DVec3::Z)]).is_none());

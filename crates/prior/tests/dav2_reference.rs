@@ -6,8 +6,8 @@
 use ndarray::{Array2, Array4};
 use ndarray_npy::read_npy;
 use std::path::{Path, PathBuf};
-use uf_prior::dav2::{network_size, preprocess, DepthAnything, Dav2Config};
 use uf_io::RgbImage;
+use uf_prior::dav2::{network_size, preprocess, Dav2Config, DepthAnything};
 
 fn dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dav2_tiny")

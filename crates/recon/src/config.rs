@@ -207,20 +207,27 @@ impl TrainConfig {
 
     /// Whether density control runs after iteration `iter` (1-based count of finished steps).
     pub fn densify_now(&self, iter: usize, views: usize) -> bool {
-        iter >= self.steps(self.densify_from) && iter < self.steps(self.densify_until) && iter % self.densify_interval(views) == 0
+        iter >= self.steps(self.densify_from) && iter < self.steps(self.densify_until) && iter.is_multiple_of(self.densify_interval(views))
     }
 
     /// Whether opacities are reset after iteration `iter` (3DGS: every `opacity_reset_every`
     /// while densifying, and once at `densify_from` on a white background).
     pub fn reset_now(&self, iter: usize, white_background: bool) -> bool {
         let until = self.steps(self.densify_until);
-        iter < until && (iter % self.opacity_reset_every == 0 || (white_background && iter == self.steps(self.densify_from)))
+        iter < until && (iter.is_multiple_of(self.opacity_reset_every) || (white_background && iter == self.steps(self.densify_from)))
     }
 
     /// Every problem with the values, as one line (the caller names the file).
     pub fn validate(&self) -> Result<(), String> {
-        let pos = |name: &str, v: f64| if v > 0.0 && v.is_finite() { Ok(()) } else { Err(format!("{name} must be a positive number, got {v}")) };
-        let nonneg = |name: &str, v: f64| if v >= 0.0 && v.is_finite() { Ok(()) } else { Err(format!("{name} must be a non-negative number, got {v}")) };
+        let pos =
+            |name: &str, v: f64| if v > 0.0 && v.is_finite() { Ok(()) } else { Err(format!("{name} must be a positive number, got {v}")) };
+        let nonneg = |name: &str, v: f64| {
+            if v >= 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("{name} must be a non-negative number, got {v}"))
+            }
+        };
         let frac = |name: &str, v: f64| if (0.0..=1.0).contains(&v) { Ok(()) } else { Err(format!("{name} must lie in [0, 1], got {v}")) };
         if self.iterations == 0 || self.iterations > 10_000_000 {
             return Err(format!("iterations must lie in 1..=10000000, got {}", self.iterations));
@@ -293,7 +300,9 @@ mod tests {
         let full = TrainConfig { iterations: 30_000, ..Default::default() };
         assert_eq!(full.steps(500), 500);
         // 100 views (NeRF-synthetic): every 100 iterations, as 3DGS.
-        assert!(full.densify_now(500, 100) && full.densify_now(14_900, 100) && !full.densify_now(15_000, 100) && !full.densify_now(550, 100));
+        assert!(
+            full.densify_now(500, 100) && full.densify_now(14_900, 100) && !full.densify_now(15_000, 100) && !full.densify_now(550, 100)
+        );
         // 16 views: one epoch; 400 views: at most 100; a set interval wins.
         assert_eq!((full.densify_interval(16), full.densify_interval(400)), (16, 100));
         assert_eq!(TrainConfig { densify_every: 7, ..Default::default() }.densify_interval(100), 7);
@@ -301,7 +310,13 @@ mod tests {
         // Shorter: start and stop scale, the intervals do not (no reset before 3,000).
         let short = TrainConfig { iterations: 3_000, ..Default::default() };
         assert_eq!((short.steps(500), short.steps(15_000)), (50, 1_500));
-        assert!(!short.densify_now(50, 100) && short.densify_now(100, 100) && short.densify_now(1_400, 100) && !short.densify_now(1_500, 100) && !short.densify_now(110, 100));
+        assert!(
+            !short.densify_now(50, 100)
+                && short.densify_now(100, 100)
+                && short.densify_now(1_400, 100)
+                && !short.densify_now(1_500, 100)
+                && !short.densify_now(110, 100)
+        );
         assert!(short.reset_now(50, true) && !short.reset_now(300, false) && !short.reset_now(1_000, false));
     }
 

@@ -242,13 +242,20 @@ mod tests {
         // Two splats, SH degree 0 (widths 3, 4, 2, 1, 3): row i of every tensor holds 10 * i + t.
         let table = params::table(0);
         let mut adam = Adam::default();
-        adam.m = table.iter().enumerate().map(|(t, s)| (0..2).flat_map(|i| std::iter::repeat_n((10 * i + t) as f64, s.width)).collect()).collect();
+        adam.m = table
+            .iter()
+            .enumerate()
+            .map(|(t, s)| (0..2).flat_map(|i| std::iter::repeat_n((10 * i + t) as f64, s.width)).collect())
+            .collect();
         adam.v = adam.m.clone();
         // Keep splat 1, a fresh clone of 0, splat 1 again (a kept copy).
         let src = [(1, false), (0, true), (1, false)];
         remap_adam(&mut adam, &src, &table);
         for (t, s) in table.iter().enumerate() {
-            let want: Vec<f64> = [10 + t, usize::MAX, 10 + t].iter().flat_map(|&v| std::iter::repeat_n(if v == usize::MAX { 0.0 } else { v as f64 }, s.width)).collect();
+            let want: Vec<f64> = [10 + t, usize::MAX, 10 + t]
+                .iter()
+                .flat_map(|&v| std::iter::repeat_n(if v == usize::MAX { 0.0 } else { v as f64 }, s.width))
+                .collect();
             assert_eq!(adam.m[t], want, "{}", s.name);
             assert_eq!(adam.v[t], want, "{}", s.name);
         }

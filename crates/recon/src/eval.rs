@@ -24,7 +24,13 @@ pub struct SplitMetrics {
 
 /// Renders (camera, frame) pairs; writes `<out>/<camera>/<frame>.png` and `.depth.npy`
 /// when `out` is given; returns metrics over the pairs that have ground truth.
-pub fn render_and_score(scene: &Scene, model: &Model, pairs: &[(usize, usize)], bg: [f64; 3], out: Option<&Path>) -> Result<SplitMetrics, Error> {
+pub fn render_and_score(
+    scene: &Scene,
+    model: &Model,
+    pairs: &[(usize, usize)],
+    bg: [f64; 3],
+    out: Option<&Path>,
+) -> Result<SplitMetrics, Error> {
     let mut m = SplitMetrics::default();
     let lp = uf_metrics::lpips::from_env(None).map_err(|e| Error::new(Path::new("UNIFUSION_LPIPS"), e))?;
     let mut lsum = 0.0;
@@ -43,7 +49,10 @@ pub fn render_and_score(scene: &Scene, model: &Model, pairs: &[(usize, usize)], 
         let depth: Vec<f32> = r.depth_sum.iter().zip(&r.alpha).map(|(&d, &a)| if a > 1e-3 { (d / a) as f32 } else { 0.0 }).collect();
         if let Some(dir) = out {
             img.write(&dir.join(&cam.name).join(format!("{f:05}.png")))?;
-            arrays::write_f32_2d(&dir.join(&cam.name).join(format!("{f:05}.depth.npy")), &arrays::from_vec(cam.height, cam.width, depth.clone()))?;
+            arrays::write_f32_2d(
+                &dir.join(&cam.name).join(format!("{f:05}.depth.npy")),
+                &arrays::from_vec(cam.height, cam.width, depth.clone()),
+            )?;
         }
         let gt = scene.image(c, f)?;
         ps += psnr(&img.data, &gt.data);
@@ -53,7 +62,10 @@ pub fn render_and_score(scene: &Scene, model: &Model, pairs: &[(usize, usize)], 
         }
         m.images += 1;
         if let Some(mask) = scene.gt_mask(c, f)? {
-            if let (Some((a, cw, ch)), Some((b, _, _))) = (uf_metrics::image::dynamic_crop(&img.data, &mask, cam.width, cam.height, 1.4), uf_metrics::image::dynamic_crop(&gt.data, &mask, cam.width, cam.height, 1.4)) {
+            if let (Some((a, cw, ch)), Some((b, _, _))) = (
+                uf_metrics::image::dynamic_crop(&img.data, &mask, cam.width, cam.height, 1.4),
+                uf_metrics::image::dynamic_crop(&gt.data, &mask, cam.width, cam.height, 1.4),
+            ) {
                 dp += psnr(&a, &b);
                 dss += if cw > 10 && ch > 10 { ssim(&a, &b, cw, ch, 3) } else { f64::NAN };
                 dnum += 1;

@@ -104,10 +104,12 @@ impl Background {
         (0..w * h)
             .map(|i| {
                 let (x, y) = ((i % w) as isize, (i / w) as isize);
-                (-1..=1).any(|dy| (-1..=1).any(|dx| {
-                    let (xx, yy) = (x + dx, y + dy);
-                    xx >= 0 && yy >= 0 && (xx as usize) < w && (yy as usize) < h && raw[yy as usize * w + xx as usize]
-                }))
+                (-1..=1).any(|dy| {
+                    (-1..=1).any(|dx| {
+                        let (xx, yy) = (x + dx, y + dy);
+                        xx >= 0 && yy >= 0 && (xx as usize) < w && (yy as usize) < h && raw[yy as usize * w + xx as usize]
+                    })
+                })
             })
             .collect()
     }

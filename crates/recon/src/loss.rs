@@ -74,7 +74,8 @@ fn ssim_channel(x: &[f64], y: &[f64], w: usize, h: usize) -> (f64, Vec<f64>) {
     let xx: Vec<f64> = x.iter().map(|v| v * v).collect();
     let yy: Vec<f64> = y.iter().map(|v| v * v).collect();
     let xy: Vec<f64> = x.iter().zip(y).map(|(a, b)| a * b).collect();
-    let (mx, my, exx, eyy, exy) = (filter(x, w, h, false), filter(y, w, h, false), filter(&xx, w, h, false), filter(&yy, w, h, false), filter(&xy, w, h, false));
+    let (mx, my, exx, eyy, exy) =
+        (filter(x, w, h, false), filter(y, w, h, false), filter(&xx, w, h, false), filter(&yy, w, h, false), filter(&xy, w, h, false));
     let (mut s, mut dmx, mut dexx, mut dexy) = (0.0, vec![0.0; w * h], vec![0.0; w * h], vec![0.0; w * h]);
     for i in 0..w * h {
         let (a1, a2) = (2.0 * mx[i] * my[i] + c1, 2.0 * (exy[i] - mx[i] * my[i]) + c2);
@@ -179,13 +180,13 @@ mod tests {
         for lam in [0.0, 1.0, 0.2] {
             let (_, g) = photometric(&r, &t, w, h, lam);
             for i in (0..r.len()).step_by(7) {
-            let mut p = r.clone();
-            p[i] += hh;
-            let mut m = r.clone();
-            m[i] -= hh;
-            let fd = (photometric(&p, &t, w, h, lam).0 - photometric(&m, &t, w, h, lam).0) / (2.0 * hh);
-            assert!((fd - g[i]).abs() < 1e-4 * fd.abs().max(1e-4), "lambda {lam} [{i}]: {fd} vs {}", g[i]);
-        }
+                let mut p = r.clone();
+                p[i] += hh;
+                let mut m = r.clone();
+                m[i] -= hh;
+                let fd = (photometric(&p, &t, w, h, lam).0 - photometric(&m, &t, w, h, lam).0) / (2.0 * hh);
+                assert!((fd - g[i]).abs() < 1e-4 * fd.abs().max(1e-4), "lambda {lam} [{i}]: {fd} vs {}", g[i]);
+            }
         }
         let ds: Vec<f64> = (0..20).map(|i| 1.0 + i as f64 * 0.1).collect();
         let al: Vec<f64> = (0..20).map(|i| 0.3 + i as f64 * 0.03).collect();
@@ -198,7 +199,11 @@ mod tests {
                 p[i] += hh;
                 let mut m = x.clone();
                 m[i] -= hh;
-                let (lp, lm) = if is_d { (depth_l1(&p, &al, &tg, &cf, 1.5).0, depth_l1(&m, &al, &tg, &cf, 1.5).0) } else { (depth_l1(&ds, &p, &tg, &cf, 1.5).0, depth_l1(&ds, &m, &tg, &cf, 1.5).0) };
+                let (lp, lm) = if is_d {
+                    (depth_l1(&p, &al, &tg, &cf, 1.5).0, depth_l1(&m, &al, &tg, &cf, 1.5).0)
+                } else {
+                    (depth_l1(&ds, &p, &tg, &cf, 1.5).0, depth_l1(&ds, &m, &tg, &cf, 1.5).0)
+                };
                 let fd = (lp - lm) / (2.0 * hh);
                 assert!((fd - gg[i]).abs() < 1e-6, "{i}");
             }

@@ -53,7 +53,14 @@ impl DeformSizes {
     /// Bounds against configs that would allocate without limit.
     pub fn validate(&self) -> Result<(), String> {
         let cells: usize = self.resolutions.iter().map(|&r| 3 * r * r + 3 * r * self.time_resolution.max(2)).sum::<usize>();
-        if self.features == 0 || self.features > 256 || self.resolutions.is_empty() || self.resolutions.len() > 8 || self.resolutions.iter().any(|&r| !(2..=1024).contains(&r)) || self.time_resolution > 4096 || !(1..=1024).contains(&self.width) {
+        if self.features == 0
+            || self.features > 256
+            || self.resolutions.is_empty()
+            || self.resolutions.len() > 8
+            || self.resolutions.iter().any(|&r| !(2..=1024).contains(&r))
+            || self.time_resolution > 4096
+            || !(1..=1024).contains(&self.width)
+        {
             return Err("deform: features 1..=256, 1..=8 resolutions in 2..=1024, time_resolution <= 4096, width 1..=1024".into());
         }
         if cells.saturating_mul(self.features) > 200_000_000 {
@@ -176,22 +183,34 @@ mod tests {
         }
         let mut g = Gaussians { sh_degree: 0, ..Default::default() };
         for _ in 0..6 {
-            g.push([rng.gen_range(-0.9..0.9), rng.gen_range(-0.9..0.9), rng.gen_range(-0.9..0.9)], [1.0, 0.1, 0.2, 0.0], [-1.0, -1.2], 0.5, [0.5; 3]);
+            g.push(
+                [rng.gen_range(-0.9..0.9), rng.gen_range(-0.9..0.9), rng.gen_range(-0.9..0.9)],
+                [1.0, 0.1, 0.2, 0.0],
+                [-1.0, -1.2],
+                0.5,
+                [0.5; 3],
+            );
         }
         // L = sum of weights * deformed parameters.
         let wts: Vec<f64> = (0..6 * DOUT).map(|i| ((i * 31 % 17) as f64 / 17.0) - 0.5).collect();
         let lossf = |d: &Deformation<f64>, g: &Gaussians| {
             let mut c = DeformCache::default();
             let o = d.apply(g, 3, &mut c);
-            (0..6).map(|i| {
-                let w = &wts[i * DOUT..];
-                (0..3).map(|k| w[k] * o.mean[i][k]).sum::<f64>() + (0..4).map(|k| w[3 + k] * o.quat[i][k]).sum::<f64>() + (0..2).map(|k| w[7 + k] * o.log_scale[i][k]).sum::<f64>()
-            }).sum::<f64>()
+            (0..6)
+                .map(|i| {
+                    let w = &wts[i * DOUT..];
+                    (0..3).map(|k| w[k] * o.mean[i][k]).sum::<f64>()
+                        + (0..4).map(|k| w[3 + k] * o.quat[i][k]).sum::<f64>()
+                        + (0..2).map(|k| w[7 + k] * o.log_scale[i][k]).sum::<f64>()
+                })
+                .sum::<f64>()
         };
-        let dg: Vec<ParamGrad> = (0..6).map(|i| {
-            let w = &wts[i * DOUT..];
-            ParamGrad { mean: [w[0], w[1], w[2]], quat: [w[3], w[4], w[5], w[6]], log_scale: [w[7], w[8]], ..Default::default() }
-        }).collect();
+        let dg: Vec<ParamGrad> = (0..6)
+            .map(|i| {
+                let w = &wts[i * DOUT..];
+                ParamGrad { mean: [w[0], w[1], w[2]], quat: [w[3], w[4], w[5], w[6]], log_scale: [w[7], w[8]], ..Default::default() }
+            })
+            .collect();
         let mut c = DeformCache::default();
         d.apply(&g, 3, &mut c);
         let mut gr = d.zero_grad();

@@ -2,9 +2,9 @@
 //! deformation.json, lifespans.npy when some splats live only near one frame, model.json
 //! (settings), and a loss curve.
 
+use crate::config::TrainConfig;
 use crate::model::{DeformCache, Deformation};
 use crate::temporal::{self, Lifespan};
-use crate::config::TrainConfig;
 use crate::train::Trainer;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -36,7 +36,11 @@ impl Model {
     /// Gaussians at a frame: the splats alive then, deformed (canonical when there is no
     /// deformation), opacity scaled by their lifespan.
     pub fn at(&self, frame: usize) -> Gaussians {
-        let (idx, fac) = if self.life.is_empty() { ((0..self.gauss.len()).collect(), vec![1.0; self.gauss.len()]) } else { temporal::active(&self.life, frame) };
+        let (idx, fac) = if self.life.is_empty() {
+            ((0..self.gauss.len()).collect(), vec![1.0; self.gauss.len()])
+        } else {
+            temporal::active(&self.life, frame)
+        };
         let sub = temporal::select(&self.gauss, &idx);
         let mut g = match &self.deform {
             Some(d) => d.apply(&sub, frame.min(d.frames.saturating_sub(1)), &mut DeformCache::default()),
@@ -84,6 +88,14 @@ pub fn save(t: &Trainer, frames: usize, dir: &Path) -> Result<(), Error> {
     } else if lp.exists() {
         std::fs::remove_file(&lp).map_err(|e| Error::new(&lp, format!("cannot remove stale file: {e}")))?;
     }
-    let info = ModelInfo { version: 1, iterations: t.iter, sh_degree: t.gauss.sh_degree, frames, deformed, config: t.cfg.clone(), loss_curve: t.curve.clone() };
+    let info = ModelInfo {
+        version: 1,
+        iterations: t.iter,
+        sh_degree: t.gauss.sh_degree,
+        frames,
+        deformed,
+        config: t.cfg.clone(),
+        loss_curve: t.curve.clone(),
+    };
     uf_io::atomic::write_json(&dir.join("model.json"), &info)
 }

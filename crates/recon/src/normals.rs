@@ -8,8 +8,8 @@
 //!
 //! Gradients go to the rendered normal sum, depth sum and alpha.
 
-use uf_geom::{DMat3, DVec3};
 use uf_geom::depth_normals::{depth_normals, depth_normals_backward};
+use uf_geom::{DMat3, DVec3};
 
 /// Weights of the three terms.
 #[derive(Clone, Copy, Debug, Default)]

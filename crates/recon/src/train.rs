@@ -68,7 +68,11 @@ struct Target {
 fn load_depth(dir: &Path, cam: &Camera, f: usize) -> Result<(Vec<f32>, Vec<f32>), Error> {
     let d = uf_io::arrays::read_f32_2d(&dir.join("depth").join(&cam.name).join(format!("{f:05}.npy")), Some((cam.height, cam.width)))?;
     let cp = dir.join("confidence").join(&cam.name).join(format!("{f:05}.npy"));
-    let c = if cp.exists() { uf_io::arrays::read_f32_2d(&cp, Some((cam.height, cam.width)))?.iter().copied().collect() } else { vec![1.0; d.len()] };
+    let c = if cp.exists() {
+        uf_io::arrays::read_f32_2d(&cp, Some((cam.height, cam.width)))?.iter().copied().collect()
+    } else {
+        vec![1.0; d.len()]
+    };
     Ok((d.iter().copied().collect(), c))
 }
 
@@ -196,7 +200,11 @@ fn point_colours(scene: &Scene, data: &Data, pts: &[[f64; 3]]) -> Vec<[f64; 3]> 
                     n += 1.0;
                 }
             }
-            if n > 0.0 { sum.map(|v| v / n) } else { [0.5; 3] }
+            if n > 0.0 {
+                sum.map(|v| v / n)
+            } else {
+                [0.5; 3]
+            }
         })
         .collect()
 }
@@ -228,8 +236,26 @@ fn optimizer(cfg: &TrainConfig, extent: f64) -> Adam {
         beta1: 0.9,
         beta2: 0.999,
         eps: 1e-15,
-        lr: vec![cfg.lr_position * extent, cfg.lr_rotation, cfg.lr_scaling, cfg.lr_opacity, cfg.lr_sh, cfg.lr_sh / 20.0, cfg.lr_grid * extent, cfg.lr_deform * extent],
-        schedule: vec![expo(cfg.lr_position_final * extent), c, c, c, c, c, expo(cfg.lr_grid_final * extent), expo(cfg.lr_deform_final * extent)],
+        lr: vec![
+            cfg.lr_position * extent,
+            cfg.lr_rotation,
+            cfg.lr_scaling,
+            cfg.lr_opacity,
+            cfg.lr_sh,
+            cfg.lr_sh / 20.0,
+            cfg.lr_grid * extent,
+            cfg.lr_deform * extent,
+        ],
+        schedule: vec![
+            expo(cfg.lr_position_final * extent),
+            c,
+            c,
+            c,
+            c,
+            c,
+            expo(cfg.lr_grid_final * extent),
+            expo(cfg.lr_deform_final * extent),
+        ],
     })
 }
 
@@ -256,7 +282,21 @@ pub fn train(
             let deform = new_deformation(&gauss, scene.frames(), cfg, &mut rng);
             let stats = Stats::new(gauss.len());
             let adam = optimizer(cfg, data.extent);
-            Trainer { cfg: cfg.clone(), initial_splats: gauss.len(), gauss, deform, adam, iter: 0, rng, curve: Vec::new(), life, stats, rounds: Vec::new(), extent: data.extent, order: Vec::new() }
+            Trainer {
+                cfg: cfg.clone(),
+                initial_splats: gauss.len(),
+                gauss,
+                deform,
+                adam,
+                iter: 0,
+                rng,
+                curve: Vec::new(),
+                life,
+                stats,
+                rounds: Vec::new(),
+                extent: data.extent,
+                order: Vec::new(),
+            }
         }
     };
     // A single-frame scene is static 2DGS: no deformation stage.
@@ -316,11 +356,7 @@ impl Trainer {
         // than copies of it.
         let all = idx.len() == self.gauss.len() && fac.iter().all(|&f| f == 1.0);
         let sub = if all { Cow::Borrowed(&self.gauss) } else { Cow::Owned(temporal::select(&self.gauss, &idx)) };
-        let g_t = if deformed {
-            Cow::Owned(self.deform.apply(&sub, tg.frame, dc))
-        } else {
-            sub.clone()
-        };
+        let g_t = if deformed { Cow::Owned(self.deform.apply(&sub, tg.frame, dc)) } else { sub.clone() };
         let g_t = if all { g_t } else { Cow::Owned(temporal::faded(g_t.into_owned(), &fac)) };
         let r = render(&g_t, cam, &Settings { precision: cfg.rasteriser, ..Settings::new(cfg.background) });
         let (mut loss, grgb) = photometric(&r.rgb, &tg.image.data, cam.width, cam.height, cfg.lambda_dssim);
@@ -335,7 +371,11 @@ impl Trainer {
         let decay = if cfg.depth_weight > 0.0 { wgt / cfg.depth_weight } else { 1.0 };
         let consistency = if self.iter >= cfg.steps(cfg.normal_from) { cfg.normal_weight } else { 0.0 };
         let prior = tg.normals.as_ref().zip(tg.depth.as_ref()).map(|(n, (_, c))| Prior { normals: n, conf: c });
-        let wt = NormalWeights { consistency, rendered_prior: decay * cfg.normal_prior_weight, depth_prior: decay * cfg.depth_normal_prior_weight };
+        let wt = NormalWeights {
+            consistency,
+            rendered_prior: decay * cfg.normal_prior_weight,
+            depth_prior: decay * cfg.depth_normal_prior_weight,
+        };
         if wt.consistency > 0.0 || (prior.is_some() && wt.rendered_prior + wt.depth_prior > 0.0) {
             let maps = Maps { normal_sum: &r.normal_sum, depth_sum: &r.depth_sum, alpha: &r.alpha, alpha_weight: &r.alpha };
             let view = View { rot: cam.rotation(), rays: &data.rays[tg.cam], w: cam.width, h: cam.height };
@@ -374,16 +414,28 @@ impl Trainer {
         let gsh: Vec<f64> = dg.iter().flat_map(|p| p.sh.as_flattened()[..sh_w].to_vec()).collect();
         let zero_planes = vec![0.0f32; dgrad.planes.len()];
         let g = &mut self.gauss;
-        let row = |param, stride, spec: params::ParamSpec, grad| RowTensor { param, stride, offset: 0, width: spec.width, grad, group: spec.lr_group, split: None };
+        let row = |param, stride, spec: params::ParamSpec, grad| RowTensor {
+            param,
+            stride,
+            offset: 0,
+            width: spec.width,
+            grad,
+            group: spec.lr_group,
+            split: None,
+        };
         // In `params::NAMES` order, so that the optimiser state follows the table.
         let mut sparse = [
             row(g.mean.as_flattened_mut(), 3, table[0], &gm[..]),
             row(g.quat.as_flattened_mut(), 4, table[1], &gq[..]),
             row(g.log_scale.as_flattened_mut(), 2, table[2], &gs[..]),
             row(g.opacity.as_mut_slice(), 1, table[3], &go[..]),
-            RowTensor { split: Some((3, params::SH_REST_GROUP)), ..row(g.sh.as_flattened_mut().as_flattened_mut(), 48, table[4], &gsh[..]) },
+            RowTensor {
+                split: Some((3, params::SH_REST_GROUP)),
+                ..row(g.sh.as_flattened_mut().as_flattened_mut(), 48, table[4], &gsh[..])
+            },
         ];
-        let mut dense: Vec<(&mut [f32], &[f32], usize)> = vec![(self.deform.planes.data.as_mut_slice(), if deformed { &dgrad.planes } else { &zero_planes }, 6)];
+        let mut dense: Vec<(&mut [f32], &[f32], usize)> =
+            vec![(self.deform.planes.data.as_mut_slice(), if deformed { &dgrad.planes } else { &zero_planes }, 6)];
         for (p, gr, _) in self.deform.mlp.tensors(&dgrad.mlp) {
             dense.push((p, gr, 7));
         }
@@ -413,7 +465,8 @@ impl Trainer {
         let n = self.gauss.len();
         let sizes_ok = self.life.len() == n && self.stats.views.len() == n && self.deform.frames == scene.frames().max(1);
         let table = params::table(self.cfg.max_sh_degree);
-        let adam_ok = self.adam.m.is_empty() || table.iter().enumerate().all(|(k, s)| self.adam.m.get(k).is_some_and(|m| m.len() == s.width * n));
+        let adam_ok =
+            self.adam.m.is_empty() || table.iter().enumerate().all(|(k, s)| self.adam.m.get(k).is_some_and(|m| m.len() == s.width * n));
         if !sizes_ok || !adam_ok || (extent - self.extent).abs() > 1e-9 * extent.max(1.0) {
             return Err(Error::new(scene.root(), "checkpoint was written for another scene (cameras, frames or splat state differ)"));
         }

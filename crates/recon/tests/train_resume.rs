@@ -13,7 +13,14 @@ fn resumed_training_continues_the_same_loss_curve() {
     let scene = uf_io::Scene::open(d.path()).unwrap();
     // Density control at 10 and 20 (5,000 and 15,000 reference iterations scaled to 60), an
     // opacity reset at 20 and size pruning after it.
-    let cfg = TrainConfig { iterations: 60, densify_from: 5_000, densify_every: 10, opacity_reset_every: 20, checkpoint_every: 30, ..Default::default() };
+    let cfg = TrainConfig {
+        iterations: 60,
+        densify_from: 5_000,
+        densify_every: 10,
+        opacity_reset_every: 20,
+        checkpoint_every: 30,
+        ..Default::default()
+    };
     // The ground-truth depth stands in for an alignment (same layout: depth/<camera>/<frame>.npy),
     // so the per-frame surfels of the moving actor and their lifespans are part of the state.
     let gt = d.path().join("gt");

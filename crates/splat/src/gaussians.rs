@@ -122,7 +122,14 @@ impl Gaussians {
             g.opacity.push(op[i] as f64);
             g.sh.push(s);
         }
-        let bad = g.mean.iter().flatten().chain(g.quat.iter().flatten()).chain(g.log_scale.iter().flatten()).chain(g.opacity.iter()).any(|v| !v.is_finite());
+        let bad = g
+            .mean
+            .iter()
+            .flatten()
+            .chain(g.quat.iter().flatten())
+            .chain(g.log_scale.iter().flatten())
+            .chain(g.opacity.iter())
+            .any(|v| !v.is_finite());
         if bad {
             return Err(Error::new(path, "Gaussian PLY has non-finite values"));
         }

@@ -5,14 +5,14 @@
 //! compute the same function: `fast` (f32, SIMD, exact tile culling; what the tools use) and
 //! `raster` (f64, scalar; the reference the finite-difference tests check).
 
+pub mod fast;
 pub mod gaussians;
 pub mod params;
 pub mod project;
-pub mod fast;
 pub mod raster;
 pub mod sh;
 
+pub use fast::Simd;
 pub use gaussians::Gaussians;
 pub use project::ParamGrad;
-pub use fast::Simd;
 pub use raster::{backward, render, Precision, Render, RenderGrad, Settings};

@@ -37,7 +37,11 @@ fn mv(m: &M3, v: V3) -> V3 {
     [dot(m[0], v), dot(m[1], v), dot(m[2], v)]
 }
 fn mtv(m: &M3, v: V3) -> V3 {
-    [m[0][0] * v[0] + m[1][0] * v[1] + m[2][0] * v[2], m[0][1] * v[0] + m[1][1] * v[1] + m[2][1] * v[2], m[0][2] * v[0] + m[1][2] * v[1] + m[2][2] * v[2]]
+    [
+        m[0][0] * v[0] + m[1][0] * v[1] + m[2][0] * v[2],
+        m[0][1] * v[0] + m[1][1] * v[1] + m[2][1] * v[2],
+        m[0][2] * v[0] + m[1][2] * v[1] + m[2][2] * v[2],
+    ]
 }
 pub(crate) fn vcross(a: V3, b: V3) -> V3 {
     cross(a, b)
@@ -58,7 +62,11 @@ pub struct RCam {
 impl RCam {
     pub fn new(c: &Camera) -> RCam {
         let w2c = c.world_to_camera();
-        let r = [[w2c.x_axis.x, w2c.y_axis.x, w2c.z_axis.x], [w2c.x_axis.y, w2c.y_axis.y, w2c.z_axis.y], [w2c.x_axis.z, w2c.y_axis.z, w2c.z_axis.z]];
+        let r = [
+            [w2c.x_axis.x, w2c.y_axis.x, w2c.z_axis.x],
+            [w2c.x_axis.y, w2c.y_axis.y, w2c.z_axis.y],
+            [w2c.x_axis.z, w2c.y_axis.z, w2c.z_axis.z],
+        ];
         let t = [w2c.w_axis.x, w2c.w_axis.y, w2c.w_axis.z];
         let k = [[c.fx, 0.0, c.cx], [0.0, c.fy, c.cy], [0.0, 0.0, 1.0]];
         let mut a = [[0.0; 3]; 3];

@@ -6,6 +6,7 @@ mod common;
 
 use common::{brute, cam, random_scene};
 use rand::{Rng, SeedableRng};
+use std::f64::consts::FRAC_1_SQRT_2;
 use uf_geom::{Camera, DVec2, DVec3};
 use uf_splat::fast::tiles_touched;
 use uf_splat::project::{normalize_quat, project, rotation, RCam, ALPHA_MIN};
@@ -16,7 +17,7 @@ use uf_splat::{backward, render, Gaussians, ParamGrad, Render, RenderGrad, Setti
 /// pixels), edge-on and oblique surfels, splats behind the camera, large and off-screen ones.
 fn hard_scene(seed: u64, n: usize) -> Gaussians {
     let mut g = random_scene(n, seed, 3, 1.4);
-    g.push([0.1, 0.0, 0.4], [0.7071, 0.7071, 0.0, 0.0], [-0.5, -0.6], 1.5, [0.9, 0.1, 0.1]);
+    g.push([0.1, 0.0, 0.4], [FRAC_1_SQRT_2, FRAC_1_SQRT_2, 0.0, 0.0], [-0.5, -0.6], 1.5, [0.9, 0.1, 0.1]);
     g.push([0.3, -3.9, 1.2], [1.0, 0.0, 0.0, 0.0], [-1.0, -1.0], 2.0, [0.1, 0.9, 0.1]);
     g.push([0.0, 1.0, 0.3], [0.9, 0.1, 0.3, 0.0], [0.8, 0.5], 0.5, [0.5, 0.5, 0.1]);
     g.push([30.0, 0.0, 0.3], [1.0, 0.0, 0.0, 0.0], [-1.0, -1.0], 2.0, [0.5, 0.5, 0.1]);
@@ -31,7 +32,14 @@ fn weights(r: &Render, seed: u64) -> RenderGrad {
 }
 
 fn maps(r: &Render) -> [(&'static str, &Vec<f64>); 6] {
-    [("rgb", &r.rgb), ("alpha", &r.alpha), ("depth", &r.depth_sum), ("median", &r.median), ("normal", &r.normal_sum), ("distortion", &r.distortion)]
+    [
+        ("rgb", &r.rgb),
+        ("alpha", &r.alpha),
+        ("depth", &r.depth_sum),
+        ("median", &r.median),
+        ("normal", &r.normal_sum),
+        ("distortion", &r.distortion),
+    ]
 }
 
 #[test]
@@ -55,7 +63,11 @@ fn f32_outputs_match_the_f64_reference() {
             let diffs: Vec<f64> = x.iter().zip(y.iter()).map(|(p, q)| (p - q).abs() / scale).collect();
             let off = diffs.iter().filter(|&&d| d > 1e-5).count();
             let worst = diffs.iter().cloned().fold(0.0, f64::max);
-            assert!((off as f64) < 2e-3 * diffs.len() as f64, "seed {seed} {name}: {off} of {} values differ by > 1e-5 x {scale}", diffs.len());
+            assert!(
+                (off as f64) < 2e-3 * diffs.len() as f64,
+                "seed {seed} {name}: {off} of {} values differ by > 1e-5 x {scale}",
+                diffs.len()
+            );
             let bound = if name == "median" { 1.0 } else { 0.05 };
             assert!(worst < bound, "seed {seed} {name}: worst difference {worst} x {scale}");
         }

@@ -34,7 +34,13 @@ fn tiled_renderer_matches_brute_force() {
         // Many splats overlapping several tiles, some partly off-screen.
         let mut g = random_scene(60, seed, 3, 1.6);
         // Edge-on: normal perpendicular to the viewing direction.
-        g.push([0.1, 0.0, 0.4], [0.7071, 0.7071, 0.0, 0.0], [-0.5, -0.6], 1.5, [0.9, 0.1, 0.1]);
+        g.push(
+            [0.1, 0.0, 0.4],
+            [std::f64::consts::FRAC_1_SQRT_2, std::f64::consts::FRAC_1_SQRT_2, 0.0, 0.0],
+            [-0.5, -0.6],
+            1.5,
+            [0.9, 0.1, 0.1],
+        );
         // Behind the near plane and behind the camera.
         g.push([0.3, -3.9, 1.2], [1.0, 0.0, 0.0, 0.0], [-1.0, -1.0], 2.0, [0.1, 0.9, 0.1]);
         g.push([0.3, -6.0, 1.2], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0], 2.0, [0.1, 0.9, 0.1]);
@@ -55,19 +61,17 @@ fn weights(r: &Render, seed: u64) -> RenderGrad {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     let mut v = |n: usize| (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect::<Vec<f64>>();
     let n = r.width * r.height;
-    RenderGrad {
-        rgb: v(3 * n),
-        alpha: v(n),
-        depth_sum: v(n),
-        median: v(n),
-        normal_sum: v(3 * n),
-        distortion: v(n),
-    }
+    RenderGrad { rgb: v(3 * n), alpha: v(n), depth_sum: v(n), median: v(n), normal_sum: v(3 * n), distortion: v(n) }
 }
 
 fn loss(r: &Render, wg: &RenderGrad) -> f64 {
     let d = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-    d(&r.rgb, &wg.rgb) + d(&r.alpha, &wg.alpha) + d(&r.depth_sum, &wg.depth_sum) + d(&r.median, &wg.median) + d(&r.normal_sum, &wg.normal_sum) + d(&r.distortion, &wg.distortion)
+    d(&r.rgb, &wg.rgb)
+        + d(&r.alpha, &wg.alpha)
+        + d(&r.depth_sum, &wg.depth_sum)
+        + d(&r.median, &wg.median)
+        + d(&r.normal_sum, &wg.normal_sum)
+        + d(&r.distortion, &wg.distortion)
 }
 
 #[test]
@@ -124,14 +128,7 @@ fn each_output_channel_has_correct_gradients() {
     let n = r.width * r.height;
     let only = |k: usize| -> RenderGrad {
         let z = |len: usize| vec![0.0; len];
-        let mut wg = RenderGrad {
-            rgb: z(3 * n),
-            alpha: z(n),
-            depth_sum: z(n),
-            median: z(n),
-            normal_sum: z(3 * n),
-            distortion: z(n),
-        };
+        let mut wg = RenderGrad { rgb: z(3 * n), alpha: z(n), depth_sum: z(n), median: z(n), normal_sum: z(3 * n), distortion: z(n) };
         match k {
             0 => wg.rgb = full.rgb.clone(),
             1 => wg.alpha = full.alpha.clone(),
@@ -176,7 +173,8 @@ fn degenerate_splats_give_finite_outputs_and_gradients() {
         }
         let grads = backward(&g, &c, &r, &weights(&r, 1));
         for gr in &grads {
-            let vals = gr.mean.iter().chain(&gr.quat).chain(&gr.log_scale).chain(std::iter::once(&gr.opacity)).chain(gr.sh.iter().flatten());
+            let vals =
+                gr.mean.iter().chain(&gr.quat).chain(&gr.log_scale).chain(std::iter::once(&gr.opacity)).chain(gr.sh.iter().flatten());
             for v in vals {
                 assert!(v.is_finite(), "{gr:?}");
             }

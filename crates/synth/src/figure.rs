@@ -60,12 +60,12 @@ struct Part {
 impl Figure {
     fn shapes() -> Vec<LocalShape> {
         vec![
-            LocalShape::capsule(0.15, 0.45, 12, 4), // torso
-            LocalShape::capsule(0.11, 0.06, 12, 4), // head
+            LocalShape::capsule(0.15, 0.45, 12, 4),  // torso
+            LocalShape::capsule(0.11, 0.06, 12, 4),  // head
             LocalShape::capsule(0.075, 0.38, 10, 3), // thigh
-            LocalShape::capsule(0.06, 0.38, 10, 3), // shin
-            LocalShape::capsule(0.05, 0.26, 8, 3),  // upper arm
-            LocalShape::capsule(0.045, 0.24, 8, 3), // forearm
+            LocalShape::capsule(0.06, 0.38, 10, 3),  // shin
+            LocalShape::capsule(0.05, 0.26, 8, 3),   // upper arm
+            LocalShape::capsule(0.045, 0.24, 8, 3),  // forearm
         ]
     }
 
@@ -89,9 +89,15 @@ impl Figure {
             let shin = hip * DMat4::from_translation(DVec3::new(0.0, 0.0, 0.42)) * DMat4::from_rotation_y(knee);
             out.push((Part { shape: 3, mat: 2 }, shin));
             let arm_swing = -0.35 * (ph + s).sin();
-            let shoulder = root * DMat4::from_translation(DVec3::new(0.0, 0.22 * side, 0.58)) * DMat4::from_rotation_x(0.12 * side) * pitch(arm_swing) * down;
+            let shoulder = root
+                * DMat4::from_translation(DVec3::new(0.0, 0.22 * side, 0.58))
+                * DMat4::from_rotation_x(0.12 * side)
+                * pitch(arm_swing)
+                * down;
             out.push((Part { shape: 4, mat: 1 }, shoulder));
-            let elbow = shoulder * DMat4::from_translation(DVec3::new(0.0, 0.0, 0.29)) * DMat4::from_rotation_y(-0.3 - 0.25 * (0.5 + 0.5 * (ph + s).sin()));
+            let elbow = shoulder
+                * DMat4::from_translation(DVec3::new(0.0, 0.0, 0.29))
+                * DMat4::from_rotation_y(-0.3 - 0.25 * (0.5 + 0.5 * (ph + s).sin()));
             out.push((Part { shape: 5, mat: 0 }, elbow));
         }
         out
@@ -120,7 +126,9 @@ pub struct SpinningBox {
 
 impl SpinningBox {
     fn transform(&self, t: f64) -> DMat4 {
-        DMat4::from_translation(self.centre + DVec3::new(0.0, 0.0, 0.08 * (2.0 * t).sin())) * DMat4::from_rotation_z(self.spin * t) * DMat4::from_rotation_x(0.3)
+        DMat4::from_translation(self.centre + DVec3::new(0.0, 0.0, 0.08 * (2.0 * t).sin()))
+            * DMat4::from_rotation_z(self.spin * t)
+            * DMat4::from_rotation_x(0.3)
     }
 
     pub fn mesh(&self, t: f64, dt: f64) -> Mesh {
@@ -134,7 +142,11 @@ mod tests {
 
     #[test]
     fn figure_stands_on_the_floor_and_moves() {
-        let f = Figure { path: Box::new(CirclePath { centre: DVec3::ZERO, radius: 1.0, speed: 0.8, phase: 0.0 }), cadence: 1.8, materials: [0, 1, 2] };
+        let f = Figure {
+            path: Box::new(CirclePath { centre: DVec3::ZERO, radius: 1.0, speed: 0.8, phase: 0.0 }),
+            cadence: 1.8,
+            materials: [0, 1, 2],
+        };
         for k in 0..10 {
             let m = f.mesh(k as f64 * 0.1, 0.1);
             let zmin = m.tris.iter().flat_map(|t| t.v.iter().map(|v| v.pos.z)).fold(f64::INFINITY, f64::min);

@@ -68,7 +68,13 @@ fn err(path: &FsPath, m: impl std::fmt::Display) -> String {
 impl GltfActor {
     /// Loads the first skinned primitive and the named animation (or the one whose name
     /// contains "walk", else the first). `length` is the target size in metres.
-    pub fn load(path: &FsPath, animation: Option<&str>, length: f64, actor_path: Box<dyn Path>, material: u16) -> Result<GltfActor, String> {
+    pub fn load(
+        path: &FsPath,
+        animation: Option<&str>,
+        length: f64,
+        actor_path: Box<dyn Path>,
+        material: u16,
+    ) -> Result<GltfActor, String> {
         let (doc, buffers, images) = gltf::import(path).map_err(|e| err(path, format!("cannot load glTF: {e}")))?;
         let nodes: Vec<Node> = doc
             .nodes()
@@ -79,14 +85,18 @@ impl GltfActor {
             .collect();
         let scene = doc.default_scene().or_else(|| doc.scenes().next()).ok_or_else(|| err(path, "glTF has no scene"))?;
         let roots = scene.nodes().map(|n| n.index()).collect();
-        let mesh_node = doc.nodes().find(|n| n.mesh().is_some() && n.skin().is_some()).ok_or_else(|| err(path, "glTF has no skinned mesh"))?;
+        let mesh_node =
+            doc.nodes().find(|n| n.mesh().is_some() && n.skin().is_some()).ok_or_else(|| err(path, "glTF has no skinned mesh"))?;
         let skin = mesh_node.skin().unwrap();
         let prim = mesh_node.mesh().unwrap().primitives().next().ok_or_else(|| err(path, "mesh has no primitive"))?;
         let rd = prim.reader(|b| Some(&buffers[b.index()]));
         let pos: Vec<Vec3> = rd.read_positions().ok_or_else(|| err(path, "mesh has no POSITION"))?.map(Vec3::from).collect();
         let n = pos.len();
         let nrm: Vec<Vec3> = rd.read_normals().map(|it| it.map(Vec3::from).collect()).unwrap_or_else(|| vec![Vec3::Z; n]);
-        let uv: Vec<DVec2> = rd.read_tex_coords(0).map(|t| t.into_f32().map(|c| DVec2::new(c[0] as f64, c[1] as f64)).collect()).unwrap_or_else(|| vec![DVec2::ZERO; n]);
+        let uv: Vec<DVec2> = rd
+            .read_tex_coords(0)
+            .map(|t| t.into_f32().map(|c| DVec2::new(c[0] as f64, c[1] as f64)).collect())
+            .unwrap_or_else(|| vec![DVec2::ZERO; n]);
         let joints: Vec<[u16; 4]> = rd.read_joints(0).ok_or_else(|| err(path, "skinned mesh has no JOINTS_0"))?.into_u16().collect();
         let weights: Vec<[f32; 4]> = rd.read_weights(0).ok_or_else(|| err(path, "skinned mesh has no WEIGHTS_0"))?.into_f32().collect();
         let flat: Vec<u32> = rd.read_indices().map(|i| i.into_u32().collect()).unwrap_or_else(|| (0..n as u32).collect());
@@ -209,7 +219,10 @@ impl GltfActor {
                 let (u2, u3) = (u * u, u * u * u);
                 let mut out = [0.0; 4];
                 for j in 0..k {
-                    out[j] = (2.0 * u3 - 3.0 * u2 + 1.0) * p0[j] + (u3 - 2.0 * u2 + u) * dt * m0[j] + (-2.0 * u3 + 3.0 * u2) * p1[j] + (u3 - u2) * dt * m1[j];
+                    out[j] = (2.0 * u3 - 3.0 * u2 + 1.0) * p0[j]
+                        + (u3 - 2.0 * u2 + u) * dt * m0[j]
+                        + (-2.0 * u3 + 3.0 * u2) * p1[j]
+                        + (u3 - u2) * dt * m1[j];
                 }
                 if ch.prop == Prop::R {
                     out = Quat::from_array(out).normalize().to_array();
@@ -274,6 +287,8 @@ impl GltfActor {
                 uv: self.uv[i],
             })
             .collect();
-        Mesh { tris: self.indices.iter().map(|ix| Tri { v: ix.map(|i| verts[i as usize]), material: self.material, dynamic: true }).collect() }
+        Mesh {
+            tris: self.indices.iter().map(|ix| Tri { v: ix.map(|i| verts[i as usize]), material: self.material, dynamic: true }).collect(),
+        }
     }
 }

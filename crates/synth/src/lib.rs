@@ -47,7 +47,19 @@ impl SynthConfig {
             "default" => (4, 4, 24, 160, 120),
             _ => return None,
         };
-        Some(SynthConfig { seed: 0, cams, test_cams, frames, width, height, fps: 15.0, difficulty: "medium".into(), figure: true, actor_gltf: None, supersample: 3 })
+        Some(SynthConfig {
+            seed: 0,
+            cams,
+            test_cams,
+            frames,
+            width,
+            height,
+            fps: 15.0,
+            difficulty: "medium".into(),
+            figure: true,
+            actor_gltf: None,
+            supersample: 3,
+        })
     }
 }
 
@@ -130,7 +142,19 @@ pub fn generate(cfg: &SynthConfig, out: &Path, tick: &(dyn Fn() + Sync)) -> Resu
             "units": "metres, world Z up",
         }),
     );
-    let json = SceneJson { version: 1, frames: cfg.frames, fps: cfg.fps, mono_kind: MonoKind::Disparity, cameras: cams.iter().map(CameraJson::from_camera).collect(), extra };
+    let json = SceneJson {
+        version: 1,
+        frames: cfg.frames,
+        fps: cfg.fps,
+        mono_kind: MonoKind::Disparity,
+        cameras: cams.iter().map(CameraJson::from_camera).collect(),
+        extra,
+    };
     write_scene_json(out, &json).map_err(|e| e.to_string())?;
-    Ok(SynthReport { jobs: jobs.len(), cameras: cams.len(), frames: cfg.frames, gltf_animation: world.gltf_animation().map(str::to_string) })
+    Ok(SynthReport {
+        jobs: jobs.len(),
+        cameras: cams.len(),
+        frames: cfg.frames,
+        gltf_animation: world.gltf_animation().map(str::to_string),
+    })
 }

@@ -36,12 +36,7 @@ pub fn quad(a: DVec3, b: DVec3, c: DVec3, d: DVec3, uvs: [DVec2; 4], material: u
     let n = (b - a).cross(d - a).normalize();
     let vx = |p: DVec3, uv: DVec2| Vertex { pos: p, next: p, normal: n, uv };
     let (va, vb, vc, vd) = (vx(a, uvs[0]), vx(b, uvs[1]), vx(c, uvs[2]), vx(d, uvs[3]));
-    Mesh {
-        tris: vec![
-            Tri { v: [va, vb, vc], material, dynamic: false },
-            Tri { v: [va, vc, vd], material, dynamic: false },
-        ],
-    }
+    Mesh { tris: vec![Tri { v: [va, vb, vc], material, dynamic: false }, Tri { v: [va, vc, vd], material, dynamic: false }] }
 }
 
 /// A unit-parameterised shape in its local frame (before placing with a transform).

@@ -29,9 +29,39 @@ pub struct Difficulty {
 impl Difficulty {
     pub fn named(name: &str) -> Option<Difficulty> {
         Some(match name {
-            "easy" => Difficulty { blur_sigma: 0.7, bias_amp: 0.05, gamma_spread: 0.05, noise: 0.003, flicker: 0.02, ref_block: 4, ref_err: 0.01, ref_holes: 0.08, ref_outliers: 0.005 },
-            "medium" => Difficulty { blur_sigma: 1.2, bias_amp: 0.12, gamma_spread: 0.12, noise: 0.008, flicker: 0.05, ref_block: 6, ref_err: 0.02, ref_holes: 0.15, ref_outliers: 0.01 },
-            "hard" => Difficulty { blur_sigma: 2.0, bias_amp: 0.25, gamma_spread: 0.2, noise: 0.015, flicker: 0.1, ref_block: 8, ref_err: 0.03, ref_holes: 0.25, ref_outliers: 0.02 },
+            "easy" => Difficulty {
+                blur_sigma: 0.7,
+                bias_amp: 0.05,
+                gamma_spread: 0.05,
+                noise: 0.003,
+                flicker: 0.02,
+                ref_block: 4,
+                ref_err: 0.01,
+                ref_holes: 0.08,
+                ref_outliers: 0.005,
+            },
+            "medium" => Difficulty {
+                blur_sigma: 1.2,
+                bias_amp: 0.12,
+                gamma_spread: 0.12,
+                noise: 0.008,
+                flicker: 0.05,
+                ref_block: 6,
+                ref_err: 0.02,
+                ref_holes: 0.15,
+                ref_outliers: 0.01,
+            },
+            "hard" => Difficulty {
+                blur_sigma: 2.0,
+                bias_amp: 0.25,
+                gamma_spread: 0.2,
+                noise: 0.015,
+                flicker: 0.1,
+                ref_block: 8,
+                ref_err: 0.03,
+                ref_holes: 0.25,
+                ref_outliers: 0.02,
+            },
             _ => return None,
         })
     }
@@ -65,7 +95,11 @@ fn gaussian_blur(src: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64> {
                 let mut s = 0.0;
                 for (j, kv) in k.iter().enumerate() {
                     let o = j as isize - r;
-                    let (xx, yy) = if horiz { ((x as isize + o).clamp(0, w as isize - 1) as usize, y) } else { (x, (y as isize + o).clamp(0, h as isize - 1) as usize) };
+                    let (xx, yy) = if horiz {
+                        ((x as isize + o).clamp(0, w as isize - 1) as usize, y)
+                    } else {
+                        (x, (y as isize + o).clamp(0, h as isize - 1) as usize)
+                    };
                     s += kv * src[yy * w + xx];
                 }
                 out[y * w + x] = s / ks;
@@ -82,8 +116,22 @@ pub fn mono_prior(depth: &[f32], w: usize, h: usize, t: f64, vp: &ViewPrior, d: 
     let disp: Vec<f64> = depth.iter().map(|&z| if z > 0.0 { 1.0 / z as f64 } else { 1.0 / far }).collect();
     let soft = gaussian_blur(&disp, w, h, d.blur_sigma);
     // Per-frame flicker of the bias terms and of the affine map.
-    let fl: Vec<f64> = (0..3).map(|_| 1.0 + d.flicker * { let n: f64 = StandardNormal.sample(rng); n } * 3.0).collect();
-    let s = vp.scale * (1.0 + d.flicker * { let n: f64 = StandardNormal.sample(rng); n });
+    let fl: Vec<f64> = (0..3)
+        .map(|_| {
+            1.0 + d.flicker
+                * {
+                    let n: f64 = StandardNormal.sample(rng);
+                    n
+                }
+                * 3.0
+        })
+        .collect();
+    let s = vp.scale
+        * (1.0
+            + d.flicker * {
+                let n: f64 = StandardNormal.sample(rng);
+                n
+            });
     let mean_soft = soft.iter().sum::<f64>() / soft.len() as f64;
     let o = rng.gen_range(0.0..0.3) * s * mean_soft;
     let mut out = Vec::with_capacity(w * h);
@@ -114,7 +162,9 @@ pub struct WorldError {
 
 impl WorldError {
     pub fn draw(rng: &mut impl Rng) -> WorldError {
-        let mut k = || DVec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)).normalize() * rng.gen_range(1.5..3.5);
+        let mut k = || {
+            DVec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)).normalize() * rng.gen_range(1.5..3.5)
+        };
         let k = [k(), k()];
         WorldError { k, phase: [rng.gen_range(0.0..6.3), rng.gen_range(0.0..6.3)] }
     }
@@ -125,7 +175,15 @@ impl WorldError {
 
 /// Reference depth (0 = none) and confidence for one (view, frame).
 #[allow(clippy::too_many_arguments)]
-pub fn reference(cam: &Camera, depth: &[f32], dynamic: &[bool], we: &WorldError, d: &Difficulty, hole_seed: u64, rng: &mut impl Rng) -> (Vec<f32>, Vec<f32>) {
+pub fn reference(
+    cam: &Camera,
+    depth: &[f32],
+    dynamic: &[bool],
+    we: &WorldError,
+    d: &Difficulty,
+    hole_seed: u64,
+    rng: &mut impl Rng,
+) -> (Vec<f32>, Vec<f32>) {
     let (w, h) = (cam.width, cam.height);
     let b = d.ref_block;
     let (bw, bh) = (w.div_ceil(b), h.div_ceil(b));

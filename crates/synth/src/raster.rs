@@ -33,7 +33,12 @@ struct CV {
 fn lerp_cv(a: &CV, b: &CV, t: f64) -> CV {
     CV {
         cam: a.cam.lerp(b.cam, t),
-        v: Vertex { pos: a.v.pos.lerp(b.v.pos, t), next: a.v.next.lerp(b.v.next, t), normal: a.v.normal.lerp(b.v.normal, t), uv: a.v.uv.lerp(b.v.uv, t) },
+        v: Vertex {
+            pos: a.v.pos.lerp(b.v.pos, t),
+            next: a.v.next.lerp(b.v.next, t),
+            normal: a.v.normal.lerp(b.v.normal, t),
+            uv: a.v.uv.lerp(b.v.uv, t),
+        },
     }
 }
 

@@ -6,7 +6,9 @@ use std::sync::Arc;
 
 /// Integer hash to [0, 1): deterministic, no state.
 pub fn hash01(x: i64, y: i64, seed: u64) -> f64 {
-    let mut h = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ seed.wrapping_mul(0x1656_67B1_9E37_79F9);
+    let mut h = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+        ^ seed.wrapping_mul(0x1656_67B1_9E37_79F9);
     h ^= h >> 33;
     h = h.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
     h ^= h >> 33;
@@ -90,11 +92,25 @@ impl ImageTexture {
 #[derive(Clone, Debug)]
 pub enum Material {
     /// Two colours in a checkerboard of `scale` metres, modulated by noise.
-    Checker { a: DVec3, b: DVec3, scale: f64, seed: u64 },
+    Checker {
+        a: DVec3,
+        b: DVec3,
+        scale: f64,
+        seed: u64,
+    },
     /// Fractal noise between two colours (plaster, wood).
-    Noise { a: DVec3, b: DVec3, scale: f64, seed: u64 },
+    Noise {
+        a: DVec3,
+        b: DVec3,
+        scale: f64,
+        seed: u64,
+    },
     /// Stripes along u (clothing).
-    Stripes { a: DVec3, b: DVec3, period: f64 },
+    Stripes {
+        a: DVec3,
+        b: DVec3,
+        period: f64,
+    },
     Solid(DVec3),
     Image(Arc<ImageTexture>),
 }

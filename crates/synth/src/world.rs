@@ -41,7 +41,14 @@ impl World {
             .collect();
         let ceiling = add(Material::Noise { a: c(0.6, 0.6, 0.6), b: c(0.85, 0.85, 0.8), scale: 0.8, seed: seed + 9 });
         let prop_mats: Vec<u16> = (0..3)
-            .map(|i| add(Material::Checker { a: c(0.8, 0.2 + 0.2 * i as f64, 0.2), b: c(0.15, 0.2, 0.6 - 0.15 * i as f64), scale: 0.15, seed: seed + 20 + i }))
+            .map(|i| {
+                add(Material::Checker {
+                    a: c(0.8, 0.2 + 0.2 * i as f64, 0.2),
+                    b: c(0.15, 0.2, 0.6 - 0.15 * i as f64),
+                    scale: 0.15,
+                    seed: seed + 20 + i,
+                })
+            })
             .collect();
         let skin = add(Material::Noise { a: c(0.55, 0.38, 0.3), b: c(0.8, 0.6, 0.5), scale: 0.05, seed: seed + 30 });
         let shirt = add(Material::Stripes { a: c(0.75, 0.1, 0.1), b: c(0.95, 0.85, 0.3), period: 0.12 });
@@ -80,7 +87,12 @@ impl World {
             materials: [skin, shirt, trousers],
         });
         let sa = phase + std::f64::consts::PI;
-        let spinner = SpinningBox { centre: DVec3::new(0.9 * sa.cos(), 0.9 * sa.sin(), 0.9), half: DVec3::new(0.18, 0.12, 0.12), spin: 1.5, material: spin_mat };
+        let spinner = SpinningBox {
+            centre: DVec3::new(0.9 * sa.cos(), 0.9 * sa.sin(), 0.9),
+            half: DVec3::new(0.18, 0.12, 0.12),
+            spin: 1.5,
+            material: spin_mat,
+        };
         let gltf = match gltf_path {
             Some(gp) => {
                 let a = rng.gen_range(0.0..std::f64::consts::TAU);

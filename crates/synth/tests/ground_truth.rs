@@ -141,7 +141,8 @@ fn affine_residual(s: &Scene) -> f64 {
         for f in 0..s.frames() {
             let m = s.mono(c, f).unwrap();
             let z = s.gt_depth(c, f).unwrap().unwrap();
-            let pairs: Vec<(f64, f64)> = m.iter().zip(z.iter()).filter(|(_, &z)| z > 0.0).map(|(&m, &z)| (m as f64, 1.0 / z as f64)).collect();
+            let pairs: Vec<(f64, f64)> =
+                m.iter().zip(z.iter()).filter(|(_, &z)| z > 0.0).map(|(&m, &z)| (m as f64, 1.0 / z as f64)).collect();
             let k = pairs.len() as f64;
             let (mx, my) = (pairs.iter().map(|p| p.0).sum::<f64>() / k, pairs.iter().map(|p| p.1).sum::<f64>() / k);
             let sxy: f64 = pairs.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
@@ -178,7 +179,8 @@ fn generation_is_deterministic() {
     make(a.path(), "medium", 7);
     make(b.path(), "medium", 7);
     make(c.path(), "medium", 8);
-    for rel in ["scene.json", "images/cam01/00002.png", "mono/cam00/00003.npy", "reference/cam02/00001.conf.npy", "gt/flow/cam01/00000.npy"] {
+    for rel in ["scene.json", "images/cam01/00002.png", "mono/cam00/00003.npy", "reference/cam02/00001.conf.npy", "gt/flow/cam01/00000.npy"]
+    {
         let fa = std::fs::read(a.path().join(rel)).unwrap();
         assert_eq!(fa, std::fs::read(b.path().join(rel)).unwrap(), "{rel} differs for the same seed");
         assert_ne!(fa, std::fs::read(c.path().join(rel)).unwrap(), "{rel} identical across seeds");
@@ -189,7 +191,8 @@ fn generation_is_deterministic() {
 fn reference_is_coarse_consistent_and_weak_on_moving_parts() {
     let d = tempfile::tempdir().unwrap();
     let s = make(d.path(), "medium", 2);
-    let (mut n_static, mut n_dyn, mut v_static, mut v_dyn, mut err_static, mut conf_dyn, mut conf_static) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut n_static, mut n_dyn, mut v_static, mut v_dyn, mut err_static, mut conf_dyn, mut conf_static) =
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for c in s.train_indices() {
         for f in 0..s.frames() {
             let r = s.reference(c, f).unwrap().unwrap();

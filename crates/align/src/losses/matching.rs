@@ -96,11 +96,17 @@ mod tests {
         let n = a.len();
         // A consistent pair: both views see the plane y = 0.
         let plane = |v: &ViewGeom| -> Vec<f64> {
-            (0..v.len()).map(|i| {
-                let (o, d) = (v.cam.center(), v.rays_world[i]);
-                let t = -o.y / d.y;
-                if t > 0.0 { t } else { 0.0 }
-            }).collect()
+            (0..v.len())
+                .map(|i| {
+                    let (o, d) = (v.cam.center(), v.rays_world[i]);
+                    let t = -o.y / d.y;
+                    if t > 0.0 {
+                        t
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
         };
         let (pa, pb) = (plane(&a), plane(&b));
         let m = build(&a, &b, &pa, &pb, 0.05, 1000);

@@ -29,10 +29,14 @@ pub fn ssi_median_mad(d: &[f64], reference: &[f64], valid: &[usize], weight: f64
     let (rn, _, _, _) = normalise(&rv);
     let nf = n as f64;
     let mut loss = 0.0;
-    let e: Vec<f64> = pn.iter().zip(&rn).map(|(a, b)| {
-        loss += (a - b).abs() / nf;
-        (a - b).signum() / nf
-    }).collect();
+    let e: Vec<f64> = pn
+        .iter()
+        .zip(&rn)
+        .map(|(a, b)| {
+            loss += (a - b).abs() / nf;
+            (a - b).signum() / nf
+        })
+        .collect();
     // dL/dd_i = e_i / s - [i = med] A / s - B / s^2 * ds/dd_i,
     // A = sum e, B = sum e (d - m), ds/dd_i = (sign(d_i - m) - [i = med] sum_j sign(d_j - m)) / n.
     let a: f64 = e.iter().sum();
@@ -65,11 +69,14 @@ pub fn ssi_least_squares(d: &[f64], reference: &[f64], valid: &[usize], weight: 
     let s = c / v;
     let t = mu0 - s * mu;
     let mut loss = 0.0;
-    let e: Vec<f64> = valid.iter().map(|&i| {
-        let r = s * d[i] + t - reference[i];
-        loss += r.abs() / nf;
-        r.signum() / nf
-    }).collect();
+    let e: Vec<f64> = valid
+        .iter()
+        .map(|&i| {
+            let r = s * d[i] + t - reference[i];
+            loss += r.abs() / nf;
+            r.signum() / nf
+        })
+        .collect();
     let se: f64 = e.iter().sum();
     let sed: f64 = e.iter().zip(valid).map(|(e, &i)| e * d[i]).sum();
     for (k, &i) in valid.iter().enumerate() {

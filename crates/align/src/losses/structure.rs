@@ -1,7 +1,9 @@
 //! L_struct (MAtCha): keep the monocular geometry while the depth moves.
-//! - normals: 1 - n0 . n, with n from central-difference tangents of the back-projected points;
+//! - normals: 1 - n0 . n, with n from central-difference tangents of the back-projected
+//!   points;
 //! - curvature: |k0 - k| with k = mean over the 4 neighbours of (1 - n . n_nb);
 //! - optional depth-gradient L1 between forward differences of D and D0 (named in the paper).
+//!
 //! Means over the pixels where each term is defined.
 
 use glam::DVec3;

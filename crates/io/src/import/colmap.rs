@@ -42,7 +42,10 @@ impl ColmapCamera {
             "PINHOLE" => Ok(((p[0], p[1], p[2], p[3]), false)),
             "SIMPLE_RADIAL" | "RADIAL" => Ok(((p[0], p[0], p[1], p[2]), p[3..].iter().any(|&k| k != 0.0))),
             "OPENCV" | "FULL_OPENCV" => Ok(((p[0], p[1], p[2], p[3]), p[4..].iter().any(|&k| k != 0.0))),
-            m => Err(format!("camera {} uses the unsupported model {m} (supported: SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV)", self.id)),
+            m => Err(format!(
+                "camera {} uses the unsupported model {m} (supported: SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV)",
+                self.id
+            )),
         }
     }
 }
@@ -144,7 +147,8 @@ pub fn read_cameras_bin(path: &Path) -> Result<BTreeMap<u32, ColmapCamera>> {
     for _ in 0..n {
         let id = c.u32()?;
         let model_id = c.u32()? as usize;
-        let (model, np) = *MODELS.get(model_id).ok_or_else(|| Error::new(path, format!("camera {id}: unknown COLMAP model id {model_id}")))?;
+        let (model, np) =
+            *MODELS.get(model_id).ok_or_else(|| Error::new(path, format!("camera {id}: unknown COLMAP model id {model_id}")))?;
         let width = c.u64()? as usize;
         let height = c.u64()? as usize;
         let params = (0..np).map(|_| c.f64()).collect::<Result<Vec<_>>>()?;
@@ -212,7 +216,11 @@ pub fn read_cameras_txt(path: &Path) -> Result<BTreeMap<u32, ColmapCamera>> {
         let mut t = l.split_whitespace();
         let id: u32 = parse(path, ln, t.next(), "camera id")?;
         let model = t.next().ok_or_else(|| Error::new(path, format!("line {ln}: missing model")))?.to_string();
-        let np = MODELS.iter().find(|m| m.0 == model).map(|m| m.1).ok_or_else(|| Error::new(path, format!("line {ln}: unknown COLMAP model {model}")))?;
+        let np = MODELS
+            .iter()
+            .find(|m| m.0 == model)
+            .map(|m| m.1)
+            .ok_or_else(|| Error::new(path, format!("line {ln}: unknown COLMAP model {model}")))?;
         let width = parse(path, ln, t.next(), "width")?;
         let height = parse(path, ln, t.next(), "height")?;
         let params = (0..np).map(|_| parse(path, ln, t.next(), "camera parameter")).collect::<Result<Vec<f64>>>()?;

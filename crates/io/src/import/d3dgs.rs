@@ -113,7 +113,11 @@ fn read_split(root: &Path, file: &str, split: Split, frames: FrameRange) -> Resu
         let k = m.k[f0].get(c).ok_or_else(|| bad("no 'k'"))?;
         let w2c = m.w2c[f0].get(c).ok_or_else(|| bad("no 'w2c'"))?;
         let id = m.cam_id[f0].get(c).ok_or_else(|| bad("no 'cam_id'"))?;
-        let id = id.as_u64().map(|v| v.to_string()).or_else(|| id.as_str().map(str::to_string)).ok_or_else(|| bad("'cam_id' is neither a number nor a string"))?;
+        let id = id
+            .as_u64()
+            .map(|v| v.to_string())
+            .or_else(|| id.as_str().map(str::to_string))
+            .ok_or_else(|| bad("'cam_id' is neither a number nor a string"))?;
         if id.is_empty() || id.contains(['/', '\\']) || id.starts_with('.') {
             return Err(bad(&format!("camera id '{id}' cannot name a folder")));
         }
@@ -129,7 +133,8 @@ fn read_split(root: &Path, file: &str, split: Split, frames: FrameRange) -> Resu
             cy: k[1][2],
             camera_to_world: c2w,
         };
-        if !camera.pose_is_rigid(1e-3) || !(camera.fx > 0.0 && camera.fy > 0.0 && camera.fx.is_finite() && camera.fy.is_finite()) {
+        let focal_ok = camera.fx > 0.0 && camera.fy > 0.0 && camera.fx.is_finite() && camera.fy.is_finite();
+        if !camera.pose_is_rigid(1e-3) || !focal_ok {
             return Err(bad("'w2c' is not a rigid transform or 'k' has no positive focal length"));
         }
         let mut images = Vec::with_capacity(sel.len());
@@ -159,7 +164,7 @@ pub fn read(root: &Path, frames: FrameRange) -> Result<(Vec<D3dgsCamera>, usize)
     if root.join("test_meta.json").is_file() {
         let (test, nt) = read_split(root, "test_meta.json", Split::Test, frames)?;
         if nt != n {
-            return Err(Error::new(&root.join("test_meta.json"), format!("{nt} frames selected but the train file gives {n}")));
+            return Err(Error::new(root.join("test_meta.json"), format!("{nt} frames selected but the train file gives {n}")));
         }
         cams.extend(test);
     }

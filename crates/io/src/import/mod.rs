@@ -57,7 +57,10 @@ pub fn write_scene(
         }
         let img = read_flattened(&v.image, bg)?;
         if (img.width, img.height) != (v.camera.width, v.camera.height) {
-            return Err(Error::new(&v.image, format!("image is {}x{} but its camera says {}x{}", img.width, img.height, v.camera.width, v.camera.height)));
+            return Err(Error::new(
+                &v.image,
+                format!("image is {}x{} but its camera says {}x{}", img.width, img.height, v.camera.width, v.camera.height),
+            ));
         }
         img.write(&layout.image(&v.camera.name, v.frame))?;
     }
@@ -115,7 +118,13 @@ pub fn import_d3dgs(root: &Path, out: &Path, frames: d3dgs::FrameRange, downscal
         for (f, (img, mask)) in c.images.iter().zip(&c.masks).enumerate() {
             let im = read_downscaled(img, downscale)?;
             if (im.width, im.height) != (cam.width, cam.height) {
-                return Err(Error::new(img, format!("image is {}x{} but the metadata gives {}x{} (after downscale {downscale})", im.width, im.height, cam.width, cam.height)));
+                return Err(Error::new(
+                    img,
+                    format!(
+                        "image is {}x{} but the metadata gives {}x{} (after downscale {downscale})",
+                        im.width, im.height, cam.width, cam.height
+                    ),
+                ));
             }
             im.write(&layout.image(&cam.name, f))?;
             if let Some(m) = mask {
@@ -166,12 +175,22 @@ pub fn import_colmap(sparse: &Path, images: &Path, llff_path: Option<&Path>, out
             notes.push(format!("camera {}: distortion parameters ignored (undistort the images with COLMAP for exact results)", c.id));
         }
     }
-    let split_of = |i: usize| if test_every > 0 && i % test_every == 0 { uf_geom::Split::Test } else { uf_geom::Split::Train };
+    let split_of = |i: usize| if test_every > 0 && i.is_multiple_of(test_every) { uf_geom::Split::Test } else { uf_geom::Split::Train };
     let cam_from = |cc: &colmap::ColmapCamera, name: String, c2w: uf_geom::DMat4, img: &Path, i: usize| -> Result<Camera> {
         let (iw, ih) = image::image_dimensions(img).map_err(|e| Error::new(img, format!("cannot read image: {e}")))?;
         let ((fx, fy, cx, cy), _) = cc.pinhole().map_err(|m| Error::new(sparse, m))?;
         let (sx, sy) = (iw as f64 / cc.width as f64, ih as f64 / cc.height as f64);
-        Ok(Camera { name, split: split_of(i), width: iw as usize, height: ih as usize, fx: fx * sx, fy: fy * sy, cx: cx * sx, cy: cy * sy, camera_to_world: c2w })
+        Ok(Camera {
+            name,
+            split: split_of(i),
+            width: iw as usize,
+            height: ih as usize,
+            fx: fx * sx,
+            fy: fy * sy,
+            cx: cx * sx,
+            cy: cy * sy,
+            camera_to_world: c2w,
+        })
     };
     let mut views = Vec::new();
     if !model.images.is_empty() {

@@ -61,8 +61,8 @@ fn parse_file(path: &Path, split: Split) -> Result<Vec<(Camera, PathBuf, Option<
     let base = path.parent().unwrap_or(Path::new("."));
     let mut out = Vec::new();
     for (i, f) in frames.iter().enumerate() {
-        let img = resolve_image(base, &f.file_path)
-            .ok_or_else(|| Error::new(path, format!("frame {i}: image '{}' not found", f.file_path)))?;
+        let img =
+            resolve_image(base, &f.file_path).ok_or_else(|| Error::new(path, format!("frame {i}: image '{}' not found", f.file_path)))?;
         let (iw, ih) = image::image_dimensions(&img).map_err(|e| Error::new(&img, format!("cannot read image: {e}")))?;
         let pick = |a: Option<f64>, b: Option<f64>| a.or(b);
         let w = f.intr.w.or(t.intr.w).unwrap_or(iw as usize);
@@ -130,7 +130,9 @@ fn group_by_pose(path: &Path, all: Vec<(Camera, PathBuf, Option<f64>)>) -> Resul
     let mut views = Vec::new();
     for (mut cam, image, t) in all {
         let same = |c: &Camera| {
-            (c.camera_to_world - cam.camera_to_world).to_cols_array().iter().all(|d| d.abs() < 1e-6) && c.fx == cam.fx && c.width == cam.width
+            (c.camera_to_world - cam.camera_to_world).to_cols_array().iter().all(|d| d.abs() < 1e-6)
+                && c.fx == cam.fx
+                && c.width == cam.width
         };
         let idx = match cams.iter().position(same) {
             Some(i) => i,

@@ -85,7 +85,12 @@ fn shape_of(t: &HashMap<String, Tensor>, name: &str) -> Option<Vec<usize>> {
 
 /// Reads the architecture from tensor shapes and metadata.
 fn infer_config(path: &Path, t: &HashMap<String, Tensor>, meta: &HashMap<String, String>) -> uf_io::Result<Dav2Config> {
-    let missing = |n: &str| Error::new(path, format!("not a Depth Anything V2 checkpoint: no tensor '{n}' (expected the official names pretrained.* / depth_head.*)"));
+    let missing = |n: &str| {
+        Error::new(
+            path,
+            format!("not a Depth Anything V2 checkpoint: no tensor '{n}' (expected the official names pretrained.* / depth_head.*)"),
+        )
+    };
     let cls = shape_of(t, "pretrained.cls_token").ok_or_else(|| missing("pretrained.cls_token"))?;
     let embed_dim = *cls.last().unwrap_or(&0);
     let depth = (0..).take_while(|i| t.contains_key(&format!("pretrained.blocks.{i}.attn.qkv.weight"))).count();
@@ -110,7 +115,10 @@ fn infer_config(path: &Path, t: &HashMap<String, Tensor>, meta: &HashMap<String,
         None => return Err(Error::new(path, format!("{depth} transformer blocks: not a released encoder; add metadata 'layers'"))),
     };
     if embed_dim == 0 || num_heads == 0 || embed_dim % num_heads != 0 || layers.iter().any(|&l| l >= depth) {
-        return Err(Error::new(path, format!("inconsistent architecture: embed {embed_dim}, {num_heads} heads, {depth} blocks, layers {layers:?}")));
+        return Err(Error::new(
+            path,
+            format!("inconsistent architecture: embed {embed_dim}, {num_heads} heads, {depth} blocks, layers {layers:?}"),
+        ));
     }
     Ok(Dav2Config { embed_dim, depth, num_heads, features, out_channels, layers, patch: 14 })
 }
@@ -122,8 +130,11 @@ fn candle_err(path: &Path) -> impl Fn(candle_core::Error) -> Error + '_ {
 impl DepthAnything {
     /// Loads weights; `encoder`, when given, must agree with what the file holds.
     pub fn load(path: &Path, encoder: Option<Encoder>) -> uf_io::Result<DepthAnything> {
-        let bytes = std::fs::read(path).map_err(|e| Error::new(path, format!("cannot read weights: {e} (official checkpoints: {CHECKPOINTS}; convert with tools/convert_dav2.py)")))?;
-        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| Error::new(path, format!("not a safetensors file: {e}")))?;
+        let bytes = std::fs::read(path).map_err(|e| {
+            Error::new(path, format!("cannot read weights: {e} (official checkpoints: {CHECKPOINTS}; convert with tools/convert_dav2.py)"))
+        })?;
+        let (_, header) =
+            safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| Error::new(path, format!("not a safetensors file: {e}")))?;
         let meta = header.metadata().clone().unwrap_or_default();
         let device = Device::Cpu;
         let tensors = candle_core::safetensors::load_buffer(&bytes, &device).map_err(candle_err(path))?;
@@ -131,7 +142,13 @@ impl DepthAnything {
         if let Some(e) = encoder {
             let want = e.config();
             if (want.embed_dim, want.depth, want.features) != (cfg.embed_dim, cfg.depth, cfg.features) {
-                return Err(Error::new(path, format!("--encoder {e:?} expects embed {} / {} blocks, the weights have embed {} / {} blocks", want.embed_dim, want.depth, cfg.embed_dim, cfg.depth)));
+                return Err(Error::new(
+                    path,
+                    format!(
+                        "--encoder {e:?} expects embed {} / {} blocks, the weights have embed {} / {} blocks",
+                        want.embed_dim, want.depth, cfg.embed_dim, cfg.depth
+                    ),
+                ));
             }
         }
         let vb = VarBuilder::from_tensors(tensors, DType::F32, &device);
@@ -148,7 +165,7 @@ impl DepthAnything {
     /// returns the (h, w) relative disparity at the input resolution (the official `forward`).
     pub fn forward_chw(&self, x: &[f32], h: usize, w: usize) -> candle_core::Result<Vec<f32>> {
         let p = self.cfg.patch;
-        if h % p != 0 || w % p != 0 || x.len() != 3 * h * w {
+        if !h.is_multiple_of(p) || !w.is_multiple_of(p) || x.len() != 3 * h * w {
             candle_core::bail!("input {h}x{w} is not a multiple of the {p}-pixel patch");
         }
         let t = Tensor::from_slice(x, (1, 3, h, w), &self.device)?;
@@ -203,4 +220,5 @@ pub fn preprocess(img: &RgbImage, input_size: usize, multiple: usize) -> (Vec<f3
 }
 
 /// Where the official checkpoints are published (for error messages and the README).
-pub const CHECKPOINTS: &str = "https://huggingface.co/depth-anything (Depth-Anything-V2-Small/Base/Large, depth_anything_v2_vit{s,b,l}.pth)";
+pub const CHECKPOINTS: &str =
+    "https://huggingface.co/depth-anything (Depth-Anything-V2-Small/Base/Large, depth_anything_v2_vit{s,b,l}.pth)";

@@ -112,7 +112,15 @@ struct BackRow<'a> {
 
 /// Splat `s`'s gradient terms at lanes [OFF, OFF + N) of a row, added to `acc`'s lanes.
 #[inline(always)]
-fn accumulate<const N: usize, const OFF: usize>(s: &Splat32, kk: u32, base: f32, dy: f32, hv: [f32; 3], row: &mut BackRow, acc: &mut [[f32; LANES]; G]) {
+fn accumulate<const N: usize, const OFF: usize>(
+    s: &Splat32,
+    kk: u32,
+    base: f32,
+    dy: f32,
+    hv: [f32; 3],
+    row: &mut BackRow,
+    acc: &mut [[f32; LANES]; G],
+) {
     let f_const = [s.color[0], s.color[1], s.color[2], 1.0, 0.0, s.normal[0], s.normal[1], s.normal[2]];
     for i in 0..N {
         let l = OFF + i;

@@ -81,7 +81,12 @@ pub fn tiles_touched(p: &Proj, w: usize, h: usize, out: &mut Vec<u32>) {
     let [x0, x1, y0, y1] = p.bbox;
     for ty in y0 / TILE..=(y1 - 1) / TILE {
         for tx in x0 / TILE..=(x1 - 1) / TILE {
-            let r = [(tx * TILE) as f64 + 0.5, (((tx + 1) * TILE).min(w)) as f64 - 0.5, (ty * TILE) as f64 + 0.5, (((ty + 1) * TILE).min(h)) as f64 - 0.5];
+            let r = [
+                (tx * TILE) as f64 + 0.5,
+                (((tx + 1) * TILE).min(w)) as f64 - 0.5,
+                (ty * TILE) as f64 + 0.5,
+                (((ty + 1) * TILE).min(h)) as f64 - 0.5,
+            ];
             let ddx = (p.c2d[0] - p.c2d[0].clamp(r[0], r[1])).abs();
             let ddy = (p.c2d[1] - p.c2d[1].clamp(r[2], r[3])).abs();
             if ddx * ddx + ddy * ddy <= disc2 || q.min_over(r) <= 0.0 {

@@ -23,7 +23,13 @@ pub struct TileState {
 
 impl TileState {
     pub fn new() -> Box<TileState> {
-        Box::new(TileState { acc: [[[0.0; LANES]; LANES]; CH], t: [[1.0; LANES]; LANES], last: [[0; LANES]; LANES], med_idx: [[u32::MAX; LANES]; LANES], med: [[0.0; LANES]; LANES] })
+        Box::new(TileState {
+            acc: [[[0.0; LANES]; LANES]; CH],
+            t: [[1.0; LANES]; LANES],
+            last: [[0; LANES]; LANES],
+            med_idx: [[u32::MAX; LANES]; LANES],
+            med: [[0.0; LANES]; LANES],
+        })
     }
 }
 
@@ -52,7 +58,14 @@ fn lanes_of<const N: usize, T>(rows: &mut [[T; LANES]; LANES], start: usize) -> 
 
 impl<'a, const N: usize> View<'a, N> {
     fn new(active: &'a mut Rows, st: &'a mut TileState, start: usize) -> View<'a, N> {
-        View { active: lanes_of(active, start), t: lanes_of(&mut st.t, start), med: lanes_of(&mut st.med, start), med_idx: lanes_of(&mut st.med_idx, start), last: lanes_of(&mut st.last, start), acc: st.acc.each_mut().map(|a| lanes_of(a, start)) }
+        View {
+            active: lanes_of(active, start),
+            t: lanes_of(&mut st.t, start),
+            med: lanes_of(&mut st.med, start),
+            med_idx: lanes_of(&mut st.med_idx, start),
+            last: lanes_of(&mut st.last, start),
+            acc: st.acc.each_mut().map(|a| lanes_of(a, start)),
+        }
     }
 }
 
@@ -140,7 +153,9 @@ fn forward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &mut TileS
             let at = r * LANES;
             let ended = match p {
                 Pass::Skip => 0,
-                Pass::Half(off) => composite::<{ LANES / 2 }>(s, kk, ox + off as f32 - s.c[0], dy, &mut View::new(&mut active, st, at + off)),
+                Pass::Half(off) => {
+                    composite::<{ LANES / 2 }>(s, kk, ox + off as f32 - s.c[0], dy, &mut View::new(&mut active, st, at + off))
+                }
                 Pass::Row => composite::<LANES>(s, kk, ox - s.c[0], dy, &mut View::new(&mut active, st, at)),
             };
             row_live[r] -= ended;

@@ -41,7 +41,13 @@ impl std::fmt::Debug for Saved {
 
 impl Clone for Saved {
     fn clone(&self) -> Saved {
-        Saved { simd: self.simd, vis: self.vis.clone(), splats: self.splats.clone(), bins: cull::Bins { pairs: self.bins.pairs.clone(), ranges: self.bins.ranges.clone() }, tiles: self.tiles.clone() }
+        Saved {
+            simd: self.simd,
+            vis: self.vis.clone(),
+            splats: self.splats.clone(),
+            bins: cull::Bins { pairs: self.bins.pairs.clone(), ranges: self.bins.ranges.clone() },
+            tiles: self.tiles.clone(),
+        }
     }
 }
 
@@ -57,7 +63,13 @@ impl Saved {
         let rows = (self.bins.ranges.par_iter().enumerate())
             .map(|(ti, &(a, b))| {
                 let rect = tile_rect(ti, w, h);
-                self.bins.pairs[a..b].iter().map(|&v| { let (r0, r1) = lanes::row_span(&self.splats[v as usize], rect.oy, rect.rows); r1 - r0 }).sum::<usize>()
+                self.bins.pairs[a..b]
+                    .iter()
+                    .map(|&v| {
+                        let (r0, r1) = lanes::row_span(&self.splats[v as usize], rect.oy, rect.rows);
+                        r1 - r0
+                    })
+                    .sum::<usize>()
             })
             .sum();
         Work { pairs: self.bins.pairs.len(), rows }
@@ -98,7 +110,14 @@ fn write_maps(r: &mut Render, tiles: &[Box<TileState>], bg: [f64; 3]) {
     debug_assert_eq!(tiles.len(), w.div_ceil(TILE) * h.div_ceil(TILE));
     let tw = w.div_ceil(TILE);
     let band = TILE * w;
-    let bands = r.rgb.par_chunks_mut(3 * band).zip(r.alpha.par_chunks_mut(band)).zip(r.depth_sum.par_chunks_mut(band)).zip(r.median.par_chunks_mut(band)).zip(r.normal_sum.par_chunks_mut(3 * band)).zip(r.distortion.par_chunks_mut(band));
+    let bands = r
+        .rgb
+        .par_chunks_mut(3 * band)
+        .zip(r.alpha.par_chunks_mut(band))
+        .zip(r.depth_sum.par_chunks_mut(band))
+        .zip(r.median.par_chunks_mut(band))
+        .zip(r.normal_sum.par_chunks_mut(3 * band))
+        .zip(r.distortion.par_chunks_mut(band));
     bands.enumerate().for_each(|(ty, (((((rgb, alpha), depth), median), normal), dist))| {
         for tx in 0..tw {
             let st = &tiles[ty * tw + tx];
@@ -213,7 +232,8 @@ pub(crate) fn backward(n: usize, r: &Render, sv: &Saved, dr: &RenderGrad) -> Vec
             }
             let sp = &sv.splats[v];
             let (cx, cy) = (sp.c[0] as f64, sp.c[1] as f64);
-            let mut pg = ProjGrad { color: [s[0], s[1], s[2]], normal: [s[3], s[4], s[5]], alpha0: s[6], c2d: [s[16], s[17]], ..Default::default() };
+            let mut pg =
+                ProjGrad { color: [s[0], s[1], s[2]], normal: [s[3], s[4], s[5]], alpha0: s[6], c2d: [s[16], s[17]], ..Default::default() };
             // Undo the shift t0' = t0 - cx t2, t1' = t1 - cy t2.
             for c in 0..3 {
                 pg.t[0][c] = s[7 + c];

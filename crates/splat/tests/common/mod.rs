@@ -13,10 +13,7 @@ pub fn cam(w: usize, h: usize) -> Camera {
 
 pub fn random_scene(n: usize, seed: u64, degree: usize, spread: f64) -> Gaussians {
     let mut r = rand_pcg::Pcg64::seed_from_u64(seed);
-    let mut g = Gaussians {
-        sh_degree: degree,
-        ..Default::default()
-    };
+    let mut g = Gaussians { sh_degree: degree, ..Default::default() };
     for _ in 0..n {
         g.push(
             [r.gen_range(-spread..spread), r.gen_range(-spread..spread), r.gen_range(-spread..spread) + 0.3],
