@@ -244,10 +244,6 @@ impl Scene {
         self.split_indices(Split::Train)
     }
 
-    pub fn camera_index(&self, name: &str) -> Option<usize> {
-        self.cameras.iter().position(|c| c.name == name)
-    }
-
     /// Whether the scene carries monocular priors (a `mono/` folder). When it does, every
     /// training camera must have one for every frame.
     pub fn has_mono(&self) -> bool {

@@ -5,7 +5,7 @@
 //! so the result never depends on which thread ran which tile.
 
 use super::forward::{pass, Pass, TileRect, TileState};
-use super::lanes::{dist_m, hit, multiversion, row_span, Rows, ALPHA_MIN, LANES};
+use super::lanes::{channels, constant_channels, hit, multiversion, row_span, Rows, ALPHA_MIN, LANES};
 use super::pack::Splat32;
 use crate::raster::CH;
 
@@ -121,7 +121,7 @@ fn accumulate<const N: usize, const OFF: usize>(
     row: &mut BackRow,
     acc: &mut [[f32; LANES]; G],
 ) {
-    let f_const = [s.color[0], s.color[1], s.color[2], 1.0, 0.0, s.normal[0], s.normal[1], s.normal[2]];
+    let f_const = constant_channels(s);
     for i in 0..N {
         let l = OFF + i;
         let dx = base + l as f32;
@@ -131,12 +131,8 @@ fn accumulate<const N: usize, const OFF: usize>(
         let inv_one_m = 1.0 / (1.0 - h.alpha);
         let tb = row.t[l] * inv_one_m;
         let w = h.alpha * tb;
-        let (m, dm) = dist_m(h.z);
-        let mut f = [0.0f32; CH];
-        f[..8].copy_from_slice(&f_const);
-        f[4] = h.z;
-        f[8] = m;
-        f[9] = m * m;
+        let (f, dm) = channels(&f_const, h.z);
+        let m = f[8];
         let mut dalpha = 0.0f32;
         for c in 0..CH {
             dalpha += row.gc[c][l] * (tb * f[c] - row.suffix[c][l] * inv_one_m);

@@ -2,7 +2,7 @@
 //! its box covers, the 16 pixels of a row in SIMD lanes; the tile stops once every pixel has
 //! saturated. Per pixel it keeps what the backward needs (`TileState`).
 
-use super::lanes::{dist_m, hit, multiversion, row_span, Rows, ALPHA_MIN, LANES, T_MIN};
+use super::lanes::{channels, constant_channels, hit, multiversion, row_span, Rows, ALPHA_MIN, LANES, T_MIN};
 use super::pack::Splat32;
 use crate::raster::CH;
 
@@ -73,7 +73,7 @@ impl<'a, const N: usize> View<'a, N> {
 /// (dx0, dy) from the splat's centre; returns how many lanes saturated.
 #[inline(always)]
 fn composite<const N: usize>(s: &Splat32, kk: u32, dx0: f32, dy: f32, v: &mut View<N>) -> u32 {
-    let f_const = [s.color[0], s.color[1], s.color[2], 1.0, 0.0, s.normal[0], s.normal[1], s.normal[2]];
+    let f_const = constant_channels(s);
     let hv = [dy * s.t2[0] - s.t1[0], dy * s.t2[1] - s.t1[1], dy * s.t2[2] - s.t1[2]];
     let mut ended = 0u32;
     for i in 0..N {
@@ -86,12 +86,7 @@ fn composite<const N: usize>(s: &Splat32, kk: u32, dx0: f32, dy: f32, v: &mut Vi
         ended += end as u32;
         v.active[i] = if end { 0.0 } else { v.active[i] };
         let w = h.alpha * t;
-        let (m, _) = dist_m(h.z);
-        let mut f = [0.0f32; CH];
-        f[..8].copy_from_slice(&f_const);
-        f[4] = h.z;
-        f[8] = m;
-        f[9] = m * m;
+        let (f, _) = channels(&f_const, h.z);
         for c in 0..CH {
             v.acc[c][i] += if contrib { w * f[c] } else { 0.0 };
         }

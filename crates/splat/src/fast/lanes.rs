@@ -127,6 +127,25 @@ pub fn dist_m(z: f32) -> (f32, f32) {
     (DIST_K * (1.0 - DIST_NEAR * iz), DIST_K * DIST_NEAR * iz * iz)
 }
 
+/// The splat's constant channels (colour, 1, -, normal; slot 4 is the depth's), per splat.
+#[inline(always)]
+pub fn constant_channels(s: &Splat32) -> [f32; 8] {
+    [s.color[0], s.color[1], s.color[2], 1.0, 0.0, s.normal[0], s.normal[1], s.normal[2]]
+}
+
+/// What a contribution adds to each accumulated channel per unit weight, at depth z:
+/// r g b, 1, z, n (3), m(z), m(z)^2 (`raster::CH`); and dm/dz.
+#[inline(always)]
+pub fn channels(constant: &[f32; 8], z: f32) -> ([f32; crate::raster::CH], f32) {
+    let (m, dm) = dist_m(z);
+    let mut f = [0.0f32; crate::raster::CH];
+    f[..8].copy_from_slice(constant);
+    f[4] = z;
+    f[8] = m;
+    f[9] = m * m;
+    (f, dm)
+}
+
 /// One pixel against one splat (`raster::hit` in f32, in coordinates relative to the
 /// splat's screen centre: dx = x - c.x, hv = dy t2 - t1').
 #[derive(Clone, Copy)]
