@@ -289,7 +289,7 @@ impl State {
 
     /// Loads a checkpoint written by `save` for the same configuration.
     pub fn load(path: &std::path::Path, cfg: &AlignConfig) -> Result<State, uf_io::Error> {
-        let bytes = std::fs::read(path).map_err(|e| uf_io::Error::new(path, format!("cannot read checkpoint: {e}")))?;
+        let bytes = uf_io::limits::read_regular(path)?;
         let s: State = bincode::deserialize(&bytes).map_err(|e| uf_io::Error::new(path, format!("corrupt checkpoint: {e}")))?;
         if &s.cfg != cfg {
             return Err(uf_io::Error::new(path, "checkpoint was written with a different configuration (preset, overrides or seed)"));

@@ -1,6 +1,6 @@
 //! `unifusion align`: Stage 1, unified spatio-temporal depth alignment.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use std::path::PathBuf;
 use uf_align::{config::PRESETS, AlignConfig, Problem, State};
 
@@ -42,7 +42,7 @@ pub struct Args {
 pub fn config_from(a: &Args) -> Result<AlignConfig> {
     let Some(mut cfg) = AlignConfig::preset(&a.preset) else { bail!("unknown preset '{}' (one of {})", a.preset, PRESETS.join(", ")) };
     if let Some(p) = &a.config {
-        let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+        let text = uf_io::limits::read_text(p)?;
         cfg = cfg.with_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
     }
     if let Some(v) = a.iters {
@@ -70,6 +70,7 @@ pub fn config_from(a: &Args) -> Result<AlignConfig> {
 
 pub fn run(a: Args) -> Result<()> {
     let cfg = config_from(&a)?;
+    uf_io::limits::output_outside(&a.out, &a.scene, "scene directory")?;
     let scene = uf_io::Scene::open(&a.scene)?;
     let t0 = std::time::Instant::now();
     let problem = Problem::new(&scene, &cfg)?;

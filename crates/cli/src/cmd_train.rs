@@ -1,6 +1,6 @@
 //! `unifusion train`, `unifusion render` and `unifusion export`: Stage 2.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
 use uf_recon::eval::{render_and_score, SplitMetrics};
 use uf_recon::model_io::{self, Model};
@@ -74,7 +74,7 @@ fn mean_colour(scene: &uf_io::Scene, frames: &[usize]) -> Result<[f64; 3]> {
 pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     let mut cfg = TrainConfig::default();
     if let Some(p) = &a.config {
-        let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+        let text = uf_io::limits::read_text(p)?;
         cfg = TrainConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
     }
     if let Some(s) = a.schedule {
@@ -100,6 +100,10 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
             Some(p) => bail!("{}: {e}", p.display()),
             None => bail!("{e}"),
         }
+    }
+    uf_io::limits::output_outside(&a.out, &a.scene, "scene directory")?;
+    if a.depth != "none" {
+        uf_io::limits::output_outside(&a.out, Path::new(&a.depth), "alignment output")?;
     }
     let scene = uf_io::Scene::open(&a.scene)?;
     cfg.background = match a.background.as_str() {
@@ -319,15 +323,30 @@ fn write_static(g: &uf_splat::Gaussians, cam: &uf_geom::Camera, out: &Path, bg: 
     Ok(())
 }
 
+/// Writing into a model's folder is fine (export's default is <model>/frames), over the files
+/// that make it loadable is not.
+fn protect_model_files(out: &Path, model: &Path) -> Result<()> {
+    for f in ["gaussians.ply", "model.json", "deformation.json", "metrics.json", "checkpoint.bin"] {
+        uf_io::limits::output_outside(out, &model.join(f), "model file")?;
+    }
+    Ok(())
+}
+
 pub fn run_render(a: RenderArgs) -> Result<()> {
     let fixed = match a.background.as_str() {
         "white" => Some([1.0; 3]),
         "black" => Some([0.0; 3]),
         _ => None,
     };
+    for input in [&a.scene, &a.ply, &a.camera].into_iter().flatten() {
+        uf_io::limits::output_outside(&a.out, input, "input")?;
+    }
+    if let Some(m) = &a.model {
+        protect_model_files(&a.out, m)?;
+    }
     if let (Some(ply), Some(cp)) = (&a.ply, &a.camera) {
         let g = uf_splat::Gaussians::read_ply(ply)?;
-        let text = std::fs::read_to_string(cp).with_context(|| format!("{}: cannot read", cp.display()))?;
+        let text = uf_io::limits::read_text(cp)?;
         let cj: uf_io::scene::CameraJson =
             serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: invalid camera: {e}", cp.display()))?;
         let cam = cj.to_camera();
@@ -373,6 +392,7 @@ pub fn run_export(a: ExportArgs) -> Result<()> {
     let model = Model::load(&a.model)?;
     let g = model.at(a.frame);
     let out = a.out.unwrap_or_else(|| a.model.join("frames").join(format!("{:05}.ply", a.frame)));
+    protect_model_files(&out, &a.model)?;
     g.write_ply(&out)?;
     println!("wrote {} splats at frame {} -> {}", g.len(), a.frame, out.display());
     Ok(())

@@ -208,6 +208,85 @@ fn cases() -> Vec<(&'static str, Break, &'static str, &'static str)> {
             "PLY",
         ),
         ("scene directory missing", Box::new(|d: &Path| std::fs::remove_dir_all(d).unwrap()), "", "does not exist"),
+        // Issue 18: one number or one file must not make a command allocate without bound,
+        // block, or read outside the scene.
+        ("frames 10^9", Box::new(|d: &Path| edit_json(d, |v| v["frames"] = 1_000_000_000u64.into())), "scene.json", "frames"),
+        ("frames 2^64-1", Box::new(|d: &Path| edit_json(d, |v| v["frames"] = u64::MAX.into())), "scene.json", "frames"),
+        ("width 10^6", Box::new(move |d: &Path| edit_json(d, |v| cam(v, "width", 1_000_000.into()))), "scene.json", "width"),
+        (
+            "height 10^5 x width 10^4",
+            Box::new(move |d: &Path| {
+                edit_json(d, |v| {
+                    cam(v, "width", 10_000.into());
+                    cam(v, "height", 16_000.into())
+                })
+            }),
+            "scene.json",
+            "limit",
+        ),
+        (
+            "npy header claiming 10^10 values",
+            Box::new(|d: &Path| {
+                // A valid npy header for a (100000, 100000) float32 array and 16 bytes of data.
+                let mut h = b"{'descr': '<f4', 'fortran_order': False, 'shape': (100000, 100000), }".to_vec();
+                while !(10 + h.len() + 1).is_multiple_of(64) {
+                    h.push(b' ');
+                }
+                h.push(b'\n');
+                let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+                bytes.extend_from_slice(&(h.len() as u16).to_le_bytes());
+                bytes.extend_from_slice(&h);
+                bytes.extend_from_slice(&[0u8; 16]);
+                std::fs::write(d.join("mono/cam00/00000.npy"), bytes).unwrap();
+            }),
+            "mono/cam00/00000.npy",
+            "declares",
+        ),
+        (
+            "PNG wider than any camera",
+            Box::new(|d: &Path| uf_io::RgbImage::new(17_000, 1).write(&d.join("images/cam00/00000.png")).unwrap()),
+            "images/cam00/00000.png",
+            "larger",
+        ),
+        (
+            "FIFO in place of scene.json",
+            Box::new(|d: &Path| {
+                let p = d.join("scene.json");
+                std::fs::remove_file(&p).unwrap();
+                assert!(Command::new("mkfifo").arg(&p).status().unwrap().success());
+            }),
+            "scene.json",
+            "regular file",
+        ),
+        (
+            "directory in place of an image",
+            Box::new(|d: &Path| {
+                let p = d.join("images/cam01/00001.png");
+                std::fs::remove_file(&p).unwrap();
+                std::fs::create_dir(&p).unwrap();
+            }),
+            "images/cam01/00001.png",
+            "",
+        ),
+        (
+            "reference_points /dev/zero",
+            Box::new(|d: &Path| edit_json(d, |v| v["reference_points"] = "/dev/zero".into())),
+            "scene.json",
+            "inside the scene",
+        ),
+        (
+            "reference_points escaping the scene",
+            Box::new(|d: &Path| edit_json(d, |v| v["reference_points"] = "../../../etc/passwd".into())),
+            "scene.json",
+            "inside the scene",
+        ),
+        ("reference_points not a string", Box::new(|d: &Path| edit_json(d, |v| v["reference_points"] = 7.into())), "scene.json", "string"),
+        (
+            "scene.json with a byte-order mark and an error",
+            Box::new(|d: &Path| std::fs::write(d.join("scene.json"), "\u{feff}{\"version\": 1,").unwrap()),
+            "scene.json",
+            "line 1",
+        ),
     ]
 }
 
@@ -292,4 +371,61 @@ fn bad_training_configs_give_one_line_errors() {
             .unwrap();
         assert_one_line_error(&out, "bad.toml", word, text.trim());
     }
+}
+
+/// Files under `dir` with their contents, to show that a refused command changed nothing.
+fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push((p.clone(), std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn outputs_aimed_at_inputs_are_refused_and_change_nothing() {
+    let base = base_scene();
+    let scene = base.path().join("s");
+    let model = base.path().join("m");
+    let out = bin().args(["train", "--depth", "none", "--iters", "2", "--scene"]).arg(&scene).arg("--out").arg(&model).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (scene_before, model_before) = (snapshot(&scene), snapshot(&model));
+    let s = scene.to_str().unwrap();
+    let m = model.to_str().unwrap();
+    let images = format!("{s}/images");
+    let ply = format!("{m}/gaussians.ply");
+    let json = format!("{m}/model.json");
+    let cases: Vec<(&str, Vec<&str>, &str)> = vec![
+        ("align into the scene", vec!["align", "--scene", s, "--iters", "2", "--out", &images], "images"),
+        ("train into the scene", vec!["train", "--depth", "none", "--iters", "2", "--scene", s, "--out", s], "s"),
+        ("render over the ground-truth images", vec!["render", "--model", m, "--scene", s, "--out", &images], "images"),
+        ("export over the model's splats", vec!["export", "--model", m, "--frame", "0", "--out", &ply], "gaussians.ply"),
+        ("export over model.json", vec!["export", "--model", m, "--frame", "0", "--out", &json], "model.json"),
+    ];
+    for (name, args, file) in &cases {
+        let out = bin().args(args).output().unwrap();
+        assert_one_line_error(&out, file, "inside", name);
+    }
+    assert!(snapshot(&scene) == scene_before, "a refused command changed the scene");
+    assert!(snapshot(&model) == model_before, "a refused command changed the model");
+    // What stays allowed: export into the model's own frames/ folder.
+    let out = bin().args(["export", "--model", m, "--frame", "0"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    println!("output-guard cases checked: {}", cases.len());
+    // A model.json naming an SH degree the splats cannot have.
+    let mj = model.join("model.json");
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&mj).unwrap()).unwrap();
+    v["sh_degree"] = 5.into();
+    std::fs::write(&mj, v.to_string()).unwrap();
+    let out = bin().args(["export", "--model", m, "--frame", "0"]).output().unwrap();
+    assert_one_line_error(&out, "model.json", "sh_degree", "model.json sh_degree 5");
 }

@@ -3,12 +3,23 @@
 use crate::atomic;
 use crate::error::{Error, Result};
 use ndarray::{Array2, Array3};
-use ndarray_npy::{ReadNpyExt, WriteNpyExt};
+use ndarray_npy::{ReadNpyExt, ViewNpyExt, WriteNpyExt};
 use std::path::Path;
 
-fn open(path: &Path) -> Result<std::io::BufReader<std::fs::File>> {
-    let f = std::fs::File::open(path).map_err(|e| Error::new(path, format!("cannot open: {e}")))?;
-    Ok(std::io::BufReader::new(f))
+/// The file's bytes, after checking that its header's shape fits them: the array is then
+/// read from memory, so a header that claims a huge shape is refused without allocating it
+/// (ndarray-npy's `view_npy` checks the data length against the buffer).
+fn npy_bytes<T: ndarray_npy::ViewElement>(path: &Path) -> Result<Vec<u8>> {
+    let bytes = crate::limits::read_regular(path)?;
+    // Only the length verdicts are taken from the view; every other complaint (dtype, ndim,
+    // alignment, byte order) is left to `read_npy`, which reports it before allocating.
+    match ndarray::ArrayViewD::<T>::view_npy(&bytes) {
+        Err(ndarray_npy::ViewNpyError::MissingBytes(n)) => {
+            Err(Error::new(path, format!("the header declares {n} more bytes of data than the file holds")))
+        }
+        Err(ndarray_npy::ViewNpyError::LengthOverflow) => Err(Error::new(path, "the header declares a shape too large to address")),
+        _ => Ok(bytes),
+    }
 }
 
 fn npy_err(path: &Path, e: ndarray_npy::ReadNpyError) -> Error {
@@ -23,7 +34,7 @@ fn npy_err(path: &Path, e: ndarray_npy::ReadNpyError) -> Error {
 
 /// Reads a float32 2-D array. `shape` (rows, cols) is checked when given.
 pub fn read_f32_2d(path: &Path, shape: Option<(usize, usize)>) -> Result<Array2<f32>> {
-    let a = Array2::<f32>::read_npy(open(path)?).map_err(|e| npy_err(path, e))?;
+    let a = Array2::<f32>::read_npy(&npy_bytes::<f32>(path)?[..]).map_err(|e| npy_err(path, e))?;
     if let Some((h, w)) = shape {
         if a.dim() != (h, w) {
             return Err(Error::new(path, format!("shape {:?} does not match the camera's {h}x{w}", a.dim())));
@@ -34,7 +45,7 @@ pub fn read_f32_2d(path: &Path, shape: Option<(usize, usize)>) -> Result<Array2<
 
 /// Reads a float32 3-D array. `shape` is checked when given.
 pub fn read_f32_3d(path: &Path, shape: Option<(usize, usize, usize)>) -> Result<Array3<f32>> {
-    let a = Array3::<f32>::read_npy(open(path)?).map_err(|e| npy_err(path, e))?;
+    let a = Array3::<f32>::read_npy(&npy_bytes::<f32>(path)?[..]).map_err(|e| npy_err(path, e))?;
     if let Some(s) = shape {
         if a.dim() != s {
             return Err(Error::new(path, format!("shape {:?} does not match the expected {s:?}", a.dim())));
@@ -45,7 +56,7 @@ pub fn read_f32_3d(path: &Path, shape: Option<(usize, usize, usize)>) -> Result<
 
 /// Reads a float64 2-D array of any shape (LLFF poses_bounds.npy).
 pub fn read_f64_2d(path: &Path) -> Result<Array2<f64>> {
-    Array2::<f64>::read_npy(open(path)?).map_err(|e| npy_err(path, e))
+    Array2::<f64>::read_npy(&npy_bytes::<f64>(path)?[..]).map_err(|e| npy_err(path, e))
 }
 
 /// Fails with the file name when any value is NaN or infinite.
@@ -93,7 +104,7 @@ mod tests {
         std::fs::write(&q, b"\x93NUMPY garbage").unwrap();
         assert!(read_f32_2d(&q, None).unwrap_err().to_string().contains("b.npy"));
         let e = read_f32_2d(&d.path().join("missing.npy"), None).unwrap_err().to_string();
-        assert!(e.contains("missing.npy") && e.contains("cannot open"));
+        assert!(e.contains("missing.npy") && e.contains("cannot read"));
         assert!(check_finite(&p, &[1.0, f32::NAN]).unwrap_err().to_string().contains("non-finite"));
     }
 }

@@ -33,14 +33,9 @@ impl RgbImage {
 
     /// Reads an 8-bit RGB(A) PNG (alpha is dropped). `size` (width, height) is checked when given.
     pub fn read(path: &Path, size: Option<(usize, usize)>) -> Result<RgbImage> {
-        let img = image::open(path).map_err(|e| Error::new(path, format!("cannot read image: {e}")))?;
+        let img = decode(path, size, "image")?;
         let rgb = img.to_rgb8();
         let (w, h) = (rgb.width() as usize, rgb.height() as usize);
-        if let Some((ew, eh)) = size {
-            if (w, h) != (ew, eh) {
-                return Err(Error::new(path, format!("image is {w}x{h} but the camera is {ew}x{eh}")));
-            }
-        }
         Ok(RgbImage { width: w, height: h, data: rgb.into_raw().into_iter().map(|v| v as f32 / 255.0).collect() })
     }
 
@@ -53,16 +48,27 @@ impl RgbImage {
     }
 }
 
-/// Reads an 8-bit grey PNG as a boolean mask (value > 127).
-pub fn read_mask(path: &Path, size: Option<(usize, usize)>) -> Result<Vec<bool>> {
-    let img = image::open(path).map_err(|e| Error::new(path, format!("cannot read image: {e}")))?;
-    let g = img.to_luma8();
-    let (w, h) = (g.width() as usize, g.height() as usize);
+/// Decodes an image after checking, from its header alone, that it is a regular file within
+/// `limits` and of the expected `size` (width, height) when one is given: a huge or wrong-sized
+/// image is refused before its pixels are decoded.
+fn decode(path: &Path, size: Option<(usize, usize)>, what: &str) -> Result<image::DynamicImage> {
+    crate::limits::regular_file(path)?;
+    let cannot = |e: &dyn std::fmt::Display| Error::new(path, format!("cannot read image: {e}"));
+    let reader = || image::ImageReader::open(path).map_err(|e| cannot(&e))?.with_guessed_format().map_err(|e| cannot(&e));
+    let (w, h) = reader()?.into_dimensions().map_err(|e| cannot(&e))?;
+    let (w, h) = (w as usize, h as usize);
+    crate::limits::image_size(path, w, h)?;
     if let Some((ew, eh)) = size {
         if (w, h) != (ew, eh) {
-            return Err(Error::new(path, format!("mask is {w}x{h} but the camera is {ew}x{eh}")));
+            return Err(Error::new(path, format!("{what} is {w}x{h} but the camera is {ew}x{eh}")));
         }
     }
+    reader()?.decode().map_err(|e| cannot(&e))
+}
+
+/// Reads an 8-bit grey PNG as a boolean mask (value > 127).
+pub fn read_mask(path: &Path, size: Option<(usize, usize)>) -> Result<Vec<bool>> {
+    let g = decode(path, size, "mask")?.to_luma8();
     Ok(g.into_raw().into_iter().map(|v| v > 127).collect())
 }
 

@@ -10,6 +10,7 @@ pub mod atomic;
 mod error;
 pub mod images;
 pub mod import;
+pub mod limits;
 pub mod ply;
 pub mod scene;
 

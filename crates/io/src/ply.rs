@@ -88,6 +88,7 @@ fn scalar(p: &Property) -> Option<f64> {
 /// Reads the "vertex" element of any PLY (ASCII or binary) as float columns. uchar
 /// red/green/blue become `rgb`; other scalar properties become columns.
 pub fn read_vertices(path: &Path) -> Result<VertexTable> {
+    crate::limits::regular_file(path)?;
     let f = std::fs::File::open(path).map_err(|e| Error::new(path, format!("cannot open: {e}")))?;
     let mut r = std::io::BufReader::new(f);
     let ply = Parser::<DefaultElement>::new().read_ply(&mut r).map_err(|e| Error::new(path, format!("not a readable PLY file ({e})")))?;

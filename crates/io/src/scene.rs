@@ -138,7 +138,7 @@ pub struct Scene {
 }
 
 fn read_scene_json(path: &Path) -> Result<SceneJson> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::new(path, format!("cannot read: {e}")))?;
+    let text = crate::limits::read_text(path)?;
     serde_json::from_str(&text).map_err(|e| Error::new(path, format!("invalid scene.json: {e}")))
 }
 
@@ -146,8 +146,12 @@ fn check_cameras(path: &Path, j: &SceneJson) -> Result<()> {
     if j.version != 1 {
         return Err(Error::new(path, format!("unsupported version {} (expected 1)", j.version)));
     }
-    if j.frames == 0 {
-        return Err(Error::new(path, "\"frames\" must be at least 1"));
+    use crate::limits::{MAX_CAMERAS, MAX_FRAMES, MAX_SIDE};
+    if j.frames == 0 || j.frames > MAX_FRAMES {
+        return Err(Error::new(path, format!("\"frames\" must be between 1 and {MAX_FRAMES}, got {}", j.frames)));
+    }
+    if j.cameras.len() > MAX_CAMERAS {
+        return Err(Error::new(path, format!("{} cameras is more than the {MAX_CAMERAS} supported", j.cameras.len())));
     }
     if !(j.fps.is_finite() && j.fps > 0.0) {
         return Err(Error::new(path, format!("\"fps\" must be positive, got {}", j.fps)));
@@ -161,9 +165,13 @@ fn check_cameras(path: &Path, j: &SceneJson) -> Result<()> {
         if !names.insert(c.name.as_str()) {
             return Err(Error::new(path, format!("{who}: duplicated camera name")));
         }
-        if c.width == 0 || c.height == 0 {
-            return Err(Error::new(path, format!("{who}: width and height must be positive")));
+        if c.width == 0 || c.height == 0 || c.width > MAX_SIDE || c.height > MAX_SIDE {
+            return Err(Error::new(
+                path,
+                format!("{who}: width and height must be between 1 and {MAX_SIDE}, got {}x{}", c.width, c.height),
+            ));
         }
+        crate::limits::image_size(path, c.width, c.height)?;
         if !(c.fx.is_finite() && c.fx > 0.0 && c.fy.is_finite() && c.fy > 0.0) {
             return Err(Error::new(path, format!("{who}: fx and fy must be positive and finite (fx={}, fy={})", c.fx, c.fy)));
         }
@@ -207,6 +215,20 @@ fn check_frames_contiguous(dir: &Path, ext: &str, frames: usize) -> Result<()> {
     Ok(())
 }
 
+/// Paths that scene.json names must stay inside the scene directory: relative, without `..`
+/// (a scene handed over by someone else must not make the tools read `/etc/passwd`).
+fn check_confined(path: &Path, j: &SceneJson) -> Result<()> {
+    if let Some(v) = j.extra.get("reference_points") {
+        let Some(rel) = v.as_str() else { return Err(Error::new(path, "\"reference_points\" must be a string")) };
+        let p = Path::new(rel);
+        let inside = !rel.is_empty() && p.components().all(|c| matches!(c, std::path::Component::Normal(_)));
+        if !inside {
+            return Err(Error::new(path, "\"reference_points\" must be a relative path inside the scene directory, without '..'"));
+        }
+    }
+    Ok(())
+}
+
 impl Scene {
     /// Opens and fully validates a scene directory.
     pub fn open(dir: &Path) -> Result<Scene> {
@@ -217,6 +239,7 @@ impl Scene {
         }
         let json = read_scene_json(&jp)?;
         check_cameras(&jp, &json)?;
+        check_confined(&jp, &json)?;
         let cameras = json.cameras.iter().map(|c| c.to_camera()).collect();
         let scene = Scene { layout, json, cameras };
         scene.validate_files()?;

@@ -52,13 +52,16 @@ impl Model {
 
     pub fn load(dir: &Path) -> Result<Model, Error> {
         let info_p = dir.join("model.json");
-        let text = std::fs::read_to_string(&info_p).map_err(|e| Error::new(&info_p, format!("cannot read: {e}")))?;
+        let text = uf_io::limits::read_text(&info_p)?;
         let info: ModelInfo = serde_json::from_str(&text).map_err(|e| Error::new(&info_p, format!("invalid model.json: {e}")))?;
+        if info.sh_degree > 3 {
+            return Err(Error::new(&info_p, format!("sh_degree {} is not 0-3", info.sh_degree)));
+        }
         let mut gauss = Gaussians::read_ply(&dir.join("gaussians.ply"))?;
         gauss.sh_degree = info.sh_degree;
         let deform = if info.deformed {
             let p = dir.join("deformation.json");
-            let t = std::fs::read_to_string(&p).map_err(|e| Error::new(&p, format!("cannot read: {e}")))?;
+            let t = uf_io::limits::read_text(&p)?;
             Some(serde_json::from_str(&t).map_err(|e| Error::new(&p, format!("invalid deformation: {e}")))?)
         } else {
             None

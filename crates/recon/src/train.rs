@@ -479,7 +479,7 @@ impl Trainer {
     }
 
     pub fn load_checkpoint(path: &Path, cfg: &TrainConfig) -> Result<Trainer, Error> {
-        let bytes = std::fs::read(path).map_err(|e| Error::new(path, format!("cannot read checkpoint: {e}")))?;
+        let bytes = uf_io::limits::read_regular(path)?;
         let t: Trainer = bincode::deserialize(&bytes).map_err(|e| Error::new(path, format!("corrupt checkpoint: {e}")))?;
         if serde_json::to_string(&t.cfg).ok() != serde_json::to_string(cfg).ok() {
             return Err(Error::new(path, "checkpoint was written with a different training configuration"));

@@ -128,7 +128,7 @@ impl<'a> Cur<'a> {
 }
 
 fn read_bytes(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|e| Error::new(path, format!("cannot read: {e}")))
+    crate::limits::read_regular(path)
 }
 
 fn finite_or_err(path: &Path, what: &str, v: &[f64]) -> Result<()> {

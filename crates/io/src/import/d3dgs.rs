@@ -79,7 +79,7 @@ fn read_meta(path: &Path) -> Result<Meta> {
     if len > 512 << 20 {
         return Err(Error::new(path, format!("metadata file of {len} bytes is implausibly large")));
     }
-    let text = std::fs::read_to_string(path).map_err(|e| Error::new(path, format!("cannot read: {e}")))?;
+    let text = crate::limits::read_text(path)?;
     let m: Meta = serde_json::from_str(&text).map_err(|e| Error::new(path, format!("invalid Dynamic 3D Gaussians metadata: {e}")))?;
     let n = m.files.len();
     if n == 0 || n > MAX_FRAMES {

@@ -52,7 +52,7 @@ fn resolve_image(base: &Path, file_path: &str) -> Option<PathBuf> {
 }
 
 fn parse_file(path: &Path, split: Split) -> Result<Vec<(Camera, PathBuf, Option<f64>)>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::new(path, format!("cannot read: {e}")))?;
+    let text = crate::limits::read_text(path)?;
     let t: Transforms = serde_json::from_str(&text).map_err(|e| Error::new(path, format!("invalid transforms.json: {e}")))?;
     let frames = t.frames.ok_or_else(|| Error::new(path, "transforms.json has no \"frames\" list"))?;
     if frames.is_empty() {
