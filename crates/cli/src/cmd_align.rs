@@ -102,8 +102,10 @@ pub fn run(a: Args) -> Result<()> {
         },
     );
     pb.finish_and_clear();
+    // A checkpoint that could not be written (disk full, quota) costs the ability to resume,
+    // never the finished run: warn and write the outputs.
     if let Some(e) = ckpt_err {
-        return Err(e.into());
+        eprintln!("warning: {e} (no checkpoint was kept; the finished run's outputs are written)");
     }
     let secs = t0.elapsed().as_secs_f64();
     let (gi, ga) = uf_align::report::write_outputs(&scene, &problem, &state, &a.out, &a.preset, secs)?;

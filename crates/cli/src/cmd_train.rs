@@ -149,8 +149,10 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
         },
     )?;
     pb.finish_and_clear();
+    // A checkpoint that could not be written (disk full, quota) costs the ability to resume,
+    // never the finished run: warn and write the outputs.
     if let Some(e) = ckpt_err {
-        return Err(e.into());
+        eprintln!("warning: {e} (no checkpoint was kept; the finished run's outputs are written)");
     }
     let secs = t0.elapsed().as_secs_f64();
     model_io::save(&tr, scene.frames(), &a.out)?;

@@ -429,3 +429,27 @@ fn outputs_aimed_at_inputs_are_refused_and_change_nothing() {
     let out = bin().args(["export", "--model", m, "--frame", "0"]).output().unwrap();
     assert_one_line_error(&out, "model.json", "sh_degree", "model.json sh_degree 5");
 }
+
+#[test]
+fn a_failed_checkpoint_write_loses_no_finished_run() {
+    // checkpoint.bin as a directory: every checkpoint write (temporary file, then rename onto
+    // it) fails, as on a full disk.
+    let base = base_scene();
+    let scene = base.path().join("s");
+    let cfg = base.path().join("ckpt.toml");
+    std::fs::write(&cfg, "checkpoint_every = 1\n").unwrap();
+    for (cmd, out, product) in [("train", "t", "model.json"), ("align", "a", "metrics.json")] {
+        let o = base.path().join(out);
+        std::fs::create_dir_all(o.join("checkpoint.bin")).unwrap();
+        let mut c = bin();
+        c.arg(cmd).arg("--scene").arg(&scene).args(["--iters", "3", "--config"]).arg(&cfg).arg("--out").arg(&o);
+        if cmd == "train" {
+            c.args(["--depth", "none"]);
+        }
+        let r = c.output().unwrap();
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(r.status.success(), "{cmd}: {err}");
+        assert!(err.contains("warning") && err.contains("checkpoint"), "{cmd}: {err}");
+        assert!(o.join(product).is_file(), "{cmd}: no {product} after a failed checkpoint");
+    }
+}
