@@ -36,15 +36,27 @@ pub struct Args {
     /// Background for RGBA images.
     #[arg(long, default_value = "white", value_parser = ["white", "black"])]
     background: String,
-    /// Output scene directory.
+    /// Output scene directory (new or empty).
     #[arg(long)]
     out: PathBuf,
+    /// Write into a non-empty --out anyway (files of an earlier scene there may be replaced).
+    #[arg(long)]
+    force: bool,
 }
 
 pub fn run(a: Args) -> Result<()> {
     let bg = if a.background == "black" { Background::Black } else { Background::White };
     if a.d3dgs.is_none() && (a.frames.is_some() || a.downscale != 1) {
         bail!("--frames and --downscale apply to --d3dgs imports");
+    }
+    // The output must not be where the capture is read from, nor an existing scene or other
+    // folder (an import that fails half-way would leave it mixed) unless asked.
+    for src in [&a.colmap, &a.images].into_iter().flatten() {
+        uf_io::limits::output_outside(&a.out, src, "input")?;
+    }
+    let non_empty = std::fs::read_dir(&a.out).map(|mut d| d.next().is_some()).unwrap_or(false);
+    if non_empty && !a.force {
+        bail!("{}: is not empty (it may hold another scene); choose a new --out or pass --force", a.out.display());
     }
     let rep = match (&a.nerfstudio, &a.colmap, &a.d3dgs) {
         (Some(t), None, None) => import::import_nerfstudio(t, &a.out, bg)?,

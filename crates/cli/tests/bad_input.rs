@@ -343,6 +343,17 @@ fn bad_importer_inputs_give_one_line_errors() {
     assert_one_line_error(&out, "sparse", "FOV", "unsupported COLMAP model");
     let out = bin().args(["synth", "--preset", "huge", "--out"]).arg(d.path().join("x")).output().unwrap();
     assert_one_line_error(&out, "", "preset", "unknown preset");
+    // An import onto an existing scene is refused and leaves it as it was; into the image
+    // folder it reads from, too.
+    let base = base_scene();
+    let scene = base.path().join("s");
+    let before = snapshot(&scene);
+    std::fs::write(&t, r#"{"camera_angle_x": 0.7, "frames": []}"#).unwrap();
+    let out = bin().args(["import", "--nerfstudio"]).arg(&t).arg("--out").arg(&scene).output().unwrap();
+    assert_one_line_error(&out, "s", "not empty", "import onto an existing scene");
+    assert!(snapshot(&scene) == before, "a refused import changed the scene");
+    let out = bin().args(["import", "--colmap"]).arg(&sp).arg("--images").arg(&imgs).arg("--out").arg(imgs.join("scene")).output().unwrap();
+    assert_one_line_error(&out, "scene", "inside", "import into its own image folder");
 }
 
 #[test]

@@ -129,6 +129,7 @@ impl Gaussians {
             .chain(g.quat.iter().flatten())
             .chain(g.log_scale.iter().flatten())
             .chain(g.opacity.iter())
+            .chain(g.sh.iter().flatten().flatten())
             .any(|v| !v.is_finite());
         if bad {
             return Err(Error::new(path, "Gaussian PLY has non-finite values"));

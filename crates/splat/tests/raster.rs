@@ -183,6 +183,17 @@ fn degenerate_splats_give_finite_outputs_and_gradients() {
 }
 
 #[test]
+fn ply_with_a_nan_colour_is_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let mut g = random_scene(3, 4, 1, 1.0);
+    g.sh[1][0][2] = f64::NAN;
+    let p = d.path().join("g.ply");
+    g.write_ply(&p).unwrap();
+    let e = Gaussians::read_ply(&p).unwrap_err().to_string();
+    assert!(e.contains("g.ply") && e.contains("non-finite"), "{e}");
+}
+
+#[test]
 fn ply_round_trip_keeps_every_parameter() {
     let d = tempfile::tempdir().unwrap();
     let g = random_scene(7, 2, 3, 1.0);
