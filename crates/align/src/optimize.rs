@@ -281,16 +281,15 @@ impl State {
 }
 
 impl State {
-    /// Writes a checkpoint atomically (bincode).
-    pub fn save(&self, path: &std::path::Path) -> Result<(), uf_io::Error> {
-        let bytes = bincode::serialize(self).map_err(|e| uf_io::Error::new(path, e.to_string()))?;
-        uf_io::atomic::write_bytes(path, &bytes)
+    /// Writes a checkpoint atomically (`uf_io::checkpoint`).
+    /// Writes the state as a checkpoint of the scene with `Scene::fingerprint` `scene`.
+    pub fn save(&self, path: &std::path::Path, scene: u32) -> Result<(), uf_io::Error> {
+        uf_io::checkpoint::save(path, uf_io::checkpoint::Kind::Align, scene, self)
     }
 
-    /// Loads a checkpoint written by `save` for the same configuration.
-    pub fn load(path: &std::path::Path, cfg: &AlignConfig) -> Result<State, uf_io::Error> {
-        let bytes = uf_io::limits::read_regular(path)?;
-        let s: State = bincode::deserialize(&bytes).map_err(|e| uf_io::Error::new(path, format!("corrupt checkpoint: {e}")))?;
+    /// Loads a checkpoint written by `save` for the same scene and configuration.
+    pub fn load(path: &std::path::Path, cfg: &AlignConfig, scene: u32) -> Result<State, uf_io::Error> {
+        let s: State = uf_io::checkpoint::load(path, uf_io::checkpoint::Kind::Align, scene)?;
         if &s.cfg != cfg {
             return Err(uf_io::Error::new(path, "checkpoint was written with a different configuration (preset, overrides or seed)"));
         }

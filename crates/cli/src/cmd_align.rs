@@ -79,13 +79,14 @@ pub fn run(a: Args) -> Result<()> {
     }
     let ckpt = a.out.join("checkpoint.bin");
     let mut state = if a.resume && ckpt.exists() {
-        let s = State::load(&ckpt, &cfg)?;
+        let s = State::load(&ckpt, &cfg, scene.fingerprint())?;
         eprintln!("resuming from {} at iteration {}", ckpt.display(), s.iter);
         s
     } else {
         State::new(&problem)
     };
     let mut ckpt_err = None;
+    let fingerprint = scene.fingerprint();
     let pb = crate::progress::bar(cfg.iterations as u64, "align");
     state.run(
         &problem,
@@ -96,7 +97,7 @@ pub fn run(a: Args) -> Result<()> {
             }
         },
         &mut |s| {
-            if let Err(e) = s.save(&ckpt) {
+            if let Err(e) = s.save(&ckpt, fingerprint) {
                 ckpt_err.get_or_insert(e);
             }
         },

@@ -123,7 +123,7 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     let t0 = std::time::Instant::now();
     let ckpt = a.out.join("checkpoint.bin");
     let resume = if a.resume && ckpt.exists() {
-        let t = uf_recon::Trainer::load_checkpoint(&ckpt, &cfg)?;
+        let t = uf_recon::Trainer::load_checkpoint(&ckpt, &cfg, scene.fingerprint())?;
         eprintln!("resuming from {} at iteration {}", ckpt.display(), t.iter);
         Some(t)
     } else {
@@ -131,6 +131,7 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     };
     let pb = crate::progress::bar(cfg.iterations as u64, "train");
     let mut ckpt_err = None;
+    let fingerprint = scene.fingerprint();
     let tr = train(
         &scene,
         src,
@@ -143,7 +144,7 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
             }
         },
         &mut |t| {
-            if let Err(e) = t.save_checkpoint(&ckpt) {
+            if let Err(e) = t.save_checkpoint(&ckpt, fingerprint) {
                 ckpt_err.get_or_insert(e);
             }
         },

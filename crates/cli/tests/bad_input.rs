@@ -464,3 +464,39 @@ fn a_failed_checkpoint_write_loses_no_finished_run() {
         assert!(o.join(product).is_file(), "{cmd}: no {product} after a failed checkpoint");
     }
 }
+
+#[test]
+fn resume_refuses_a_checkpoint_of_another_scene_or_kind() {
+    let base = base_scene();
+    let scene = base.path().join("s");
+    let other = base.path().join("other");
+    let out = bin().args(["synth", "--preset", "tiny", "--seed", "5", "--out"]).arg(&other).output().unwrap();
+    assert!(out.status.success());
+    // Checkpoints are built directly: an align checkpoint offered to train, and a train
+    // checkpoint of scene `other` offered for `scene`.
+    let t_out = base.path().join("t");
+    std::fs::create_dir_all(&t_out).unwrap();
+    let other_fp = uf_io::Scene::open(&other).unwrap().fingerprint();
+    uf_io::checkpoint::save(&t_out.join("checkpoint.bin"), uf_io::checkpoint::Kind::Train, other_fp, &0u32).unwrap();
+    let r = bin()
+        .args(["train", "--depth", "none", "--iters", "2", "--resume", "--scene"])
+        .arg(&scene)
+        .arg("--out")
+        .arg(&t_out)
+        .output()
+        .unwrap();
+    assert_one_line_error(&r, "checkpoint.bin", "another scene", "train checkpoint of another scene");
+    let fp = uf_io::Scene::open(&scene).unwrap().fingerprint();
+    uf_io::checkpoint::save(&t_out.join("checkpoint.bin"), uf_io::checkpoint::Kind::Align, fp, &0u32).unwrap();
+    let r = bin()
+        .args(["train", "--depth", "none", "--iters", "2", "--resume", "--scene"])
+        .arg(&scene)
+        .arg("--out")
+        .arg(&t_out)
+        .output()
+        .unwrap();
+    assert_one_line_error(&r, "checkpoint.bin", "alignment", "align checkpoint given to train");
+    std::fs::write(t_out.join("checkpoint.bin"), b"not a checkpoint at all").unwrap();
+    let r = bin().args(["align", "--iters", "2", "--resume", "--scene"]).arg(&scene).arg("--out").arg(&t_out).output().unwrap();
+    assert_one_line_error(&r, "checkpoint.bin", "not a unifusion checkpoint", "garbage checkpoint given to align");
+}

@@ -7,6 +7,7 @@
 
 pub mod arrays;
 pub mod atomic;
+pub mod checkpoint;
 mod error;
 pub mod images;
 pub mod import;

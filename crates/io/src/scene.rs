@@ -246,6 +246,11 @@ impl Scene {
         Ok(scene)
     }
 
+    /// CRC-32 of scene.json as parsed (what checkpoints are tied to: cameras, frames, files).
+    pub fn fingerprint(&self) -> u32 {
+        crc32fast::hash(&serde_json::to_vec(&self.json).unwrap_or_default())
+    }
+
     pub fn frames(&self) -> usize {
         self.json.frames
     }

@@ -473,14 +473,14 @@ impl Trainer {
         Ok(())
     }
 
-    pub fn save_checkpoint(&self, path: &Path) -> Result<(), Error> {
-        let bytes = bincode::serialize(self).map_err(|e| Error::new(path, e.to_string()))?;
-        uf_io::atomic::write_bytes(path, &bytes)
+    /// Writes the state as a checkpoint of the scene with `Scene::fingerprint` `scene`.
+    pub fn save_checkpoint(&self, path: &Path, scene: u32) -> Result<(), Error> {
+        uf_io::checkpoint::save(path, uf_io::checkpoint::Kind::Train, scene, self)
     }
 
-    pub fn load_checkpoint(path: &Path, cfg: &TrainConfig) -> Result<Trainer, Error> {
-        let bytes = uf_io::limits::read_regular(path)?;
-        let t: Trainer = bincode::deserialize(&bytes).map_err(|e| Error::new(path, format!("corrupt checkpoint: {e}")))?;
+    /// Reads a checkpoint of the same scene and configuration.
+    pub fn load_checkpoint(path: &Path, cfg: &TrainConfig, scene: u32) -> Result<Trainer, Error> {
+        let t: Trainer = uf_io::checkpoint::load(path, uf_io::checkpoint::Kind::Train, scene)?;
         if serde_json::to_string(&t.cfg).ok() != serde_json::to_string(cfg).ok() {
             return Err(Error::new(path, "checkpoint was written with a different training configuration"));
         }

@@ -29,12 +29,12 @@ fn resumed_training_continues_the_same_loss_curve() {
     let ck = d.path().join("ck.bin");
     let _ = train(&scene, DepthSource::Aligned(&gt), &cfg, None, &mut |_, _, _| {}, &mut |t| {
         if saved.is_none() {
-            t.save_checkpoint(&ck).unwrap();
+            t.save_checkpoint(&ck, scene.fingerprint()).unwrap();
             saved = Some(t.clone());
         }
     })
     .unwrap();
-    let resumed = Trainer::load_checkpoint(&ck, &cfg).unwrap();
+    let resumed = Trainer::load_checkpoint(&ck, &cfg, scene.fingerprint()).unwrap();
     assert_eq!(resumed.iter, 30);
     let done = train(&scene, DepthSource::Aligned(&gt), &cfg, Some(resumed), &mut |_, _, _| {}, &mut |_| {}).unwrap();
     assert_eq!(done.curve, full.curve, "loss curve differs after resume");
@@ -51,5 +51,5 @@ fn resumed_training_continues_the_same_loss_curve() {
     assert!(done.life.iter().any(|l| l[1] > 0.0), "no per-frame surfels for the moving actor");
     assert_eq!(done.life, full.life);
     let other = TrainConfig { iterations: 61, ..cfg };
-    assert!(Trainer::load_checkpoint(&ck, &other).err().unwrap().to_string().contains("different"));
+    assert!(Trainer::load_checkpoint(&ck, &other, scene.fingerprint()).err().unwrap().to_string().contains("different"));
 }
