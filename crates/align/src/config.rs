@@ -188,6 +188,25 @@ impl AlignConfig {
         if self.hidden.is_empty() || self.grid_levels.is_empty() || self.grid_channels == 0 || self.depth_bins < 2 {
             return Err("model sizes must be positive".into());
         }
+        // Upper bounds well beyond any published configuration (the public code's widest is
+        // 5 x 256, rank 8, 60 bins), so that a typo cannot ask for unbounded memory.
+        for (n, v, max) in [
+            ("rank", self.rank, 256),
+            ("grid_channels", self.grid_channels, 256),
+            ("depth_bins", self.depth_bins, 4096),
+            ("frames_per_iter", self.frames_per_iter, 4096),
+            ("hidden layers", self.hidden.len(), 32),
+        ] {
+            if v > max {
+                return Err(format!("{n} = {v} is more than the supported {max}"));
+            }
+        }
+        if let Some(&w) = self.hidden.iter().find(|&&w| w == 0 || w > 4096) {
+            return Err(format!("hidden layer width {w} is not between 1 and 4096"));
+        }
+        if let Some(&g) = self.grid_levels.iter().find(|&&g| !(g > 0.0 && g <= 4.0)) {
+            return Err(format!("grid level {g} is not a fraction of the image size in (0, 4]"));
+        }
         for (n, v) in [
             ("w_struct", self.w_struct),
             ("w_match", self.w_match),

@@ -64,7 +64,10 @@ pub fn config_from(a: &Args) -> Result<AlignConfig> {
             *dst = v;
         }
     }
-    cfg.validate().map_err(anyhow::Error::msg)?;
+    cfg.validate().map_err(|e| match &a.config {
+        Some(p) => anyhow::anyhow!("{}: {e}", p.display()),
+        None => anyhow::anyhow!("{e}"),
+    })?;
     Ok(cfg)
 }
 

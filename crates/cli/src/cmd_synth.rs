@@ -47,6 +47,11 @@ pub fn run(a: Args) -> Result<()> {
     cfg.difficulty = a.difficulty;
     cfg.figure = !a.no_figure;
     cfg.actor_gltf = a.actor_gltf;
+    use uf_io::limits::{MAX_CAMERAS, MAX_FRAMES};
+    uf_io::limits::image_size(&a.out, cfg.width, cfg.height)?;
+    if cfg.frames == 0 || cfg.frames > MAX_FRAMES || cfg.cams + cfg.test_cams > MAX_CAMERAS {
+        bail!("--frames must be 1-{MAX_FRAMES} and the cameras at most {MAX_CAMERAS} in all");
+    }
     let t0 = std::time::Instant::now();
     let pb = crate::progress::bar((cfg.cams + cfg.test_cams) as u64 * cfg.frames as u64, "synth");
     let rep = uf_synth::generate(&cfg, &a.out, &|| pb.inc(1)).map_err(anyhow::Error::msg)?;

@@ -356,6 +356,7 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
         if !(cam.fx > 0.0 && cam.fy > 0.0 && cam.width > 0 && cam.height > 0 && cam.pose_is_rigid(1e-4)) {
             bail!("{}: camera must have positive fx, fy, size and a rigid camera_to_world", cp.display());
         }
+        uf_io::limits::image_size(cp, cam.width, cam.height)?;
         write_static(&g, &cam, &a.out, fixed.unwrap_or([0.0; 3]))?;
         println!("rendered {} splats -> {}", g.len(), a.out.display());
         return Ok(());

@@ -343,6 +343,8 @@ fn bad_importer_inputs_give_one_line_errors() {
     assert_one_line_error(&out, "sparse", "FOV", "unsupported COLMAP model");
     let out = bin().args(["synth", "--preset", "huge", "--out"]).arg(d.path().join("x")).output().unwrap();
     assert_one_line_error(&out, "", "preset", "unknown preset");
+    let out = bin().args(["synth", "--width", "100000", "--out"]).arg(d.path().join("x")).output().unwrap();
+    assert_one_line_error(&out, "x", "limit", "synth --width 100000");
     // An import onto an existing scene is refused and leaves it as it was; into the image
     // folder it reads from, too.
     let base = base_scene();
@@ -499,4 +501,40 @@ fn resume_refuses_a_checkpoint_of_another_scene_or_kind() {
     std::fs::write(t_out.join("checkpoint.bin"), b"not a checkpoint at all").unwrap();
     let r = bin().args(["align", "--iters", "2", "--resume", "--scene"]).arg(&scene).arg("--out").arg(&t_out).output().unwrap();
     assert_one_line_error(&r, "checkpoint.bin", "not a unifusion checkpoint", "garbage checkpoint given to align");
+}
+
+#[test]
+fn alignment_sizes_are_bounded() {
+    let base = base_scene();
+    let scene = base.path().join("s");
+    let cfg = base.path().join("a.toml");
+    for (text, word) in [
+        ("hidden = [100000]\n", "hidden"),
+        ("grid_channels = 1000000\n", "grid_channels"),
+        ("depth_bins = 1000000000\n", "depth_bins"),
+        ("grid_levels = [1e9]\n", "grid level"),
+        ("rank = 1000000000\n", "rank"),
+    ] {
+        std::fs::write(&cfg, text).unwrap();
+        let out = bin()
+            .arg("align")
+            .arg("--scene")
+            .arg(&scene)
+            .args(["--iters", "2", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(base.path().join("o"))
+            .output()
+            .unwrap();
+        assert_one_line_error(&out, "a.toml", word, text);
+    }
+    let out = bin()
+        .arg("align")
+        .arg("--scene")
+        .arg(&scene)
+        .args(["--iters", "2", "--rank", "1000000000", "--out"])
+        .arg(base.path().join("o"))
+        .output()
+        .unwrap();
+    assert_one_line_error(&out, "", "rank", "--rank 10^9");
 }
