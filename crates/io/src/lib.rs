@@ -3,7 +3,9 @@
 //! Blender `transforms.json`, COLMAP (text and binary) and LLFF `poses_bounds.npy`.
 //!
 //! Every failure on user data is an [`Error`] whose message is one line naming the file and the
-//! problem. Writes go through [`atomic`] (temporary file, then rename).
+//! problem. Sizes a file declares are bounded before allocation and inputs must be regular
+//! files ([`limits`]); writes go through [`atomic`] (temporary file, then rename); checkpoints
+//! carry their kind, scene and checksum ([`checkpoint`]).
 
 pub mod arrays;
 pub mod atomic;
