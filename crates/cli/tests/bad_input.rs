@@ -538,3 +538,38 @@ fn alignment_sizes_are_bounded() {
         .unwrap();
     assert_one_line_error(&out, "", "rank", "--rank 10^9");
 }
+
+#[test]
+fn same_named_images_in_different_folders_stay_apart() {
+    let d = tempfile::tempdir().unwrap();
+    // COLMAP: a/r.png and b/r.png, two poses.
+    let sp = d.path().join("sparse");
+    std::fs::create_dir_all(&sp).unwrap();
+    std::fs::write(sp.join("cameras.txt"), "1 PINHOLE 40 30 50 50 20 15\n").unwrap();
+    std::fs::write(sp.join("images.txt"), "1 1 0 0 0 0 0 4 1 a/r.png\n\n2 1 0 0 0 1 0 4 1 b/r.png\n\n").unwrap();
+    let imgs = d.path().join("images");
+    for sub in ["a", "b"] {
+        uf_io::RgbImage::new(40, 30).write(&imgs.join(sub).join("r.png")).unwrap();
+    }
+    let out = d.path().join("colmap_scene");
+    let r = bin().args(["import", "--colmap"]).arg(&sp).arg("--images").arg(&imgs).arg("--out").arg(&out).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let names: Vec<String> = uf_io::Scene::open(&out).unwrap().cameras.iter().map(|c| c.name.clone()).collect();
+    assert_eq!(names, ["a_r", "b_r"]);
+    // A COLMAP image name that leaves --images.
+    std::fs::write(sp.join("images.txt"), "1 1 0 0 0 0 0 4 1 ../x.png\n\n2 1 0 0 0 1 0 4 1 b/r.png\n\n").unwrap();
+    let r = bin().args(["import", "--colmap"]).arg(&sp).arg("--images").arg(&imgs).arg("--out").arg(d.path().join("o3")).output().unwrap();
+    assert_one_line_error(&r, "sparse", "leaves the image folder", "COLMAP name with ..");
+    // nerfstudio: x/r_0.png, y/r_0.png, z/r_0.png.
+    let ns = d.path().join("ns");
+    let mut frames = Vec::new();
+    for (k, sub) in ["x", "y", "z"].iter().enumerate() {
+        uf_io::RgbImage::new(40, 30).write(&ns.join(sub).join("r_0.png")).unwrap();
+        frames.push(serde_json::json!({"file_path": format!("{sub}/r_0.png"), "transform_matrix": [[1, 0, 0, k], [0, 1, 0, 0], [0, 0, 1, 4], [0, 0, 0, 1]]}));
+    }
+    std::fs::write(ns.join("transforms.json"), serde_json::json!({"camera_angle_x": 0.7, "frames": frames}).to_string()).unwrap();
+    let out = d.path().join("ns_scene");
+    let r = bin().args(["import", "--nerfstudio"]).arg(ns.join("transforms.json")).arg("--out").arg(&out).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(uf_io::Scene::open(&out).unwrap().cameras.len(), 3, "a view was dropped");
+}

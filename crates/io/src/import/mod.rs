@@ -41,6 +41,37 @@ pub struct ImportedView {
 
 /// Writes a scene directory from imported views (`frames` frames per camera, camera list in
 /// first-seen order) with the given extra scene.json keys.
+/// `base`, or `base_2`, `base_3`, ... when an earlier view took it: distinct images never share
+/// a camera name (write_scene merges views of one name as frames of one camera).
+pub(crate) fn unique_name(seen: &mut std::collections::HashSet<String>, base: String) -> String {
+    let mut name = base.clone();
+    let mut k = 1;
+    while !seen.insert(name.clone()) {
+        k += 1;
+        name = format!("{base}_{k}");
+    }
+    name
+}
+
+/// A camera name from an image path relative to its folder: the path without its extension,
+/// folders joined by '_' ("a/r.png" -> "a_r"), so that same-named images in different folders
+/// stay apart. Refuses paths that leave the folder (absolute, or with '..').
+fn name_from_relative(p: &Path, rel: &str) -> Result<String> {
+    let r = Path::new(rel);
+    if !r.components().all(|c| matches!(c, std::path::Component::Normal(_) | std::path::Component::CurDir)) {
+        return Err(Error::new(p, format!("image name '{rel}' leaves the image folder")));
+    }
+    let no_ext = r.with_extension("");
+    let parts: Vec<String> = no_ext
+        .components()
+        .filter_map(|c| match c {
+            std::path::Component::Normal(s) => Some(s.to_string_lossy().into_owned()),
+            _ => None,
+        })
+        .collect();
+    Ok(parts.join("_"))
+}
+
 pub fn write_scene(
     out: &Path,
     views: &[ImportedView],
@@ -196,12 +227,13 @@ pub fn import_colmap(sparse: &Path, images: &Path, llff_path: Option<&Path>, out
     if !model.images.is_empty() {
         let mut ims = model.images.clone();
         ims.sort_by(|a, b| a.name.cmp(&b.name));
+        let mut seen = std::collections::HashSet::new();
         for (i, im) in ims.iter().enumerate() {
+            let stem = unique_name(&mut seen, name_from_relative(sparse, &im.name)?);
             let p = images.join(&im.name);
             if !p.is_file() {
                 return Err(Error::new(&p, format!("image '{}' listed in the COLMAP model is missing", im.name)));
             }
-            let stem = Path::new(&im.name).file_stem().unwrap().to_string_lossy().replace(['/', '\\'], "_");
             let cam = cam_from(&model.cameras[&im.camera_id], stem, im.camera_to_world(), &p, i)?;
             views.push(ImportedView { camera: cam, image: p, frame: 0 });
         }

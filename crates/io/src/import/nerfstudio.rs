@@ -110,11 +110,14 @@ pub fn read(path: &Path) -> Result<(Vec<ImportedView>, usize)> {
     if !has_time {
         let mut seen = std::collections::HashSet::new();
         for v in &mut all {
-            // Camera names must be unique across splits (r_0 exists in train and test).
-            if !seen.insert(v.0.name.clone()) {
-                v.0.name = format!("{}_{}", if v.0.split == Split::Test { "test" } else { "train" }, v.0.name);
-            }
-            seen.insert(v.0.name.clone());
+            // Camera names must be unique across splits (r_0 exists in train and test) and
+            // across folders (x/r_0.png, y/r_0.png): one image, one camera.
+            let base = if seen.contains(&v.0.name) {
+                format!("{}_{}", if v.0.split == Split::Test { "test" } else { "train" }, v.0.name)
+            } else {
+                v.0.name.clone()
+            };
+            v.0.name = super::unique_name(&mut seen, base);
         }
         return Ok((all.into_iter().map(|(camera, image, _)| ImportedView { camera, image, frame: 0 }).collect(), 1));
     }
