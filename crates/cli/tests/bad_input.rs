@@ -556,6 +556,12 @@ fn same_named_images_in_different_folders_stay_apart() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let names: Vec<String> = uf_io::Scene::open(&out).unwrap().cameras.iter().map(|c| c.name.clone()).collect();
     assert_eq!(names, ["a_r", "b_r"]);
+    // The same model written without POINTS2D lines keeps both images.
+    std::fs::write(sp.join("images.txt"), "1 1 0 0 0 0 0 4 1 a/r.png\n2 1 0 0 0 1 0 4 1 b/r.png\n").unwrap();
+    let out = d.path().join("colmap_no_points");
+    let r = bin().args(["import", "--colmap"]).arg(&sp).arg("--images").arg(&imgs).arg("--out").arg(&out).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(uf_io::Scene::open(&out).unwrap().cameras.len(), 2, "images.txt without POINTS2D lines lost an image");
     // A COLMAP image name that leaves --images.
     std::fs::write(sp.join("images.txt"), "1 1 0 0 0 0 0 4 1 ../x.png\n\n2 1 0 0 0 1 0 4 1 b/r.png\n\n").unwrap();
     let r = bin().args(["import", "--colmap"]).arg(&sp).arg("--images").arg(&imgs).arg("--out").arg(d.path().join("o3")).output().unwrap();

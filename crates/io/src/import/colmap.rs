@@ -260,7 +260,15 @@ pub fn read_images_txt(path: &Path) -> Result<Vec<ColmapImage>> {
             return Err(Error::new(path, format!("line {ln}: missing image name")));
         }
         out.push(ColmapImage { id, qvec: q, tvec: tv, camera_id, name });
-        i += 1; // skip the points2D line
+        // Skip the points2D line (X Y POINT3D_ID triples, possibly none) when there is one:
+        // files written without it must not lose every second image to the skip.
+        let is_points = |l: &str| {
+            let toks: Vec<&str> = l.split_whitespace().collect();
+            toks.len() % 3 == 0 && toks.iter().all(|t| t.parse::<f64>().is_ok())
+        };
+        if i < lines.len() && is_points(lines[i]) {
+            i += 1;
+        }
     }
     Ok(out)
 }
