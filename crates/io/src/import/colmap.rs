@@ -264,7 +264,7 @@ pub fn read_images_txt(path: &Path) -> Result<Vec<ColmapImage>> {
         // files written without it must not lose every second image to the skip.
         let is_points = |l: &str| {
             let toks: Vec<&str> = l.split_whitespace().collect();
-            toks.len() % 3 == 0 && toks.iter().all(|t| t.parse::<f64>().is_ok())
+            toks.len().is_multiple_of(3) && toks.iter().all(|t| t.parse::<f64>().is_ok())
         };
         if i < lines.len() && is_points(lines[i]) {
             i += 1;
