@@ -81,15 +81,16 @@ pub fn run(a: Args) -> Result<()> {
         eprintln!("note: {n}");
     }
     let ckpt = a.out.join("checkpoint.bin");
+    // What checkpoints are tied to (read back on --resume, written into each save).
+    let fingerprint = scene.fingerprint();
     let mut state = if a.resume && ckpt.exists() {
-        let s = State::load(&ckpt, &cfg, scene.fingerprint())?;
+        let s = State::load(&ckpt, &cfg, fingerprint)?;
         eprintln!("resuming from {} at iteration {}", ckpt.display(), s.iter);
         s
     } else {
         State::new(&problem)
     };
     let mut ckpt_err = None;
-    let fingerprint = scene.fingerprint();
     let pb = crate::progress::bar(cfg.iterations as u64, "align");
     state.run(
         &problem,

@@ -122,8 +122,10 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     };
     let t0 = std::time::Instant::now();
     let ckpt = a.out.join("checkpoint.bin");
+    // What checkpoints are tied to (read back on --resume, written into each save).
+    let fingerprint = scene.fingerprint();
     let resume = if a.resume && ckpt.exists() {
-        let t = uf_recon::Trainer::load_checkpoint(&ckpt, &cfg, scene.fingerprint())?;
+        let t = uf_recon::Trainer::load_checkpoint(&ckpt, &cfg, fingerprint)?;
         eprintln!("resuming from {} at iteration {}", ckpt.display(), t.iter);
         Some(t)
     } else {
@@ -131,7 +133,6 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     };
     let pb = crate::progress::bar(cfg.iterations as u64, "train");
     let mut ckpt_err = None;
-    let fingerprint = scene.fingerprint();
     let tr = train(
         &scene,
         src,

@@ -54,8 +54,11 @@ impl RgbImage {
 fn decode(path: &Path, size: Option<(usize, usize)>, what: &str) -> Result<image::DynamicImage> {
     crate::limits::regular_file(path)?;
     let cannot = |e: &dyn std::fmt::Display| Error::new(path, format!("cannot read image: {e}"));
-    let reader = || image::ImageReader::open(path).map_err(|e| cannot(&e))?.with_guessed_format().map_err(|e| cannot(&e));
-    let (w, h) = reader()?.into_dimensions().map_err(|e| cannot(&e))?;
+    use image::ImageDecoder;
+    // One open: the decoder has read the header, and decodes the pixels only if it passes.
+    let reader = image::ImageReader::open(path).map_err(|e| cannot(&e))?.with_guessed_format().map_err(|e| cannot(&e))?;
+    let decoder = reader.into_decoder().map_err(|e| cannot(&e))?;
+    let (w, h) = decoder.dimensions();
     let (w, h) = (w as usize, h as usize);
     crate::limits::image_size(path, w, h)?;
     if let Some((ew, eh)) = size {
@@ -63,7 +66,7 @@ fn decode(path: &Path, size: Option<(usize, usize)>, what: &str) -> Result<image
             return Err(Error::new(path, format!("{what} is {w}x{h} but the camera is {ew}x{eh}")));
         }
     }
-    reader()?.decode().map_err(|e| cannot(&e))
+    image::DynamicImage::from_decoder(decoder).map_err(|e| cannot(&e))
 }
 
 /// Reads an 8-bit grey PNG as a boolean mask (value > 127).

@@ -94,7 +94,7 @@ pub struct RenderGrad {
     pub distortion: Vec<f64>,
 }
 
-pub(crate) fn dist_m(z: f64) -> (f64, f64) {
+fn dist_m(z: f64) -> (f64, f64) {
     let k = DIST_FAR / (DIST_FAR - DIST_NEAR);
     (k * (1.0 - DIST_NEAR / z), k * DIST_NEAR / (z * z))
 }
@@ -166,6 +166,34 @@ fn bin(proj: &[Proj], w: usize, h: usize) -> Vec<Vec<u32>> {
     }
     tiles.par_iter_mut().for_each(|l| l.sort_by(|&a, &b| proj[a as usize].depth.total_cmp(&proj[b as usize].depth).then(a.cmp(&b))));
     tiles
+}
+
+/// A pixel's colour (background behind what is left of the transmittance `t`, clipped to
+/// [0, 1]) and 2DGS distortion W S2 - S1^2 from its accumulated channels; both paths' maps.
+pub(crate) fn finish_pixel(acc: &[f64; CH], t: f64, bg: [f64; 3]) -> ([f64; 3], f64) {
+    let rgb = [0, 1, 2].map(|c| (acc[c] + t * bg[c]).clamp(0.0, 1.0));
+    (rgb, acc[3] * acc[9] - acc[8] * acc[8])
+}
+
+/// The loss gradient of pixel i with respect to its accumulated channels and its median
+/// depth, from the output gradients (colour clipped to [0, 1] passes none): what both paths'
+/// backward walks start from.
+pub(crate) fn pixel_grads(acc: &[f64; CH], t: f64, bg: [f64; 3], dr: &RenderGrad, i: usize) -> ([f64; CH], f64) {
+    let get = |v: &Vec<f64>, i: usize| if v.is_empty() { 0.0 } else { v[i] };
+    let mut gc = [0.0; CH];
+    for c in 0..3 {
+        let v = acc[c] + t * bg[c];
+        if (0.0..=1.0).contains(&v) && !dr.rgb.is_empty() {
+            gc[c] = dr.rgb[3 * i + c];
+        }
+        gc[5 + c] = get(&dr.normal_sum, 3 * i + c);
+    }
+    let gd = get(&dr.distortion, i);
+    gc[3] = get(&dr.alpha, i) + gd * acc[9];
+    gc[4] = get(&dr.depth_sum, i);
+    gc[8] = -2.0 * acc[8] * gd;
+    gc[9] = acc[3] * gd;
+    (gc, get(&dr.median, i))
 }
 
 /// Renders all splats seen by `cam` with the path `s.precision` names.
@@ -263,14 +291,15 @@ fn render_reference(proj: Vec<Proj>, cam: &Camera, s: &Settings) -> Render {
     let mut sv = Saved64 { acc: vec![[0.0; CH]; n], final_t: vec![1.0; n], last: vec![0; n], median_idx: vec![u32::MAX; n], tiles };
     for tile in per_tile {
         for (i, acc, t, last, mi, med) in tile {
+            let (rgb, distortion) = finish_pixel(&acc, t, s.background);
             for c in 0..3 {
-                r.rgb[3 * i + c] = (acc[c] + t * s.background[c]).clamp(0.0, 1.0);
+                r.rgb[3 * i + c] = rgb[c];
                 r.normal_sum[3 * i + c] = acc[5 + c];
             }
             r.alpha[i] = acc[3];
             r.depth_sum[i] = acc[4];
             r.median[i] = med;
-            r.distortion[i] = acc[3] * acc[9] - acc[8] * acc[8];
+            r.distortion[i] = distortion;
             sv.acc[i] = acc;
             sv.final_t[i] = t;
             sv.last[i] = last;
@@ -317,7 +346,6 @@ pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec
 fn backward_reference(g: &Gaussians, r: &Render, sv: &Saved64, dr: &RenderGrad) -> Vec<ProjGrad> {
     let (w, h) = (r.width, r.height);
     let tw = w.div_ceil(TILE);
-    let get = |v: &Vec<f64>, i: usize| if v.is_empty() { 0.0 } else { v[i] };
     let per_tile: Vec<Vec<ProjGrad>> = sv
         .tiles
         .par_iter()
@@ -335,23 +363,8 @@ fn backward_reference(g: &Gaussians, r: &Render, sv: &Saved64, dr: &RenderGrad) 
             let mut suffixes = vec![[0.0; CH]; np];
             for j in 0..np {
                 let i = (rect[2] + j / tile_w) * w + rect[0] + j % tile_w;
-                let acc = &sv.acc[i];
-                // Channel gradients; colour clipped to [0, 1] passes no gradient.
-                let gc = &mut gcs[j];
-                for c in 0..3 {
-                    let v = acc[c] + sv.final_t[i] * r.bg[c];
-                    if (0.0..=1.0).contains(&v) && !dr.rgb.is_empty() {
-                        gc[c] = dr.rgb[3 * i + c];
-                    }
-                    gc[5 + c] = get(&dr.normal_sum, 3 * i + c);
-                }
-                let gd = get(&dr.distortion, i);
-                gc[3] = get(&dr.alpha, i) + gd * acc[9];
-                gc[4] = get(&dr.depth_sum, i);
-                gc[8] = -2.0 * acc[8] * gd;
-                gc[9] = acc[3] * gd;
-                gmeds[j] = get(&dr.median, i);
-                live[j] = !(gc.iter().all(|&v| v == 0.0) && gmeds[j] == 0.0);
+                (gcs[j], gmeds[j]) = pixel_grads(&sv.acc[i], sv.final_t[i], r.bg, dr, i);
+                live[j] = !(gcs[j].iter().all(|&v| v == 0.0) && gmeds[j] == 0.0);
                 ts[j] = sv.final_t[i];
                 for c in 0..3 {
                     suffixes[j][c] = ts[j] * r.bg[c];

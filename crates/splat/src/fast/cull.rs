@@ -98,6 +98,7 @@ pub fn tiles_touched(p: &Proj, w: usize, h: usize, out: &mut Vec<u32>) {
 
 /// The per-view tile lists: `pairs[ranges[t].0..ranges[t].1]` are the splats (indices into
 /// `vis`) of tile t, front to back (ties by index, so the order never depends on threads).
+#[derive(Clone)]
 pub struct Bins {
     pub pairs: Vec<u32>,
     pub ranges: Vec<(usize, usize)>,

@@ -2,7 +2,7 @@
 //! its box covers, the 16 pixels of a row in SIMD lanes; the tile stops once every pixel has
 //! saturated. Per pixel it keeps what the backward needs (`TileState`).
 
-use super::lanes::{channels, constant_channels, hit, multiversion, row_span, Rows, ALPHA_MIN, LANES, T_MIN};
+use super::lanes::{channels, clip_span, constant_channels, hit, multiversion, row_span, Rows, ALPHA_MIN, LANES, T_MIN};
 use super::pack::Splat32;
 use crate::raster::CH;
 
@@ -111,8 +111,7 @@ pub enum Pass {
 /// The pass for the columns splat `s`'s box covers in a tile at column `ox` (`cols` valid).
 #[inline(always)]
 pub fn pass(s: &Splat32, ox: usize, cols: usize) -> Pass {
-    let l0 = (s.cols[0] as usize).max(ox) - ox;
-    let l1 = (s.cols[1] as usize).min(ox + cols).max(ox) - ox;
+    let (l0, l1) = clip_span(s.cols, ox, cols);
     if l0 >= l1 {
         Pass::Skip
     } else if l1 <= LANES / 2 {

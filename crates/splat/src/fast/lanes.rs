@@ -182,11 +182,18 @@ pub fn hit(s: &Splat32, dx: f32, dy: f32, hv: [f32; 3]) -> Hit {
     Hit { alpha: a.min(0.99), g, live: a < 0.99, use3d, u, v, z, q, hu }
 }
 
+/// The part [a, b) of a box's pixel range [lo, hi) inside a tile's range [o, o + n), relative
+/// to o (empty: a == b).
+#[inline(always)]
+pub fn clip_span([lo, hi]: [u32; 2], o: usize, n: usize) -> (usize, usize) {
+    let a = (lo as usize).max(o) - o;
+    let b = (hi as usize).min(o + n).max(o) - o;
+    (a, b.max(a))
+}
+
 /// Rows [r0, r1) of a tile (rows relative to its origin `oy`, `rows` valid) that splat `s`'s
 /// box covers.
 #[inline(always)]
 pub fn row_span(s: &Splat32, oy: usize, rows: usize) -> (usize, usize) {
-    let r0 = (s.rows[0] as usize).max(oy) - oy;
-    let r1 = (s.rows[1] as usize).min(oy + rows).max(oy) - oy;
-    (r0, r1.max(r0))
+    clip_span(s.rows, oy, rows)
 }

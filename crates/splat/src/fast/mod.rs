@@ -16,7 +16,7 @@ pub use cull::tiles_touched;
 pub use lanes::Simd;
 
 use crate::project::{Proj, ProjGrad};
-use crate::raster::{empty_render, Render, RenderGrad, Settings, CH, TILE};
+use crate::raster::{empty_render, finish_pixel, pixel_grads, Render, RenderGrad, Settings, CH, TILE};
 use backward::{backward_tile, PairGrad, TileGrad, G};
 use forward::{forward_tile, TileRect, TileState};
 use pack::Splat32;
@@ -24,6 +24,7 @@ use rayon::prelude::*;
 use uf_geom::Camera;
 
 /// What the f32 forward leaves for its backward.
+#[derive(Clone)]
 pub struct Saved {
     simd: Simd,
     /// Splat index of each visible splat.
@@ -36,18 +37,6 @@ pub struct Saved {
 impl std::fmt::Debug for Saved {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "fast::Saved({} visible splats, {} pairs, {})", self.vis.len(), self.bins.pairs.len(), self.simd.name())
-    }
-}
-
-impl Clone for Saved {
-    fn clone(&self) -> Saved {
-        Saved {
-            simd: self.simd,
-            vis: self.vis.clone(),
-            splats: self.splats.clone(),
-            bins: cull::Bins { pairs: self.bins.pairs.clone(), ranges: self.bins.ranges.clone() },
-            tiles: self.tiles.clone(),
-        }
     }
 }
 
@@ -125,45 +114,36 @@ fn write_maps(r: &mut Render, tiles: &[Box<TileState>], bg: [f64; 3]) {
             for rr in 0..rect.rows {
                 for l in 0..rect.cols {
                     let i = rr * w + rect.ox + l;
-                    let a = |c: usize| st.acc[c][rr][l] as f64;
+                    let acc = pixel_acc(st, rr, l);
+                    let (c3, distortion) = finish_pixel(&acc, st.t[rr][l] as f64, bg);
                     for c in 0..3 {
-                        rgb[3 * i + c] = (a(c) + st.t[rr][l] as f64 * bg[c]).clamp(0.0, 1.0);
-                        normal[3 * i + c] = a(5 + c);
+                        rgb[3 * i + c] = c3[c];
+                        normal[3 * i + c] = acc[5 + c];
                     }
-                    alpha[i] = a(3);
-                    depth[i] = a(4);
+                    alpha[i] = acc[3];
+                    depth[i] = acc[4];
                     median[i] = st.med[rr][l] as f64;
-                    dist[i] = a(3) * a(9) - a(8) * a(8);
+                    dist[i] = distortion;
                 }
             }
         }
     });
 }
 
-/// The per-pixel loss gradients of tile `ti` (`raster::backward_reference`'s set-up in f32).
+/// The accumulated channels of pixel (row rr, lane l) of a tile, in f64.
+fn pixel_acc(st: &TileState, rr: usize, l: usize) -> [f64; CH] {
+    std::array::from_fn(|c| st.acc[c][rr][l] as f64)
+}
+
+/// The per-pixel loss gradients of tile `ti` (`raster::pixel_grads`, stored in f32).
 fn tile_grad(ti: usize, r: &Render, st: &TileState, dr: &RenderGrad) -> Box<TileGrad> {
     let (w, h) = (r.width, r.height);
     let rect = tile_rect(ti, w, h);
-    let get = |v: &Vec<f64>, i: usize| if v.is_empty() { 0.0 } else { v[i] };
     let mut g = TileGrad::new();
     for rr in 0..rect.rows {
         for l in 0..rect.cols {
             let i = (rect.oy + rr) * w + rect.ox + l;
-            let acc = |c: usize| st.acc[c][rr][l] as f64;
-            let mut gc = [0.0f64; CH];
-            for c in 0..3 {
-                let v = acc(c) + st.t[rr][l] as f64 * r.bg[c];
-                if (0.0..=1.0).contains(&v) && !dr.rgb.is_empty() {
-                    gc[c] = dr.rgb[3 * i + c];
-                }
-                gc[5 + c] = get(&dr.normal_sum, 3 * i + c);
-            }
-            let gd = get(&dr.distortion, i);
-            gc[3] = get(&dr.alpha, i) + gd * acc(9);
-            gc[4] = get(&dr.depth_sum, i);
-            gc[8] = -2.0 * acc(8) * gd;
-            gc[9] = acc(3) * gd;
-            let gmed = get(&dr.median, i);
+            let (gc, gmed) = pixel_grads(&pixel_acc(st, rr, l), st.t[rr][l] as f64, r.bg, dr, i);
             for c in 0..CH {
                 g.gc[c][rr][l] = gc[c] as f32;
             }
