@@ -112,6 +112,28 @@ impl Adam {
             let w = rt.width;
             assert_eq!(m.len(), rt.param.len() / rt.stride * w, "optimizer state does not match tensor {k}");
             assert_eq!(rt.grad.len(), rows.len() * w, "gradient rows do not match tensor {k}");
+            let n = rt.param.len() / rt.stride;
+            if rows.len() == n && rows.last().is_none_or(|&r| r + 1 == n) {
+                // Every row (a static model: every splat takes part): contiguous row blocks
+                // in parallel, each column range in one loop the compiler vectorises; the same
+                // arithmetic per element as below.
+                const BLOCK: usize = 1024;
+                let (stride, off) = (rt.stride, rt.offset);
+                (rt.param.par_chunks_mut(BLOCK * stride).zip(m.par_chunks_mut(BLOCK * w)).zip(v.par_chunks_mut(BLOCK * w)))
+                    .zip(rt.grad.par_chunks(BLOCK * w))
+                    .for_each(|(((p, m), v), g)| {
+                        for (((p, m), v), g) in p.chunks_mut(stride).zip(m.chunks_mut(w)).zip(v.chunks_mut(w)).zip(g.chunks(w)) {
+                            let p = &mut p[off..off + w];
+                            for c in 0..at {
+                                p[c] -= S::from_f64(one(&mut m[c], &mut v[c], g[c].to_f64(), lr0));
+                            }
+                            for c in at..w {
+                                p[c] -= S::from_f64(one(&mut m[c], &mut v[c], g[c].to_f64(), lr1));
+                            }
+                        }
+                    });
+                return;
+            }
             for (j, &r) in rows.iter().enumerate() {
                 for c in 0..w {
                     let lr = if c < at { lr0 } else { lr1 };
@@ -203,6 +225,33 @@ mod tests {
             assert_eq!(row_x[i], x0[i]);
         }
         assert_eq!(other_a, other_b);
+    }
+
+    #[test]
+    fn updating_every_row_takes_the_same_steps_as_the_row_by_row_path() {
+        let cfg = AdamConfig {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-15,
+            lr: vec![0.1, 0.01],
+            schedule: vec![Schedule::Constant, Schedule::Exponential { final_lr: 1e-3, steps: 4 }],
+        };
+        // 2,500 rows of stride 5 (more than one parallel block), columns 1..4, the last two
+        // columns in group 1. The row-by-row path runs on the same rows plus one untouched row.
+        let n = 2_500;
+        let x0: Vec<f64> = (0..5 * (n + 1)).map(|i| ((i * 37) % 101) as f64 * 0.01 - 0.5).collect();
+        let (mut all, mut some) = (x0[..5 * n].to_vec(), x0.clone());
+        let (mut a, mut b) = (Adam::new(cfg.clone()), Adam::new(cfg));
+        let rows: Vec<usize> = (0..n).collect();
+        for s in 0..4 {
+            let g: Vec<f64> = (0..3 * n).map(|i| (((i + 11 * s) * 53) % 97) as f64 * 0.02 - 1.0).collect();
+            let t = |p| RowTensor { param: p, stride: 5, offset: 1, width: 3, grad: &g[..], group: 0, split: Some((1, 1)) };
+            a.update_rows(&mut [t(&mut all[..])], &rows, &mut [] as &mut [(&mut [f64], &[f64], usize)], 1.0);
+            b.update_rows(&mut [t(&mut some[..])], &rows, &mut [] as &mut [(&mut [f64], &[f64], usize)], 1.0);
+        }
+        assert_eq!(all[..], some[..5 * n]);
+        assert_eq!(some[5 * n..], x0[5 * n..]);
+        assert_ne!(all[..], x0[..5 * n]);
     }
 
     #[test]

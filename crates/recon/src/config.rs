@@ -88,6 +88,10 @@ pub struct TrainConfig {
     /// above which it is cloned or split (3DGS / 2DGS: 0.0002; the default 0.0005 gives half the
     /// splats for 0.2 dB on lego at equal iterations, and more iterations at equal time on a CPU).
     pub densify_grad_threshold: f64,
+    /// Densify by the sum of the pixels' absolute centre gradients (AbsGS, gsplat `absgrad`)
+    /// rather than the norm of their sum: large splats over fine detail, whose pixel gradients
+    /// cancel, split too. gsplat pairs it with a threshold of 0.0008.
+    pub densify_absgrad: bool,
     /// Clone when the larger scale is at most this fraction of the extent, else split into two
     /// children sampled from the splat with scales / 1.6 (3DGS percent_dense 0.01).
     pub percent_dense: f64,
@@ -156,6 +160,7 @@ impl Default for TrainConfig {
             densify_every: 0,
             opacity_reset_every: 3_000,
             densify_grad_threshold: 0.0005,
+            densify_absgrad: false,
             percent_dense: 0.01,
             prune_opacity: 0.005,
             prune_screen_radius: 20.0,

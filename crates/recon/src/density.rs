@@ -29,15 +29,17 @@ impl Stats {
     }
 
     /// Adds one rendered view: the rendered splats are `idx` (canonical indices, in render
-    /// order), `dg` their gradients from `uf_splat::backward` and `r` the render.
-    pub fn add_view(&mut self, idx: &[usize], dg: &[ParamGrad], r: &Render) {
+    /// order), `dg` their gradients from `uf_splat::backward` and `r` the render; `absgrad`
+    /// takes the sum of the pixels' absolute gradients (AbsGS) instead of the gradient's norm.
+    pub fn add_view(&mut self, idx: &[usize], dg: &[ParamGrad], r: &Render, absgrad: bool) {
         // Pixels to NDC: x_ndc spans the width in 2 units (3DGS / 2DGS `0.5 * W`).
         let (sx, sy) = (0.5 * r.width as f64, 0.5 * r.height as f64);
         for (k, (&i, p)) in idx.iter().zip(dg).enumerate() {
             if !r.visible(k) {
                 continue;
             }
-            self.grad_sum[i] += (p.mean2d[0] * sx).hypot(p.mean2d[1] * sy);
+            let m = if absgrad { p.mean2d_abs } else { p.mean2d };
+            self.grad_sum[i] += (m[0] * sx).hypot(m[1] * sy);
             self.views[i] += 1.0;
             self.max_radius[i] = self.max_radius[i].max(r.radius(k));
         }

@@ -5,63 +5,53 @@
 use uf_metrics::image::{gaussian_kernel as kernel, refl};
 
 /// Separable Gaussian filter (reflect padding) and its adjoint. The image is padded once
-/// (5 pixels, half-sample symmetric) and convolved without per-tap branches; the adjoint
-/// convolves the transposed way and folds the padding back onto the pixels it came from.
+/// (5 pixels, half-sample symmetric) and convolved tap by tap over whole rows (loops the
+/// compiler vectorises); the adjoint convolves the transposed way and folds the padding back
+/// onto the pixels it came from.
 fn filter(src: &[f64], w: usize, h: usize, adjoint: bool) -> Vec<f64> {
     let k = kernel();
     let (pw, ph) = (w + 10, h + 10);
-    let pad_index = |x: usize, y: usize| refl(y as isize - 5, h) * w + refl(x as isize - 5, w);
+    // Padded column / row -> source column / row.
+    let col: Vec<usize> = (0..pw).map(|x| refl(x as isize - 5, w)).collect();
+    let row: Vec<usize> = (0..ph).map(|y| refl(y as isize - 5, h)).collect();
     if !adjoint {
-        let mut p = vec![0.0; pw * ph];
-        for y in 0..ph {
-            for x in 0..pw {
-                p[y * pw + x] = src[pad_index(x, y)];
-            }
-        }
         // Horizontal pass over the padded rows, then vertical.
         let mut t = vec![0.0; w * ph];
+        let mut padded = vec![0.0; pw];
         for y in 0..ph {
-            let row = &p[y * pw..(y + 1) * pw];
-            for x in 0..w {
-                t[y * w + x] = (0..11).map(|j| k[j] * row[x + j]).sum();
+            let s = &src[row[y] * w..(row[y] + 1) * w];
+            padded.iter_mut().zip(&col).for_each(|(p, &c)| *p = s[c]);
+            let tr = &mut t[y * w..(y + 1) * w];
+            for (j, &kj) in k.iter().enumerate() {
+                tr.iter_mut().zip(&padded[j..j + w]).for_each(|(o, &v)| *o += kj * v);
             }
         }
         let mut out = vec![0.0; w * h];
         for y in 0..h {
-            for j in 0..11 {
-                let kj = k[j];
-                let r = &t[(y + j) * w..(y + j + 1) * w];
-                for (o, &v) in out[y * w..(y + 1) * w].iter_mut().zip(r) {
-                    *o += kj * v;
-                }
+            let o = &mut out[y * w..(y + 1) * w];
+            for (j, &kj) in k.iter().enumerate() {
+                o.iter_mut().zip(&t[(y + j) * w..(y + j + 1) * w]).for_each(|(o, &v)| *o += kj * v);
             }
         }
         out
     } else {
         let mut t = vec![0.0; w * ph];
         for y in 0..h {
-            for j in 0..11 {
-                let kj = k[j];
-                let src_row = &src[y * w..(y + 1) * w];
-                for (o, &v) in t[(y + j) * w..(y + j + 1) * w].iter_mut().zip(src_row) {
-                    *o += kj * v;
-                }
-            }
-        }
-        let mut p = vec![0.0; pw * ph];
-        for y in 0..ph {
-            for x in 0..w {
-                let v = t[y * w + x];
-                for j in 0..11 {
-                    p[y * pw + x + j] += k[j] * v;
-                }
+            let s = &src[y * w..(y + 1) * w];
+            for (j, &kj) in k.iter().enumerate() {
+                t[(y + j) * w..(y + j + 1) * w].iter_mut().zip(s).for_each(|(o, &v)| *o += kj * v);
             }
         }
         let mut out = vec![0.0; w * h];
+        let mut padded = vec![0.0; pw];
         for y in 0..ph {
-            for x in 0..pw {
-                out[pad_index(x, y)] += p[y * pw + x];
+            padded.iter_mut().for_each(|p| *p = 0.0);
+            let tr = &t[y * w..(y + 1) * w];
+            for (j, &kj) in k.iter().enumerate() {
+                padded[j..j + w].iter_mut().zip(tr).for_each(|(p, &v)| *p += kj * v);
             }
+            let o = &mut out[row[y] * w..(row[y] + 1) * w];
+            padded.iter().zip(&col).for_each(|(&p, &c)| o[c] += p);
         }
         out
     }

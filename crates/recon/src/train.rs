@@ -392,7 +392,7 @@ impl Trainer {
         }
         let mut dg_t = backward(&g_t, cam, &r, &rg);
         // Screen-space statistics of the splats as rendered (deformed), by canonical index.
-        self.stats.add_view(&idx, &dg_t, &r);
+        self.stats.add_view(&idx, &dg_t, &r, cfg.densify_absgrad);
         temporal::fade_backward(&mut dg_t, &sub.opacity, &fac);
         let mut dgrad = self.deform.zero_grad();
         let dg_sub = if deformed { self.deform.backward(&sub, &dg_t, dc, &mut dgrad) } else { dg_t };
@@ -406,12 +406,22 @@ impl Trainer {
     fn step(&mut self, dg: &[ParamGrad], idx: &[usize], dgrad: &DeformGrad, deformed: bool) {
         let table = params::table(self.cfg.max_sh_degree);
         let sh_w = table[params::index("sh")].width;
-        let gm: Vec<f64> = dg.iter().flat_map(|p| p.mean).collect();
-        let gq: Vec<f64> = dg.iter().flat_map(|p| p.quat).collect();
-        let gs: Vec<f64> = dg.iter().flat_map(|p| p.log_scale).collect();
-        let go: Vec<f64> = dg.iter().map(|p| p.opacity).collect();
-        // SH DC and the coefficients up to the maximum degree as one row.
-        let gsh: Vec<f64> = dg.iter().flat_map(|p| p.sh.as_flattened()[..sh_w].to_vec()).collect();
+        let n = dg.len();
+        let (mut gm, mut gq, mut gs, mut go, mut gsh) = (
+            Vec::with_capacity(3 * n),
+            Vec::with_capacity(4 * n),
+            Vec::with_capacity(2 * n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(sh_w * n),
+        );
+        for p in dg {
+            gm.extend_from_slice(&p.mean);
+            gq.extend_from_slice(&p.quat);
+            gs.extend_from_slice(&p.log_scale);
+            go.push(p.opacity);
+            // SH DC and the coefficients up to the maximum degree as one row.
+            gsh.extend_from_slice(&p.sh.as_flattened()[..sh_w]);
+        }
         let zero_planes = vec![0.0f32; dgrad.planes.len()];
         let g = &mut self.gauss;
         let row = |param, stride, spec: params::ParamSpec, grad| RowTensor {

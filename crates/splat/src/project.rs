@@ -136,6 +136,9 @@ pub struct Proj {
     /// Internal: whether each colour channel was clamped at 0, the normal flip sign.
     pub clamped: [bool; 3],
     pub flip: f64,
+    /// -T22 / C22: how far T's third column (x T22) moves when the low-pass centre moves,
+    /// per unit; the low-pass pixels' share of the centre gradient (AbsGS statistic).
+    pub centre_share: f64,
 }
 
 /// Centre of the projected ellipse u^2 + v^2 <= c^2 and the dual-conic diagonal terms.
@@ -190,6 +193,7 @@ pub fn project(g: &Gaussians, i: usize, cam: &RCam) -> Proj {
         return p;
     }
     p.c2d = c2d;
+    p.centre_share = -p.t[2][2] / Conic::new(&p.t, FILTER_CONIC).c22;
     let half3 = ellipse(&p.t, CUTOFF).map_or([-1.0; 2], |e| e.1);
     if half3[0] >= 0.0 && half3[1] >= 0.0 && p.t[2][2] - CUTOFF * p.t[2][0].hypot(p.t[2][1]) > 1e-9 {
         p.radius = half3[0].max(half3[1]).sqrt();
@@ -249,6 +253,9 @@ pub struct ProjGrad {
     pub rho_cut: f64,
     pub color: V3,
     pub normal: V3,
+    /// Sum over pixels of |dL_pixel / dT02|, |dL_pixel / dT12| (the low-pass pixels' part
+    /// mapped through `Proj::centre_share`): AbsGS's statistic, before the T22 factor.
+    pub centre_abs: [f64; 2],
 }
 
 impl ProjGrad {
@@ -263,6 +270,8 @@ impl ProjGrad {
         self.c2d[0] += o.c2d[0];
         self.c2d[1] += o.c2d[1];
         self.alpha0 += o.alpha0;
+        self.centre_abs[0] += o.centre_abs[0];
+        self.centre_abs[1] += o.centre_abs[1];
     }
 }
 
@@ -279,6 +288,10 @@ pub struct ParamGrad {
     /// (dx, dy) * T22, low-pass centre included). The densification statistic of 3DGS / 2DGS
     /// (2DGS computes it as dL/dT02 * T22 in `preprocessCUDA`, then scales to NDC by W/2, H/2).
     pub mean2d: [f64; 2],
+    /// Not a parameter: the sum over pixels of |each pixel's part of `mean2d`| (AbsGS,
+    /// gsplat's `absgrad`): large where pixel gradients cancel, as under a splat that blurs
+    /// detail. At least |mean2d| component-wise.
+    pub mean2d_abs: [f64; 2],
 }
 
 /// Backward of `project` for splat i.
@@ -302,6 +315,7 @@ pub fn project_backward(g: &Gaussians, i: usize, cam: &RCam, p: &Proj, dp: &Proj
         dt[2][k] += 2.0 * d22 * p.t[2][k] * dg[k];
     }
     out.mean2d = [dt[0][2] * p.t[2][2], dt[1][2] * p.t[2][2]];
+    out.mean2d_abs = [dp.centre_abs[0] * p.t[2][2].abs(), dp.centre_abs[1] * p.t[2][2].abs()];
     // T columns: A t_u, A t_v, A mean + b.
     let col = |c: usize| [dt[0][c], dt[1][c], dt[2][c]];
     let dtu = mtv(&cam.a, col(0));

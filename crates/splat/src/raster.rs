@@ -429,10 +429,15 @@ fn backward_reference(g: &Gaussians, r: &Render, sv: &Saved64, dr: &RenderGrad) 
                                 pg.t[0][c] -= dhu[c];
                                 pg.t[1][c] -= dhv[c];
                             }
+                            pg.centre_abs[0] += dhu[2].abs();
+                            pg.centre_abs[1] += dhv[2].abs();
                         } else {
-                            pg.c2d[0] += drho * -4.0 * (x - p.c2d[0]);
-                            pg.c2d[1] += drho * -4.0 * (y - p.c2d[1]);
+                            let dc = [drho * -4.0 * (x - p.c2d[0]), drho * -4.0 * (y - p.c2d[1])];
+                            pg.c2d[0] += dc[0];
+                            pg.c2d[1] += dc[1];
                             pg.t[2][2] += dz;
+                            pg.centre_abs[0] += (p.centre_share * dc[0]).abs();
+                            pg.centre_abs[1] += (p.centre_share * dc[1]).abs();
                         }
                         ts[j] = t_before;
                     }

@@ -90,8 +90,10 @@ fn f32_matches_the_brute_force_renderer() {
 }
 
 /// Parameter gradients flattened per group (mean, quat, scale, opacity, sh).
-fn groups(gr: &[ParamGrad]) -> [(&'static str, Vec<f64>); 5] {
+fn groups(gr: &[ParamGrad]) -> [(&'static str, Vec<f64>); 7] {
     [
+        ("mean2d", gr.iter().flat_map(|p| p.mean2d).collect()),
+        ("mean2d_abs", gr.iter().flat_map(|p| p.mean2d_abs).collect()),
         ("mean", gr.iter().flat_map(|p| p.mean).collect()),
         ("quat", gr.iter().flat_map(|p| p.quat).collect()),
         ("scale", gr.iter().flat_map(|p| p.log_scale).collect()),
@@ -130,6 +132,33 @@ fn f32_gradients_match_the_f64_reference() {
             }
         }
         assert!(checked > 50, "only {checked} splats checked");
+    }
+}
+
+#[test]
+fn the_absolute_centre_gradient_bounds_the_centre_gradient_and_equals_it_on_one_pixel() {
+    // mean2d sums the pixels' parts of the centre gradient, mean2d_abs their absolute values:
+    // |mean2d| <= mean2d_abs per axis (equal when all parts share a sign, as on a one-pixel
+    // image), and a splat over detail has mean2d_abs far above |mean2d|.
+    let g = hard_scene(21, 300);
+    for (c, one) in [(cam(80, 56), false), (cam(1, 1), true)] {
+        let r = render(&g, &c, &Settings::reference([0.3, 0.2, 0.1]));
+        let gr = backward(&g, &c, &r, &weights(&r, 3));
+        let (mut cancelled, mut seen) = (0, 0);
+        for p in &gr {
+            for k in 0..2 {
+                let (m, a) = (p.mean2d[k].abs(), p.mean2d_abs[k]);
+                seen += usize::from(a > 0.0);
+                assert!(m <= a * (1.0 + 1e-9) + 1e-15, "|{m}| > {a}");
+                if one {
+                    assert!((m - a).abs() <= 1e-9 * a + 1e-15, "one pixel: {m} vs {a}");
+                } else if a > 2.0 * m {
+                    cancelled += 1;
+                }
+            }
+        }
+        assert!(seen > 5, "only {seen} splats with a centre gradient");
+        assert!(one || cancelled > 10, "only {cancelled} splats with cancelling pixel gradients");
     }
 }
 

@@ -10,8 +10,9 @@ use super::pack::Splat32;
 use crate::raster::CH;
 
 /// Per-pair gradient of the projected quantities (in the shifted frame of `Splat32`):
-/// colour (3), normal (3), alpha0, t0' (3), t1' (3), t2 (3), c2d (2).
-pub const G: usize = 18;
+/// colour (3), normal (3), alpha0, t0' (3), t1' (3), t2 (3), c2d (2), and the AbsGS sums
+/// (`ProjGrad::centre_abs`, 2).
+pub const G: usize = 20;
 pub type PairGrad = [f32; G];
 
 /// Per-pixel loss gradients of one tile: dL/d(accumulated channel), dL/d(median depth), and
@@ -163,9 +164,25 @@ fn accumulate<const N: usize, const OFF: usize>(
         }
         // Through the low-pass disc rho = 2 |x - c|^2 at depth t22 (slot 15: t2's third).
         let ok2 = ok && !h.use3d;
+        let dc = [-4.0 * drho * dx, -4.0 * drho * dy];
         acc[15][l] += if ok2 { dz } else { 0.0 };
-        acc[16][l] += if ok2 { -4.0 * drho * dx } else { 0.0 };
-        acc[17][l] += if ok2 { -4.0 * drho * dy } else { 0.0 };
+        acc[16][l] += if ok2 { dc[0] } else { 0.0 };
+        acc[17][l] += if ok2 { dc[1] } else { 0.0 };
+        // The pixel's own part of the centre gradient, in absolute value (one branch per pixel).
+        acc[18][l] += if ok3 {
+            dhu[2].abs()
+        } else if ok2 {
+            (s.share * dc[0]).abs()
+        } else {
+            0.0
+        };
+        acc[19][l] += if ok3 {
+            dhv[2].abs()
+        } else if ok2 {
+            (s.share * dc[1]).abs()
+        } else {
+            0.0
+        };
         row.t[l] = if ok { tb } else { row.t[l] };
     }
 }

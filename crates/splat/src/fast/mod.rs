@@ -212,8 +212,14 @@ pub(crate) fn backward(n: usize, r: &Render, sv: &Saved, dr: &RenderGrad) -> Vec
             }
             let sp = &sv.splats[v];
             let (cx, cy) = (sp.c[0] as f64, sp.c[1] as f64);
-            let mut pg =
-                ProjGrad { color: [s[0], s[1], s[2]], normal: [s[3], s[4], s[5]], alpha0: s[6], c2d: [s[16], s[17]], ..Default::default() };
+            let mut pg = ProjGrad {
+                color: [s[0], s[1], s[2]],
+                normal: [s[3], s[4], s[5]],
+                alpha0: s[6],
+                c2d: [s[16], s[17]],
+                centre_abs: [s[18], s[19]],
+                ..Default::default()
+            };
             // Undo the shift t0' = t0 - cx t2, t1' = t1 - cy t2.
             for c in 0..3 {
                 pg.t[0][c] = s[7 + c];

@@ -19,6 +19,8 @@ pub struct Splat32 {
     pub alpha0: f32,
     pub color: [f32; 3],
     pub normal: [f32; 3],
+    /// `Proj::centre_share` (the AbsGS statistic of low-pass pixels).
+    pub share: f32,
     /// Pixel rows [y0, y1) and columns [x0, x1) of the splat's box.
     pub rows: [u32; 2],
     pub cols: [u32; 2],
@@ -38,6 +40,7 @@ impl Splat32 {
             alpha0: p.alpha0 as f32,
             color: f(p.color),
             normal: f(p.normal),
+            share: p.centre_share as f32,
             rows: [p.bbox[2] as u32, p.bbox[3] as u32],
             cols: [p.bbox[0] as u32, p.bbox[1] as u32],
         }
