@@ -112,6 +112,11 @@ pub struct TrainConfig {
     pub lr_scaling: f64,
     pub lr_opacity: f64,
     pub lr_sh: f64,
+    /// A schedule shorter than 3DGS's 30,000 iterations multiplies the per-splat learning
+    /// rates above by (30,000 / iterations)^this (never below 1): Adam moves a parameter by
+    /// about lr per step, so a tenth of the steps at 3DGS's rates covers a tenth of the ground
+    /// (measured on lego, docs/BENCHMARKS.md). 0 = 3DGS's rates whatever the length.
+    pub lr_short_schedule_exponent: f64,
     /// 4DGaussians: grid 1.6e-3 -> 1.6e-4, deformation MLP 1.6e-4 -> 1.6e-5 (exponential),
     /// both times the scene extent (its `spatial_lr_scale`).
     pub lr_grid: f64,
@@ -172,6 +177,7 @@ impl Default for TrainConfig {
             lr_scaling: 5e-3,
             lr_opacity: 5e-2,
             lr_sh: 2.5e-3,
+            lr_short_schedule_exponent: 0.0,
             lr_grid: 1.6e-3,
             lr_grid_final: 1.6e-4,
             lr_deform: 1.6e-4,
@@ -199,6 +205,12 @@ impl TrainConfig {
     /// A reference-schedule iteration count scaled to this run (at least 1).
     pub fn steps(&self, reference: usize) -> usize {
         ((reference as f64 * self.iterations as f64 / REFERENCE_ITERATIONS as f64).round() as usize).max(1)
+    }
+
+    /// The factor on the per-splat learning rates for this schedule's length
+    /// (`lr_short_schedule_exponent`).
+    pub fn lr_factor(&self) -> f64 {
+        (REFERENCE_ITERATIONS as f64 / self.iterations.max(1) as f64).max(1.0).powf(self.lr_short_schedule_exponent)
     }
 
     /// Iterations between density-control rounds with `views` training views.
@@ -256,6 +268,7 @@ impl TrainConfig {
             return Err(format!("dynamic_sigma must be a positive number of frames, got {}", self.dynamic_sigma));
         }
         frac("coarse_fraction", self.coarse_fraction)?;
+        frac("lr_short_schedule_exponent", self.lr_short_schedule_exponent)?;
         frac("lambda_dssim", self.lambda_dssim)?;
         frac("percent_dense", self.percent_dense)?;
         frac("prune_opacity", self.prune_opacity)?;
@@ -323,6 +336,10 @@ mod tests {
                 && !short.densify_now(110, 100)
         );
         assert!(short.reset_now(50, true) && !short.reset_now(300, false) && !short.reset_now(1_000, false));
+        // Learning rates: 3DGS's at 30,000 iterations and beyond, raised for shorter runs.
+        let boost = |iterations, e| TrainConfig { iterations, lr_short_schedule_exponent: e, ..Default::default() }.lr_factor();
+        assert_eq!((boost(30_000, 0.5), boost(60_000, 0.5), boost(3_000, 0.0)), (1.0, 1.0, 1.0));
+        assert!((boost(3_000, 0.5) - 10f64.sqrt()).abs() < 1e-12);
     }
 
     #[test]

@@ -232,22 +232,23 @@ fn new_deformation(g: &Gaussians, frames: usize, cfg: &TrainConfig, rng: &mut Pc
 fn optimizer(cfg: &TrainConfig, extent: f64) -> Adam {
     let expo = |final_lr: f64| Schedule::Exponential { final_lr, steps: cfg.iterations };
     let c = Schedule::Constant;
+    let k = cfg.lr_factor();
     Adam::new(AdamConfig {
         beta1: 0.9,
         beta2: 0.999,
         eps: 1e-15,
         lr: vec![
-            cfg.lr_position * extent,
-            cfg.lr_rotation,
-            cfg.lr_scaling,
-            cfg.lr_opacity,
-            cfg.lr_sh,
-            cfg.lr_sh / 20.0,
+            k * cfg.lr_position * extent,
+            k * cfg.lr_rotation,
+            k * cfg.lr_scaling,
+            k * cfg.lr_opacity,
+            k * cfg.lr_sh,
+            k * cfg.lr_sh / 20.0,
             cfg.lr_grid * extent,
             cfg.lr_deform * extent,
         ],
         schedule: vec![
-            expo(cfg.lr_position_final * extent),
+            expo(k * cfg.lr_position_final * extent),
             c,
             c,
             c,
