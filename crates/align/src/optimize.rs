@@ -249,11 +249,23 @@ impl State {
     }
 
     /// Runs until `cfg.iterations`, calling `on_step` after each step; `on_checkpoint` every
-    /// `checkpoint_every` steps.
-    pub fn run(&mut self, p: &Problem, on_step: &mut dyn FnMut(&State, &LossParts), on_checkpoint: &mut dyn FnMut(&State)) {
+    /// `checkpoint_every` steps. Stops with the cause when the loss stops being finite (the
+    /// state is then past saving; the last checkpoint is the one to resume from).
+    pub fn run(
+        &mut self,
+        p: &Problem,
+        on_step: &mut dyn FnMut(&State, &LossParts),
+        on_checkpoint: &mut dyn FnMut(&State),
+    ) -> Result<(), String> {
         let mut wss = Vec::new();
         while self.iter < p.cfg.iterations {
             let lp = self.step(p, &mut wss);
+            if !lp.total().is_finite() {
+                return Err(format!(
+                    "alignment stopped at iteration {}: the loss is not finite (fit {}, structure {}, matching {}, order {}, ssi {}, reg {})",
+                    self.iter, lp.fit, lp.structure, lp.matching, lp.order, lp.ssi, lp.reg
+                ));
+            }
             if self.iter.is_multiple_of(p.cfg.log_every.max(1)) || self.iter == 1 {
                 self.curve.push(LogRow { iter: self.iter, total: lp.total(), parts: lp });
             }
@@ -262,6 +274,7 @@ impl State {
                 on_checkpoint(self);
             }
         }
+        Ok(())
     }
 
     /// Final aligned depth (normalised units) and confidence in [0, 1] for every chart.

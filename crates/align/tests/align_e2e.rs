@@ -69,7 +69,7 @@ fn run(s: &uf_io::Scene, iters: usize, threads: usize) -> Vec<Vec<f64>> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     pool.install(|| {
         let mut st = State::new(&p);
-        st.run(&p, &mut |_, _| {}, &mut |_| {});
+        st.run(&p, &mut |_, _| {}, &mut |_| {}).unwrap();
         st.results(&p).into_iter().map(|r| r.0).collect()
     })
 }

@@ -92,7 +92,7 @@ pub fn run(a: Args) -> Result<()> {
     };
     let mut ckpt_err = None;
     let pb = crate::progress::bar(cfg.iterations as u64, "align");
-    state.run(
+    let run = state.run(
         &problem,
         &mut |s, lp| {
             pb.set_position(s.iter as u64);
@@ -107,6 +107,7 @@ pub fn run(a: Args) -> Result<()> {
         },
     );
     pb.finish_and_clear();
+    run.map_err(|e| uf_io::Error::new(scene.root(), e))?;
     // A checkpoint that could not be written (disk full, quota) costs the ability to resume,
     // never the finished run: warn and write the outputs.
     if let Some(e) = ckpt_err {

@@ -322,7 +322,7 @@ fn bench_quality(a: &Args) -> Result<()> {
             let p = Problem::new(&scene, &cfg)?;
             let t0 = Instant::now();
             let mut st = State::new(&p);
-            st.run(&p, &mut |_, _| {}, &mut |_| {});
+            st.run(&p, &mut |_, _| {}, &mut |_| {}).map_err(|e| uf_io::Error::new(scene.root(), e))?;
             let secs = t0.elapsed().as_secs_f64();
             let out = sd.join(name);
             let (gi, ga) = uf_align::report::write_outputs(&scene, &p, &st, &out, name, secs)?;
@@ -353,6 +353,7 @@ fn bench_quality(a: &Args) -> Result<()> {
                     iters: Some(a.train_iters),
                     holdout_frame_stride: None,
                     seed: Some(seed),
+                    preset: "default".into(),
                     config: None,
                     background: "black".into(),
                     canonical_init: canonical,

@@ -26,7 +26,11 @@ pub struct TrainArgs {
     pub holdout_frame_stride: Option<usize>,
     #[arg(long)]
     pub seed: Option<u64>,
-    /// TOML overrides of the training config.
+    /// Named training configuration: `default` (measured best here, docs/BENCHMARKS.md) or
+    /// `official` / `paper` (the public 2DGS / 4DGaussians configuration, 30,000 iterations).
+    #[arg(long, default_value = "default", value_parser = uf_recon::config::PRESETS)]
+    pub preset: String,
+    /// TOML overrides of the training config (over the preset).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Background colour: black, white, or the mean colour of the training images (`mean`: what
@@ -72,10 +76,10 @@ fn mean_colour(scene: &uf_io::Scene, frames: &[usize]) -> Result<[f64; 3]> {
 }
 
 pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
-    let mut cfg = TrainConfig::default();
+    let mut cfg = TrainConfig::preset(&a.preset).ok_or_else(|| anyhow::anyhow!("unknown preset {}", a.preset))?;
     if let Some(p) = &a.config {
         let text = uf_io::limits::read_text(p)?;
-        cfg = TrainConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+        cfg = TrainConfig::from_toml_over(&cfg, &text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
     }
     if let Some(s) = a.schedule {
         cfg.iterations = s.iterations();

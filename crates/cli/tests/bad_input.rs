@@ -1,12 +1,20 @@
 //! The bad-input suite: broken copies of a good synth scene, each run through the real binary.
 //! Every case must exit non-zero with one line that names the file and the problem, and never
-//! panic.
+//! panic. Every run is capped at 3 GiB of address space and 120 s, so that a regression to
+//! unbounded allocation (an abort) or to blocking (a kill) fails here rather than stalling CI.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+/// Address-space cap (KiB) and wall-clock limit (s) of every run of the binary.
+const MEMORY_CAP_KIB: u64 = 3 << 20;
+const TIME_LIMIT_S: u64 = 120;
+
 fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_unifusion"))
+    let mut c = Command::new("sh");
+    let script = format!("ulimit -v {MEMORY_CAP_KIB} && exec timeout -s KILL {TIME_LIMIT_S} \"$@\"");
+    c.args(["-c", &script, "sh", env!("CARGO_BIN_EXE_unifusion")]);
+    c
 }
 
 fn copy_dir(src: &Path, dst: &Path) {
@@ -384,6 +392,21 @@ fn bad_training_configs_give_one_line_errors() {
             .unwrap();
         assert_one_line_error(&out, "bad.toml", word, text.trim());
     }
+    // Valid but divergent: colours leave the floating-point range within a few steps, and
+    // training stops naming the cause rather than writing a NaN model.
+    let cfg = base.path().join("diverge.toml");
+    std::fs::write(&cfg, "lr_sh = 1e300\n").unwrap();
+    let out = bin()
+        .args(["train", "--depth", "none", "--iters", "20", "--scene"])
+        .arg(&scene)
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(base.path().join("d"))
+        .output()
+        .unwrap();
+    assert_one_line_error(&out, "s", "not finite", "divergent learning rate");
+    assert!(!base.path().join("d").join("gaussians.ply").exists(), "a diverged run wrote a model");
 }
 
 /// Files under `dir` with their contents, to show that a refused command changed nothing.
@@ -437,10 +460,20 @@ fn outputs_aimed_at_inputs_are_refused_and_change_nothing() {
     // A model.json naming an SH degree the splats cannot have.
     let mj = model.join("model.json");
     let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&mj).unwrap()).unwrap();
+    let degree = v["sh_degree"].clone();
     v["sh_degree"] = 5.into();
     std::fs::write(&mj, v.to_string()).unwrap();
     let out = bin().args(["export", "--model", m, "--frame", "0"]).output().unwrap();
     assert_one_line_error(&out, "model.json", "sh_degree", "model.json sh_degree 5");
+    // Lifespans with a NaN centre frame.
+    v["sh_degree"] = degree;
+    std::fs::write(&mj, v.to_string()).unwrap();
+    let ply = std::fs::read(model.join("gaussians.ply")).unwrap();
+    let header = String::from_utf8_lossy(&ply[..ply.len().min(2000)]).to_string();
+    let n: usize = header.lines().find_map(|l| l.strip_prefix("element vertex ")).unwrap().trim().parse().unwrap();
+    write_npy_f32(&model.join("lifespans.npy"), n, 2, |i| if i == 2 * (n / 2) { f32::NAN } else { 1.0 });
+    let out = bin().args(["export", "--model", m, "--frame", "0"]).output().unwrap();
+    assert_one_line_error(&out, "lifespans.npy", "lifespan", "NaN lifespan");
 }
 
 #[test]

@@ -74,8 +74,9 @@ pub struct TrainConfig {
     pub max_sh_degree: usize,
     /// Raise the SH degree every N reference iterations (3DGS: 1000).
     pub sh_interval: usize,
-    /// Adaptive density control (3DGS / 2DGS `densify_and_prune`) from 500 until 15,000
-    /// reference iterations (scaled), every `densify_every` iterations (absolute; 0 = one epoch
+    /// Adaptive density control (3DGS / 2DGS `densify_and_prune`) from 500 until 22,500
+    /// reference iterations (scaled; 3DGS / 2DGS: until 15,000, the `official` preset; the
+    /// longer window is +0.2 dB on lego, docs/BENCHMARKS.md), every `densify_every` iterations (absolute; 0 = one epoch
     /// of the training views, at most 100: 3DGS's 100 is one epoch of NeRF-synthetic's 100 views,
     /// and a round should average the gradient over the views once).
     pub densify_from: usize,
@@ -85,12 +86,12 @@ pub struct TrainConfig {
     pub opacity_reset_every: usize,
     /// Mean norm of the screen-space gradient of a splat's projected centre over the views it
     /// was visible in, in NDC units (pixels x 2 / W and 2 / H, as 3DGS's viewspace gradient),
-    /// above which it is cloned or split (3DGS / 2DGS: 0.0002; the default 0.0005 gives half the
-    /// splats for 0.2 dB on lego at equal iterations, and more iterations at equal time on a CPU).
+    /// above which it is cloned or split (3DGS / 2DGS: 0.0002 on the norm of the summed gradient;
+    /// the default 0.0008 is gsplat's for `densify_absgrad`).
     pub densify_grad_threshold: f64,
     /// Densify by the sum of the pixels' absolute centre gradients (AbsGS, gsplat `absgrad`)
     /// rather than the norm of their sum: large splats over fine detail, whose pixel gradients
-    /// cancel, split too. gsplat pairs it with a threshold of 0.0008.
+    /// cancel, split too (the default: on lego more PSNR per splat than a lower threshold).
     pub densify_absgrad: bool,
     /// Clone when the larger scale is at most this fraction of the extent, else split into two
     /// children sampled from the splat with scales / 1.6 (3DGS percent_dense 0.01).
@@ -161,11 +162,11 @@ impl Default for TrainConfig {
             max_sh_degree: 3,
             sh_interval: 1_000,
             densify_from: 500,
-            densify_until: 15_000,
+            densify_until: 22_500,
             densify_every: 0,
             opacity_reset_every: 3_000,
-            densify_grad_threshold: 0.0005,
-            densify_absgrad: false,
+            densify_grad_threshold: 0.0008,
+            densify_absgrad: true,
             percent_dense: 0.01,
             prune_opacity: 0.005,
             prune_screen_radius: 20.0,
@@ -177,7 +178,7 @@ impl Default for TrainConfig {
             lr_scaling: 5e-3,
             lr_opacity: 5e-2,
             lr_sh: 2.5e-3,
-            lr_short_schedule_exponent: 0.0,
+            lr_short_schedule_exponent: 0.4,
             lr_grid: 1.6e-3,
             lr_grid_final: 1.6e-4,
             lr_deform: 1.6e-4,
@@ -192,14 +193,59 @@ impl Default for TrainConfig {
     }
 }
 
+/// Names `TrainConfig::preset` knows (`unifusion train --preset`).
+pub const PRESETS: [&str; 3] = ["default", "official", "paper"];
+
 impl TrainConfig {
+    /// A named configuration. `default`: the defaults above, chosen by measurement on this CPU
+    /// (docs/BENCHMARKS.md). `official`: the public 2DGS / 3DGS / 4DGaussians training
+    /// configuration, number for number: 30,000 iterations, threshold 0.0002 on the norm of the
+    /// summed gradient, density control until 15,000, 2DGS's opacity cull 0.05, 3DGS's learning
+    /// rates unscaled, 4DGaussians' deformation field. `paper` is `official` (the paper: "we
+    /// follow official training configurations of respective baselines").
+    pub fn preset(name: &str) -> Option<TrainConfig> {
+        match name {
+            "default" => Some(TrainConfig::default()),
+            "official" | "paper" => Some(TrainConfig {
+                iterations: REFERENCE_ITERATIONS,
+                densify_grad_threshold: 0.0002,
+                densify_absgrad: false,
+                densify_until: 15_000,
+                prune_opacity: 0.05,
+                lr_short_schedule_exponent: 0.4,
+                deform: crate::model::DeformSizes::four_dgaussians(),
+                ..TrainConfig::default()
+            }),
+            _ => None,
+        }
+    }
+
     /// Reads TOML overrides of the defaults (unknown fields are errors).
     pub fn from_toml(text: &str) -> Result<TrainConfig, String> {
-        toml::from_str(text).map_err(|e: toml::de::Error| {
-            let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+        Self::from_toml_over(&TrainConfig::default(), text)
+    }
+
+    /// Reads TOML overrides of `base` (a preset): fields the text names replace base's, tables
+    /// ([deform]) field by field.
+    pub fn from_toml_over(base: &TrainConfig, text: &str) -> Result<TrainConfig, String> {
+        let describe = |e: toml::de::Error| {
+            let line = e.span().map(|s| text.as_bytes()[..s.start.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1);
             let at = line.map(|l| format!("line {l}: ")).unwrap_or_default();
             format!("{at}{}", e.message().lines().next().unwrap_or("invalid TOML"))
-        })
+        };
+        let over: toml::Table = toml::from_str(text).map_err(describe)?;
+        let mut merged = toml::Table::try_from(base).map_err(|e| e.to_string())?;
+        for (k, v) in over {
+            match (merged.get_mut(&k), v) {
+                (Some(toml::Value::Table(into)), toml::Value::Table(t)) => into.extend(t),
+                (_, v) => {
+                    merged.insert(k, v);
+                }
+            }
+        }
+        // Errors (unknown fields, wrong types) come from the text's own parse, with its lines.
+        toml::from_str::<TrainConfig>(text).map_err(describe)?;
+        merged.try_into().map_err(|e: toml::de::Error| e.message().lines().next().unwrap_or("invalid TOML").to_string())
     }
 
     /// A reference-schedule iteration count scaled to this run (at least 1).
@@ -315,7 +361,7 @@ mod tests {
 
     #[test]
     fn schedules_scale_from_the_reference_and_keep_their_shape() {
-        let full = TrainConfig { iterations: 30_000, ..Default::default() };
+        let full = TrainConfig { iterations: 30_000, densify_until: 15_000, ..Default::default() };
         assert_eq!(full.steps(500), 500);
         // 100 views (NeRF-synthetic): every 100 iterations, as 3DGS.
         assert!(
@@ -326,7 +372,7 @@ mod tests {
         assert_eq!(TrainConfig { densify_every: 7, ..Default::default() }.densify_interval(100), 7);
         assert!(full.reset_now(3_000, false) && full.reset_now(500, true) && !full.reset_now(500, false) && !full.reset_now(18_000, false));
         // Shorter: start and stop scale, the intervals do not (no reset before 3,000).
-        let short = TrainConfig { iterations: 3_000, ..Default::default() };
+        let short = TrainConfig { iterations: 3_000, densify_until: 15_000, ..Default::default() };
         assert_eq!((short.steps(500), short.steps(15_000)), (50, 1_500));
         assert!(
             !short.densify_now(50, 100)
@@ -340,6 +386,20 @@ mod tests {
         let boost = |iterations, e| TrainConfig { iterations, lr_short_schedule_exponent: e, ..Default::default() }.lr_factor();
         assert_eq!((boost(30_000, 0.5), boost(60_000, 0.5), boost(3_000, 0.0)), (1.0, 1.0, 1.0));
         assert!((boost(3_000, 0.5) - 10f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn presets_and_toml_over_a_preset() {
+        let off = TrainConfig::preset("official").unwrap();
+        assert_eq!((off.iterations, off.densify_grad_threshold, off.prune_opacity, off.densify_absgrad), (30_000, 0.0002, 0.05, false));
+        assert_eq!((off.lr_factor(), off.deform.clone()), (1.0, crate::model::DeformSizes::four_dgaussians()));
+        assert!(off.validate().is_ok() && TrainConfig::preset("paper").is_some() && TrainConfig::preset("nope").is_none());
+        // The text's fields replace the preset's, [deform] field by field; the rest stays.
+        let c = TrainConfig::from_toml_over(&off, "iterations = 700\n[deform]\nwidth = 32\n").unwrap();
+        assert_eq!((c.iterations, c.densify_grad_threshold, c.deform.width, c.deform.features), (700, 0.0002, 32, 32));
+        let e = TrainConfig::from_toml_over(&off, "\n\nno_such = 1\n").unwrap_err();
+        assert!(e.contains("line 3") && e.contains("no_such"), "{e}");
+        assert!(TrainConfig::from_toml_over(&off, "iterations = \"many\"\n").is_err());
     }
 
     #[test]

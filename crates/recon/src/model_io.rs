@@ -69,6 +69,10 @@ impl Model {
         let lp = dir.join("lifespans.npy");
         let life = if lp.exists() {
             let a = uf_io::arrays::read_f32_2d(&lp, Some((gauss.len(), 2)))?;
+            // Centre frame and 1/sigma (0 = static): finite, 1/sigma never negative.
+            if let Some(k) = a.rows().into_iter().position(|r| !(r[0].is_finite() && r[1].is_finite() && r[1] >= 0.0)) {
+                return Err(Error::new(&lp, format!("lifespan of splat {k} is not a finite frame and a non-negative 1/sigma")));
+            }
             a.rows().into_iter().map(|r| [r[0] as f64, r[1] as f64]).collect()
         } else {
             Vec::new()

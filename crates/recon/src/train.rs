@@ -308,6 +308,16 @@ pub fn train(
         let ti = t.next_target(data.targets.len());
         let loss = t.view_step(scene, &data, &data.targets[ti], t.iter >= coarse, &mut dc);
         t.iter += 1;
+        // A loss or (checked every 100 iterations and at the end) a parameter that is no
+        // longer finite stops the run: nothing after it could be saved.
+        let last = t.iter == cfg.iterations;
+        if !loss.is_finite() || ((t.iter.is_multiple_of(100) || last) && !t.gauss.is_finite()) {
+            let what = if loss.is_finite() { "splat parameters are" } else { "the loss is" };
+            return Err(Error::new(
+                scene.root(),
+                format!("training stopped at iteration {}: {what} not finite (diverged; lower the learning rates)", t.iter),
+            ));
+        }
         if t.iter % 10 == 0 {
             t.curve.push((t.iter, loss));
         }

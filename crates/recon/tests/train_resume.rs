@@ -16,6 +16,7 @@ fn resumed_training_continues_the_same_loss_curve() {
     let cfg = TrainConfig {
         iterations: 60,
         densify_from: 5_000,
+        densify_until: 15_000,
         densify_every: 10,
         opacity_reset_every: 20,
         checkpoint_every: 30,

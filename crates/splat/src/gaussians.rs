@@ -29,6 +29,16 @@ impl Gaussians {
         self.mean.is_empty()
     }
 
+    /// Whether every parameter is finite.
+    pub fn is_finite(&self) -> bool {
+        let fin = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        fin(self.mean.as_flattened())
+            && fin(self.quat.as_flattened())
+            && fin(self.log_scale.as_flattened())
+            && fin(&self.opacity)
+            && fin(self.sh.as_flattened().as_flattened())
+    }
+
     pub fn push(&mut self, mean: [f64; 3], quat: [f64; 4], log_scale: [f64; 2], opacity: f64, rgb: [f64; 3]) {
         self.mean.push(mean);
         self.quat.push(quat);

@@ -7,7 +7,7 @@
 //! are summed per tile and reduced in tile order (no data races, deterministic).
 
 use crate::gaussians::Gaussians;
-use crate::project::{project, project_backward, vcross, ParamGrad, Proj, ProjGrad, RCam, ALPHA_MIN};
+use crate::project::{project, project_backward, vcross, ParamGrad, Proj, ProjGrad, RCam, ALPHA_MIN, NEAR};
 use rayon::prelude::*;
 use uf_geom::Camera;
 
@@ -117,11 +117,11 @@ fn hit(p: &Proj, x: f64, y: f64) -> Hit {
     let hu = [x * t[2][0] - t[0][0], x * t[2][1] - t[0][1], x * t[2][2] - t[0][2]];
     let hv = [y * t[2][0] - t[1][0], y * t[2][1] - t[1][1], y * t[2][2] - t[1][2]];
     let q = vcross(hu, hv);
-    let (u, v, rho3d) = if q[2].abs() > 1e-12 {
-        let (u, v) = (q[0] / q[2], q[1] / q[2]);
-        (u, v, u * u + v * v)
-    } else {
-        (0.0, 0.0, f64::INFINITY)
+    // No intersection when the ray runs parallel to the plane or meets it only behind the
+    // near plane (no negative depths from large surfels); the low-pass disc stands in.
+    let (u, v, rho3d) = match (q[2].abs() > 1e-12).then(|| (q[0] / q[2], q[1] / q[2])) {
+        Some((u, v)) if t[2][0] * u + t[2][1] * v + t[2][2] > NEAR => (u, v, u * u + v * v),
+        _ => (0.0, 0.0, f64::INFINITY),
     };
     let (dx, dy) = (x - p.c2d[0], y - p.c2d[1]);
     let rho2d = 2.0 * (dx * dx + dy * dy);

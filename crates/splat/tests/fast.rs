@@ -173,7 +173,8 @@ fn brute_alpha(g: &Gaussians, c: &Camera, rc: &RCam, i: usize, px: usize, py: us
     let col = |k: usize| DVec3::new(r[0][k], r[1][k], r[2][k]);
     let mu = DVec3::from_array(g.mean[i]);
     let denom = col(2).dot(d);
-    let rho3d = if denom.abs() > 1e-14 {
+    let ahead = |x: DVec3| c.to_camera(x).z > uf_splat::project::NEAR;
+    let rho3d = if denom.abs() > 1e-14 && ahead(o + d * (col(2).dot(mu - o) / denom)) {
         let x = o + d * (col(2).dot(mu - o) / denom);
         let (u, v) = ((x - mu).dot(col(0)) / g.log_scale[i][0].exp(), (x - mu).dot(col(1)) / g.log_scale[i][1].exp());
         u * u + v * v

@@ -183,6 +183,37 @@ fn degenerate_splats_give_finite_outputs_and_gradients() {
 }
 
 #[test]
+fn a_large_surfel_never_gives_depths_behind_the_near_plane() {
+    // A 20 m horizontal surfel 0.33 m below the camera: the rays of the upper rows go upwards
+    // and meet its plane only behind the camera, well inside its 3-sigma disc. Those are no
+    // intersections (the low-pass disc stands in), so every depth is beyond the near plane.
+    let c = cam(70, 45);
+    let mut g = Gaussians { sh_degree: 0, ..Default::default() };
+    g.push([0.19, -2.54, 0.87], [1.0, 0.0, 0.0, 0.0], [20f64.ln(), 20f64.ln()], 3.0, [0.8, 0.3, 0.2]);
+    let behind = (0..c.height * c.width)
+        .filter(|&i| {
+            let (o, d) = c.ray(uf_geom::DVec2::new((i % c.width) as f64 + 0.5, (i / c.width) as f64 + 0.5));
+            let t = (0.87 - o.z) / d.z;
+            let x = o + d * t;
+            t < 0.0 && (x.x - 0.19).hypot(x.y + 2.54) < 3.0 * 20.0
+        })
+        .count();
+    assert!(behind > 100, "only {behind} rays meet the plane behind the camera");
+    let near = uf_splat::project::NEAR;
+    for s in [Settings::reference([0.0; 3]), Settings::default()] {
+        let r = render(&g, &c, &s);
+        assert!(r.alpha.iter().filter(|&&a| a > 0.5).count() > 100, "the surfel is not drawn");
+        for i in 0..r.alpha.len() {
+            if r.alpha[i] > 1e-3 {
+                let z = r.depth_sum[i] / r.alpha[i];
+                assert!(z > 0.99 * near, "pixel {i}: depth {z} at alpha {}", r.alpha[i]);
+            }
+            assert!(r.median[i] == 0.0 || r.median[i] > 0.99 * near, "pixel {i}: median depth {}", r.median[i]);
+        }
+    }
+}
+
+#[test]
 fn ply_with_a_nan_colour_is_refused() {
     let d = tempfile::tempdir().unwrap();
     let mut g = random_scene(3, 4, 1, 1.0);

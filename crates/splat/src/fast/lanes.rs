@@ -165,6 +165,9 @@ pub struct Hit {
     pub hu: [f32; 3],
 }
 
+/// `project::NEAR` in f32.
+const NEAR32: f32 = crate::project::NEAR as f32;
+
 #[inline(always)]
 pub fn hit(s: &Splat32, dx: f32, dy: f32, hv: [f32; 3]) -> Hit {
     let hu = [dx * s.t2[0] - s.t0[0], dx * s.t2[1] - s.t0[1], dx * s.t2[2] - s.t0[2]];
@@ -172,13 +175,16 @@ pub fn hit(s: &Splat32, dx: f32, dy: f32, hv: [f32; 3]) -> Hit {
     let ok3 = q[2].abs() > 1e-12;
     let inv = 1.0 / if ok3 { q[2] } else { 1.0 };
     let (u, v) = (q[0] * inv, q[1] * inv);
-    let rho3d = if ok3 { u * u + v * v } else { f32::INFINITY };
+    // A ray that meets the splat's plane only behind the near plane has no intersection (the
+    // low-pass disc stands in, as when the ray runs parallel to the plane).
+    let z3 = s.t2[0] * u + s.t2[1] * v + s.t2[2];
+    let rho3d = if ok3 && z3 > NEAR32 { u * u + v * v } else { f32::INFINITY };
     let rho2d = 2.0 * (dx * dx + dy * dy);
     let use3d = rho3d <= rho2d;
     let rho = if use3d { rho3d } else { rho2d };
     let g = exp_neg(-0.5 * rho);
     let a = s.alpha0 * g;
-    let z = if use3d { s.t2[0] * u + s.t2[1] * v + s.t2[2] } else { s.t2[2] };
+    let z = if use3d { z3 } else { s.t2[2] };
     Hit { alpha: a.min(0.99), g, live: a < 0.99, use3d, u, v, z, q, hu }
 }
 

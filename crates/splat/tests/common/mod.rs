@@ -4,7 +4,7 @@
 
 use rand::{Rng, SeedableRng};
 use uf_geom::{Camera, DVec2, DVec3, Split};
-use uf_splat::project::{normalize_quat, project, rotation, RCam, ALPHA_MIN};
+use uf_splat::project::{normalize_quat, project, rotation, RCam, ALPHA_MIN, NEAR};
 use uf_splat::Gaussians;
 
 pub fn cam(w: usize, h: usize) -> Camera {
@@ -73,8 +73,10 @@ pub fn brute(g: &Gaussians, c: &Camera, bg: [f64; 3]) -> Maps {
                 let su = g.log_scale[s][0].exp();
                 let sv = g.log_scale[s][1].exp();
                 let denom = n.dot(d);
-                let (rho3d, zhit) = if denom.abs() > 1e-14 {
-                    let tt = n.dot(mu - o) / denom;
+                // No intersection when the ray is parallel to the plane or meets it behind the
+                // near plane.
+                let tt = if denom.abs() > 1e-14 { n.dot(mu - o) / denom } else { 0.0 };
+                let (rho3d, zhit) = if denom.abs() > 1e-14 && c.to_camera(o + d * tt).z > NEAR {
                     let x = o + d * tt;
                     let (u, v) = ((x - mu).dot(col(0)) / su, (x - mu).dot(col(1)) / sv);
                     (u * u + v * v, tt)
