@@ -37,6 +37,10 @@ pub struct Args {
     /// iterations, atomically).
     #[arg(long)]
     resume: bool,
+    /// Write into an --out that holds another run's output or other files (ours may replace
+    /// theirs).
+    #[arg(long)]
+    force: bool,
 }
 
 pub fn config_from(a: &Args) -> Result<AlignConfig> {
@@ -80,6 +84,8 @@ pub fn run(a: Args) -> Result<()> {
     for n in &problem.notes {
         eprintln!("note: {n}");
     }
+    // The directory is this run's until it returns (lock, run.json; stale temporaries removed).
+    let _claim = uf_io::run_dir::claim(&a.out, "align", &a.scene, scene.fingerprint(), a.force)?;
     let ckpt = a.out.join("checkpoint.bin");
     // What checkpoints are tied to (read back on --resume, written into each save).
     let fingerprint = scene.fingerprint();

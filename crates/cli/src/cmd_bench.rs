@@ -358,6 +358,7 @@ fn bench_quality(a: &Args) -> Result<()> {
                     background: "black".into(),
                     canonical_init: canonical,
                     resume: false,
+                    force: false,
                 };
                 res.push(crate::cmd_train::run_train(&args)?);
             }

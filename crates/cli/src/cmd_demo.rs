@@ -32,7 +32,8 @@ pub fn run(a: Args) -> Result<()> {
     let preset = if a.quick { "tiny" } else { "default" };
     crate::cmd_synth::run(crate::SynthOnly::parse_from(sh(&["x", "--out", &scene, "--preset", preset])).a)?;
     eprintln!("[2/4] align ({})", a.align_preset);
-    let mut al = sh(&["x", "--scene", &scene, "--out", &o("align"), "--preset", &a.align_preset]);
+    // The demo owns its output tree: a rerun (another seed, scene or version) replaces it.
+    let mut al = sh(&["x", "--scene", &scene, "--out", &o("align"), "--preset", &a.align_preset, "--force"]);
     if a.quick {
         al.extend(sh(&["--iters", "20"]));
     }
@@ -42,7 +43,7 @@ pub fn run(a: Args) -> Result<()> {
     // training images' mean colour rather than black.
     let bg = ["--background", "mean"];
     let train = |depth: &str, dir: &str, extra: &[&str]| {
-        let mut args = sh(&["x", "--scene", &scene, "--depth", depth, "--out", &o(dir), "--iters", &iters, bg[0], bg[1]]);
+        let mut args = sh(&["x", "--scene", &scene, "--depth", depth, "--out", &o(dir), "--iters", &iters, bg[0], bg[1], "--force"]);
         args.extend(sh(extra));
         crate::cmd_train::run_train(&crate::TrainOnly::parse_from(args).a)
     };

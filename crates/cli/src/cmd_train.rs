@@ -45,6 +45,10 @@ pub struct TrainArgs {
     /// Continue from <out>/checkpoint.bin when it exists.
     #[arg(long)]
     pub resume: bool,
+    /// Write into an --out that holds another run's output or other files (ours may replace
+    /// theirs).
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(Clone, serde::Serialize)]
@@ -125,6 +129,8 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
         DepthSource::Aligned(&depth_dir)
     };
     let t0 = std::time::Instant::now();
+    // The directory is this run's until it returns (lock, run.json; stale temporaries removed).
+    let _claim = uf_io::run_dir::claim(&a.out, "train", &a.scene, scene.fingerprint(), a.force)?;
     let ckpt = a.out.join("checkpoint.bin");
     // What checkpoints are tied to (read back on --resume, written into each save).
     let fingerprint = scene.fingerprint();

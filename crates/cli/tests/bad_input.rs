@@ -488,7 +488,8 @@ fn a_failed_checkpoint_write_loses_no_finished_run() {
         let o = base.path().join(out);
         std::fs::create_dir_all(o.join("checkpoint.bin")).unwrap();
         let mut c = bin();
-        c.arg(cmd).arg("--scene").arg(&scene).args(["--iters", "3", "--config"]).arg(&cfg).arg("--out").arg(&o);
+        // --force: the directory holds a file of no run (the broken checkpoint.bin).
+        c.arg(cmd).arg("--scene").arg(&scene).args(["--iters", "3", "--force", "--config"]).arg(&cfg).arg("--out").arg(&o);
         if cmd == "train" {
             c.args(["--depth", "none"]);
         }
@@ -514,7 +515,7 @@ fn resume_refuses_a_checkpoint_of_another_scene_or_kind() {
     let other_fp = uf_io::Scene::open(&other).unwrap().fingerprint();
     uf_io::checkpoint::save(&t_out.join("checkpoint.bin"), uf_io::checkpoint::Kind::Train, other_fp, &0u32).unwrap();
     let r = bin()
-        .args(["train", "--depth", "none", "--iters", "2", "--resume", "--scene"])
+        .args(["train", "--depth", "none", "--iters", "2", "--resume", "--force", "--scene"])
         .arg(&scene)
         .arg("--out")
         .arg(&t_out)
@@ -524,7 +525,7 @@ fn resume_refuses_a_checkpoint_of_another_scene_or_kind() {
     let fp = uf_io::Scene::open(&scene).unwrap().fingerprint();
     uf_io::checkpoint::save(&t_out.join("checkpoint.bin"), uf_io::checkpoint::Kind::Align, fp, &0u32).unwrap();
     let r = bin()
-        .args(["train", "--depth", "none", "--iters", "2", "--resume", "--scene"])
+        .args(["train", "--depth", "none", "--iters", "2", "--resume", "--force", "--scene"])
         .arg(&scene)
         .arg("--out")
         .arg(&t_out)
@@ -532,8 +533,38 @@ fn resume_refuses_a_checkpoint_of_another_scene_or_kind() {
         .unwrap();
     assert_one_line_error(&r, "checkpoint.bin", "alignment", "align checkpoint given to train");
     std::fs::write(t_out.join("checkpoint.bin"), b"not a checkpoint at all").unwrap();
-    let r = bin().args(["align", "--iters", "2", "--resume", "--scene"]).arg(&scene).arg("--out").arg(&t_out).output().unwrap();
+    let r = bin().args(["align", "--iters", "2", "--resume", "--force", "--scene"]).arg(&scene).arg("--out").arg(&t_out).output().unwrap();
     assert_one_line_error(&r, "checkpoint.bin", "not a unifusion checkpoint", "garbage checkpoint given to align");
+}
+
+#[test]
+fn an_output_directory_belongs_to_one_run() {
+    let base = base_scene();
+    let scene = base.path().join("s");
+    let other = base.path().join("other");
+    assert!(bin().args(["synth", "--preset", "tiny", "--seed", "5", "--out"]).arg(&other).output().unwrap().status.success());
+    let t = base.path().join("t");
+    let train = |scene: &Path, extra: &[&str]| {
+        bin().args(["train", "--depth", "none", "--iters", "2", "--scene"]).arg(scene).arg("--out").arg(&t).args(extra).output().unwrap()
+    };
+    let ok = train(&scene, &[]);
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    assert!(t.join("run.json").is_file() && !t.join(".unifusion.lock").exists());
+    // The same run again is fine; another scene, another kind or a live writer is refused.
+    assert!(train(&scene, &[]).status.success());
+    assert_one_line_error(&train(&other, &[]), "t", "another scene", "train over another scene's model");
+    let a = bin().args(["align", "--iters", "2", "--scene"]).arg(&scene).arg("--out").arg(&t).output().unwrap();
+    assert_one_line_error(&a, "t", "train output", "align over a model");
+    std::fs::write(t.join(".unifusion.lock"), "1").unwrap();
+    assert_one_line_error(&train(&scene, &[]), "t", "process 1", "a second writer");
+    std::fs::remove_file(t.join(".unifusion.lock")).unwrap();
+    // A directory of someone's files is not taken without --force.
+    let docs = base.path().join("docs");
+    std::fs::create_dir_all(&docs).unwrap();
+    std::fs::write(docs.join("notes.txt"), "mine").unwrap();
+    let r = bin().args(["train", "--depth", "none", "--iters", "2", "--scene"]).arg(&scene).arg("--out").arg(&docs).output().unwrap();
+    assert_one_line_error(&r, "docs", "holds no run", "train into a folder of other files");
+    assert!(train(&other, &["--force"]).status.success());
 }
 
 #[test]

@@ -5,7 +5,8 @@
 //! Every failure on user data is an [`Error`] whose message is one line naming the file and the
 //! problem. Sizes a file declares are bounded before allocation and inputs must be regular
 //! files ([`limits`]); writes go through [`atomic`] (temporary file, then rename); checkpoints
-//! carry their kind, scene and checksum ([`checkpoint`]).
+//! carry their kind, scene and checksum ([`checkpoint`]); a run's output directory is locked
+//! and labelled with what wrote it ([`run_dir`]).
 
 pub mod arrays;
 pub mod atomic;
@@ -15,6 +16,7 @@ pub mod images;
 pub mod import;
 pub mod limits;
 pub mod ply;
+pub mod run_dir;
 pub mod scene;
 
 pub use error::{Error, Result};
