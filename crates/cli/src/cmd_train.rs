@@ -26,7 +26,8 @@ pub struct TrainArgs {
     pub holdout_frame_stride: Option<usize>,
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Named training configuration: `default` (measured best here, docs/BENCHMARKS.md) or
+    /// Named training configuration: `default` (measured best on sparse-camera scenes,
+    /// docs/BENCHMARKS.md), `dense` (many views of one object, e.g. NeRF-synthetic) or
     /// `official` / `paper` (the public 2DGS / 4DGaussians configuration, 30,000 iterations).
     #[arg(long, default_value = "default", value_parser = uf_recon::config::PRESETS)]
     pub preset: String,

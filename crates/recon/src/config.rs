@@ -74,9 +74,8 @@ pub struct TrainConfig {
     pub max_sh_degree: usize,
     /// Raise the SH degree every N reference iterations (3DGS: 1000).
     pub sh_interval: usize,
-    /// Adaptive density control (3DGS / 2DGS `densify_and_prune`) from 500 until 22,500
-    /// reference iterations (scaled; 3DGS / 2DGS: until 15,000, the `official` preset; the
-    /// longer window is +0.2 dB on lego, docs/BENCHMARKS.md), every `densify_every` iterations (absolute; 0 = one epoch
+    /// Adaptive density control (3DGS / 2DGS `densify_and_prune`) from 500 until 15,000
+    /// reference iterations (scaled; the `dense` preset: until 22,500), every `densify_every` iterations (absolute; 0 = one epoch
     /// of the training views, at most 100: 3DGS's 100 is one epoch of NeRF-synthetic's 100 views,
     /// and a round should average the gradient over the views once).
     pub densify_from: usize,
@@ -86,12 +85,14 @@ pub struct TrainConfig {
     pub opacity_reset_every: usize,
     /// Mean norm of the screen-space gradient of a splat's projected centre over the views it
     /// was visible in, in NDC units (pixels x 2 / W and 2 / H, as 3DGS's viewspace gradient),
-    /// above which it is cloned or split (3DGS / 2DGS: 0.0002 on the norm of the summed gradient;
-    /// the default 0.0008 is gsplat's for `densify_absgrad`).
+    /// above which it is cloned or split (3DGS / 2DGS: 0.0002; the default 0.0005 gives half the
+    /// splats for 0.2 dB on lego at equal iterations, and more iterations at equal time on a CPU;
+    /// the `dense` preset: 0.0008 with `densify_absgrad`, gsplat's pairing).
     pub densify_grad_threshold: f64,
     /// Densify by the sum of the pixels' absolute centre gradients (AbsGS, gsplat `absgrad`)
     /// rather than the norm of their sum: large splats over fine detail, whose pixel gradients
-    /// cancel, split too (the default: on lego more PSNR per splat than a lower threshold).
+    /// cancel, split too (the `dense` preset; on lego more PSNR per splat than a lower threshold,
+    /// on the sparse-view demo only more splats).
     pub densify_absgrad: bool,
     /// Clone when the larger scale is at most this fraction of the extent, else split into two
     /// children sampled from the splat with scales / 1.6 (3DGS percent_dense 0.01).
@@ -116,7 +117,9 @@ pub struct TrainConfig {
     /// A schedule shorter than 3DGS's 30,000 iterations multiplies the per-splat learning
     /// rates above by (30,000 / iterations)^this (never below 1): Adam moves a parameter by
     /// about lr per step, so a tenth of the steps at 3DGS's rates covers a tenth of the ground
-    /// (measured on lego, docs/BENCHMARKS.md). 0 = 3DGS's rates whatever the length.
+    /// (measured on lego, docs/BENCHMARKS.md; the `dense` preset: 0.4). 0 (the default) =
+    /// 3DGS's rates whatever the length: with 4 cameras the raised rates overfit the training
+    /// views (-0.6 dB held out on the demo scene).
     pub lr_short_schedule_exponent: f64,
     /// 4DGaussians: grid 1.6e-3 -> 1.6e-4, deformation MLP 1.6e-4 -> 1.6e-5 (exponential),
     /// both times the scene extent (its `spatial_lr_scale`).
@@ -162,11 +165,11 @@ impl Default for TrainConfig {
             max_sh_degree: 3,
             sh_interval: 1_000,
             densify_from: 500,
-            densify_until: 22_500,
+            densify_until: 15_000,
             densify_every: 0,
             opacity_reset_every: 3_000,
-            densify_grad_threshold: 0.0008,
-            densify_absgrad: true,
+            densify_grad_threshold: 0.0005,
+            densify_absgrad: false,
             percent_dense: 0.01,
             prune_opacity: 0.005,
             prune_screen_radius: 20.0,
@@ -178,7 +181,7 @@ impl Default for TrainConfig {
             lr_scaling: 5e-3,
             lr_opacity: 5e-2,
             lr_sh: 2.5e-3,
-            lr_short_schedule_exponent: 0.4,
+            lr_short_schedule_exponent: 0.0,
             lr_grid: 1.6e-3,
             lr_grid_final: 1.6e-4,
             lr_deform: 1.6e-4,
@@ -194,11 +197,14 @@ impl Default for TrainConfig {
 }
 
 /// Names `TrainConfig::preset` knows (`unifusion train --preset`).
-pub const PRESETS: [&str; 3] = ["default", "official", "paper"];
+pub const PRESETS: [&str; 4] = ["default", "dense", "official", "paper"];
 
 impl TrainConfig {
     /// A named configuration. `default`: the defaults above, chosen by measurement on this CPU
-    /// (docs/BENCHMARKS.md). `official`: the public 2DGS / 3DGS / 4DGaussians training
+    /// on the sparse-camera scenes the tool is for (docs/BENCHMARKS.md). `dense`: for captures
+    /// with many views of one object (NeRF-synthetic): AbsGS densification at 0.0008 until 3/4
+    /// of the schedule and learning rates raised for short schedules (+0.2 dB on lego in 73 %
+    /// of the time; -0.6 dB on the 4-camera demo). `official`: the public 2DGS / 3DGS / 4DGaussians training
     /// configuration, number for number: 30,000 iterations, threshold 0.0002 on the norm of the
     /// summed gradient, density control until 15,000, 2DGS's opacity cull 0.05, 3DGS's learning
     /// rates unscaled, 4DGaussians' deformation field. `paper` is `official` (the paper: "we
@@ -206,13 +212,20 @@ impl TrainConfig {
     pub fn preset(name: &str) -> Option<TrainConfig> {
         match name {
             "default" => Some(TrainConfig::default()),
+            "dense" => Some(TrainConfig {
+                densify_grad_threshold: 0.0008,
+                densify_absgrad: true,
+                densify_until: 22_500,
+                lr_short_schedule_exponent: 0.4,
+                ..TrainConfig::default()
+            }),
             "official" | "paper" => Some(TrainConfig {
                 iterations: REFERENCE_ITERATIONS,
                 densify_grad_threshold: 0.0002,
                 densify_absgrad: false,
                 densify_until: 15_000,
                 prune_opacity: 0.05,
-                lr_short_schedule_exponent: 0.4,
+                lr_short_schedule_exponent: 0.0,
                 deform: crate::model::DeformSizes::four_dgaussians(),
                 ..TrainConfig::default()
             }),
@@ -394,6 +407,8 @@ mod tests {
         assert_eq!((off.iterations, off.densify_grad_threshold, off.prune_opacity, off.densify_absgrad), (30_000, 0.0002, 0.05, false));
         assert_eq!((off.lr_factor(), off.deform.clone()), (1.0, crate::model::DeformSizes::four_dgaussians()));
         assert!(off.validate().is_ok() && TrainConfig::preset("paper").is_some() && TrainConfig::preset("nope").is_none());
+        let dense = TrainConfig::preset("dense").unwrap();
+        assert!(dense.densify_absgrad && dense.validate().is_ok() && TrainConfig { iterations: 8_000, ..dense }.lr_factor() > 1.5);
         // The text's fields replace the preset's, [deform] field by field; the rest stays.
         let c = TrainConfig::from_toml_over(&off, "iterations = 700\n[deform]\nwidth = 32\n").unwrap();
         assert_eq!((c.iterations, c.densify_grad_threshold, c.deform.width, c.deform.features), (700, 0.0002, 32, 32));
