@@ -55,16 +55,36 @@ fn def_2dgs_on_a_real_capture_does_not_collapse() {
     let flat = flats.iter().sum::<f64>() / flats.len() as f64;
     let train_psnr = m["train_views"]["psnr"].as_f64().unwrap();
     assert!(train_psnr > flat + 4.0, "training views {train_psnr:.2} dB against {flat:.2} dB for flat images");
-    // A held-out render has structure: its pixels vary like a photograph's, not a flat fill.
-    let cam = &sc.cameras[sc.split_indices(uf_geom::Split::Test)[0]];
-    let img = uf_io::RgbImage::read(&out.join("renders/test").join(&cam.name).join("00000.png"), Some((cam.width, cam.height))).unwrap();
+    // The renders have structure: a training view's pixels vary like its photograph's, not a
+    // flat fill (a collapsed model's near-uniform render scores 35 dB and more against its own
+    // mean, a photograph ~19 dB). The held-out cameras, 45 degrees from every training camera
+    // with 22 SfM points to start from, are reported but not judged: what they see was barely
+    // fitted (their renders are smooth guesses, in session 6 and now).
+    let renders = d.path().join("train_renders");
+    run_ok(&[
+        "render",
+        "--model",
+        out.to_str().unwrap(),
+        "--scene",
+        s,
+        "--split",
+        "train",
+        "--frames",
+        "0",
+        "--out",
+        renders.to_str().unwrap(),
+    ]);
+    let ci = sc.train_indices()[0];
+    let cam = &sc.cameras[ci];
+    let img = uf_io::RgbImage::read(&renders.join(&cam.name).join("00000.png"), Some((cam.width, cam.height))).unwrap();
     let psnr_flat_render = flat_psnr(&img.data);
-    // The photograph itself scores ~19 dB against its mean; a collapsed model's near-uniform
-    // render scores 35 dB and more. Renders are smoother than photographs, hence the margin.
-    let gt_flat = flat_psnr(&sc.image(sc.split_indices(uf_geom::Split::Test)[0], 0).unwrap().data);
-    eprintln!("real capture: {initial} -> {splats} splats, training views {train_psnr:.2} dB (flat {flat:.2} dB), held-out render against its mean {psnr_flat_render:.1} dB, held-out PSNR {:.2}", m["novel_view"]["psnr"].as_f64().unwrap());
+    let gt_flat = flat_psnr(&sc.image(ci, 0).unwrap().data);
+    eprintln!(
+        "real capture: {initial} -> {splats} splats, training views {train_psnr:.2} dB (flat {flat:.2} dB), training render against its mean {psnr_flat_render:.1} dB (photograph {gt_flat:.1} dB), held-out PSNR {:.2}",
+        m["novel_view"]["psnr"].as_f64().unwrap()
+    );
     assert!(
-        psnr_flat_render < gt_flat + 10.0,
-        "held-out render is nearly flat (PSNR against its mean {psnr_flat_render:.1} dB, the photograph's {gt_flat:.1} dB)"
+        psnr_flat_render < gt_flat + 4.0,
+        "training-view render is nearly flat (PSNR against its mean {psnr_flat_render:.1} dB, the photograph's {gt_flat:.1} dB)"
     );
 }
