@@ -366,6 +366,20 @@ fn bad_importer_inputs_give_one_line_errors() {
     assert_one_line_error(&out, "scene", "inside", "import into its own image folder");
 }
 
+/// `train --depth none` for `iters` iterations with `text` written to the config file `cfg`.
+fn train_with(cfg: &Path, text: &str, scene: &Path, iters: &str, out: &Path) -> std::process::Output {
+    std::fs::write(cfg, text).unwrap();
+    bin()
+        .args(["train", "--depth", "none", "--iters", iters, "--scene"])
+        .arg(scene)
+        .arg("--config")
+        .arg(cfg)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn bad_training_configs_give_one_line_errors() {
     let base = base_scene();
@@ -379,32 +393,12 @@ fn bad_training_configs_give_one_line_errors() {
         ("[deform]\nfeatures = 100000\n", "deform"),
         ("random_init = 100000000000\n", "random_init"),
     ] {
-        let cfg = base.path().join("bad.toml");
-        std::fs::write(&cfg, text).unwrap();
-        let out = bin()
-            .args(["train", "--depth", "none", "--iters", "2", "--scene"])
-            .arg(&scene)
-            .arg("--config")
-            .arg(&cfg)
-            .arg("--out")
-            .arg(base.path().join("t"))
-            .output()
-            .unwrap();
+        let out = train_with(&base.path().join("bad.toml"), text, &scene, "2", &base.path().join("t"));
         assert_one_line_error(&out, "bad.toml", word, text.trim());
     }
     // Valid but divergent: colours leave the floating-point range within a few steps, and
     // training stops naming the cause rather than writing a NaN model.
-    let cfg = base.path().join("diverge.toml");
-    std::fs::write(&cfg, "lr_sh = 1e300\n").unwrap();
-    let out = bin()
-        .args(["train", "--depth", "none", "--iters", "20", "--scene"])
-        .arg(&scene)
-        .arg("--config")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(base.path().join("d"))
-        .output()
-        .unwrap();
+    let out = train_with(&base.path().join("diverge.toml"), "lr_sh = 1e300\n", &scene, "20", &base.path().join("d"));
     assert_one_line_error(&out, "s", "not finite", "divergent learning rate");
     assert!(!base.path().join("d").join("gaussians.ply").exists(), "a diverged run wrote a model");
 }
