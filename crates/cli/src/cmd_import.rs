@@ -1,7 +1,7 @@
 //! `unifusion import` (nerfstudio / COLMAP / LLFF into a scene directory) and `unifusion check`.
 
 use anyhow::{bail, Result};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use uf_io::import::{self, Background};
 
 #[derive(clap::Args)]
@@ -58,12 +58,32 @@ pub fn run(a: Args) -> Result<()> {
     if non_empty && !a.force {
         bail!("{}: is not empty (it may hold another scene); choose a new --out or pass --force", a.out.display());
     }
-    let rep = match (&a.nerfstudio, &a.colmap, &a.d3dgs) {
-        (Some(t), None, None) => import::import_nerfstudio(t, &a.out, bg)?,
-        (None, Some(s), None) => import::import_colmap(s, a.images.as_deref().unwrap(), a.llff.as_deref(), &a.out, a.test_every)?,
-        (None, None, Some(d)) => import::import_d3dgs(d, &a.out, a.frames.unwrap_or(import::d3dgs::FrameRange::ALL), a.downscale)?,
-        _ => bail!("give --nerfstudio <transforms.json>, --colmap <sparse dir> --images <dir> or --d3dgs <dir>"),
+    if a.nerfstudio.is_some() as u8 + a.colmap.is_some() as u8 + a.d3dgs.is_some() as u8 != 1 {
+        bail!("give --nerfstudio <transforms.json>, --colmap <sparse dir> --images <dir> or --d3dgs <dir>");
+    }
+    // The whole import is staged in a sibling folder and moved into place only once it opens
+    // as a valid scene: an import that fails half-way (a bad image, a kill) leaves --out as it was.
+    let staging = staging_dir(&a.out)?;
+    let staged = (|| -> Result<import::ImportReport> {
+        let st = &staging;
+        let rep = match (&a.nerfstudio, &a.colmap, &a.d3dgs) {
+            (Some(t), _, _) => import::import_nerfstudio(t, st, bg)?,
+            (_, Some(s), _) => import::import_colmap(s, a.images.as_deref().unwrap(), a.llff.as_deref(), st, a.test_every)?,
+            (_, _, Some(d)) => import::import_d3dgs(d, st, a.frames.unwrap_or(import::d3dgs::FrameRange::ALL), a.downscale)?,
+            _ => unreachable!("one source, checked above"),
+        };
+        uf_io::Scene::open(st)?;
+        Ok(rep)
+    })();
+    let rep = match staged {
+        Ok(rep) => rep,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&staging);
+            // Name what the user asked for, not the staging folder.
+            bail!("{}", e.to_string().replace(&staging.display().to_string(), &a.out.display().to_string()));
+        }
     };
+    move_into_place(&staging, &a.out)?;
     for n in &rep.notes {
         println!("note: {n}");
     }
@@ -78,6 +98,48 @@ pub fn run(a: Args) -> Result<()> {
         rep.points
     );
     Ok(())
+}
+
+/// A fresh staging folder beside `out` (`.<name>.importing.<pid>`), after removing those of
+/// imports whose process is gone.
+fn staging_dir(out: &Path) -> Result<PathBuf> {
+    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
+    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", parent.display()))?;
+    let prefix = format!(".{name}.importing.");
+    for e in std::fs::read_dir(parent).into_iter().flatten().flatten() {
+        let n = e.file_name().to_string_lossy().into_owned();
+        if let Some(pid) = n.strip_prefix(&prefix).and_then(|p| p.parse::<u32>().ok()) {
+            if !uf_io::run_dir::alive(pid) {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
+    let st = parent.join(format!("{prefix}{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&st);
+    Ok(st)
+}
+
+/// Moves a staged scene to `out`: a rename when `out` is absent or empty, else entry by entry,
+/// each replacing the entry of the same name (`--force`).
+fn move_into_place(staging: &Path, out: &Path) -> Result<()> {
+    let err = |p: &Path, e: std::io::Error| anyhow::anyhow!("{}: cannot move the imported scene into place: {e}", p.display());
+    if out.is_dir() && std::fs::read_dir(out).map(|mut d| d.next().is_none()).unwrap_or(false) {
+        std::fs::remove_dir(out).map_err(|e| err(out, e))?;
+    }
+    if !out.exists() {
+        return std::fs::rename(staging, out).map_err(|e| err(out, e));
+    }
+    for e in std::fs::read_dir(staging).map_err(|e| err(staging, e))?.flatten() {
+        let target = out.join(e.file_name());
+        if target.is_dir() {
+            std::fs::remove_dir_all(&target).map_err(|e| err(&target, e))?;
+        } else if target.exists() {
+            std::fs::remove_file(&target).map_err(|e| err(&target, e))?;
+        }
+        std::fs::rename(e.path(), &target).map_err(|e| err(&target, e))?;
+    }
+    std::fs::remove_dir(staging).map_err(|e| err(staging, e))
 }
 
 #[derive(clap::Args)]

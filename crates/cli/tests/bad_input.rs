@@ -349,6 +349,35 @@ fn bad_importer_inputs_give_one_line_errors() {
     let out =
         bin().args(["import", "--colmap"]).arg(&sp).arg("--images").arg(&imgs).arg("--out").arg(d.path().join("o2")).output().unwrap();
     assert_one_line_error(&out, "sparse", "FOV", "unsupported COLMAP model");
+    // An import that fails after writing its first image leaves no --out and no staging folder.
+    let ns = d.path().join("ns");
+    uf_io::RgbImage::new(8, 6).write(&ns.join("a.png")).unwrap();
+    let pose = "[[1,0,0,0],[0,1,0,0],[0,0,1,4],[0,0,0,1]]";
+    let frames = format!(r#"[{{"file_path": "a", "transform_matrix": {pose}}}, {{"file_path": "missing", "transform_matrix": {pose}}}]"#);
+    std::fs::write(ns.join("transforms.json"), format!(r#"{{"camera_angle_x": 0.7, "frames": {frames}}}"#)).unwrap();
+    let o3 = d.path().join("o3");
+    let out = bin().args(["import", "--nerfstudio"]).arg(ns.join("transforms.json")).arg("--out").arg(&o3).output().unwrap();
+    assert_one_line_error(&out, "missing", "", "import with a missing image");
+    assert!(!o3.exists(), "a failed import left its output");
+    let left: Vec<_> =
+        std::fs::read_dir(d.path()).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().contains("importing")).collect();
+    assert!(left.is_empty(), "a failed import left its staging folder");
+    // A staged scene that does not validate is named as the --out the user gave.
+    let single = format!(r#"{{"camera_angle_x": 0.7, "frames": [{{"file_path": "a", "transform_matrix": {pose}}}]}}"#);
+    std::fs::write(ns.join("transforms.json"), single).unwrap();
+    let out =
+        bin().args(["import", "--nerfstudio"]).arg(ns.join("transforms.json")).arg("--out").arg(d.path().join("o4")).output().unwrap();
+    assert_one_line_error(&out, "o4/scene.json", "two training cameras", "import of one camera");
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("importing") && !d.path().join("o4").exists());
+    // With two views it lands in one piece.
+    let pose2 = "[[0,0,1,4],[0,1,0,0],[-1,0,0,0],[0,0,0,1]]";
+    let one = format!(
+        r#"{{"camera_angle_x": 0.7, "frames": [{{"file_path": "a", "transform_matrix": {pose}}}, {{"file_path": "./a", "transform_matrix": {pose2}}}]}}"#
+    );
+    std::fs::write(ns.join("transforms.json"), one).unwrap();
+    let out = bin().args(["import", "--nerfstudio"]).arg(ns.join("transforms.json")).arg("--out").arg(&o3).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(bin().arg("check").arg("--scene").arg(&o3).output().unwrap().status.success());
     let out = bin().args(["synth", "--preset", "huge", "--out"]).arg(d.path().join("x")).output().unwrap();
     assert_one_line_error(&out, "", "preset", "unknown preset");
     let out = bin().args(["synth", "--width", "100000", "--out"]).arg(d.path().join("x")).output().unwrap();

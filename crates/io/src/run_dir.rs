@@ -36,7 +36,7 @@ impl Drop for RunDir {
 
 /// Whether process `pid` is alive (Linux /proc; elsewhere every recorded process counts as
 /// alive, and the message says how to clear a stale lock).
-fn alive(pid: u32) -> bool {
+pub fn alive(pid: u32) -> bool {
     if !Path::new("/proc/self").exists() {
         return true;
     }
