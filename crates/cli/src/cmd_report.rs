@@ -274,6 +274,14 @@ pub fn run(a: Args) -> Result<()> {
     if !a.run.is_dir() {
         anyhow::bail!("{}: run directory does not exist", a.run.display());
     }
+    // A report needs something to show: Stage 1 metrics or a Stage 2 variant's.
+    let results = ["align", "train_none", "train_canonical", "train_aligned"].iter().any(|d| a.run.join(d).join("metrics.json").is_file());
+    if !results {
+        anyhow::bail!(
+            "{}: holds no run results (align/metrics.json or train_*/metrics.json, as `unifusion demo --out` writes)",
+            a.run.display()
+        );
+    }
     write_report(&a.run, &out)?;
     println!("report: {}", out.display());
     Ok(())

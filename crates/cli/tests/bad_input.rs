@@ -378,6 +378,12 @@ fn bad_importer_inputs_give_one_line_errors() {
     let out = bin().args(["import", "--nerfstudio"]).arg(ns.join("transforms.json")).arg("--out").arg(&o3).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(bin().arg("check").arg("--scene").arg(&o3).output().unwrap().status.success());
+    // `report` on a directory of no run is an error, not an empty page.
+    let empty = d.path().join("empty_run");
+    std::fs::create_dir_all(&empty).unwrap();
+    let out = bin().args(["report", "--run"]).arg(&empty).output().unwrap();
+    assert_one_line_error(&out, "empty_run", "no run results", "report on an empty directory");
+    assert!(!empty.join("report.html").exists());
     let out = bin().args(["synth", "--preset", "huge", "--out"]).arg(d.path().join("x")).output().unwrap();
     assert_one_line_error(&out, "", "preset", "unknown preset");
     let out = bin().args(["synth", "--width", "100000", "--out"]).arg(d.path().join("x")).output().unwrap();
