@@ -204,6 +204,9 @@ impl AlignConfig {
         if let Some(&w) = self.hidden.iter().find(|&&w| w == 0 || w > 4096) {
             return Err(format!("hidden layer width {w} is not between 1 and 4096"));
         }
+        if !(self.target_extent > 0.0 && self.target_extent.is_finite()) {
+            return Err(format!("target_extent must be a positive number, got {}", self.target_extent));
+        }
         if let Some(&g) = self.grid_levels.iter().find(|&&g| !(g > 0.0 && g <= 4.0)) {
             return Err(format!("grid level {g} is not a fraction of the image size in (0, 4]"));
         }

@@ -46,6 +46,38 @@ pub struct Problem {
     pub notes: Vec<String>,
 }
 
+/// Why no frame of a camera gave an affine fit, naming the file at fault: a prior that is
+/// nowhere positive, a reference with no usable pixel (or reference points that miss the
+/// camera), too few of them, or a prior whose trend runs against the reference.
+fn no_fit_error(scene: &Scene, cam: &Camera, pre: &[(Vec<f32>, Vec<f64>, Vec<f64>, Option<Affine>)]) -> Error {
+    let name = &cam.name;
+    if pre.iter().all(|(mono, ..)| !mono.iter().any(|&v| v > 0.0)) {
+        return Error::new(scene.layout.mono(name, 0), format!("camera '{name}': the monocular prior is nowhere positive in any frame"));
+    }
+    let usable = |(_, d, w, _): &(Vec<f32>, Vec<f64>, Vec<f64>, Option<Affine>)| {
+        d.iter().zip(w).filter(|(&d, &w)| d > crate::init::MIN_DEPTH && w > 0.0).count()
+    };
+    let most = pre.iter().map(usable).max().unwrap_or(0);
+    let refp = scene.layout.reference(name, 0);
+    let (file, source) = if refp.exists() {
+        (refp, "its reference depth")
+    } else if let Some(rel) = scene.reference_points_rel() {
+        (scene.layout.reference_points(&rel), "the scene's reference points")
+    } else {
+        (scene.root().join("scene.json"), "the scene's reference geometry")
+    };
+    let msg = match most {
+        0 => format!(
+            "camera '{name}': {source} gives no usable pixel in any frame (zero depth, zero confidence or nothing projects into it)"
+        ),
+        n if n < 10 => {
+            format!("camera '{name}': {source} gives at most {n} usable pixels per frame, fewer than the 10 an affine fit needs")
+        }
+        _ => format!("camera '{name}': no positive affine fit of the prior to {source} in any frame (is mono_kind right?)"),
+    };
+    Error::new(file, msg)
+}
+
 impl Problem {
     pub fn chart(&self, view: usize, frame: usize) -> &Chart {
         &self.charts[view * self.frames + frame]
@@ -104,16 +136,7 @@ impl Problem {
                     let near = (0..frames)
                         .filter_map(|g| pre[v * frames + g].3.map(|a| (g.abs_diff(f), g, a)))
                         .min_by_key(|x| (x.0, x.1))
-                        .ok_or_else(|| {
-                            let c = &scene.cameras[scene_views[v]];
-                            Error::new(
-                                scene.layout.reference(&c.name, f),
-                                format!(
-                                    "camera '{}' has no usable reference geometry in any frame (all-zero or missing reference)",
-                                    c.name
-                                ),
-                            )
-                        })?;
+                        .ok_or_else(|| no_fit_error(scene, &scene.cameras[scene_views[v]], &pre[v * frames..(v + 1) * frames]))?;
                     let msg = format!("camera '{}' frame {f}: no usable reference, using the affine fit of frame {}", cams[v].name, near.1);
                     notes.push(msg.clone());
                     (near.2, Some(msg))

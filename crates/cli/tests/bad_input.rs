@@ -630,6 +630,55 @@ fn alignment_sizes_are_bounded() {
         .output()
         .unwrap();
     assert_one_line_error(&out, "", "rank", "--rank 10^9");
+    std::fs::write(&cfg, "target_extent = 0.0\n").unwrap();
+    let out = bin()
+        .arg("align")
+        .arg("--scene")
+        .arg(&scene)
+        .args(["--iters", "2", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(base.path().join("o"))
+        .output()
+        .unwrap();
+    assert_one_line_error(&out, "a.toml", "target_extent", "target_extent 0");
+}
+
+#[test]
+fn a_camera_without_a_fit_is_named_with_the_file_at_fault() {
+    // cam00's prior zero in every frame, then (prior restored) its reference depth zero.
+    let base = base_scene();
+    let good = base.path().join("s");
+    let frames: Vec<PathBuf> = std::fs::read_dir(good.join("mono/cam00")).unwrap().flatten().map(|e| e.path()).collect();
+    let shape = |p: &Path| {
+        use ndarray_npy::ReadNpyExt;
+        let a = ndarray::Array2::<f32>::read_npy(std::fs::File::open(p).unwrap()).unwrap();
+        (a.nrows(), a.ncols())
+    };
+    for (name, dir, file, word) in [
+        ("zero prior", "mono/cam00", "mono/cam00/00000.npy", "nowhere positive"),
+        ("zero reference", "reference/cam00", "reference/cam00/00000.npy", "no usable pixel"),
+    ] {
+        let s = base.path().join(name.replace(' ', "_"));
+        copy_dir(&good, &s);
+        for e in std::fs::read_dir(s.join(dir)).unwrap().flatten() {
+            let p = e.path();
+            if p.file_name().unwrap().to_string_lossy().ends_with(".npy") && !p.to_string_lossy().ends_with(".conf.npy") {
+                let (h, w) = shape(&p);
+                write_npy_f32(&p, h, w, |_| 0.0);
+            }
+        }
+        let out = bin()
+            .arg("align")
+            .arg("--scene")
+            .arg(&s)
+            .args(["--iters", "2", "--out"])
+            .arg(base.path().join(format!("o_{}", name.replace(' ', "_"))))
+            .output()
+            .unwrap();
+        assert_one_line_error(&out, file, word, name);
+        assert!(!frames.is_empty());
+    }
 }
 
 #[test]

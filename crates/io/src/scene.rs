@@ -363,7 +363,8 @@ impl Scene {
         Ok(())
     }
 
-    fn reference_points_rel(&self) -> Option<String> {
+    /// scene.json's `reference_points` path (relative to the scene), if any.
+    pub fn reference_points_rel(&self) -> Option<String> {
         self.json.extra.get("reference_points").and_then(|v| v.as_str()).map(str::to_string)
     }
 
