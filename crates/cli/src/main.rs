@@ -7,6 +7,7 @@ mod cmd_demo;
 mod cmd_eval;
 mod cmd_import;
 mod cmd_prepare;
+mod cmd_render;
 mod cmd_report;
 mod cmd_synth;
 mod cmd_train;
@@ -53,9 +54,9 @@ enum Cmd {
     /// Stage 2: train the deformable 2DGS model.
     Train(cmd_train::TrainArgs),
     /// Render a trained model from scene cameras, or a static Gaussian PLY from a camera.json.
-    Render(cmd_train::RenderArgs),
+    Render(cmd_render::RenderArgs),
     /// Export the deformed Gaussians at one frame as a standard PLY.
-    Export(cmd_train::ExportArgs),
+    Export(cmd_render::ExportArgs),
     /// Load and validate a scene directory; prints a summary.
     Check(cmd_import::CheckArgs),
     /// The whole pipeline on the built-in scene: synth, align, train (with and without aligned
@@ -96,8 +97,8 @@ fn main() {
         Cmd::Prepare(a) => cmd_prepare::run(a),
         Cmd::Align(a) => cmd_align::run(a),
         Cmd::Train(a) => cmd_train::run_train(&a).map(|_| ()),
-        Cmd::Render(a) => cmd_train::run_render(a),
-        Cmd::Export(a) => cmd_train::run_export(a),
+        Cmd::Render(a) => cmd_render::run_render(a),
+        Cmd::Export(a) => cmd_render::run_export(a),
         Cmd::Bench(a) => cmd_bench::run(a),
         Cmd::Demo(a) => cmd_demo::run(a),
         Cmd::Eval(a) => cmd_eval::run(a),
