@@ -607,6 +607,7 @@ fn alignment_sizes_are_bounded() {
         ("depth_bins = 1000000000\n", "depth_bins"),
         ("grid_levels = [1e9]\n", "grid level"),
         ("rank = 1000000000\n", "rank"),
+        ("target_extent = 0.0\n", "target_extent"),
     ] {
         std::fs::write(&cfg, text).unwrap();
         let out = bin()
@@ -630,18 +631,6 @@ fn alignment_sizes_are_bounded() {
         .output()
         .unwrap();
     assert_one_line_error(&out, "", "rank", "--rank 10^9");
-    std::fs::write(&cfg, "target_extent = 0.0\n").unwrap();
-    let out = bin()
-        .arg("align")
-        .arg("--scene")
-        .arg(&scene)
-        .args(["--iters", "2", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(base.path().join("o"))
-        .output()
-        .unwrap();
-    assert_one_line_error(&out, "a.toml", "target_extent", "target_extent 0");
 }
 
 #[test]
