@@ -72,7 +72,12 @@ pub fn run(a: Args) -> Result<()> {
             (_, _, Some(d)) => import::import_d3dgs(d, st, a.frames.unwrap_or(import::d3dgs::FrameRange::ALL), a.downscale)?,
             _ => unreachable!("one source, checked above"),
         };
-        uf_io::Scene::open(st)?;
+        // A staged scene that does not validate is the input's fault: name the input.
+        let input = a.nerfstudio.as_ref().or(a.colmap.as_ref()).or(a.d3dgs.as_ref()).expect("one source, checked above");
+        uf_io::Scene::open(st).map_err(|e| {
+            let inner = e.path.strip_prefix(st).map(|p| p.display().to_string()).unwrap_or_default();
+            uf_io::Error::new(input, format!("does not make a valid scene ({inner}: {})", e.msg))
+        })?;
         Ok(rep)
     })();
     let rep = match staged {

@@ -362,12 +362,12 @@ fn bad_importer_inputs_give_one_line_errors() {
     let left: Vec<_> =
         std::fs::read_dir(d.path()).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().contains("importing")).collect();
     assert!(left.is_empty(), "a failed import left its staging folder");
-    // A staged scene that does not validate is named as the --out the user gave.
+    // A staged scene that does not validate names the input it came from.
     let single = format!(r#"{{"camera_angle_x": 0.7, "frames": [{{"file_path": "a", "transform_matrix": {pose}}}]}}"#);
     std::fs::write(ns.join("transforms.json"), single).unwrap();
     let out =
         bin().args(["import", "--nerfstudio"]).arg(ns.join("transforms.json")).arg("--out").arg(d.path().join("o4")).output().unwrap();
-    assert_one_line_error(&out, "o4/scene.json", "two training cameras", "import of one camera");
+    assert_one_line_error(&out, "transforms.json", "two training cameras", "import of one camera");
     assert!(!String::from_utf8_lossy(&out.stderr).contains("importing") && !d.path().join("o4").exists());
     // With two views it lands in one piece.
     let pose2 = "[[0,0,1,4],[0,1,0,0],[-1,0,0,0],[0,0,0,1]]";
