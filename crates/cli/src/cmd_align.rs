@@ -84,11 +84,11 @@ pub fn run(a: Args) -> Result<()> {
     for n in &problem.notes {
         eprintln!("note: {n}");
     }
-    // The directory is this run's until it returns (lock, run.json; stale temporaries removed).
-    let _claim = uf_io::run_dir::claim(&a.out, "align", &a.scene, scene.fingerprint(), a.force)?;
     let ckpt = a.out.join("checkpoint.bin");
     // What checkpoints are tied to (read back on --resume, written into each save).
     let fingerprint = scene.fingerprint();
+    // The directory is this run's until it returns (lock, run.json; stale temporaries removed).
+    let _claim = uf_io::run_dir::claim(&a.out, "align", &a.scene, fingerprint, a.force)?;
     let mut state = if a.resume && ckpt.exists() {
         let s = State::load(&ckpt, &cfg, fingerprint)?;
         eprintln!("resuming from {} at iteration {}", ckpt.display(), s.iter);

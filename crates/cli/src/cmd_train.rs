@@ -130,11 +130,11 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
         DepthSource::Aligned(&depth_dir)
     };
     let t0 = std::time::Instant::now();
-    // The directory is this run's until it returns (lock, run.json; stale temporaries removed).
-    let _claim = uf_io::run_dir::claim(&a.out, "train", &a.scene, scene.fingerprint(), a.force)?;
     let ckpt = a.out.join("checkpoint.bin");
     // What checkpoints are tied to (read back on --resume, written into each save).
     let fingerprint = scene.fingerprint();
+    // The directory is this run's until it returns (lock, run.json; stale temporaries removed).
+    let _claim = uf_io::run_dir::claim(&a.out, "train", &a.scene, fingerprint, a.force)?;
     let resume = if a.resume && ckpt.exists() {
         let t = uf_recon::Trainer::load_checkpoint(&ckpt, &cfg, fingerprint)?;
         eprintln!("resuming from {} at iteration {}", ckpt.display(), t.iter);

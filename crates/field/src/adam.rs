@@ -186,15 +186,14 @@ mod tests {
         assert!(x[0].abs() < 1e-2 && x[1].abs() < 1e-2, "{x:?}");
     }
 
+    /// Two groups (lr 0.1 and 0.01), the second on `second`'s schedule.
+    fn two_groups(second: Schedule) -> AdamConfig {
+        AdamConfig { beta1: 0.9, beta2: 0.999, eps: 1e-15, lr: vec![0.1, 0.01], schedule: vec![Schedule::Constant, second] }
+    }
+
     #[test]
     fn row_updates_match_dense_updates_on_the_rows_and_leave_the_rest() {
-        let cfg = AdamConfig {
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-15,
-            lr: vec![0.1, 0.01],
-            schedule: vec![Schedule::Constant, Schedule::Constant],
-        };
+        let cfg = two_groups(Schedule::Constant);
         // Four rows of stride 3; the tensor is columns 1..3; rows 1 and 3 get gradients.
         let x0: Vec<f64> = (0..12).map(|i| i as f64 * 0.1).collect();
         let (mut dense_x, mut row_x) = (x0.clone(), x0.clone());
@@ -229,13 +228,7 @@ mod tests {
 
     #[test]
     fn updating_every_row_takes_the_same_steps_as_the_row_by_row_path() {
-        let cfg = AdamConfig {
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-15,
-            lr: vec![0.1, 0.01],
-            schedule: vec![Schedule::Constant, Schedule::Exponential { final_lr: 1e-3, steps: 4 }],
-        };
+        let cfg = two_groups(Schedule::Exponential { final_lr: 1e-3, steps: 4 });
         // 2,500 rows of stride 5 (more than one parallel block), columns 1..4, the last two
         // columns in group 1. The row-by-row path runs on the same rows plus one untouched row.
         let n = 2_500;
