@@ -1,14 +1,18 @@
 //! Stage 1 outputs (DESIGN.md §8): aligned depth and confidence per (camera, frame) in scene
 //! units, a fused coloured point cloud per frame, and metrics.json with the loss curve and,
-//! when the scene has ground truth, depth and direct alignment metrics for the affine
-//! initialisation and for the aligned depth.
+//! for the affine initialisation and for the aligned depth: the direct alignment metrics
+//! without ground truth (every scene), and depth and direct alignment metrics against ground
+//! truth when the scene has it.
 
 use crate::optimize::State;
 use crate::problem::Problem;
 use serde::Serialize;
 use std::path::Path;
 use uf_io::{arrays, ply::PointCloud, Error, Scene};
-use uf_metrics::{abs_rel_delta, depth::covisible, flow_warped_error, order_violation_rate, reprojection_consistency, DepthStats, View};
+use uf_metrics::{
+    abs_rel_delta, consistency, depth::covisible, flow_warped_error, order_violation_rate, reprojection_consistency, Consistency,
+    DepthStats, View,
+};
 
 /// Relative tolerance of the depth-order violation rate (DESIGN.md §4).
 pub const ORDER_TOL: f64 = 0.02;
@@ -107,6 +111,28 @@ pub fn gt_metrics(scene: &Scene, p: &Problem, depths: &[Vec<f32>]) -> Result<Opt
     }))
 }
 
+/// Pixel stride of the cross-view terms of the ground-truth-free metrics (every 2nd pixel:
+/// the mean is stable to ~1e-3 and the cost halves on long sequences).
+const CONSISTENCY_STRIDE: usize = 2;
+
+/// The ground-truth-free direct alignment metrics (`uf_metrics::consistency`) of depth maps in
+/// scene units, chart order of `p`, with the scene's images for the static-pixel test.
+pub fn consistency_metrics(scene: &Scene, p: &Problem, depths: &[Vec<f32>]) -> Result<Consistency, Error> {
+    let (nv, t) = (p.views.len(), p.frames);
+    let mut images = Vec::with_capacity(nv);
+    for v in 0..nv {
+        let mut per = Vec::with_capacity(t);
+        for f in 0..t {
+            per.push(scene.image(p.scene_views[v], f)?.data);
+        }
+        images.push(per);
+    }
+    let cams: Vec<&uf_geom::Camera> = p.cams.iter().collect();
+    let d: Vec<Vec<&[f32]>> = (0..nv).map(|v| (0..t).map(|f| depths[v * t + f].as_slice()).collect()).collect();
+    let im: Vec<Vec<&[f32]>> = images.iter().map(|per| per.iter().map(|x| x.as_slice()).collect()).collect();
+    Ok(consistency(&cams, &d, &im, ORDER_TOL, CONSISTENCY_STRIDE))
+}
+
 /// Converts normalised depths to scene units as f32 (finite, positive).
 pub fn to_scene_units(p: &Problem, d: &[f64]) -> Vec<f32> {
     d.iter().map(|&z| (z / p.norm.scale).clamp(1e-6, 1e6) as f32).collect()
@@ -122,19 +148,23 @@ pub struct Metrics<'a> {
     pub notes: &'a [String],
     pub init: Option<GtMetrics>,
     pub aligned: Option<GtMetrics>,
+    /// The direct alignment metrics without ground truth, for the affine init and the result.
+    pub consistency_init: Consistency,
+    pub consistency_aligned: Consistency,
     pub final_loss: Option<&'a crate::optimize::LogRow>,
     pub loss_curve: &'a [crate::optimize::LogRow],
 }
 
+/// The metrics `write_outputs` wrote, for the caller to print.
+pub struct Written {
+    pub gt_init: Option<GtMetrics>,
+    pub gt_aligned: Option<GtMetrics>,
+    pub consistency_init: Consistency,
+    pub consistency_aligned: Consistency,
+}
+
 /// Writes depth/, confidence/, init/ (affine initialisation), points/ and metrics.json.
-pub fn write_outputs(
-    scene: &Scene,
-    p: &Problem,
-    state: &State,
-    out: &Path,
-    preset: &str,
-    seconds: f64,
-) -> Result<(Option<GtMetrics>, Option<GtMetrics>), Error> {
+pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, preset: &str, seconds: f64) -> Result<Written, Error> {
     let res = state.results(p);
     let aligned: Vec<Vec<f32>> = res.iter().map(|(d, _)| to_scene_units(p, d)).collect();
     let init: Vec<Vec<f32>> = p.charts.iter().map(|c| to_scene_units(p, &c.d0)).collect();
@@ -173,6 +203,8 @@ pub fn write_outputs(
     }
     let gi = gt_metrics(scene, p, &init)?;
     let ga = gt_metrics(scene, p, &aligned)?;
+    let ci = consistency_metrics(scene, p, &init)?;
+    let ca = consistency_metrics(scene, p, &aligned)?;
     let m = Metrics {
         preset,
         config: &p.cfg,
@@ -182,9 +214,11 @@ pub fn write_outputs(
         notes: &p.notes,
         init: gi.clone(),
         aligned: ga.clone(),
+        consistency_init: ci.clone(),
+        consistency_aligned: ca.clone(),
         final_loss: state.curve.last(),
         loss_curve: &state.curve,
     };
     uf_io::atomic::write_json(&out.join("metrics.json"), &m)?;
-    Ok((gi, ga))
+    Ok(Written { gt_init: gi, gt_aligned: ga, consistency_init: ci, consistency_aligned: ca })
 }

@@ -23,4 +23,14 @@ fn ground_truth_depth_has_near_zero_alignment_errors() {
     let mi = gt_metrics(&scene, &p, &init).unwrap().unwrap();
     eprintln!("init metrics: {mi:?}");
     assert!(mi.abs_rel > 0.02 && mi.order_violation > m.order_violation && mi.reprojection_px > m.reprojection_px);
+    // The metrics without ground truth: (near) zero on the truth, which they never saw, and
+    // clearly worse on the affine initialisation.
+    let c = uf_align::report::consistency_metrics(&scene, &p, &gts).unwrap();
+    let ci = uf_align::report::consistency_metrics(&scene, &p, &init).unwrap();
+    eprintln!("GT-free on GT: {c:?}\nGT-free on init: {ci:?}");
+    assert!(c.cross_view_pixels > 1000 && c.temporal_pixels > 1000, "{c:?}");
+    assert!(c.cross_view_abs_rel < 0.01 && c.cross_view_agree > 0.95 && c.reprojection_px < 0.3, "{c:?}");
+    assert!(c.temporal_abs_rel < 1e-3 && c.order_violation < 0.02, "{c:?}");
+    assert!(ci.cross_view_abs_rel > 3.0 * c.cross_view_abs_rel && ci.temporal_abs_rel > 3.0 * c.temporal_abs_rel.max(1e-3));
+    assert!(ci.order_violation > c.order_violation && ci.reprojection_px > c.reprojection_px);
 }

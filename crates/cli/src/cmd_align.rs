@@ -120,7 +120,7 @@ pub fn run(a: Args) -> Result<()> {
         eprintln!("warning: {e} (no checkpoint was kept; the finished run's outputs are written)");
     }
     let secs = t0.elapsed().as_secs_f64();
-    let (gi, ga) = uf_align::report::write_outputs(&scene, &problem, &state, &a.out, &a.preset, secs)?;
+    let w = uf_align::report::write_outputs(&scene, &problem, &state, &a.out, &a.preset, secs)?;
     // The run is complete: its checkpoint is no longer needed.
     let _ = std::fs::remove_file(&ckpt);
     println!(
@@ -130,7 +130,19 @@ pub fn run(a: Args) -> Result<()> {
         state.iter,
         a.out.display()
     );
-    if let (Some(i), Some(g)) = (gi, ga) {
+    let (i, g) = (&w.consistency_init, &w.consistency_aligned);
+    println!(
+        "without ground truth: cross-view disagreement {:.4} -> {:.4}, reprojection {:.2} -> {:.2} px, temporal {:.4} -> {:.4}, order violations {:.2}% -> {:.2}%",
+        i.cross_view_abs_rel,
+        g.cross_view_abs_rel,
+        i.reprojection_px,
+        g.reprojection_px,
+        i.temporal_abs_rel,
+        g.temporal_abs_rel,
+        100.0 * i.order_violation,
+        100.0 * g.order_violation
+    );
+    if let (Some(i), Some(g)) = (w.gt_init, w.gt_aligned) {
         println!(
             "AbsRel {:.4} -> {:.4}, delta<1.25 {:.3} -> {:.3}, order violations {:.2}% -> {:.2}%, reprojection {:.2} -> {:.2} px, flicker {:.4} -> {:.4}",
             i.abs_rel, g.abs_rel, i.delta1, g.delta1, 100.0 * i.order_violation, 100.0 * g.order_violation, i.reprojection_px, g.reprojection_px, i.flicker, g.flicker

@@ -325,8 +325,8 @@ fn bench_quality(a: &Args) -> Result<()> {
             st.run(&p, &mut |_, _| {}, &mut |_| {}).map_err(|e| uf_io::Error::new(scene.root(), e))?;
             let secs = t0.elapsed().as_secs_f64();
             let out = sd.join(name);
-            let (gi, ga) = uf_align::report::write_outputs(&scene, &p, &st, &out, name, secs)?;
-            let (gi, ga) = (gi.unwrap(), ga.unwrap());
+            let w = uf_align::report::write_outputs(&scene, &p, &st, &out, name, secs)?;
+            let (gi, ga) = (w.gt_init.expect("synth scenes have ground truth"), w.gt_aligned.expect("synth scenes have ground truth"));
             if ri == 0 {
                 init_rows.push((gi.abs_rel, gi.order_violation, gi.flicker));
             }

@@ -130,6 +130,22 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
             }
             h.push_str("</table>");
         }
+        if m["consistency_init"].is_object() {
+            h.push_str("<p>Without ground truth (from the depths, cameras and images alone):</p><table><tr><th>depth</th><th>cross-view disagreement</th><th>agree within 2 %</th><th>reprojection (px)</th><th>temporal (static pixels)</th><th>order violations</th></tr>");
+            for (k, lab) in [("consistency_init", "affine init"), ("consistency_aligned", "aligned")] {
+                let r = &m[k];
+                let _ = write!(
+                    h,
+                    "<tr><th>{lab}</th><td>{}</td><td>{:.1}%</td><td>{}</td><td>{}</td><td>{:.2}%</td></tr>",
+                    fmt(&r["cross_view_abs_rel"]),
+                    100.0 * r["cross_view_agree"].as_f64().unwrap_or(f64::NAN),
+                    fmt(&r["reprojection_px"]),
+                    fmt(&r["temporal_abs_rel"]),
+                    100.0 * r["order_violation"].as_f64().unwrap_or(f64::NAN),
+                );
+            }
+            h.push_str("</table>");
+        }
         if let Some(curve) = m["loss_curve"].as_array() {
             let pick = |key: &str| -> Vec<(f64, f64)> {
                 curve
