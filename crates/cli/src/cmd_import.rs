@@ -27,6 +27,10 @@ pub struct Args {
     /// Image folder for --colmap.
     #[arg(long)]
     images: Option<PathBuf>,
+    /// Output image size WxH (--colmap): every camera becomes a pinhole camera of this size,
+    /// its intrinsics scaled to it and its lens distortion removed (default: the images' size).
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(usize, usize)>,
     /// LLFF poses_bounds.npy, used when the COLMAP model has no images file.
     #[arg(long)]
     llff: Option<PathBuf>,
@@ -46,6 +50,9 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let bg = if a.background == "black" { Background::Black } else { Background::White };
+    if a.size.is_some() && a.colmap.is_none() {
+        bail!("--size applies to --colmap imports");
+    }
     if a.d3dgs.is_none() && (a.frames.is_some() || a.downscale != 1) {
         bail!("--frames and --downscale apply to --d3dgs imports");
     }
@@ -68,7 +75,7 @@ pub fn run(a: Args) -> Result<()> {
         let st = &staging;
         let rep = match (&a.nerfstudio, &a.colmap, &a.d3dgs) {
             (Some(t), _, _) => import::import_nerfstudio(t, st, bg)?,
-            (_, Some(s), _) => import::import_colmap(s, a.images.as_deref().unwrap(), a.llff.as_deref(), st, a.test_every)?,
+            (_, Some(s), _) => import::import_colmap(s, a.images.as_deref().unwrap(), a.llff.as_deref(), st, a.test_every, a.size)?,
             (_, _, Some(d)) => import::import_d3dgs(d, st, a.frames.unwrap_or(import::d3dgs::FrameRange::ALL), a.downscale)?,
             _ => unreachable!("one source, checked above"),
         };
@@ -145,6 +152,18 @@ fn move_into_place(staging: &Path, out: &Path) -> Result<()> {
         std::fs::rename(e.path(), &target).map_err(|e| err(&target, e))?;
     }
     std::fs::remove_dir(staging).map_err(|e| err(staging, e))
+}
+
+/// "WxH" with both sides within the image limits.
+fn parse_size(s: &str) -> std::result::Result<(usize, usize), String> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("'{s}' is not WxH"))?;
+    let p = |v: &str| v.trim().parse::<usize>().map_err(|_| format!("'{s}' is not WxH"));
+    let (w, h) = (p(w)?, p(h)?);
+    if w == 0 || h == 0 {
+        return Err(format!("'{s}': sides must be positive"));
+    }
+    uf_io::limits::image_size(std::path::Path::new("--size"), w, h).map_err(|e| e.to_string())?;
+    Ok((w, h))
 }
 
 #[derive(clap::Args)]

@@ -36,7 +36,7 @@ fn fern_colmap_binary_and_llff_poses() {
     assert!((poses[0].hwf[2] - 3260.5).abs() < 0.1);
 
     let d = tempfile::tempdir().unwrap();
-    let rep = import::import_colmap(&fern.join("sparse/0"), &fern.join("images_8"), None, d.path(), 0).unwrap();
+    let rep = import::import_colmap(&fern.join("sparse/0"), &fern.join("images_8"), None, d.path(), 0, None).unwrap();
     assert_eq!((rep.cameras, rep.points), (20, 10_091));
     assert!(rep.notes.iter().any(|n| n.contains("distortion")), "{:?}", rep.notes);
     let scene = Scene::open(d.path()).unwrap();
@@ -114,7 +114,7 @@ fn colmap_text_round_trip_of_a_hand_written_model() {
         uf_io::RgbImage::new(40, 30).write(&imgs.join(n)).unwrap();
     }
     let out = d.path().join("scene");
-    let rep = import::import_colmap(&sp, &imgs, None, &out, 0).unwrap();
+    let rep = import::import_colmap(&sp, &imgs, None, &out, 0, None).unwrap();
     assert!(rep.notes.iter().any(|n| n.contains("SIMPLE_RADIAL") && n.contains("0.01")), "{:?}", rep.notes);
     assert!(rep.notes.iter().any(|n| n.contains("distortion")));
     let s = Scene::open(&out).unwrap();
@@ -122,10 +122,10 @@ fn colmap_text_round_trip_of_a_hand_written_model() {
     assert_eq!((s.cameras[1].fx, s.cameras[1].fy), (30.0, 31.0));
     let (uv, z) = s.cameras[0].project(DVec3::new(0.0, 0.0, 5.0)).unwrap();
     assert!((uv - DVec2::new(20.0, 15.0)).length() < 1e-12 && (z - 5.0).abs() < 1e-12);
-    // An unsupported model is reported with its name.
-    std::fs::write(sp.join("cameras.txt"), "1 OPENCV_FISHEYE 40 30 1 1 1 1 0 0 0 0\n2 PINHOLE 40 30 30 31 19 14\n").unwrap();
-    let e = import::import_colmap(&sp, &imgs, None, &d.path().join("s2"), 0).unwrap_err().to_string();
-    assert!(e.contains("OPENCV_FISHEYE") && e.contains("sparse"), "{e}");
+    // An unknown model is reported with its name, a wrong parameter count with the model's.
+    std::fs::write(sp.join("cameras.txt"), "1 KANNALA 40 30 1 1 1 1 0 0 0 0\n2 PINHOLE 40 30 30 31 19 14\n").unwrap();
+    let e = import::import_colmap(&sp, &imgs, None, &d.path().join("s2"), 0, None).unwrap_err().to_string();
+    assert!(e.contains("KANNALA") && e.contains("cameras.txt"), "{e}");
 }
 
 #[test]

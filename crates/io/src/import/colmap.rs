@@ -5,6 +5,7 @@
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::Path;
+use uf_geom::lens::{Intrinsics, COLMAP_MODELS as MODELS};
 use uf_geom::{DMat3, DMat4, DQuat, DVec3};
 
 /// A COLMAP camera model as read; `params` in COLMAP's order.
@@ -17,36 +18,10 @@ pub struct ColmapCamera {
     pub params: Vec<f64>,
 }
 
-/// (model name, parameter count) by COLMAP model id.
-const MODELS: [(&str, usize); 11] = [
-    ("SIMPLE_PINHOLE", 3),
-    ("PINHOLE", 4),
-    ("SIMPLE_RADIAL", 4),
-    ("RADIAL", 5),
-    ("OPENCV", 8),
-    ("OPENCV_FISHEYE", 8),
-    ("FULL_OPENCV", 12),
-    ("FOV", 5),
-    ("SIMPLE_RADIAL_FISHEYE", 4),
-    ("RADIAL_FISHEYE", 5),
-    ("THIN_PRISM_FISHEYE", 12),
-];
-
 impl ColmapCamera {
-    /// Pinhole part (fx, fy, cx, cy) and whether distortion parameters were dropped. Fisheye
-    /// models are rejected: a pinhole approximation of them would be wrong everywhere.
-    pub fn pinhole(&self) -> std::result::Result<((f64, f64, f64, f64), bool), String> {
-        let p = &self.params;
-        match self.model.as_str() {
-            "SIMPLE_PINHOLE" => Ok(((p[0], p[0], p[1], p[2]), false)),
-            "PINHOLE" => Ok(((p[0], p[1], p[2], p[3]), false)),
-            "SIMPLE_RADIAL" | "RADIAL" => Ok(((p[0], p[0], p[1], p[2]), p[3..].iter().any(|&k| k != 0.0))),
-            "OPENCV" | "FULL_OPENCV" => Ok(((p[0], p[1], p[2], p[3]), p[4..].iter().any(|&k| k != 0.0))),
-            m => Err(format!(
-                "camera {} uses the unsupported model {m} (supported: SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV)",
-                self.id
-            )),
-        }
+    /// Pinhole part and lens model (every COLMAP camera model is supported).
+    pub fn intrinsics(&self) -> std::result::Result<Intrinsics, String> {
+        Intrinsics::from_colmap(&self.model, &self.params).map_err(|e| format!("camera {}: {e}", self.id))
     }
 }
 

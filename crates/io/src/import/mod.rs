@@ -5,6 +5,7 @@ pub mod colmap;
 pub mod d3dgs;
 pub mod llff;
 pub mod nerfstudio;
+pub mod undistort;
 
 use crate::error::{Error, Result};
 use crate::images::RgbImage;
@@ -32,11 +33,13 @@ pub fn read_flattened(path: &Path, bg: Background) -> Result<RgbImage> {
     Ok(RgbImage { width: w, height: h, data: data.collect() })
 }
 
-/// One imported view: its camera, source image path and frame index.
+/// One imported view: its (pinhole) camera, source image path and frame index, and the
+/// resampling from a distorted source image when there is one.
 pub struct ImportedView {
     pub camera: Camera,
     pub image: std::path::PathBuf,
     pub frame: usize,
+    pub undistort: Option<std::sync::Arc<undistort::Undistort>>,
 }
 
 /// Writes a scene directory from imported views (`frames` frames per camera, camera list in
@@ -86,7 +89,16 @@ pub fn write_scene(
         if !cams.iter().any(|c| c.name == v.camera.name) {
             cams.push(CameraJson::from_camera(&v.camera));
         }
-        let img = read_flattened(&v.image, bg)?;
+        let mut img = read_flattened(&v.image, bg)?;
+        if let Some(u) = &v.undistort {
+            if (img.width, img.height) != u.src_size {
+                return Err(Error::new(
+                    &v.image,
+                    format!("image is {}x{} but its calibration says {}x{}", img.width, img.height, u.src_size.0, u.src_size.1),
+                ));
+            }
+            img = u.image(&img);
+        }
         if (img.width, img.height) != (v.camera.width, v.camera.height) {
             return Err(Error::new(
                 &v.image,
@@ -196,32 +208,40 @@ fn sorted_images(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
 /// above the sparse dir). Intrinsics are rescaled to the size of the images found. Every
 /// `test_every`-th image (0 = none) goes to the test split. Sparse points are written to
 /// reference/points.ply.
-pub fn import_colmap(sparse: &Path, images: &Path, llff_path: Option<&Path>, out: &Path, test_every: usize) -> Result<ImportReport> {
+pub fn import_colmap(
+    sparse: &Path,
+    images: &Path,
+    llff_path: Option<&Path>,
+    out: &Path,
+    test_every: usize,
+    size: Option<(usize, usize)>,
+) -> Result<ImportReport> {
     let model = colmap::read_model(sparse)?;
     let mut notes = Vec::new();
     for c in model.cameras.values() {
         notes.push(format!("COLMAP camera {}: {} {}x{} params {:?}", c.id, c.model, c.width, c.height, c.params));
-        let (_, dropped) = c.pinhole().map_err(|m| Error::new(sparse, m))?;
-        if dropped {
-            notes.push(format!("camera {}: distortion parameters ignored (undistort the images with COLMAP for exact results)", c.id));
+        let k = c.intrinsics().map_err(|m| Error::new(sparse, m))?;
+        if !k.lens.is_identity() {
+            notes.push(format!("camera {}: {} distortion removed (images resampled to pinhole)", c.id, c.model));
         }
     }
     let split_of = |i: usize| if test_every > 0 && i.is_multiple_of(test_every) { uf_geom::Split::Test } else { uf_geom::Split::Train };
-    let cam_from = |cc: &colmap::ColmapCamera, name: String, c2w: uf_geom::DMat4, img: &Path, i: usize| -> Result<Camera> {
+    // One resampling map per (COLMAP camera, image size), shared by its images.
+    let mut maps: std::collections::HashMap<(u32, usize, usize), std::sync::Arc<undistort::Undistort>> = Default::default();
+    let mut cam_from = |cc: &colmap::ColmapCamera, name: String, c2w: uf_geom::DMat4, img: &Path, i: usize| -> Result<(Camera, _)> {
         let (iw, ih) = image::image_dimensions(img).map_err(|e| Error::new(img, format!("cannot read image: {e}")))?;
-        let ((fx, fy, cx, cy), _) = cc.pinhole().map_err(|m| Error::new(sparse, m))?;
+        let (iw, ih) = (iw as usize, ih as usize);
+        let mut k = cc.intrinsics().map_err(|m| Error::new(sparse, m))?;
+        // Intrinsics follow the size of the images found (COLMAP's may be of the originals).
         let (sx, sy) = (iw as f64 / cc.width as f64, ih as f64 / cc.height as f64);
-        Ok(Camera {
-            name,
-            split: split_of(i),
-            width: iw as usize,
-            height: ih as usize,
-            fx: fx * sx,
-            fy: fy * sy,
-            cx: cx * sx,
-            cy: cy * sy,
-            camera_to_world: c2w,
-        })
+        (k.fx, k.fy, k.cx, k.cy) = (k.fx * sx, k.fy * sy, k.cx * sx, k.cy * sy);
+        let out_size = size.unwrap_or((iw, ih));
+        let remap = (!k.lens.is_identity() || out_size != (iw, ih)).then(|| {
+            maps.entry((cc.id, iw, ih)).or_insert_with(|| std::sync::Arc::new(undistort::Undistort::new(&k, (iw, ih), out_size))).clone()
+        });
+        let (fx, fy, cx, cy) = remap.as_ref().map_or((k.fx, k.fy, k.cx, k.cy), |u| u.out_k);
+        let camera = Camera { name, split: split_of(i), width: out_size.0, height: out_size.1, fx, fy, cx, cy, camera_to_world: c2w };
+        Ok((camera, remap))
     };
     let mut views = Vec::new();
     if !model.images.is_empty() {
@@ -234,8 +254,11 @@ pub fn import_colmap(sparse: &Path, images: &Path, llff_path: Option<&Path>, out
             if !p.is_file() {
                 return Err(Error::new(&p, format!("image '{}' listed in the COLMAP model is missing", im.name)));
             }
-            let cam = cam_from(&model.cameras[&im.camera_id], stem, im.camera_to_world(), &p, i)?;
-            views.push(ImportedView { camera: cam, image: p, frame: 0 });
+            let cc = model.cameras.get(&im.camera_id).ok_or_else(|| {
+                Error::new(sparse, format!("image '{}' refers to camera {}, which the model does not have", im.name, im.camera_id))
+            })?;
+            let (camera, undistort) = cam_from(cc, stem, im.camera_to_world(), &p, i)?;
+            views.push(ImportedView { camera, image: p, frame: 0, undistort });
         }
     } else {
         let guess = sparse.parent().and_then(|p| p.parent()).map(|p| p.join("poses_bounds.npy"));
@@ -250,12 +273,12 @@ pub fn import_colmap(sparse: &Path, images: &Path, llff_path: Option<&Path>, out
         if model.cameras.len() != 1 {
             notes.push("several COLMAP cameras with LLFF poses: using the first camera's intrinsics".into());
         }
-        let cc = model.cameras.values().next().unwrap();
+        let cc = model.cameras.values().next().ok_or_else(|| Error::new(sparse, "the COLMAP model has no cameras"))?;
         notes.push(format!("poses from {}", lp.display()));
         for (i, (pose, f)) in poses.iter().zip(&files).enumerate() {
             let stem = f.file_stem().unwrap().to_string_lossy().into_owned();
-            let cam = cam_from(cc, stem, pose.camera_to_world, f, i)?;
-            views.push(ImportedView { camera: cam, image: f.clone(), frame: 0 });
+            let (camera, undistort) = cam_from(cc, stem, pose.camera_to_world, f, i)?;
+            views.push(ImportedView { camera, image: f.clone(), frame: 0, undistort });
         }
     }
     let mut extra = serde_json::Map::new();

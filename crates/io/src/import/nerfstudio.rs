@@ -119,7 +119,7 @@ pub fn read(path: &Path) -> Result<(Vec<ImportedView>, usize)> {
             };
             v.0.name = super::unique_name(&mut seen, base);
         }
-        return Ok((all.into_iter().map(|(camera, image, _)| ImportedView { camera, image, frame: 0 }).collect(), 1));
+        return Ok((all.into_iter().map(|(camera, image, _)| ImportedView { camera, image, frame: 0, undistort: None }).collect(), 1));
     }
     group_by_pose(path, all)
 }
@@ -146,7 +146,7 @@ fn group_by_pose(path: &Path, all: Vec<(Camera, PathBuf, Option<f64>)>) -> Resul
             }
         };
         let frame = times.iter().position(|x| (x - t.unwrap_or(0.0)).abs() < 1e-9).unwrap();
-        views.push(ImportedView { camera: cams[idx].clone(), image, frame });
+        views.push(ImportedView { camera: cams[idx].clone(), image, frame, undistort: None });
     }
     let n = times.len();
     if views.len() != cams.len() * n {
