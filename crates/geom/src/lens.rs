@@ -129,9 +129,11 @@ impl Lens {
             }
             Lens::Fov { omega } => {
                 let (r2, w2) = (x * x + y * y, omega * omega);
-                // COLMAP's series where the closed form is 0 / 0.
+                // Series where the closed form is 0 / 0. For small omega COLMAP reuses its
+                // undistortion's series (1 + w2 r2 / 3 - w2 / 12), whose w2 terms have the wrong
+                // sign here (a < 1e-5 relative difference); this is the distortion's own.
                 let factor = if w2 < 1e-4 {
-                    w2 * r2 / 3.0 - w2 / 12.0 + 1.0
+                    1.0 + w2 / 12.0 - w2 * r2 / 3.0
                 } else if r2 < 1e-4 {
                     let th = (omega / 2.0).tan();
                     -2.0 * th * (4.0 * r2 * th * th - 3.0) / (3.0 * omega)
