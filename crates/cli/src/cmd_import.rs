@@ -1,4 +1,5 @@
-//! `unifusion import` (nerfstudio / COLMAP / LLFF into a scene directory) and `unifusion check`.
+//! `unifusion import` (nerfstudio / COLMAP / LLFF / Dynamic 3D Gaussians / videos / Neural 3D
+//! Video into a scene directory) and `unifusion check`.
 
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
@@ -8,17 +9,29 @@ use uf_io::import::{self, Background};
 pub struct Args {
     /// A nerfstudio / Blender transforms.json (OpenGL camera axes). For transforms_train.json the
     /// sibling transforms_val/test.json become the test split.
-    #[arg(long, conflicts_with_all = ["colmap", "d3dgs"])]
+    #[arg(long)]
     nerfstudio: Option<PathBuf>,
     /// A Dynamic 3D Gaussians capture directory (train_meta.json, test_meta.json, ims/, seg/;
     /// e.g. the CMU Panoptic sequences): train / test cameras from the two files, foreground
     /// masks as the dynamic-region masks.
-    #[arg(long, conflicts_with = "colmap")]
+    #[arg(long)]
     d3dgs: Option<PathBuf>,
-    /// Frames to import, A:B or A:B:step (B exclusive; --d3dgs).
+    /// A folder of synchronised videos, one per camera, named by camera (needs --cameras and
+    /// ffmpeg on PATH); frames are matched by index.
+    #[arg(long, requires = "cameras")]
+    videos: Option<PathBuf>,
+    /// Calibration of --videos: a COLMAP sparse model (image names = video names) or a JSON
+    /// file of scene.json camera entries with optional `model` / `params` (distortion).
+    #[arg(long)]
+    cameras: Option<PathBuf>,
+    /// A Neural 3D Video scene (poses_bounds.npy + camNN.mp4; cam00 held out).
+    #[arg(long)]
+    n3dv: Option<PathBuf>,
+    /// Frames to import, A:B or A:B:step (B exclusive; the sources with time: --d3dgs,
+    /// --videos, --n3dv).
     #[arg(long, value_parser = import::d3dgs::FrameRange::parse)]
     frames: Option<import::d3dgs::FrameRange>,
-    /// Shrink images by this integer factor (--d3dgs; intrinsics scaled to match).
+    /// Shrink images by this integer factor (every importer; intrinsics scaled to match).
     #[arg(long, default_value_t = 1)]
     downscale: usize,
     /// A COLMAP sparse model directory (cameras, images, points3D as .bin or .txt).
@@ -27,7 +40,7 @@ pub struct Args {
     /// Image folder for --colmap.
     #[arg(long)]
     images: Option<PathBuf>,
-    /// Output image size WxH (--colmap): every camera becomes a pinhole camera of this size,
+    /// Output image size WxH (--colmap, --videos, --n3dv), before --downscale: every camera becomes a pinhole camera of this size,
     /// its intrinsics scaled to it and its lens distortion removed (default: the images' size).
     #[arg(long, value_parser = parse_size)]
     size: Option<(usize, usize)>,
@@ -50,37 +63,54 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let bg = if a.background == "black" { Background::Black } else { Background::White };
-    if a.size.is_some() && a.colmap.is_none() {
-        bail!("--size applies to --colmap imports");
+    let timed = a.d3dgs.is_some() || a.videos.is_some() || a.n3dv.is_some();
+    if a.size.is_some() && !(a.colmap.is_some() || a.videos.is_some() || a.n3dv.is_some()) {
+        bail!("--size applies to --colmap, --videos and --n3dv imports");
     }
-    if a.d3dgs.is_none() && (a.frames.is_some() || a.downscale != 1) {
-        bail!("--frames and --downscale apply to --d3dgs imports");
+    if a.frames.is_some() && !timed {
+        bail!("--frames applies to the sources with time (--d3dgs, --videos, --n3dv); this one has a single frame");
+    }
+    if a.cameras.is_some() && a.videos.is_none() {
+        bail!("--cameras is the calibration of --videos");
     }
     // The output must not be where the capture is read from, nor an existing scene or other
     // folder (an import that fails half-way would leave it mixed) unless asked.
-    for src in [&a.colmap, &a.images].into_iter().flatten() {
+    for src in [&a.colmap, &a.images, &a.videos, &a.n3dv, &a.d3dgs].into_iter().flatten() {
         uf_io::limits::output_outside(&a.out, src, "input")?;
     }
     let non_empty = std::fs::read_dir(&a.out).map(|mut d| d.next().is_some()).unwrap_or(false);
     if non_empty && !a.force {
         bail!("{}: is not empty (it may hold another scene); choose a new --out or pass --force", a.out.display());
     }
-    if a.nerfstudio.is_some() as u8 + a.colmap.is_some() as u8 + a.d3dgs.is_some() as u8 != 1 {
-        bail!("give --nerfstudio <transforms.json>, --colmap <sparse dir> --images <dir> or --d3dgs <dir>");
+    let sources = [&a.nerfstudio, &a.colmap, &a.d3dgs, &a.videos, &a.n3dv];
+    if sources.iter().filter(|s| s.is_some()).count() != 1 {
+        bail!("give one source: --nerfstudio <transforms.json>, --colmap <sparse dir> --images <dir>, --d3dgs <dir>, --videos <dir> --cameras <calibration> or --n3dv <dir>");
     }
     // The whole import is staged in a sibling folder and moved into place only once it opens
     // as a valid scene: an import that fails half-way (a bad image, a kill) leaves --out as it was.
     let staging = staging_dir(&a.out)?;
     let staged = (|| -> Result<import::ImportReport> {
         let st = &staging;
-        let rep = match (&a.nerfstudio, &a.colmap, &a.d3dgs) {
-            (Some(t), _, _) => import::import_nerfstudio(t, st, bg)?,
-            (_, Some(s), _) => import::import_colmap(s, a.images.as_deref().unwrap(), a.llff.as_deref(), st, a.test_every, a.size)?,
-            (_, _, Some(d)) => import::import_d3dgs(d, st, a.frames.unwrap_or(import::d3dgs::FrameRange::ALL), a.downscale)?,
-            _ => unreachable!("one source, checked above"),
+        let frames = a.frames.unwrap_or(import::d3dgs::FrameRange::ALL);
+        let pb = crate::progress::bar(0, "frames");
+        let progress = |done: usize, total: usize| {
+            pb.set_length(total as u64);
+            pb.set_position(done as u64);
         };
+        let rep = if let Some(t) = &a.nerfstudio {
+            import::import_nerfstudio(t, st, bg, a.downscale)?
+        } else if let Some(s) = &a.colmap {
+            import::import_colmap(s, a.images.as_deref().unwrap(), a.llff.as_deref(), st, a.test_every, a.size, a.downscale)?
+        } else if let Some(d) = &a.d3dgs {
+            import::import_d3dgs(d, st, frames, a.downscale)?
+        } else if let Some(v) = &a.videos {
+            import::video::import_videos(v, a.cameras.as_deref().unwrap(), st, frames, a.downscale, a.size, &progress)?
+        } else {
+            import::video::import_n3dv(a.n3dv.as_deref().unwrap(), st, frames, a.downscale, a.size, &progress)?
+        };
+        pb.finish_and_clear();
         // A staged scene that does not validate is the input's fault: name the input.
-        let input = a.nerfstudio.as_ref().or(a.colmap.as_ref()).or(a.d3dgs.as_ref()).expect("one source, checked above");
+        let input = sources.iter().find_map(|s| s.as_ref()).expect("one source, checked above");
         uf_io::Scene::open(st).map_err(|e| {
             let inner = e.path.strip_prefix(st).map(|p| p.display().to_string()).unwrap_or_default();
             uf_io::Error::new(input, format!("does not make a valid scene ({inner}: {})", e.msg))

@@ -36,7 +36,7 @@ fn fern_colmap_binary_and_llff_poses() {
     assert!((poses[0].hwf[2] - 3260.5).abs() < 0.1);
 
     let d = tempfile::tempdir().unwrap();
-    let rep = import::import_colmap(&fern.join("sparse/0"), &fern.join("images_8"), None, d.path(), 0, None).unwrap();
+    let rep = import::import_colmap(&fern.join("sparse/0"), &fern.join("images_8"), None, d.path(), 0, None, 1).unwrap();
     assert_eq!((rep.cameras, rep.points), (20, 10_091));
     assert!(rep.notes.iter().any(|n| n.contains("distortion")), "{:?}", rep.notes);
     let scene = Scene::open(d.path()).unwrap();
@@ -77,7 +77,7 @@ fn lego_transforms_train_and_test() {
     let Some(root) = shared() else { return };
     let lego = root.join("nerf_synthetic_lego_200");
     let d = tempfile::tempdir().unwrap();
-    let rep = import::import_nerfstudio(&lego.join("transforms_train.json"), d.path(), Background::White).unwrap();
+    let rep = import::import_nerfstudio(&lego.join("transforms_train.json"), d.path(), Background::White, 1).unwrap();
     assert_eq!(rep.cameras, 125);
     let scene = Scene::open(d.path()).unwrap();
     assert_eq!(scene.train_indices().len(), 100);
@@ -98,6 +98,26 @@ fn lego_transforms_train_and_test() {
     // RGBA flattened onto white: the corner is background.
     let im = scene.image(0, 0).unwrap();
     assert!(im.get(0, 0).iter().all(|&v| v > 0.99));
+    // --downscale 2: 100x100, intrinsics halved, pixels the 2x2 means (area filter).
+    let d2 = tempfile::tempdir().unwrap();
+    import::import_nerfstudio(&lego.join("transforms_train.json"), d2.path(), Background::White, 2).unwrap();
+    let s2 = Scene::open(d2.path()).unwrap();
+    let c2 = &s2.cameras[0];
+    assert_eq!((c2.width, c2.height), (100, 100));
+    assert!((c2.fx - c.fx / 2.0).abs() < 1e-9 && (c2.cx - 50.0).abs() < 1e-12);
+    let (full, half) = (scene.image(0, 0).unwrap(), s2.image(0, 0).unwrap());
+    let (mut err, mut n) = (0.0f64, 0);
+    for y in 0..100 {
+        for x in 0..100 {
+            for ch in 0..3 {
+                let m: f32 =
+                    [(0, 0), (1, 0), (0, 1), (1, 1)].iter().map(|&(dx, dy)| full.get(2 * x + dx, 2 * y + dy)[ch]).sum::<f32>() / 4.0;
+                err += (m - half.get(x, y)[ch]).abs() as f64;
+                n += 1;
+            }
+        }
+    }
+    assert!(err / (n as f64) < 0.01, "mean |2x2 mean - downscaled| = {}", err / n as f64);
 }
 
 #[test]
@@ -114,7 +134,7 @@ fn colmap_text_round_trip_of_a_hand_written_model() {
         uf_io::RgbImage::new(40, 30).write(&imgs.join(n)).unwrap();
     }
     let out = d.path().join("scene");
-    let rep = import::import_colmap(&sp, &imgs, None, &out, 0, None).unwrap();
+    let rep = import::import_colmap(&sp, &imgs, None, &out, 0, None, 1).unwrap();
     assert!(rep.notes.iter().any(|n| n.contains("SIMPLE_RADIAL") && n.contains("0.01")), "{:?}", rep.notes);
     assert!(rep.notes.iter().any(|n| n.contains("distortion")));
     let s = Scene::open(&out).unwrap();
@@ -124,7 +144,7 @@ fn colmap_text_round_trip_of_a_hand_written_model() {
     assert!((uv - DVec2::new(20.0, 15.0)).length() < 1e-12 && (z - 5.0).abs() < 1e-12);
     // An unknown model is reported with its name, a wrong parameter count with the model's.
     std::fs::write(sp.join("cameras.txt"), "1 KANNALA 40 30 1 1 1 1 0 0 0 0\n2 PINHOLE 40 30 30 31 19 14\n").unwrap();
-    let e = import::import_colmap(&sp, &imgs, None, &d.path().join("s2"), 0, None).unwrap_err().to_string();
+    let e = import::import_colmap(&sp, &imgs, None, &d.path().join("s2"), 0, None, 1).unwrap_err().to_string();
     assert!(e.contains("KANNALA") && e.contains("cameras.txt"), "{e}");
 }
 
@@ -144,7 +164,7 @@ fn transforms_without_frames_is_an_error() {
     let d = tempfile::tempdir().unwrap();
     let p = d.path().join("transforms.json");
     std::fs::write(&p, r#"{"camera_angle_x": 0.7}"#).unwrap();
-    let e = import::import_nerfstudio(&p, &d.path().join("o"), Background::White).unwrap_err().to_string();
+    let e = import::import_nerfstudio(&p, &d.path().join("o"), Background::White, 1).unwrap_err().to_string();
     assert!(e.contains("transforms.json") && e.contains("frames"), "{e}");
 }
 
@@ -166,7 +186,7 @@ fn timed_nerfstudio_frames_become_synchronised_cameras() {
     )
     .unwrap();
     let out = d.path().join("scene");
-    let rep = import::import_nerfstudio(&tj, &out, Background::Black).unwrap();
+    let rep = import::import_nerfstudio(&tj, &out, Background::Black, 1).unwrap();
     assert_eq!((rep.cameras, rep.frames), (2, 3));
     let s = Scene::open(&out).unwrap();
     assert_eq!((s.cameras[0].fx, s.cameras[0].fy, s.cameras[0].cx), (10.0, 11.0, 4.0));
@@ -178,7 +198,7 @@ fn timed_nerfstudio_frames_become_synchronised_cameras() {
     let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&tj).unwrap()).unwrap();
     v["frames"].as_array_mut().unwrap().pop();
     std::fs::write(&tj, v.to_string()).unwrap();
-    let e = import::import_nerfstudio(&tj, &d.path().join("s2"), Background::Black).unwrap_err().to_string();
+    let e = import::import_nerfstudio(&tj, &d.path().join("s2"), Background::Black, 1).unwrap_err().to_string();
     assert!(e.contains("synchronised"), "{e}");
 }
 

@@ -1,11 +1,13 @@
 //! Importers from common capture formats into the scene directory of DESIGN.md §8.
-//! Imported scenes are static (one frame) unless the source carries per-image time.
+//! Imported scenes are static (one frame) unless the source carries per-image time
+//! (Dynamic 3D Gaussians captures, nerfstudio `time`, synchronised videos).
 
 pub mod colmap;
 pub mod d3dgs;
 pub mod llff;
 pub mod nerfstudio;
 pub mod undistort;
+pub mod video;
 
 use crate::error::{Error, Result};
 use crate::images::RgbImage;
@@ -82,12 +84,15 @@ pub fn write_scene(
     fps: f64,
     bg: Background,
     extra: serde_json::Map<String, serde_json::Value>,
+    downscale: usize,
 ) -> Result<SceneJson> {
+    check_downscale(out, downscale)?;
     let layout = Layout { root: out.to_path_buf() };
     let mut cams: Vec<CameraJson> = Vec::new();
     for v in views {
-        if !cams.iter().any(|c| c.name == v.camera.name) {
-            cams.push(CameraJson::from_camera(&v.camera));
+        let cam = downscaled(&v.camera, downscale);
+        if !cams.iter().any(|c| c.name == cam.name) {
+            cams.push(CameraJson::from_camera(&cam));
         }
         let mut img = read_flattened(&v.image, bg)?;
         if let Some(u) = &v.undistort {
@@ -105,11 +110,39 @@ pub fn write_scene(
                 format!("image is {}x{} but its camera says {}x{}", img.width, img.height, v.camera.width, v.camera.height),
             ));
         }
-        img.write(&layout.image(&v.camera.name, v.frame))?;
+        shrink(img, cam.width, cam.height).write(&layout.image(&cam.name, v.frame))?;
     }
     let json = SceneJson { version: 1, frames, fps, mono_kind: MonoKind::Disparity, cameras: cams, extra };
     write_scene_json(out, &json)?;
     Ok(json)
+}
+
+/// `--downscale` must lie in 1..=64.
+pub(crate) fn check_downscale(p: &Path, downscale: usize) -> Result<()> {
+    if downscale == 0 || downscale > 64 {
+        return Err(Error::new(p, format!("downscale {downscale} outside 1..=64")));
+    }
+    Ok(())
+}
+
+/// A camera shrunk by an integer factor: pixel (i + 0.5) maps to (i + 0.5) / s, so every
+/// intrinsic divides by s.
+pub(crate) fn downscaled(c: &Camera, s: usize) -> Camera {
+    let mut cam = c.clone();
+    let f = s as f64;
+    (cam.width, cam.height) = ((c.width / s).max(1), (c.height / s).max(1));
+    (cam.fx, cam.fy, cam.cx, cam.cy) = (c.fx / f, c.fy / f, c.cx / f, c.cy / f);
+    cam
+}
+
+/// Area-filtered resize to (w, h) (identity when the size already matches).
+pub(crate) fn shrink(img: RgbImage, w: usize, h: usize) -> RgbImage {
+    if (img.width, img.height) == (w, h) {
+        return img;
+    }
+    let buf = image::Rgb32FImage::from_raw(img.width as u32, img.height as u32, img.data).expect("buffer size");
+    let small = image::imageops::resize(&buf, w as u32, h as u32, image::imageops::FilterType::Triangle);
+    RgbImage { width: w, height: h, data: small.into_raw() }
 }
 
 /// Summary an importer prints.
@@ -122,42 +155,32 @@ pub struct ImportReport {
 }
 
 /// `unifusion import --nerfstudio <transforms.json>`.
-pub fn import_nerfstudio(transforms: &Path, out: &Path, bg: Background) -> Result<ImportReport> {
+pub fn import_nerfstudio(transforms: &Path, out: &Path, bg: Background, downscale: usize) -> Result<ImportReport> {
     let (views, frames) = nerfstudio::read(transforms)?;
     let mut extra = serde_json::Map::new();
     extra.insert("source".into(), format!("nerfstudio:{}", transforms.display()).into());
-    let json = write_scene(out, &views, frames, 30.0, bg, extra)?;
+    let json = write_scene(out, &views, frames, 30.0, bg, extra, downscale)?;
     Ok(ImportReport { cameras: json.cameras.len(), frames, points: 0, notes: vec![] })
 }
 
 /// Reads an RGB image and shrinks it by an integer factor (area-weighted, `Triangle` filter).
 fn read_downscaled(path: &Path, factor: usize) -> Result<RgbImage> {
     let img = read_flattened(path, Background::Black)?;
-    if factor <= 1 {
-        return Ok(img);
-    }
     let (w, h) = ((img.width / factor).max(1), (img.height / factor).max(1));
-    let buf = image::Rgb32FImage::from_raw(img.width as u32, img.height as u32, img.data).expect("buffer size");
-    let small = image::imageops::resize(&buf, w as u32, h as u32, image::imageops::FilterType::Triangle);
-    Ok(RgbImage { width: w, height: h, data: small.into_raw() })
+    Ok(shrink(img, w, h))
 }
 
 /// `unifusion import --d3dgs <dir> [--frames A:B[:step]] [--downscale N]`: a Dynamic 3D
 /// Gaussians capture (train / test cameras from the two metadata files); its foreground masks
 /// become the scene's dynamic-region masks (`gt/mask/`), used to score the moving region.
 pub fn import_d3dgs(root: &Path, out: &Path, frames: d3dgs::FrameRange, downscale: usize) -> Result<ImportReport> {
-    if downscale == 0 || downscale > 64 {
-        return Err(Error::new(root, format!("downscale {downscale} outside 1..=64")));
-    }
+    check_downscale(root, downscale)?;
     let (cams, n) = d3dgs::read(root, frames)?;
     let layout = Layout { root: out.to_path_buf() };
     let mut jsons = Vec::new();
     let mut masks = 0;
     for c in &cams {
-        let mut cam = c.camera.clone();
-        let s = downscale as f64;
-        (cam.width, cam.height) = ((cam.width / downscale).max(1), (cam.height / downscale).max(1));
-        (cam.fx, cam.fy, cam.cx, cam.cy) = (cam.fx / s, cam.fy / s, cam.cx / s, cam.cy / s);
+        let cam = downscaled(&c.camera, downscale);
         for (f, (img, mask)) in c.images.iter().zip(&c.masks).enumerate() {
             let im = read_downscaled(img, downscale)?;
             if (im.width, im.height) != (cam.width, cam.height) {
@@ -215,7 +238,9 @@ pub fn import_colmap(
     out: &Path,
     test_every: usize,
     size: Option<(usize, usize)>,
+    downscale: usize,
 ) -> Result<ImportReport> {
+    check_downscale(sparse, downscale)?;
     let model = colmap::read_model(sparse)?;
     let mut notes = Vec::new();
     for c in model.cameras.values() {
@@ -291,6 +316,6 @@ pub fn import_colmap(
         pc.write(&out.join("reference/points.ply"))?;
         extra.insert("reference_points".into(), "reference/points.ply".into());
     }
-    let json = write_scene(out, &views, 1, 1.0, Background::White, extra)?;
+    let json = write_scene(out, &views, 1, 1.0, Background::White, extra, downscale)?;
     Ok(ImportReport { cameras: json.cameras.len(), frames: 1, points: model.points.len(), notes })
 }
