@@ -300,3 +300,65 @@ pub fn read_model(dir: &Path) -> Result<ColmapModel> {
     }
     Ok(ColmapModel { cameras, images, points })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// COLMAP's model ids (`CAMERA_MODEL_DEFINITIONS` order), each written to cameras.bin as
+    /// COLMAP writes it, read back to the model name, its parameters and a lens.
+    #[test]
+    fn every_colmap_model_id_reads_from_cameras_bin() {
+        let ids = [
+            (0, "SIMPLE_PINHOLE"),
+            (1, "PINHOLE"),
+            (2, "SIMPLE_RADIAL"),
+            (3, "RADIAL"),
+            (4, "OPENCV"),
+            (5, "OPENCV_FISHEYE"),
+            (6, "FULL_OPENCV"),
+            (7, "FOV"),
+            (8, "SIMPLE_RADIAL_FISHEYE"),
+            (9, "RADIAL_FISHEYE"),
+            (10, "THIN_PRISM_FISHEYE"),
+        ];
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("cameras.bin");
+        let mut b = Vec::new();
+        b.extend_from_slice(&(ids.len() as u64).to_le_bytes());
+        for &(id, name) in &ids {
+            let n = MODELS.iter().find(|m| m.0 == name).unwrap().1;
+            b.extend_from_slice(&(id as u32 + 1).to_le_bytes());
+            b.extend_from_slice(&(id as i32).to_le_bytes());
+            b.extend_from_slice(&640u64.to_le_bytes());
+            b.extend_from_slice(&480u64.to_le_bytes());
+            let two_focal = n > 3 && !matches!(name, "SIMPLE_RADIAL" | "RADIAL" | "SIMPLE_RADIAL_FISHEYE" | "RADIAL_FISHEYE");
+            for k in 0..n {
+                // Focal lengths, then the principal point and coefficients (FOV's omega 0.5).
+                let v = if k == 0 || (k == 1 && two_focal) {
+                    500.0
+                } else if name == "FOV" && k == 4 {
+                    0.5
+                } else {
+                    0.01 * k as f64
+                };
+                b.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        std::fs::write(&p, &b).unwrap();
+        let cams = read_cameras_bin(&p).unwrap();
+        assert_eq!(cams.len(), ids.len());
+        for &(id, name) in &ids {
+            let c = &cams[&(id as u32 + 1)];
+            assert_eq!(c.model, name, "model id {id}");
+            assert_eq!((c.width, c.height), (640, 480));
+            let k = c.intrinsics().unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(k.fx, 500.0, "{name}");
+        }
+        // An id past the table is an error naming the file.
+        b[12..16].copy_from_slice(&11i32.to_le_bytes());
+        std::fs::write(&p, &b).unwrap();
+        let e = read_cameras_bin(&p).unwrap_err().to_string();
+        assert!(e.contains("cameras.bin") && e.contains("11"), "{e}");
+    }
+}
