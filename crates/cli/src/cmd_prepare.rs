@@ -35,6 +35,10 @@ pub struct Args {
     /// only; slower, more points on surfaces without corners).
     #[arg(long, default_value_t = 0)]
     grid: usize,
+    /// Triangulation: require a third camera for every point (by default a two-view match that
+    /// passes a left-right check is kept where no third camera sees it).
+    #[arg(long)]
+    three_view: bool,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -51,6 +55,7 @@ pub fn run(a: Args) -> Result<()> {
             let cfg = TriangulateConfig {
                 track_radius: if a.no_temporal { 0 } else { TriangulateConfig::default().track_radius },
                 grid: a.grid,
+                mutual_two_view: !a.three_view,
                 ..Default::default()
             };
             let images: Vec<Vec<Grey>> = train
@@ -68,17 +73,8 @@ pub fn run(a: Args) -> Result<()> {
             if points.is_empty() {
                 bail!("{}: triangulation found no points (try --reference <ply|colmap>)", scene.root().display());
             }
-            let mut reproj: Vec<f64> = points.iter().map(|p| p.reproj).collect();
-            reproj.sort_by(f64::total_cmp);
             let gt = reference::check_against_gt(&scene, &train, &points)?;
-            let summary = serde_json::json!({
-                "method": if a.no_temporal { "plane-sweep NCC, 3 views" } else { "plane-sweep NCC, 3 views + temporal tracks" },
-                "sweep_matches": stats.matches,
-                "points_matched": stats.triangulated,
-                "points_tracked": stats.temporal,
-                "median_reprojection_px": reproj[reproj.len() / 2],
-                "gt": gt,
-            });
+            let summary = reference::TriangulationSummary::new(&scene, &train, &points, &stats, &cfg, gt);
             println!("reference: {}", serde_json::to_string(&summary)?);
             let maps = reference::maps_from_tracks(&scene, &train, &points);
             reference::write(&scene, &train, &maps, Some(&reference::table(&points)))?;

@@ -204,3 +204,63 @@ pub fn check_against_gt(scene: &Scene, cams: &[usize], points: &[Point]) -> Resu
     let within = errs.iter().filter(|&&e| e < 0.05).count() as f64 / errs.len() as f64;
     Ok(Some(GtCheck { observations: errs.len(), median_abs_rel: errs[errs.len() / 2], within_5pct: within }))
 }
+
+/// What `prepare --reference triangulate` reports (reference/prepare.json).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TriangulationSummary {
+    pub method: String,
+    pub sweep_matches: usize,
+    pub points_matched: usize,
+    pub points_tracked: usize,
+    pub median_reprojection_px: f64,
+    /// Observations per training camera (by name).
+    pub observations_per_view: std::collections::BTreeMap<String, usize>,
+    /// Points per frame: minimum, median, maximum over the frames.
+    pub points_per_frame: [usize; 3],
+    /// Points seen by 2, 3, 4+ cameras.
+    pub views_per_point: [usize; 3],
+    pub gt: Option<GtCheck>,
+}
+
+impl TriangulationSummary {
+    pub fn new(
+        scene: &Scene,
+        cams: &[usize],
+        points: &[Point],
+        stats: &crate::triangulate::Stats,
+        cfg: &crate::triangulate::TriangulateConfig,
+        gt: Option<GtCheck>,
+    ) -> TriangulationSummary {
+        let mut reproj: Vec<f64> = points.iter().map(|p| p.reproj).collect();
+        reproj.sort_by(f64::total_cmp);
+        let mut per_view: std::collections::BTreeMap<String, usize> = cams.iter().map(|&c| (scene.cameras[c].name.clone(), 0)).collect();
+        let mut per_frame = vec![0usize; scene.frames()];
+        let mut views = [0usize; 3];
+        for p in points {
+            for &(k, _) in &p.views {
+                *per_view.get_mut(&scene.cameras[cams[k]].name).expect("a training camera") += 1;
+            }
+            if let Some(n) = per_frame.get_mut(p.frame) {
+                *n += 1;
+            }
+            views[p.views.len().clamp(2, 4) - 2] += 1;
+        }
+        per_frame.sort_unstable();
+        let pf = if per_frame.is_empty() { [0; 3] } else { [per_frame[0], per_frame[per_frame.len() / 2], per_frame[per_frame.len() - 1]] };
+        TriangulationSummary {
+            method: format!(
+                "plane-sweep NCC, {}{}",
+                if cfg.mutual_two_view { "3 views or 2 mutual" } else { "3 views" },
+                if cfg.track_radius == 0 { "" } else { " + temporal tracks" }
+            ),
+            sweep_matches: stats.matches,
+            points_matched: stats.triangulated,
+            points_tracked: stats.temporal,
+            median_reprojection_px: reproj.get(reproj.len() / 2).copied().unwrap_or(f64::NAN),
+            observations_per_view: per_view,
+            points_per_frame: pf,
+            views_per_point: views,
+            gt,
+        }
+    }
+}

@@ -2,7 +2,8 @@
 //! not correlate (measured on synth scenes: median NCC 0.19 at the true match), so each corner
 //! is matched by a plane sweep along its ray: the patch is warped into the other camera through
 //! a small set of plane orientations (up, facing either camera, their bisector) and scored by
-//! NCC; a clear single peak is required and a third camera must confirm. Matches are then
+//! NCC; a clear single peak is required and a third camera must confirm, or the match must be
+//! mutual (swept back, it returns to its corner) where no third camera sees it. Matches are then
 //! followed through time within each camera (local NCC search against the first patch), so one
 //! match yields a 4-D track. Every observation set is triangulated by least squares over rays.
 
@@ -38,6 +39,13 @@ pub struct TriangulateConfig {
     pub min_views: usize,
     /// NCC a third view's patch needs (against either matched patch) to confirm.
     pub support_ncc: f32,
+    /// Also keep a two-view match that no third camera sees when it is mutual: the matched
+    /// pixel, swept back into the first camera, lands within `max_reproj_px` of the corner
+    /// it came from (the left-right check of stereo matching). At ~90 degrees most surfaces
+    /// are seen by two of four cameras only. On by default: on three synth seeds it keeps the
+    /// accuracy (share within 5 % of GT depth 0.93 / 0.96 / 0.73 either way) with 5 % more
+    /// observations; on the Panoptic capture it finds 2.8x the matches (docs/BENCHMARKS.md).
+    pub mutual_two_view: bool,
 }
 
 impl Default for TriangulateConfig {
@@ -54,6 +62,7 @@ impl Default for TriangulateConfig {
             track_ncc: 0.85,
             min_views: 3,
             support_ncc: 0.75,
+            mutual_two_view: true,
         }
     }
 }
@@ -186,8 +195,8 @@ const SWEEP: usize = 96;
 /// Plane sweep of corner `k` of `a` (camera `ci`) into camera `cj`: (point, ncc, normal) at the
 /// best depth, when it beats `min_ncc` and every peak farther than 4 samples by `margin`.
 fn sweep(
-    a: &Image,
-    k: usize,
+    p: (usize, usize),
+    d: &[f32],
     ci: &Camera,
     cj: &Camera,
     gj: &Grey,
@@ -195,8 +204,6 @@ fn sweep(
     up: DVec3,
     cfg: &TriangulateConfig,
 ) -> Option<(DVec3, f32, DVec3)> {
-    let p = a.corners[k];
-    let d = &a.desc[k];
     let (o, dir) = ci.ray(centre(p));
     let mut scores = vec![(-1f32, DVec3::ZERO, DVec3::ZERO); SWEEP];
     for (s, slot) in scores.iter_mut().enumerate() {
@@ -247,7 +254,8 @@ pub fn reference_points(cams: &[Camera], images: Vec<Vec<Grey>>, extent: f64, cf
     let found: Vec<Option<(usize, usize, usize, usize, DVec3, f32, DVec3)>> = candidates
         .par_iter()
         .map(|&(f, i, j, k)| {
-            sweep(&prepared[i][f], k, &cams[i], &cams[j], &prepared[j][f].grey, range, up, cfg).map(|(x, c, n)| (f, i, j, k, x, c, n))
+            let a = &prepared[i][f];
+            sweep(a.corners[k], &a.desc[k], &cams[i], &cams[j], &prepared[j][f].grey, range, up, cfg).map(|(x, c, n)| (f, i, j, k, x, c, n))
         })
         .collect();
     let mut stats = Stats { matches: found.iter().flatten().count(), ..Stats::default() };
@@ -262,7 +270,16 @@ pub fn reference_points(cams: &[Camera], images: Vec<Vec<Grey>>, extent: f64, cf
         let mut views = vec![(i, centre(pa)), (j, qb)];
         views.extend(support(cams, &prepared, f, i, pa, &prepared[i][f].desc[k], x, n, (i, j), cfg));
         if views.len() < cfg.min_views {
-            continue;
+            // Two views only: kept when the match is mutual (swept back from camera j it lands
+            // on the corner it came from).
+            let mutual = cfg.mutual_two_view
+                && features::descriptor(&prepared[j][f].grey, pb.0, pb.1)
+                    .and_then(|db| sweep(pb, &db, &cams[j], &cams[i], &prepared[i][f].grey, range, up, cfg))
+                    .and_then(|(xb, _, _)| cams[i].project(xb))
+                    .is_some_and(|(q, _)| (q - centre(pa)).length() <= cfg.max_reproj_px);
+            if !(mutual && views.len() == 2) {
+                continue;
+            }
         }
         let Some((pos, reproj, angle)) = triangulate(cams, &views, cfg) else { continue };
         if !occupied.insert((f, i, pa)) {

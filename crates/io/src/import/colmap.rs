@@ -309,7 +309,7 @@ mod tests {
     /// COLMAP writes it, read back to the model name, its parameters and a lens.
     #[test]
     fn every_colmap_model_id_reads_from_cameras_bin() {
-        let ids = [
+        let ids: [(i32, &str); 11] = [
             (0, "SIMPLE_PINHOLE"),
             (1, "PINHOLE"),
             (2, "SIMPLE_RADIAL"),
@@ -329,7 +329,7 @@ mod tests {
         for &(id, name) in &ids {
             let n = MODELS.iter().find(|m| m.0 == name).unwrap().1;
             b.extend_from_slice(&(id as u32 + 1).to_le_bytes());
-            b.extend_from_slice(&(id as i32).to_le_bytes());
+            b.extend_from_slice(&id.to_le_bytes());
             b.extend_from_slice(&640u64.to_le_bytes());
             b.extend_from_slice(&480u64.to_le_bytes());
             let two_focal = n > 3 && !matches!(name, "SIMPLE_RADIAL" | "RADIAL" | "SIMPLE_RADIAL_FISHEYE" | "RADIAL_FISHEYE");
