@@ -1,5 +1,4 @@
-//! `unifusion render` and `unifusion export`: a trained model (or a static Gaussian PLY) to
-//! images, an orbit video, or one frame's splats as a standard Gaussian PLY.
+//! `unifusion render`: a trained model (or a static Gaussian PLY) to images or an orbit video.
 
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
@@ -138,7 +137,7 @@ fn write_static(g: &uf_splat::Gaussians, cam: &uf_geom::Camera, out: &Path, bg: 
 
 /// Writing into a model's folder is fine (export's default is <model>/frames), over the files
 /// that make it loadable is not.
-fn protect_model_files(out: &Path, model: &Path) -> Result<()> {
+pub(crate) fn protect_model_files(out: &Path, model: &Path) -> Result<()> {
     for f in ["gaussians.ply", "model.json", "deformation.json", "metrics.json", "checkpoint.bin"] {
         uf_io::limits::output_outside(out, &model.join(f), "model file")?;
     }
@@ -188,26 +187,5 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
     let pairs: Vec<(usize, usize)> = frames.iter().flat_map(|&f| scene.split_indices(split).into_iter().map(move |c| (c, f))).collect();
     let m = render_and_score(&scene, &model, &pairs, bg, Some(&a.out))?;
     println!("rendered {} images -> {} (PSNR {:.2}, SSIM {:.3})", m.images, a.out.display(), m.psnr, m.ssim);
-    Ok(())
-}
-
-#[derive(clap::Args)]
-pub struct ExportArgs {
-    #[arg(long)]
-    model: PathBuf,
-    #[arg(long)]
-    frame: usize,
-    /// Output PLY (default <model>/frames/<frame>.ply).
-    #[arg(long)]
-    out: Option<PathBuf>,
-}
-
-pub fn run_export(a: ExportArgs) -> Result<()> {
-    let model = Model::load(&a.model)?;
-    let g = model.at(a.frame);
-    let out = a.out.unwrap_or_else(|| a.model.join("frames").join(format!("{:05}.ply", a.frame)));
-    protect_model_files(&out, &a.model)?;
-    g.write_ply(&out)?;
-    println!("wrote {} splats at frame {} -> {}", g.len(), a.frame, out.display());
     Ok(())
 }

@@ -5,6 +5,7 @@ mod cmd_align;
 mod cmd_bench;
 mod cmd_demo;
 mod cmd_eval;
+mod cmd_export;
 mod cmd_import;
 mod cmd_prepare;
 mod cmd_render;
@@ -55,8 +56,8 @@ enum Cmd {
     Train(cmd_train::TrainArgs),
     /// Render a trained model from scene cameras, or a static Gaussian PLY from a camera.json.
     Render(cmd_render::RenderArgs),
-    /// Export the deformed Gaussians at one frame as a standard PLY.
-    Export(cmd_render::ExportArgs),
+    /// Export the deformed Gaussians at one frame or every frame as standard PLYs (and meshes).
+    Export(cmd_export::ExportArgs),
     /// Load and validate a scene directory; prints a summary.
     Check(cmd_import::CheckArgs),
     /// The whole pipeline on the built-in scene: synth, align, train (with and without aligned
@@ -98,7 +99,7 @@ fn main() {
         Cmd::Align(a) => cmd_align::run(a),
         Cmd::Train(a) => cmd_train::run_train(&a).map(|_| ()),
         Cmd::Render(a) => cmd_render::run_render(a),
-        Cmd::Export(a) => cmd_render::run_export(a),
+        Cmd::Export(a) => cmd_export::run_export(a),
         Cmd::Bench(a) => cmd_bench::run(a),
         Cmd::Demo(a) => cmd_demo::run(a),
         Cmd::Eval(a) => cmd_eval::run(a),

@@ -170,3 +170,55 @@ mod tests {
         assert!(PointCloud::read(&p).is_err());
     }
 }
+
+/// Writes a triangle mesh: float x y z, uchar red green blue per vertex, and a "face" element
+/// of uchar-counted int vertex_indices (what MeshLab, Open3D and Blender read).
+pub fn write_mesh(path: &Path, positions: &[[f32; 3]], colors: &[[u8; 3]], faces: &[[u32; 3]]) -> Result<()> {
+    if colors.len() != positions.len() {
+        return Err(Error::new(path, format!("{} colours for {} vertices", colors.len(), positions.len())));
+    }
+    if let Some(f) = faces.iter().find(|f| f.iter().any(|&v| v as usize >= positions.len())) {
+        return Err(Error::new(path, format!("face {f:?} refers past the {} vertices", positions.len())));
+    }
+    let mut ply = Ply::<DefaultElement>::new();
+    ply.header.encoding = Encoding::BinaryLittleEndian;
+    let mut el = ElementDef::new("vertex".to_string());
+    for name in ["x", "y", "z"] {
+        el.properties.add(PropertyDef::new(name.to_string(), PropertyType::Scalar(ScalarType::Float)));
+    }
+    for name in ["red", "green", "blue"] {
+        el.properties.add(PropertyDef::new(name.to_string(), PropertyType::Scalar(ScalarType::UChar)));
+    }
+    el.count = positions.len();
+    ply.header.elements.add(el);
+    let mut fe = ElementDef::new("face".to_string());
+    fe.properties.add(PropertyDef::new("vertex_indices".to_string(), PropertyType::List(ScalarType::UChar, ScalarType::Int)));
+    fe.count = faces.len();
+    ply.header.elements.add(fe);
+    let verts = positions
+        .iter()
+        .zip(colors)
+        .map(|(p, c)| {
+            let mut e = DefaultElement::new();
+            for (k, name) in ["x", "y", "z"].iter().enumerate() {
+                e.insert(name.to_string(), Property::Float(p[k]));
+            }
+            for (k, name) in ["red", "green", "blue"].iter().enumerate() {
+                e.insert(name.to_string(), Property::UChar(c[k]));
+            }
+            e
+        })
+        .collect();
+    let fs = faces
+        .iter()
+        .map(|f| {
+            let mut e = DefaultElement::new();
+            e.insert("vertex_indices".to_string(), Property::ListInt(f.iter().map(|&v| v as i32).collect()));
+            e
+        })
+        .collect();
+    ply.payload.insert("vertex".to_string(), verts);
+    ply.payload.insert("face".to_string(), fs);
+    let writer = Writer::new();
+    atomic::write_with(path, |w| writer.write_ply(w, &mut ply).map(|_| ()))
+}

@@ -30,6 +30,8 @@ pub struct Model {
     pub life: Vec<Lifespan>,
     /// The background colour the model was trained with.
     pub background: [f64; 3],
+    /// Frames of the scene it was trained on.
+    pub frames: usize,
 }
 
 impl Model {
@@ -77,7 +79,7 @@ impl Model {
         } else {
             Vec::new()
         };
-        Ok(Model { gauss, deform, life, background: info.config.background })
+        Ok(Model { gauss, deform, life, background: info.config.background, frames: info.frames.max(1) })
     }
 }
 
