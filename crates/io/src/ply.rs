@@ -145,32 +145,6 @@ impl PointCloud {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn point_cloud_round_trip_and_bad_files() {
-        let d = tempfile::tempdir().unwrap();
-        let p = d.path().join("p.ply");
-        let pc = PointCloud { positions: vec![[0.0, 1.0, 2.0], [-1.5, 2.5, 1e3]], colors: vec![[1, 2, 3], [250, 0, 7]] };
-        pc.write(&p).unwrap();
-        assert_eq!(PointCloud::read(&p).unwrap(), pc);
-        std::fs::write(&p, "").unwrap();
-        assert!(PointCloud::read(&p).unwrap_err().to_string().contains("p.ply"));
-        std::fs::write(&p, "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nend_header\n").unwrap();
-        assert!(PointCloud::read(&p).unwrap_err().to_string().contains("no vertices"));
-        std::fs::write(&p, "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n").unwrap();
-        assert!(PointCloud::read(&p).unwrap_err().to_string().contains("'y'"));
-        std::fs::write(
-            &p,
-            "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 nan 2\n",
-        )
-        .unwrap();
-        assert!(PointCloud::read(&p).is_err());
-    }
-}
-
 /// Writes a triangle mesh: float x y z, uchar red green blue per vertex, and a "face" element
 /// of uchar-counted int vertex_indices (what MeshLab, Open3D and Blender read).
 pub fn write_mesh(path: &Path, positions: &[[f32; 3]], colors: &[[u8; 3]], faces: &[[u32; 3]]) -> Result<()> {
@@ -221,4 +195,30 @@ pub fn write_mesh(path: &Path, positions: &[[f32; 3]], colors: &[[u8; 3]], faces
     ply.payload.insert("face".to_string(), fs);
     let writer = Writer::new();
     atomic::write_with(path, |w| writer.write_ply(w, &mut ply).map(|_| ()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn point_cloud_round_trip_and_bad_files() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("p.ply");
+        let pc = PointCloud { positions: vec![[0.0, 1.0, 2.0], [-1.5, 2.5, 1e3]], colors: vec![[1, 2, 3], [250, 0, 7]] };
+        pc.write(&p).unwrap();
+        assert_eq!(PointCloud::read(&p).unwrap(), pc);
+        std::fs::write(&p, "").unwrap();
+        assert!(PointCloud::read(&p).unwrap_err().to_string().contains("p.ply"));
+        std::fs::write(&p, "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nend_header\n").unwrap();
+        assert!(PointCloud::read(&p).unwrap_err().to_string().contains("no vertices"));
+        std::fs::write(&p, "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n").unwrap();
+        assert!(PointCloud::read(&p).unwrap_err().to_string().contains("'y'"));
+        std::fs::write(
+            &p,
+            "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 nan 2\n",
+        )
+        .unwrap();
+        assert!(PointCloud::read(&p).is_err());
+    }
 }
