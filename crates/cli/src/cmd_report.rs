@@ -47,6 +47,51 @@ fn map_img(v: &[f32], w: usize, h: usize, lo: f64, hi: f64) -> String {
     png_b64(w, h, rgb)
 }
 
+/// Before / after depth of every training view over time: per view one image of the affine
+/// init beside the aligned depth (same colour range), and a slider that steps the frame.
+fn depth_timeline(run: &Path, s: &uf_io::Scene) -> String {
+    let mut h = String::new();
+    let frames = s.frames();
+    let mut any = false;
+    h.push_str("<h3>Depth over time (affine init | aligned)</h3><p>frame <input id=\"dt\" type=\"range\" min=\"0\" value=\"0\" ");
+    let _ = write!(h, "max=\"{}\"> <span id=\"dtl\">0</span></p><div>", frames.saturating_sub(1));
+    let mut lists = Vec::new();
+    for (k, &c) in s.train_indices().iter().enumerate() {
+        let name = &s.cameras[c].name;
+        let mut uris = Vec::new();
+        for f in 0..frames {
+            let (Some((a, w, hh)), Some((b, _, _))) = (
+                npy(&run.join("align/init").join(name).join(format!("{f:05}.npy"))),
+                npy(&run.join("align/depth").join(name).join(format!("{f:05}.npy"))),
+            ) else {
+                break;
+            };
+            let (lo, hi) = b.iter().filter(|v| **v > 0.0).fold((f32::INFINITY, 0.0f32), |(l, u), &v| (l.min(v), u.max(v)));
+            let side: Vec<f32> =
+                (0..hh).flat_map(|y| a[y * w..(y + 1) * w].iter().chain(&b[y * w..(y + 1) * w]).copied().collect::<Vec<_>>()).collect();
+            let img = map_img(&side, 2 * w, hh, lo as f64, hi as f64);
+            // map_img gives an <img> tag: keep its data URI for the slider.
+            uris.push(img.split('"').find(|p| p.starts_with("data:")).unwrap_or_default().to_string());
+        }
+        if uris.len() != frames {
+            continue;
+        }
+        any = true;
+        let _ = write!(h, "<figure><img id=\"dt{k}\" src=\"{}\"><figcaption>{name}</figcaption></figure>", uris[0]);
+        lists.push((k, uris));
+    }
+    h.push_str("</div><script>const DT = {");
+    for (k, uris) in &lists {
+        let _ = write!(h, "{k}: {:?},", uris);
+    }
+    h.push_str("}; document.getElementById('dt').oninput = e => { const f = +e.target.value; document.getElementById('dtl').textContent = f; for (const k in DT) document.getElementById('dt' + k).src = DT[k][f]; };</script>");
+    if any {
+        h
+    } else {
+        String::new()
+    }
+}
+
 fn npy(p: &Path) -> Option<(Vec<f32>, usize, usize)> {
     let a = uf_io::arrays::read_f32_2d(p, None).ok()?;
     let (h, w) = a.dim();
@@ -197,6 +242,7 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
                 }
                 h.push_str("</div>");
             }
+            h.push_str(&depth_timeline(run, s));
             // Point cloud preview: top view of the fused cloud of the middle frame.
             if let Ok(pc) = uf_io::ply::PointCloud::read(&run.join("align/points").join(format!("{f:05}.ply"))) {
                 let (pw, ph) = (320usize, 320usize);
@@ -238,6 +284,11 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
             let _ = write!(h, "<tr><th>{lab}</th><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>", fmt(&m["novel_view"]["psnr"]), fmt(&m["novel_view"]["ssim"]), fmt(&m["novel_view"]["lpips"]), fmt(&m["novel_view"]["depth_abs_rel"]), fmt(&m["novel_view"]["dynamic_psnr"]), fmt(&m["novel_time"]["psnr"]), fmt(&m["train_views"]["psnr"]), m["splats"], fmt(&m["ms_per_iter"]));
         }
         h.push_str("</table>");
+        h.push_str("<p>Look at a model in 4D (orbit, timeline, depth / normal modes) with the viewer:</p><pre>");
+        for (d, _, _) in &metrics {
+            let _ = writeln!(h, "unifusion view --model {} --scene {}", run.join(d).display(), run.join("scene").display());
+        }
+        h.push_str("</pre>");
         let curve = |d: &str| -> Vec<(f64, f64)> {
             read_json(&run.join(d).join("model.json"))
                 .and_then(|m| m["loss_curve"].as_array().map(|a| a.iter().filter_map(|p| Some((p[0].as_f64()?, p[1].as_f64()?))).collect()))

@@ -12,6 +12,7 @@ mod cmd_render;
 mod cmd_report;
 mod cmd_synth;
 mod cmd_train;
+mod cmd_view;
 mod progress;
 
 use clap::{Parser, Subcommand};
@@ -58,6 +59,8 @@ enum Cmd {
     Render(cmd_render::RenderArgs),
     /// Export the deformed Gaussians at one frame or every frame as standard PLYs (and meshes).
     Export(cmd_export::ExportArgs),
+    /// Interactive 4D viewer of a trained model in the browser (a local server on 127.0.0.1).
+    View(cmd_view::Args),
     /// Load and validate a scene directory; prints a summary.
     Check(cmd_import::CheckArgs),
     /// The whole pipeline on the built-in scene: synth, align, train (with and without aligned
@@ -100,6 +103,7 @@ fn main() {
         Cmd::Train(a) => cmd_train::run_train(&a).map(|_| ()),
         Cmd::Render(a) => cmd_render::run_render(a),
         Cmd::Export(a) => cmd_export::run_export(a),
+        Cmd::View(a) => cmd_view::run(a),
         Cmd::Bench(a) => cmd_bench::run(a),
         Cmd::Demo(a) => cmd_demo::run(a),
         Cmd::Eval(a) => cmd_eval::run(a),

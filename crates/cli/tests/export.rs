@@ -2,38 +2,10 @@
 //! project's own PLY reader and renders as `render --model` does at each frame; `--mesh` meshes
 //! (TSDF fusion of rendered depth) of a synth scene lie close to the ground-truth geometry.
 
+mod common;
+
+use common::{psnr, rgb, run_ok, trained_tiny};
 use std::path::Path;
-use std::process::Command;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_unifusion"))
-}
-
-fn run_ok(args: &[&str]) -> String {
-    let o = bin().args(args).output().unwrap();
-    assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn rgb(p: &Path) -> Vec<f64> {
-    image::open(p).unwrap().to_rgb8().as_raw().iter().map(|&v| v as f64 / 255.0).collect()
-}
-
-/// An "alignment output" holding the ground-truth depth (confidence 1), so Stage 2 trains on
-/// exact geometry in a few hundred iterations.
-fn gt_alignment(scene: &Path, out: &Path) {
-    let s = uf_io::Scene::open(scene).unwrap();
-    for c in s.train_indices() {
-        let name = &s.cameras[c].name;
-        for f in 0..s.frames() {
-            let g = s.gt_depth(c, f).unwrap().unwrap();
-            let p = out.join("depth").join(name).join(format!("{f:05}.npy"));
-            uf_io::arrays::write_f32_2d(&p, &g).unwrap();
-            let ones = ndarray::Array2::<f32>::ones(g.dim());
-            uf_io::arrays::write_f32_2d(&out.join("confidence").join(name).join(format!("{f:05}.npy")), &ones).unwrap();
-        }
-    }
-}
 
 /// World points of every valid ground-truth depth pixel of the training cameras at frame f.
 fn gt_points(scene: &Path, f: usize) -> Vec<[f64; 3]> {
@@ -64,25 +36,8 @@ fn mean_nn(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
 #[test]
 fn ply_sequence_renders_as_the_model_and_meshes_match_the_geometry() {
     let d = tempfile::tempdir().unwrap();
-    let scene = d.path().join("scene");
+    let (scene, model) = trained_tiny(d.path(), 3, 400);
     let s = scene.to_str().unwrap();
-    run_ok(&["synth", "--preset", "tiny", "--frames", "3", "--out", s]);
-    let al = d.path().join("align");
-    gt_alignment(&scene, &al);
-    let model = d.path().join("model");
-    run_ok(&[
-        "train",
-        "--scene",
-        s,
-        "--depth",
-        al.to_str().unwrap(),
-        "--out",
-        model.to_str().unwrap(),
-        "--iters",
-        "400",
-        "--background",
-        "black",
-    ]);
     let seq = d.path().join("seq");
     let m = model.to_str().unwrap();
     let msg = run_ok(&["export", "--model", m, "--frames", "all", "--mesh", "--scene", s, "--out", seq.to_str().unwrap()]);
@@ -111,10 +66,7 @@ fn ply_sequence_renders_as_the_model_and_meshes_match_the_geometry() {
             "--background",
             "black",
         ]);
-        let a = rgb(&out.join("rgb.png"));
-        let b = rgb(&renders.join(&cam0.name).join(format!("{f:05}.png")));
-        let mse = a.iter().zip(&b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len() as f64;
-        let psnr = -10.0 * mse.max(1e-12).log10();
+        let psnr = psnr(&rgb(&out.join("rgb.png")), &rgb(&renders.join(&cam0.name).join(format!("{f:05}.png"))));
         eprintln!("frame {f}: exported PLY vs render --model {psnr:.1} dB");
         // Equal up to the PLY's f32 parameters and 8-bit output.
         assert!(psnr > 45.0, "frame {f}: {psnr:.1} dB");
