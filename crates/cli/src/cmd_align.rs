@@ -41,6 +41,18 @@ pub struct Args {
     /// theirs).
     #[arg(long)]
     force: bool,
+    /// Also write the alignment as a rerun recording (cameras, images, depth before and after,
+    /// confidence, point clouds per frame, loss curves) with `unifusion-rerun`
+    /// (tools/rerun-export: `cargo install --path tools/rerun-export`).
+    #[arg(long)]
+    rerun: Option<PathBuf>,
+}
+
+/// `unifusion-rerun` beside this binary or on PATH.
+fn rerun_tool() -> Option<PathBuf> {
+    let name = format!("unifusion-rerun{}", std::env::consts::EXE_SUFFIX);
+    let beside = std::env::current_exe().ok().and_then(|e| e.parent().map(|d| d.join(&name))).filter(|p| p.is_file());
+    beside.or_else(|| std::env::split_paths(&std::env::var_os("PATH").unwrap_or_default()).map(|d| d.join(&name)).find(|p| p.is_file()))
 }
 
 pub fn config_from(a: &Args) -> Result<AlignConfig> {
@@ -78,6 +90,16 @@ pub fn config_from(a: &Args) -> Result<AlignConfig> {
 pub fn run(a: Args) -> Result<()> {
     let cfg = config_from(&a)?;
     uf_io::limits::output_outside(&a.out, &a.scene, "scene directory")?;
+    let rerun = match &a.rerun {
+        Some(r) => {
+            uf_io::limits::output_outside(r, &a.scene, "input")?;
+            let Some(tool) = rerun_tool() else {
+                bail!("--rerun needs unifusion-rerun on PATH or beside this binary (cargo install --path tools/rerun-export)");
+            };
+            Some((tool, r.clone()))
+        }
+        None => None,
+    };
     let scene = uf_io::Scene::open(&a.scene)?;
     let t0 = std::time::Instant::now();
     let problem = Problem::new(&scene, &cfg)?;
@@ -121,6 +143,14 @@ pub fn run(a: Args) -> Result<()> {
     }
     let secs = t0.elapsed().as_secs_f64();
     let w = uf_align::report::write_outputs(&scene, &problem, &state, &a.out, &a.preset, secs)?;
+    if let Some((tool, rrd)) = &rerun {
+        let st = std::process::Command::new(tool).arg("--scene").arg(&a.scene).arg("--align").arg(&a.out).arg("--out").arg(rrd).status();
+        match st {
+            Ok(s) if s.success() => {}
+            Ok(s) => bail!("{}: {} exited with {s} (the alignment outputs are written)", rrd.display(), tool.display()),
+            Err(e) => bail!("{}: cannot run {}: {e} (the alignment outputs are written)", rrd.display(), tool.display()),
+        }
+    }
     // The run is complete: its checkpoint is no longer needed.
     let _ = std::fs::remove_file(&ckpt);
     println!(

@@ -92,6 +92,7 @@ pub fn run(a: Args) -> Result<()> {
     let staged = (|| -> Result<import::ImportReport> {
         let st = &staging;
         let frames = a.frames.unwrap_or(import::d3dgs::FrameRange::ALL);
+        let sel = import::video::Selection { frames, size: a.size, downscale: a.downscale };
         let pb = crate::progress::bar(0, "frames");
         let progress = |done: usize, total: usize| {
             pb.set_length(total as u64);
@@ -104,9 +105,9 @@ pub fn run(a: Args) -> Result<()> {
         } else if let Some(d) = &a.d3dgs {
             import::import_d3dgs(d, st, frames, a.downscale)?
         } else if let Some(v) = &a.videos {
-            import::video::import_videos(v, a.cameras.as_deref().unwrap(), st, frames, a.downscale, a.size, &progress)?
+            import::video::import_videos(v, a.cameras.as_deref().unwrap(), st, sel, &progress)?
         } else {
-            import::video::import_n3dv(a.n3dv.as_deref().unwrap(), st, frames, a.downscale, a.size, &progress)?
+            import::video::import_n3dv(a.n3dv.as_deref().unwrap(), st, sel, &progress)?
         };
         pb.finish_and_clear();
         // A staged scene that does not validate is the input's fault: name the input.

@@ -4,18 +4,11 @@
 //! --colmap` must undistort them back to the original pinhole images. The lens formulas are
 //! also compared point by point with `cv2.projectPoints` / `cv2.fisheye.projectPoints`.
 
+mod common;
+
+use common::run_ok;
 use std::path::Path;
 use std::process::Command;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_unifusion"))
-}
-
-fn run_ok(args: &[&str]) -> String {
-    let o = bin().args(args).output().unwrap();
-    assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
 
 /// OpenCV side: distorts every training image of `scene` for each model into `out/<model>/`
 /// (images/, sparse/cameras.txt + images.txt, valid.npy, points.json).

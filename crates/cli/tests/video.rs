@@ -3,18 +3,11 @@
 //! `--videos` with a calibration file and for the Neural 3D Video layout; a missing ffmpeg is
 //! named in the error.
 
+mod common;
+
+use common::{bin, psnr, rgb, run_ok};
 use std::path::Path;
 use std::process::Command;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_unifusion"))
-}
-
-fn run_ok(args: &[&str]) -> String {
-    let o = bin().args(args).output().unwrap();
-    assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
 
 fn have_ffmpeg() -> bool {
     let ok = Command::new("ffmpeg").arg("-version").output().map(|o| o.status.success()).unwrap_or(false);
@@ -22,15 +15,6 @@ fn have_ffmpeg() -> bool {
         assert!(std::env::var("UNIFUSION_SKIP_FFMPEG").is_ok(), "ffmpeg not found (apt install ffmpeg, or set UNIFUSION_SKIP_FFMPEG=1)");
     }
     ok
-}
-
-fn rgb(p: &Path) -> Vec<f64> {
-    image::open(p).unwrap().to_rgb8().as_raw().iter().map(|&v| v as f64 / 255.0).collect()
-}
-
-fn psnr(a: &[f64], b: &[f64]) -> f64 {
-    let mse = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len() as f64;
-    -10.0 * mse.max(1e-12).log10()
 }
 
 /// Encodes `images/<cam>/%05d.png` of a scene as `<dir>/<name>.mp4` (H.264, 4:4:4, near-lossless).

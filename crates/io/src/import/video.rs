@@ -160,6 +160,15 @@ fn extract(video: &Path, dir: &Path, frames: FrameRange) -> Result<Vec<PathBuf>>
     Ok(files)
 }
 
+/// What to take from the videos: the frame range, the output size before downscaling (None:
+/// the video's), the integer downscale.
+#[derive(Clone, Copy, Debug)]
+pub struct Selection {
+    pub frames: FrameRange,
+    pub size: Option<(usize, usize)>,
+    pub downscale: usize,
+}
+
 /// One camera's video and calibration.
 pub struct VideoCamera {
     pub rig: RigCamera,
@@ -170,12 +179,11 @@ pub struct VideoCamera {
 pub fn write_video_scene(
     cams: &[VideoCamera],
     out: &Path,
-    frames: FrameRange,
-    downscale: usize,
-    size: Option<(usize, usize)>,
+    sel: Selection,
     source: String,
     progress: &dyn Fn(usize, usize),
 ) -> Result<ImportReport> {
+    let Selection { frames, size, downscale } = sel;
     super::check_downscale(out, downscale)?;
     let layout = Layout { root: out.to_path_buf() };
     let tmp = out.join(".frames");
@@ -253,15 +261,7 @@ fn videos_in(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// `unifusion import --videos DIR --cameras CALIB`: the videos whose stems the calibration
 /// names (a calibrated camera without a video, or a video without calibration, is an error).
-pub fn import_videos(
-    dir: &Path,
-    calib: &Path,
-    out: &Path,
-    frames: FrameRange,
-    downscale: usize,
-    size: Option<(usize, usize)>,
-    progress: &dyn Fn(usize, usize),
-) -> Result<ImportReport> {
+pub fn import_videos(dir: &Path, calib: &Path, out: &Path, sel: Selection, progress: &dyn Fn(usize, usize)) -> Result<ImportReport> {
     let rig = read_calibration(calib)?;
     let videos = videos_in(dir)?;
     let mut cams = Vec::new();
@@ -276,19 +276,12 @@ pub fn import_videos(
     if let Some(r) = rig.iter().find(|r| !cams.iter().any(|c| c.rig.camera.name == r.camera.name)) {
         return Err(Error::new(dir, format!("has no video for camera '{}' of {}", r.camera.name, calib.display())));
     }
-    write_video_scene(&cams, out, frames, downscale, size, format!("videos:{}", dir.display()), progress)
+    write_video_scene(&cams, out, sel, format!("videos:{}", dir.display()), progress)
 }
 
 /// `unifusion import --n3dv DIR`: Neural 3D Video (poses_bounds.npy + camNN.mp4; cam00 held out).
 /// LLFF's (h, w, f) give a pinhole camera with the principal point at the centre.
-pub fn import_n3dv(
-    dir: &Path,
-    out: &Path,
-    frames: FrameRange,
-    downscale: usize,
-    size: Option<(usize, usize)>,
-    progress: &dyn Fn(usize, usize),
-) -> Result<ImportReport> {
+pub fn import_n3dv(dir: &Path, out: &Path, sel: Selection, progress: &dyn Fn(usize, usize)) -> Result<ImportReport> {
     let pb = dir.join("poses_bounds.npy");
     let poses = llff::read_poses_bounds(&pb)?;
     let videos = videos_in(dir)?;
@@ -310,7 +303,7 @@ pub fn import_n3dv(
         let intrinsics = Intrinsics { fx: f, fy: f, cx, cy, lens: Lens::Pinhole };
         cams.push(VideoCamera { rig: RigCamera { camera, intrinsics }, video: v.clone() });
     }
-    write_video_scene(&cams, out, frames, downscale, size, format!("n3dv:{}", dir.display()), progress)
+    write_video_scene(&cams, out, sel, format!("n3dv:{}", dir.display()), progress)
 }
 
 #[cfg(test)]
