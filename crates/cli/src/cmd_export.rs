@@ -49,6 +49,9 @@ pub struct ExportArgs {
     /// TSDF truncation in voxels (2DGS: 5).
     #[arg(long, default_value_t = MeshConfig::default().trunc_voxels)]
     trunc_voxels: f64,
+    /// Rendered depths beyond this are not fused (scene units; default: the far side of the grid).
+    #[arg(long)]
+    max_depth: Option<f64>,
 }
 
 pub fn run_export(a: ExportArgs) -> Result<()> {
@@ -64,13 +67,20 @@ pub fn run_export(a: ExportArgs) -> Result<()> {
     if frames.is_empty() {
         bail!("the frame selection is empty (the model has {} frames)", model.frames);
     }
-    if !(a.mesh_resolution >= 8 && a.trunc_voxels > 0.0 && a.voxel.is_none_or(|v| v > 0.0 && v.is_finite())) {
-        bail!("--mesh-resolution must be at least 8, --trunc-voxels and --voxel positive");
+    let positive = |v: Option<f64>| v.is_none_or(|v| v > 0.0 && v.is_finite());
+    if !(a.mesh_resolution >= 8 && a.trunc_voxels > 0.0 && positive(a.voxel) && positive(a.max_depth)) {
+        bail!("--mesh-resolution must be at least 8, --trunc-voxels, --voxel and --max-depth positive");
     }
     let scene = a.scene.as_ref().map(|p| uf_io::Scene::open(p)).transpose()?;
     let cams: Vec<uf_geom::Camera> =
         scene.as_ref().map_or(Vec::new(), |s| s.train_indices().into_iter().map(|i| s.cameras[i].clone()).collect());
-    let cfg = MeshConfig { resolution: a.mesh_resolution, trunc_voxels: a.trunc_voxels, voxel: a.voxel, ..MeshConfig::default() };
+    let cfg = MeshConfig {
+        resolution: a.mesh_resolution,
+        trunc_voxels: a.trunc_voxels,
+        voxel: a.voxel,
+        max_depth: a.max_depth,
+        ..MeshConfig::default()
+    };
     let sequence = a.frame.is_none();
     let base = a.out.clone().unwrap_or_else(|| a.model.join("frames"));
     let paths = |f: usize| -> (PathBuf, PathBuf) {

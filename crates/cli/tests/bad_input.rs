@@ -342,13 +342,13 @@ fn bad_importer_inputs_give_one_line_errors() {
     assert_one_line_error(&out, "transforms.json", "frames", "transforms without frames");
     let sp: PathBuf = d.path().join("sparse");
     std::fs::create_dir_all(&sp).unwrap();
-    std::fs::write(sp.join("cameras.txt"), "1 FOV 40 30 1 1 1 1 0.5\n").unwrap();
+    std::fs::write(sp.join("cameras.txt"), "1 KANNALA 40 30 1 1 1 1 0.5\n").unwrap();
     std::fs::write(sp.join("images.txt"), "1 1 0 0 0 0 0 0 1 a.png\n\n").unwrap();
     let imgs = d.path().join("images");
     uf_io::RgbImage::new(40, 30).write(&imgs.join("a.png")).unwrap();
     let out =
         bin().args(["import", "--colmap"]).arg(&sp).arg("--images").arg(&imgs).arg("--out").arg(d.path().join("o2")).output().unwrap();
-    assert_one_line_error(&out, "sparse", "FOV", "unsupported COLMAP model");
+    assert_one_line_error(&out, "cameras.txt", "KANNALA", "unknown COLMAP model");
     // An import that fails after writing its first image leaves no --out and no staging folder.
     let ns = d.path().join("ns");
     uf_io::RgbImage::new(8, 6).write(&ns.join("a.png")).unwrap();

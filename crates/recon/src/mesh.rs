@@ -22,11 +22,14 @@ pub struct MeshConfig {
     pub voxel: Option<f64>,
     /// Pixels whose rendered opacity is below this carry no depth.
     pub min_alpha: f64,
+    /// Depths beyond this are ignored (scene units); default: the farthest grid corner from
+    /// each camera, plus the truncation.
+    pub max_depth: Option<f64>,
 }
 
 impl Default for MeshConfig {
     fn default() -> Self {
-        MeshConfig { resolution: 192, trunc_voxels: 5.0, voxel: None, min_alpha: 0.5 }
+        MeshConfig { resolution: 192, trunc_voxels: 5.0, voxel: None, min_alpha: 0.5, max_depth: None }
     }
 }
 
@@ -171,7 +174,7 @@ pub fn tsdf_mesh(g: &Gaussians, cams: &[Camera], background: [f64; 3], cfg: &Mes
                 cam.to_camera(c).z
             })
             .fold(0.0, f64::max);
-        vol.integrate(cam, &depth, &r.rgb, far + trunc, trunc);
+        vol.integrate(cam, &depth, &r.rgb, cfg.max_depth.unwrap_or(far + trunc), trunc);
     }
     Ok(vol.extract())
 }
