@@ -140,6 +140,29 @@ fn videos_and_n3dv_import_with_exact_frames_order_and_sync() {
         }
     }
 
+    // One video shorter than the others: the scene has the shortest video's frames, the longer
+    // videos' extra frames are not left behind.
+    let short = d.path().join("short");
+    std::fs::create_dir_all(&short).unwrap();
+    for c in &cams {
+        let n = c["name"].as_str().unwrap();
+        std::fs::copy(videos.join(format!("{n}.mp4")), short.join(format!("{n}.mp4"))).unwrap();
+    }
+    let first = cams[0]["name"].as_str().unwrap();
+    let o = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-i"])
+        .arg(videos.join(format!("{first}.mp4")))
+        .args(["-frames:v", "4", "-c:v", "libx264", "-crf", "8", "-pix_fmt", "yuv444p"])
+        .arg(short.join(format!("{first}.mp4")))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out5 = d.path().join("from_short");
+    let msg = run_ok(&["import", "--videos", short.to_str().unwrap(), "--cameras", cal.to_str().unwrap(), "--out", out5.to_str().unwrap()]);
+    assert!(msg.contains("4 frame") && msg.contains("the first 4 of each are used"), "{msg}");
+    let last = cams[1]["name"].as_str().unwrap();
+    assert!(out5.join("images").join(last).join("00003.png").exists() && !out5.join("images").join(last).join("00004.png").exists());
+
     // Without ffmpeg on PATH: one line naming it.
     let o = bin()
         .env("PATH", "")

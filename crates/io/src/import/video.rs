@@ -188,32 +188,24 @@ pub fn write_video_scene(
     let layout = Layout { root: out.to_path_buf() };
     let tmp = out.join(".frames");
     let mut notes = Vec::new();
-    let mut counts = Vec::new();
     let mut fps = 30.0;
     let mut jsons = Vec::new();
-    // Extract first (the frame count of the scene is the shortest video's), then convert.
-    let mut extracted = Vec::new();
-    for (i, c) in cams.iter().enumerate() {
+    // One camera at a time: decode, convert, delete the decoded frames (temporary disk stays one
+    // camera's). The scene has as many frames as the shortest video; longer ones are cut after.
+    let mut counts = Vec::new();
+    for (k, c) in cams.iter().enumerate() {
         let (w, h, f) = probe(&c.video)?;
-        if i == 0 {
+        if k == 0 {
             fps = f / frames.step as f64;
         }
         let files = extract(&c.video, &tmp.join(&c.rig.camera.name), frames)?;
         counts.push(files.len());
-        extracted.push((w, h, files));
-    }
-    let n = *counts.iter().min().expect("at least one camera");
-    if counts.iter().any(|&c| c != n) {
-        notes.push(format!("videos have {:?} frames in the selection: the first {n} of each are used", counts));
-    }
-    let total = n * cams.len();
-    for (k, (c, (w, h, files))) in cams.iter().zip(&extracted).enumerate() {
         // The calibration may be of another resolution than the decoded video: scale it.
         let mut ki = c.rig.intrinsics.clone();
-        let (sx, sy) = (*w as f64 / c.rig.camera.width as f64, *h as f64 / c.rig.camera.height as f64);
+        let (sx, sy) = (w as f64 / c.rig.camera.width as f64, h as f64 / c.rig.camera.height as f64);
         (ki.fx, ki.fy, ki.cx, ki.cy) = (ki.fx * sx, ki.fy * sy, ki.cx * sx, ki.cy * sy);
-        let full = size.unwrap_or((*w, *h));
-        let remap = (!ki.lens.is_identity() || full != (*w, *h)).then(|| Undistort::new(&ki, (*w, *h), full));
+        let full = size.unwrap_or((w, h));
+        let remap = (!ki.lens.is_identity() || full != (w, h)).then(|| Undistort::new(&ki, (w, h), full));
         if !ki.lens.is_identity() {
             notes.push(format!("{}: distortion removed (resampled to pinhole)", c.rig.camera.name));
         }
@@ -221,20 +213,29 @@ pub fn write_video_scene(
         (cam.fx, cam.fy, cam.cx, cam.cy) = remap.as_ref().map_or((ki.fx, ki.fy, ki.cx, ki.cy), |u| u.out_k);
         (cam.width, cam.height) = full;
         let cam = super::downscaled(&cam, downscale);
-        for (f, file) in files.iter().take(n).enumerate() {
+        for (f, file) in files.iter().enumerate() {
             let mut img = super::read_flattened(file, super::Background::Black)?;
-            if (img.width, img.height) != (*w, *h) {
+            if (img.width, img.height) != (w, h) {
                 return Err(Error::new(&c.video, format!("frame {f} is {}x{}, the stream says {w}x{h}", img.width, img.height)));
             }
             if let Some(u) = &remap {
                 img = u.image(&img);
             }
-            let img = super::shrink(img, cam.width, cam.height);
-            img.write(&layout.image(&cam.name, f))?;
-            progress(k * n + f + 1, total);
+            super::shrink(img, cam.width, cam.height).write(&layout.image(&cam.name, f))?;
+            progress(k * files.len() + f + 1, cams.len() * files.len()); // assumes equal lengths
         }
         let _ = std::fs::remove_dir_all(tmp.join(&c.rig.camera.name));
         jsons.push(CameraJson::from_camera(&cam));
+    }
+    let n = *counts.iter().min().expect("at least one camera");
+    if counts.iter().any(|&c| c != n) {
+        notes.push(format!("videos have {counts:?} frames in the selection: the first {n} of each are used"));
+        for (c, &k) in jsons.iter().zip(&counts) {
+            for f in n..k {
+                let p = layout.image(&c.name, f);
+                std::fs::remove_file(&p).map_err(|e| Error::new(&p, format!("cannot remove: {e}")))?;
+            }
+        }
     }
     let _ = std::fs::remove_dir_all(&tmp);
     let mut extra = serde_json::Map::new();
