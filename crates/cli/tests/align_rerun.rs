@@ -14,22 +14,16 @@ fn align_hands_its_outputs_to_unifusion_rerun() {
     common::run_ok(&["synth", "--preset", "tiny", "--frames", "2", "--out", scene.to_str().unwrap()]);
     let out = d.path().join("align");
     let rrd = d.path().join("a.rrd");
+    let align = |path: &str| {
+        let (s, o, r) = (scene.to_str().unwrap(), out.to_str().unwrap(), rrd.to_str().unwrap());
+        bin()
+            .env("PATH", path)
+            .args(["align", "--scene", s, "--out", o, "--iters", "5", "--preset", "fast", "--rerun", r])
+            .output()
+            .unwrap()
+    };
     // Not found: refused up front, nothing written.
-    let o = bin()
-        .env("PATH", "/usr/bin:/bin")
-        .args([
-            "align",
-            "--scene",
-            scene.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--iters",
-            "5",
-            "--rerun",
-            rrd.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let o = align("/usr/bin:/bin");
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("unifusion-rerun") && e.trim().lines().count() == 1, "{e}");
     assert!(!out.exists());
@@ -40,23 +34,7 @@ fn align_hands_its_outputs_to_unifusion_rerun() {
     std::fs::write(&stub, format!("#!/bin/sh\necho \"$@\" > {}\ntouch \"$6\"\n", d.path().join("args").display())).unwrap();
     std::fs::set_permissions(&stub, std::fs::Permissions::from_mode(0o755)).unwrap();
     let path = format!("{}:/usr/bin:/bin", tools.display());
-    let o = bin()
-        .env("PATH", path)
-        .args([
-            "align",
-            "--scene",
-            scene.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--iters",
-            "5",
-            "--preset",
-            "fast",
-            "--rerun",
-            rrd.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let o = align(&path);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let args = std::fs::read_to_string(d.path().join("args")).unwrap();
     assert_eq!(
