@@ -284,7 +284,7 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
             let _ = write!(h, "<tr><th>{lab}</th><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>", fmt(&m["novel_view"]["psnr"]), fmt(&m["novel_view"]["ssim"]), fmt(&m["novel_view"]["lpips"]), fmt(&m["novel_view"]["depth_abs_rel"]), fmt(&m["novel_view"]["dynamic_psnr"]), fmt(&m["novel_time"]["psnr"]), fmt(&m["train_views"]["psnr"]), m["splats"], fmt(&m["ms_per_iter"]));
         }
         h.push_str("</table>");
-        h.push_str("<p>Look at a model in 4D (orbit, timeline, depth / normal modes) with the viewer:</p><pre>");
+        h.push_str("<p>Look at a model in 4D (orbit, timeline, depth / normal modes) with the viewer: run one of these, then open <a href=\"http://127.0.0.1:8765/\">http://127.0.0.1:8765/</a>.</p><pre>");
         for (d, _, _) in &metrics {
             let _ = writeln!(h, "unifusion view --model {} --scene {}", run.join(d).display(), run.join("scene").display());
         }
