@@ -113,10 +113,12 @@ fn mono(scene: &mut Scene, weights: &std::path::Path, encoder: Option<&str>, inp
     let model = DepthAnything::load(weights, enc)?;
     let views: Vec<(usize, usize)> = scene.train_indices().into_iter().flat_map(|c| (0..scene.frames()).map(move |f| (c, f))).collect();
     let pb = crate::progress::bar(views.len() as u64, "depth");
+    // mono/ is staged and swapped in whole: an interrupted run keeps the previous priors.
+    let staged = uf_io::atomic::StagedDir::new(&scene.root().join("mono"))?;
     for &(c, f) in &views {
         let img = scene.image(c, f)?;
         let name = &scene.cameras[c].name;
-        let path = scene.layout.mono(name, f);
+        let path = staged.path.join(name).join(format!("{f:05}.npy"));
         let d = model.infer(&img, input_size).map_err(|e| anyhow::anyhow!("{}: inference failed: {e}", path.display()))?;
         if d.iter().any(|v| !v.is_finite()) {
             bail!("{}: the network produced non-finite disparity", path.display());
@@ -125,6 +127,8 @@ fn mono(scene: &mut Scene, weights: &std::path::Path, encoder: Option<&str>, inp
         pb.inc(1);
     }
     pb.finish_and_clear();
+    staged.keep_others()?;
+    staged.commit()?;
     scene.json.mono_kind = uf_io::MonoKind::Disparity;
     uf_io::scene::write_scene_json(scene.root(), &scene.json)?;
     println!("mono: {} disparity maps from {}", views.len(), weights.display());

@@ -46,6 +46,13 @@ fn triangulated_reference_agrees_with_ground_truth() {
     let d = tempfile::tempdir().unwrap();
     let s = images_only(d.path());
     let out = run_ok(&["prepare", "--scene", s.to_str().unwrap()]);
+    // reference/ is written through a staging folder swapped in whole: none is left behind.
+    let left: Vec<String> = std::fs::read_dir(&s)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
     let line = out.lines().find_map(|l| l.strip_prefix("reference: ")).expect(&out);
     let v: serde_json::Value = serde_json::from_str(line).unwrap();
     let pts = v["points_matched"].as_u64().unwrap() + v["points_tracked"].as_u64().unwrap();

@@ -97,20 +97,30 @@ fn project_set(scene: &Scene, c: usize, positions: &[DVec3], conf: &[f32], mut k
     }
 }
 
-/// Writes the maps for every frame of the given cameras (atomically, file by file) and, when
-/// given, the point table as `reference/points.ply` named in scene.json.
+/// Writes the maps for every frame of the given cameras and, when given, the point table as
+/// `reference/points.ply` named in scene.json. The whole `reference/` folder is staged and
+/// swapped in at the end (`uf_io::atomic::StagedDir`): an interrupted run leaves the previous
+/// reference whole, never a mix of old and new maps; files it does not rewrite are kept.
 pub fn write(scene: &Scene, cams: &[usize], maps: &Maps, points: Option<&VertexTable>) -> Result<()> {
-    let l = &scene.layout;
+    let staged = uf_io::atomic::StagedDir::new(&scene.root().join("reference"))?;
+    // The staged folder stands in for reference/: a layout rooted one level above it.
+    let l = uf_io::scene::Layout { root: staged.path.join("root") };
+    let inner = |p: std::path::PathBuf| staged.path.join(p.strip_prefix(l.root.join("reference")).expect("a reference path"));
     for (k, &c) in cams.iter().enumerate() {
         let name = &scene.cameras[c].name;
         for (f, (d, cf)) in maps[k].iter().enumerate() {
-            arrays::write_f32_2d(&l.reference(name, f), d)?;
-            arrays::write_f32_2d(&l.reference_conf(name, f), cf)?;
+            arrays::write_f32_2d(&inner(l.reference(name, f)), d)?;
+            arrays::write_f32_2d(&inner(l.reference_conf(name, f)), cf)?;
         }
     }
+    let rel = "reference/points.ply";
     if let Some(t) = points {
-        let rel = "reference/points.ply";
-        uf_io::ply::write_vertices(&l.reference_points(rel), t)?;
+        uf_io::ply::write_vertices(&inner(l.reference_points(rel)), t)?;
+    }
+    // Maps of cameras not rewritten here (held-out cameras of a synth scene) stay.
+    staged.keep_others()?;
+    staged.commit()?;
+    if points.is_some() {
         let mut json = scene.json.clone();
         json.extra.insert("reference_points".into(), serde_json::Value::String(rel.into()));
         uf_io::scene::write_scene_json(scene.root(), &json)?;
