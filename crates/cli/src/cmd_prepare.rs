@@ -115,10 +115,11 @@ fn mono(scene: &mut Scene, weights: &std::path::Path, encoder: Option<&str>, inp
     let pb = crate::progress::bar(views.len() as u64, "depth");
     // mono/ is staged and swapped in whole: an interrupted run keeps the previous priors.
     let staged = uf_io::atomic::StagedDir::new(&scene.root().join("mono"))?;
+    let staged_layout = uf_io::scene::Layout { root: staged.root.clone() };
     for &(c, f) in &views {
         let img = scene.image(c, f)?;
         let name = &scene.cameras[c].name;
-        let path = staged.path.join(name).join(format!("{f:05}.npy"));
+        let path = staged_layout.mono(name, f);
         let d = model.infer(&img, input_size).map_err(|e| anyhow::anyhow!("{}: inference failed: {e}", path.display()))?;
         if d.iter().any(|v| !v.is_finite()) {
             bail!("{}: the network produced non-finite disparity", path.display());

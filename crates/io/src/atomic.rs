@@ -43,12 +43,16 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     write_bytes(path, s.as_bytes())
 }
 
-/// A folder written as a whole: files go to a staging folder beside `target`
-/// (`.<name>.staging.<pid>`), and `commit` swaps it in with two renames, so that a run killed
-/// half-way leaves the previous folder whole instead of a mix of old and new files. Staging
-/// and backup folders of dead processes are removed when the next one starts.
+/// A folder written as a whole: files go to `<root>/<name>` inside a staging root beside
+/// `target` (`.<name>.staging.<pid>`), and `commit` swaps it in with two renames, so that a run
+/// killed half-way leaves the previous folder whole instead of a mix of old and new files. The
+/// staging root stands in for `target`'s parent, so a scene `Layout` rooted at `root` names the
+/// staged files. Staging and backup folders of dead processes are removed when the next starts.
 pub struct StagedDir {
+    /// The staged folder (`root/<name>`).
     pub path: PathBuf,
+    /// Its parent, standing in for `target`'s parent.
+    pub root: PathBuf,
     target: PathBuf,
 }
 
@@ -65,10 +69,11 @@ impl StagedDir {
                 let _ = std::fs::remove_dir_all(e.path());
             }
         }
-        let path = parent.join(format!(".{name}.staging.{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&path);
+        let root = parent.join(format!(".{name}.staging.{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let path = root.join(&name);
         ctx(std::fs::create_dir_all(&path), &path)?;
-        Ok(StagedDir { path, target: target.to_path_buf() })
+        Ok(StagedDir { path, root, target: target.to_path_buf() })
     }
 
     /// Copies into the staged folder whatever the current folder holds that the staged one does
@@ -94,7 +99,7 @@ impl StagedDir {
 
     /// Replaces `target` by the staged folder.
     pub fn commit(self) -> Result<()> {
-        let old = self.path.with_file_name(format!(
+        let old = self.root.with_file_name(format!(
             ".{}.old.{}",
             self.target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
             std::process::id()
@@ -104,6 +109,7 @@ impl StagedDir {
         }
         ctx(std::fs::rename(&self.path, &self.target), &self.target)?;
         let _ = std::fs::remove_dir_all(&old);
+        let _ = std::fs::remove_dir_all(&self.root);
         Ok(())
     }
 }

@@ -103,19 +103,17 @@ fn project_set(scene: &Scene, c: usize, positions: &[DVec3], conf: &[f32], mut k
 /// reference whole, never a mix of old and new maps; files it does not rewrite are kept.
 pub fn write(scene: &Scene, cams: &[usize], maps: &Maps, points: Option<&VertexTable>) -> Result<()> {
     let staged = uf_io::atomic::StagedDir::new(&scene.root().join("reference"))?;
-    // The staged folder stands in for reference/: a layout rooted one level above it.
-    let l = uf_io::scene::Layout { root: staged.path.join("root") };
-    let inner = |p: std::path::PathBuf| staged.path.join(p.strip_prefix(l.root.join("reference")).expect("a reference path"));
+    let l = uf_io::scene::Layout { root: staged.root.clone() };
     for (k, &c) in cams.iter().enumerate() {
         let name = &scene.cameras[c].name;
         for (f, (d, cf)) in maps[k].iter().enumerate() {
-            arrays::write_f32_2d(&inner(l.reference(name, f)), d)?;
-            arrays::write_f32_2d(&inner(l.reference_conf(name, f)), cf)?;
+            arrays::write_f32_2d(&l.reference(name, f), d)?;
+            arrays::write_f32_2d(&l.reference_conf(name, f), cf)?;
         }
     }
     let rel = "reference/points.ply";
     if let Some(t) = points {
-        uf_io::ply::write_vertices(&inner(l.reference_points(rel)), t)?;
+        uf_io::ply::write_vertices(&l.reference_points(rel), t)?;
     }
     // Maps of cameras not rewritten here (held-out cameras of a synth scene) stay.
     staged.keep_others()?;
