@@ -115,22 +115,20 @@ pub fn gt_metrics(scene: &Scene, p: &Problem, depths: &[Vec<f32>]) -> Result<Opt
 /// the mean is stable to ~1e-3 and the cost halves on long sequences).
 const CONSISTENCY_STRIDE: usize = 2;
 
+/// The images of `p`'s views, `[view][frame]`, read once for the point colours and the
+/// static-pixel test of the metrics without ground truth.
+pub fn view_images(scene: &Scene, p: &Problem) -> Result<Vec<Vec<uf_io::RgbImage>>, Error> {
+    (0..p.views.len()).map(|v| (0..p.frames).map(|f| scene.image(p.scene_views[v], f)).collect()).collect()
+}
+
 /// The ground-truth-free direct alignment metrics (`uf_metrics::consistency`) of depth maps in
-/// scene units, chart order of `p`, with the scene's images for the static-pixel test.
-pub fn consistency_metrics(scene: &Scene, p: &Problem, depths: &[Vec<f32>]) -> Result<Consistency, Error> {
+/// scene units, chart order of `p`, with the views' images (`view_images`).
+pub fn consistency_metrics(p: &Problem, images: &[Vec<uf_io::RgbImage>], depths: &[Vec<f32>]) -> Consistency {
     let (nv, t) = (p.views.len(), p.frames);
-    let mut images = Vec::with_capacity(nv);
-    for v in 0..nv {
-        let mut per = Vec::with_capacity(t);
-        for f in 0..t {
-            per.push(scene.image(p.scene_views[v], f)?.data);
-        }
-        images.push(per);
-    }
     let cams: Vec<&uf_geom::Camera> = p.cams.iter().collect();
     let d: Vec<Vec<&[f32]>> = (0..nv).map(|v| (0..t).map(|f| depths[v * t + f].as_slice()).collect()).collect();
-    let im: Vec<Vec<&[f32]>> = images.iter().map(|per| per.iter().map(|x| x.as_slice()).collect()).collect();
-    Ok(consistency(&cams, &d, &im, ORDER_TOL, CONSISTENCY_STRIDE))
+    let im: Vec<Vec<&[f32]>> = images.iter().map(|per| per.iter().map(|x| x.data.as_slice()).collect()).collect();
+    consistency(&cams, &d, &im, ORDER_TOL, CONSISTENCY_STRIDE)
 }
 
 /// Converts normalised depths to scene units as f32 (finite, positive).
@@ -186,11 +184,12 @@ pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, pres
             &arrays::from_vec(h, w, init[ci].clone()),
         )?;
     }
+    let images = view_images(scene, p)?;
     for f in 0..t {
         let mut pc = PointCloud::default();
         for v in 0..p.views.len() {
             let cam = &p.cams[v];
-            let img = scene.image(p.scene_views[v], f)?;
+            let img = &images[v][f];
             let d = &aligned[v * t + f];
             for (i, &z) in d.iter().enumerate() {
                 let q = cam.unproject_pixel(i % cam.width, i / cam.width, z as f64);
@@ -203,8 +202,8 @@ pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, pres
     }
     let gi = gt_metrics(scene, p, &init)?;
     let ga = gt_metrics(scene, p, &aligned)?;
-    let ci = consistency_metrics(scene, p, &init)?;
-    let ca = consistency_metrics(scene, p, &aligned)?;
+    let ci = consistency_metrics(p, &images, &init);
+    let ca = consistency_metrics(p, &images, &aligned);
     let m = Metrics {
         preset,
         config: &p.cfg,

@@ -90,8 +90,9 @@ fn short_run_improves_and_is_deterministic_for_any_thread_count() {
     eprintln!("init {mi:?}\naligned {ma:?}");
     assert!(ma.abs_rel < mi.abs_rel && ma.order_violation < mi.order_violation, "no improvement");
     // Where ground truth ranks the result above the init, so do the metrics without it.
-    let ci = uf_align::report::consistency_metrics(&s, &p, &init).unwrap();
-    let ca = uf_align::report::consistency_metrics(&s, &p, &al).unwrap();
+    let images = uf_align::report::view_images(&s, &p).unwrap();
+    let ci = uf_align::report::consistency_metrics(&p, &images, &init);
+    let ca = uf_align::report::consistency_metrics(&p, &images, &al);
     eprintln!("GT-free init {ci:?}\nGT-free aligned {ca:?}");
     assert!(ca.cross_view_abs_rel < ci.cross_view_abs_rel && ca.order_violation < ci.order_violation, "GT-free ranking");
     assert!(al.iter().flatten().all(|v| v.is_finite() && *v > 0.0));

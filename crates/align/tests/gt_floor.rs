@@ -25,8 +25,9 @@ fn ground_truth_depth_has_near_zero_alignment_errors() {
     assert!(mi.abs_rel > 0.02 && mi.order_violation > m.order_violation && mi.reprojection_px > m.reprojection_px);
     // The metrics without ground truth: (near) zero on the truth, which they never saw, and
     // clearly worse on the affine initialisation.
-    let c = uf_align::report::consistency_metrics(&scene, &p, &gts).unwrap();
-    let ci = uf_align::report::consistency_metrics(&scene, &p, &init).unwrap();
+    let images = uf_align::report::view_images(&scene, &p).unwrap();
+    let c = uf_align::report::consistency_metrics(&p, &images, &gts);
+    let ci = uf_align::report::consistency_metrics(&p, &images, &init);
     eprintln!("GT-free on GT: {c:?}\nGT-free on init: {ci:?}");
     assert!(c.cross_view_pixels > 1000 && c.temporal_pixels > 1000, "{c:?}");
     assert!(c.cross_view_abs_rel < 0.01 && c.cross_view_agree > 0.95 && c.reprojection_px < 0.3, "{c:?}");
