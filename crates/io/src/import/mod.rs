@@ -251,22 +251,21 @@ pub fn import_colmap(
         }
     }
     let split_of = |i: usize| if test_every > 0 && i.is_multiple_of(test_every) { uf_geom::Split::Test } else { uf_geom::Split::Train };
-    // One resampling map per (COLMAP camera, image size), shared by its images.
-    let mut maps: std::collections::HashMap<(u32, usize, usize), std::sync::Arc<undistort::Undistort>> = Default::default();
+    // One pinhole camera (and resampling map) per (COLMAP camera, image size), shared by its images.
+    let mut pinholes: std::collections::HashMap<(u32, usize, usize), undistort::Pinhole> = Default::default();
     let mut cam_from = |cc: &colmap::ColmapCamera, name: String, c2w: uf_geom::DMat4, img: &Path, i: usize| -> Result<(Camera, _)> {
         let (iw, ih) = image::image_dimensions(img).map_err(|e| Error::new(img, format!("cannot read image: {e}")))?;
-        let (iw, ih) = (iw as usize, ih as usize);
-        let mut k = cc.intrinsics().map_err(|m| Error::new(sparse, m))?;
-        // Intrinsics follow the size of the images found (COLMAP's may be of the originals).
-        let (sx, sy) = (iw as f64 / cc.width as f64, ih as f64 / cc.height as f64);
-        (k.fx, k.fy, k.cx, k.cy) = (k.fx * sx, k.fy * sy, k.cx * sx, k.cy * sy);
-        let out_size = size.unwrap_or((iw, ih));
-        let remap = (!k.lens.is_identity() || out_size != (iw, ih)).then(|| {
-            maps.entry((cc.id, iw, ih)).or_insert_with(|| std::sync::Arc::new(undistort::Undistort::new(&k, (iw, ih), out_size))).clone()
-        });
-        let (fx, fy, cx, cy) = remap.as_ref().map_or((k.fx, k.fy, k.cx, k.cy), |u| u.out_k);
-        let camera = Camera { name, split: split_of(i), width: out_size.0, height: out_size.1, fx, fy, cx, cy, camera_to_world: c2w };
-        Ok((camera, remap))
+        let found = (iw as usize, ih as usize);
+        let ph = match pinholes.entry((cc.id, found.0, found.1)) {
+            std::collections::hash_map::Entry::Occupied(e) => e.get().clone(),
+            std::collections::hash_map::Entry::Vacant(e) => {
+                let k = cc.intrinsics().map_err(|m| Error::new(sparse, m))?;
+                e.insert(undistort::Pinhole::of(&k, (cc.width, cc.height), found, size)).clone()
+            }
+        };
+        let (fx, fy, cx, cy) = ph.k;
+        let camera = Camera { name, split: split_of(i), width: ph.size.0, height: ph.size.1, fx, fy, cx, cy, camera_to_world: c2w };
+        Ok((camera, ph.remap))
     };
     let mut views = Vec::new();
     if !model.images.is_empty() {

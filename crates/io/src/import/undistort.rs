@@ -7,6 +7,29 @@ use crate::images::RgbImage;
 use uf_geom::lens::Intrinsics;
 use uf_geom::sampling::Bilinear;
 
+/// What an importer writes for a source camera: pinhole intrinsics (fx, fy, cx, cy), the image
+/// size, and the resampling from the source images when the lens distorts or the size changes.
+#[derive(Clone, Debug)]
+pub struct Pinhole {
+    pub k: (f64, f64, f64, f64),
+    pub size: (usize, usize),
+    pub remap: Option<std::sync::Arc<Undistort>>,
+}
+
+impl Pinhole {
+    /// For a camera with intrinsics `k` calibrated at `calib_size` whose images are `found` in
+    /// size, written at `out` (default: `found`). `k` is first scaled to the images found (a
+    /// calibration may be of the full-resolution originals).
+    pub fn of(k: &Intrinsics, calib_size: (usize, usize), found: (usize, usize), out: Option<(usize, usize)>) -> Pinhole {
+        let mut k = k.clone();
+        let (sx, sy) = (found.0 as f64 / calib_size.0 as f64, found.1 as f64 / calib_size.1 as f64);
+        (k.fx, k.fy, k.cx, k.cy) = (k.fx * sx, k.fy * sy, k.cx * sx, k.cy * sy);
+        let size = out.unwrap_or(found);
+        let remap = (!k.lens.is_identity() || size != found).then(|| std::sync::Arc::new(Undistort::new(&k, found, size)));
+        Pinhole { k: remap.as_ref().map_or((k.fx, k.fy, k.cx, k.cy), |u| u.out_k), size, remap }
+    }
+}
+
 /// A per-pixel resampling map from a distorted source camera to a pinhole output camera.
 #[derive(Clone, Debug)]
 pub struct Undistort {

@@ -13,7 +13,7 @@
 //! Distorted cameras are resampled to pinhole images (`undistort`), then `--downscale` shrinks
 //! them with an area filter.
 
-use super::{colmap, d3dgs::FrameRange, llff, undistort::Undistort, ImportReport};
+use super::{colmap, d3dgs::FrameRange, llff, undistort::Pinhole, ImportReport};
 use crate::error::{Error, Result};
 use crate::scene::{write_scene_json, CameraJson, Layout, MonoKind, SceneJson};
 use serde::Deserialize;
@@ -200,25 +200,21 @@ pub fn write_video_scene(
         }
         let files = extract(&c.video, &tmp.join(&c.rig.camera.name), frames)?;
         counts.push(files.len());
-        // The calibration may be of another resolution than the decoded video: scale it.
-        let mut ki = c.rig.intrinsics.clone();
-        let (sx, sy) = (w as f64 / c.rig.camera.width as f64, h as f64 / c.rig.camera.height as f64);
-        (ki.fx, ki.fy, ki.cx, ki.cy) = (ki.fx * sx, ki.fy * sy, ki.cx * sx, ki.cy * sy);
-        let full = size.unwrap_or((w, h));
-        let remap = (!ki.lens.is_identity() || full != (w, h)).then(|| Undistort::new(&ki, (w, h), full));
-        if !ki.lens.is_identity() {
-            notes.push(format!("{}: distortion removed (resampled to pinhole)", c.rig.camera.name));
+        let rig = &c.rig.camera;
+        let ph = Pinhole::of(&c.rig.intrinsics, (rig.width, rig.height), (w, h), size);
+        if !c.rig.intrinsics.lens.is_identity() {
+            notes.push(format!("{}: distortion removed (resampled to pinhole)", rig.name));
         }
-        let mut cam = c.rig.camera.clone();
-        (cam.fx, cam.fy, cam.cx, cam.cy) = remap.as_ref().map_or((ki.fx, ki.fy, ki.cx, ki.cy), |u| u.out_k);
-        (cam.width, cam.height) = full;
+        let mut cam = rig.clone();
+        (cam.fx, cam.fy, cam.cx, cam.cy) = ph.k;
+        (cam.width, cam.height) = ph.size;
         let cam = super::downscaled(&cam, downscale);
         for (f, file) in files.iter().enumerate() {
             let mut img = super::read_flattened(file, super::Background::Black)?;
             if (img.width, img.height) != (w, h) {
                 return Err(Error::new(&c.video, format!("frame {f} is {}x{}, the stream says {w}x{h}", img.width, img.height)));
             }
-            if let Some(u) = &remap {
+            if let Some(u) = &ph.remap {
                 img = u.image(&img);
             }
             super::shrink(img, cam.width, cam.height).write(&layout.image(&cam.name, f))?;
