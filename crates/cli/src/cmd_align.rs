@@ -52,7 +52,7 @@ pub struct Args {
 fn rerun_tool() -> Option<PathBuf> {
     let name = format!("unifusion-rerun{}", std::env::consts::EXE_SUFFIX);
     let beside = std::env::current_exe().ok().and_then(|e| e.parent().map(|d| d.join(&name))).filter(|p| p.is_file());
-    beside.or_else(|| std::env::split_paths(&std::env::var_os("PATH").unwrap_or_default()).map(|d| d.join(&name)).find(|p| p.is_file()))
+    beside.or_else(|| uf_io::programs::on_path("unifusion-rerun"))
 }
 
 pub fn config_from(a: &Args) -> Result<AlignConfig> {

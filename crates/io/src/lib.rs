@@ -6,7 +6,7 @@
 //! problem. Sizes a file declares are bounded before allocation and inputs must be regular
 //! files ([`limits`]); writes go through [`atomic`] (temporary file, then rename); checkpoints
 //! carry their kind, scene and checksum ([`checkpoint`]); a run's output directory is locked
-//! and labelled with what wrote it ([`run_dir`]).
+//! and labelled with what wrote it ([`run_dir`]); external programs are found by [`programs`].
 
 pub mod arrays;
 pub mod atomic;
@@ -16,6 +16,7 @@ pub mod images;
 pub mod import;
 pub mod limits;
 pub mod ply;
+pub mod programs;
 pub mod run_dir;
 pub mod scene;
 

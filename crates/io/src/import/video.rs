@@ -103,10 +103,7 @@ pub fn read_calibration(path: &Path) -> Result<Vec<RigCamera>> {
 
 /// ffmpeg / ffprobe on PATH, or an error naming it.
 fn tool(name: &str) -> Result<PathBuf> {
-    let path = std::env::var_os("PATH").unwrap_or_default();
-    std::env::split_paths(&path)
-        .map(|d| d.join(name))
-        .find(|p| p.is_file())
+    crate::programs::on_path(name)
         .ok_or_else(|| Error::new(Path::new(name), "not found on PATH (needed to decode video; install ffmpeg, e.g. `apt install ffmpeg`)"))
 }
 
