@@ -31,20 +31,30 @@ fn colormap(t: f64) -> [u8; 3] {
     [0, 1, 2].map(|k| (S[i][k] * (1.0 - f) + S[i + 1][k] * f) as u8)
 }
 
-fn png_b64(w: usize, h: usize, rgb: Vec<u8>) -> String {
+/// An RGB image as a PNG data URI.
+fn png_uri(w: usize, h: usize, rgb: Vec<u8>) -> String {
     let img = image::RgbImage::from_raw(w as u32, h as u32, rgb).expect("size");
     let mut bytes = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).expect("png");
-    format!("<img src=\"data:image/png;base64,{}\" width=\"{}\">", base64::engine::general_purpose::STANDARD.encode(bytes), w * 2)
+    format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(bytes))
 }
 
-/// Colour-mapped map with a shared [lo, hi] range (values <= 0 drawn black).
+/// An <img> of an RGB image shown at `scale` times its size.
+fn png_img(w: usize, h: usize, rgb: Vec<u8>, scale: usize) -> String {
+    format!("<img src=\"{}\" width=\"{}\">", png_uri(w, h, rgb), w * scale)
+}
+
+fn png_b64(w: usize, h: usize, rgb: Vec<u8>) -> String {
+    png_img(w, h, rgb, 2)
+}
+
+/// A map colour-mapped with a shared [lo, hi] range (values <= 0 drawn black).
+fn map_rgb(v: &[f32], lo: f64, hi: f64) -> Vec<u8> {
+    v.iter().flat_map(|&x| if x > 0.0 && x.is_finite() { colormap((x as f64 - lo) / (hi - lo).max(1e-9)) } else { [0, 0, 0] }).collect()
+}
+
 fn map_img(v: &[f32], w: usize, h: usize, lo: f64, hi: f64) -> String {
-    let rgb = v
-        .iter()
-        .flat_map(|&x| if x > 0.0 && x.is_finite() { colormap((x as f64 - lo) / (hi - lo).max(1e-9)) } else { [0, 0, 0] })
-        .collect();
-    png_b64(w, h, rgb)
+    png_b64(w, h, map_rgb(v, lo, hi))
 }
 
 /// Before / after depth of every training view over time: per view one image of the affine
@@ -69,9 +79,7 @@ fn depth_timeline(run: &Path, s: &uf_io::Scene) -> String {
             let (lo, hi) = b.iter().filter(|v| **v > 0.0).fold((f32::INFINITY, 0.0f32), |(l, u), &v| (l.min(v), u.max(v)));
             let side: Vec<f32> =
                 (0..hh).flat_map(|y| a[y * w..(y + 1) * w].iter().chain(&b[y * w..(y + 1) * w]).copied().collect::<Vec<_>>()).collect();
-            let img = map_img(&side, 2 * w, hh, lo as f64, hi as f64);
-            // map_img gives an <img> tag: keep its data URI for the slider.
-            uris.push(img.split('"').find(|p| p.starts_with("data:")).unwrap_or_default().to_string());
+            uris.push(png_uri(2 * w, hh, map_rgb(&side, lo as f64, hi as f64)));
         }
         if uris.len() != frames {
             continue;
@@ -261,11 +269,7 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
                     let i = (y.min(ph - 1) * pw + x.min(pw - 1)) * 3;
                     img[i..i + 3].copy_from_slice(c);
                 }
-                let _ = write!(
-                    h,
-                    "<h3>Fused point cloud, frame {f} (top view)</h3><figure>{}</figure>",
-                    png_b64(pw, ph, img).replace(&format!("width=\"{}\"", pw * 2), &format!("width=\"{pw}\""))
-                );
+                let _ = write!(h, "<h3>Fused point cloud, frame {f} (top view)</h3><figure>{}</figure>", png_img(pw, ph, img, 1));
             }
         }
     }
