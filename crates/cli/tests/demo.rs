@@ -1,11 +1,10 @@
 //! The whole pipeline through the real binary on a tiny scene: synth, align, train with and
 //! without aligned depth, render, export, report.
 
-use std::process::Command;
+mod common;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_unifusion"))
-}
+use common::bin;
+
 
 #[test]
 fn quick_demo_runs_the_whole_pipeline() {

@@ -2,18 +2,11 @@
 //! geometry (checked against ground truth), Depth Anything V2 priors from the tiny reference
 //! model (feature `dav2`), points from a PLY, and bad inputs.
 
+mod common;
+
+use common::{bin, run_ok};
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_unifusion"))
-}
-
-fn run_ok(args: &[&str]) -> String {
-    let o = bin().args(args).output().unwrap();
-    assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
 
 fn run_err(args: &[&str]) -> String {
     let o = bin().args(args).output().unwrap();

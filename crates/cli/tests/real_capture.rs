@@ -4,8 +4,11 @@
 //! image): enough splats, training views clearly better than their mean colour, renders with
 //! structure.
 
+mod common;
+
+use common::run_ok;
+
 use std::path::PathBuf;
-use std::process::Command;
 
 fn shared() -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real/panoptic_basketball");
@@ -14,12 +17,6 @@ fn shared() -> Option<PathBuf> {
     }
     assert!(std::env::var("UNIFUSION_SKIP_SHARED").is_ok(), "../shared/data/real not found (set UNIFUSION_SKIP_SHARED=1 to skip)");
     None
-}
-
-fn run_ok(args: &[&str]) -> String {
-    let o = Command::new(env!("CARGO_BIN_EXE_unifusion")).args(args).output().unwrap();
-    assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
 /// PSNR of an image against its own mean colour: what a flat render would score.

@@ -1,13 +1,12 @@
 //! Crash safety: `align` killed with SIGKILL after a checkpoint and restarted with --resume
 //! finishes with the same result as an uninterrupted run; outputs are never half-written.
 
-use std::path::Path;
-use std::process::Command;
-use std::time::{Duration, Instant};
+mod common;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_unifusion"))
-}
+use common::bin;
+
+use std::path::Path;
+use std::time::{Duration, Instant};
 
 fn read_all_depths(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut v = Vec::new();
