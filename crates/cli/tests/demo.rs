@@ -5,7 +5,6 @@ mod common;
 
 use common::bin;
 
-
 #[test]
 fn quick_demo_runs_the_whole_pipeline() {
     let d = tempfile::tempdir().unwrap();
