@@ -32,6 +32,9 @@ pub struct Args {
     /// python3 can import torch).
     #[arg(long)]
     no_peer: bool,
+    /// splat: time only the f32 path (for profiling; no ratio is printed).
+    #[arg(long)]
+    f32_only: bool,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -261,7 +264,8 @@ fn bench_splat(a: &Args) -> Result<()> {
         }
         let steps = a.steps.max(1);
         let mut times = Vec::new();
-        for precision in [Precision::F64, Precision::F32] {
+        let paths: &[Precision] = if a.f32_only { &[Precision::F32] } else { &[Precision::F64, Precision::F32] };
+        for &precision in paths {
             let settings = Settings { precision, ..Settings::default() };
             // Median over the timed steps: this machine is shared, and single steps vary by 30 %.
             let median = |mut v: Vec<f64>| {
@@ -288,6 +292,9 @@ fn bench_splat(a: &Args) -> Result<()> {
             let work = r.work().map(|w| format!(" tile_pairs={} tile_rows={}", w.pairs, w.rows)).unwrap_or_default();
             println!("splat splats={n} path={name} forward_ms={fwd:.1} forward_backward_ms={fb:.1} coverage={:.0}%{work}", 100.0 * cover);
             times.push((fwd, fb));
+        }
+        if times.len() < 2 {
+            continue;
         }
         println!(
             "splat splats={n} speedup_f32_over_f64 forward={:.2}x forward_backward={:.2}x",

@@ -369,7 +369,7 @@ impl Trainer {
         let sub = if all { Cow::Borrowed(&self.gauss) } else { Cow::Owned(temporal::select(&self.gauss, &idx)) };
         let g_t = if deformed { Cow::Owned(self.deform.apply(&sub, tg.frame, dc)) } else { sub.clone() };
         let g_t = if all { g_t } else { Cow::Owned(temporal::faded(g_t.into_owned(), &fac)) };
-        let r = render(&g_t, cam, &Settings { precision: cfg.rasteriser, ..Settings::new(cfg.background) });
+        let r = render(&g_t, cam, &Settings { precision: cfg.rasteriser, absgrad: cfg.densify_absgrad, ..Settings::new(cfg.background) });
         let (mut loss, grgb) = photometric(&r.rgb, &tg.image.data, cam.width, cam.height, cfg.lambda_dssim);
         let mut rg = RenderGrad { rgb: grgb, ..Default::default() };
         let wgt = Schedule::Exponential { final_lr: cfg.depth_weight_final, steps: cfg.iterations }.lr(cfg.depth_weight, self.iter);

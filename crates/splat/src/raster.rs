@@ -36,6 +36,9 @@ pub struct Settings {
     pub precision: Precision,
     /// Instruction set of the f32 path; None picks the best the CPU has.
     pub simd: Option<crate::fast::Simd>,
+    /// The f32 path also sums the AbsGS statistic (`ParamGrad::mean2d_abs`, zero without it:
+    /// two more accumulators per pixel in the backward kernel). The f64 reference always does.
+    pub absgrad: bool,
 }
 
 impl Settings {
@@ -46,7 +49,7 @@ impl Settings {
 
     /// The f64 reference on `background`.
     pub fn reference(background: [f64; 3]) -> Settings {
-        Settings { background, precision: Precision::F64, simd: None }
+        Settings { background, precision: Precision::F64, ..Default::default() }
     }
 }
 

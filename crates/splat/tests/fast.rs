@@ -113,9 +113,16 @@ fn f32_gradients_match_the_f64_reference() {
         let g = hard_scene(10 + seed, 300);
         let c = cam(80, 56);
         let a = render(&g, &c, &Settings::reference([0.3, 0.2, 0.1]));
-        let b = render(&g, &c, &Settings::new([0.3, 0.2, 0.1]));
+        let b = render(&g, &c, &Settings { absgrad: true, ..Settings::new([0.3, 0.2, 0.1]) });
         let wg = weights(&a, seed);
         let (ga, gb) = (backward(&g, &c, &a, &wg), backward(&g, &c, &b, &wg));
+        // Without the AbsGS sums (the kernel variant training uses by default) every other
+        // gradient is the same to the bit, and mean2d_abs is zero.
+        let plain = backward(&g, &c, &render(&g, &c, &Settings::new([0.3, 0.2, 0.1])), &wg);
+        for (p, q) in gb.iter().zip(&plain) {
+            assert_eq!(q.mean2d_abs, [0.0; 2]);
+            assert_eq!(ParamGrad { mean2d_abs: [0.0; 2], ..*p }, *q);
+        }
         for ((name, x), (_, y)) in groups(&ga).into_iter().zip(groups(&gb)) {
             let norm = x.iter().map(|v| v * v).sum::<f64>().sqrt();
             let err = x.iter().zip(&y).map(|(p, q)| (p - q).powi(2)).sum::<f64>().sqrt();
@@ -232,13 +239,15 @@ fn run(g: &Gaussians, c: &Camera, s: &Settings, threads: usize) -> (Render, Vec<
 fn same_results_for_any_thread_count_and_instruction_set() {
     let g = hard_scene(4, 500);
     let c = cam(100, 70);
-    let (r1, g1) = run(&g, &c, &Settings::new([0.1; 3]), 1);
-    for (threads, simd) in [(2, None), (3, None), (2, Some(Simd::Avx2)), (1, Some(Simd::Baseline))] {
-        let s = Settings { simd, ..Settings::new([0.1; 3]) };
-        let (r2, g2) = run(&g, &c, &s, threads);
-        for ((name, x), (_, y)) in maps(&r1).into_iter().zip(maps(&r2)) {
-            assert!(x == y, "{name} differs with {threads} threads, {simd:?}");
+    for absgrad in [false, true] {
+        let (r1, g1) = run(&g, &c, &Settings { absgrad, ..Settings::new([0.1; 3]) }, 1);
+        for (threads, simd) in [(2, None), (3, None), (2, Some(Simd::Avx2)), (1, Some(Simd::Baseline))] {
+            let s = Settings { simd, absgrad, ..Settings::new([0.1; 3]) };
+            let (r2, g2) = run(&g, &c, &s, threads);
+            for ((name, x), (_, y)) in maps(&r1).into_iter().zip(maps(&r2)) {
+                assert!(x == y, "{name} differs with {threads} threads, {simd:?}");
+            }
+            assert!(g1 == g2, "gradients differ with {threads} threads, {simd:?}, absgrad {absgrad}");
         }
-        assert!(g1 == g2, "gradients differ with {threads} threads, {simd:?}");
     }
 }

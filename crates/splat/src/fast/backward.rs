@@ -5,13 +5,13 @@
 //! so the result never depends on which thread ran which tile.
 
 use super::forward::{pass, Pass, TileRect, TileState};
-use super::lanes::{channels, constant_channels, hit, multiversion, row_span, Rows, ALPHA_MIN, LANES};
+use super::lanes::{channels, constant_channels, hit, multiversion, row_span, Hits, Rows, ALPHA_MIN, LANES};
 use super::pack::Splat32;
 use crate::raster::CH;
 
 /// Per-pair gradient of the projected quantities (in the shifted frame of `Splat32`):
 /// colour (3), normal (3), alpha0, t0' (3), t1' (3), t2 (3), c2d (2), and the AbsGS sums
-/// (`ProjGrad::centre_abs`, 2).
+/// (`ProjGrad::centre_abs`, 2; zero unless `Settings::absgrad`).
 pub const G: usize = 20;
 pub type PairGrad = [f32; G];
 
@@ -31,7 +31,15 @@ impl TileGrad {
 }
 
 #[inline(always)]
-fn backward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) {
+fn backward_body<const ABS: bool>(
+    splats: &[Splat32],
+    list: &[u32],
+    rect: TileRect,
+    st: &TileState,
+    gr: &TileGrad,
+    bg: [f32; 3],
+    out: &mut [PairGrad],
+) {
     let mut t = st.t;
     let mut suffix: [Rows; CH] = [[[0.0; LANES]; LANES]; CH];
     for c in 0..3 {
@@ -74,9 +82,8 @@ fn backward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileStat
             };
             match p {
                 Pass::Skip => {}
-                Pass::Half(0) => accumulate::<{ LANES / 2 }, 0>(s, kk, base, dy, hv, &mut row, &mut acc),
-                Pass::Half(_) => accumulate::<{ LANES / 2 }, { LANES / 2 }>(s, kk, base, dy, hv, &mut row, &mut acc),
-                Pass::Row => accumulate::<LANES, 0>(s, kk, base, dy, hv, &mut row, &mut acc),
+                Pass::Half(off) => accumulate::<{ LANES / 2 }, ABS>(s, kk, base, off, dy, hv, &mut row, &mut acc),
+                Pass::Row => accumulate::<LANES, ABS>(s, kk, base, 0, dy, hv, &mut row, &mut acc),
             }
         }
         out[k] = if touched { lane_sums(&acc) } else { [0.0; G] };
@@ -111,22 +118,35 @@ struct BackRow<'a> {
     gmed: &'a [f32; LANES],
 }
 
-/// Splat `s`'s gradient terms at lanes [OFF, OFF + N) of a row, added to `acc`'s lanes.
+/// Splat `s`'s gradient terms at lanes [off, off + N) of a row, added to `acc`'s lanes.
 #[inline(always)]
-fn accumulate<const N: usize, const OFF: usize>(
+fn accumulate<const N: usize, const ABS: bool>(
     s: &Splat32,
     kk: u32,
     base: f32,
+    off: usize,
     dy: f32,
     hv: [f32; 3],
     row: &mut BackRow,
     acc: &mut [[f32; LANES]; G],
 ) {
     let f_const = constant_channels(s);
+    // The lanes' hits first; the rest only when some lane composited this splat.
+    let mut hits = Hits::<N>::default();
+    let mut any = false;
     for i in 0..N {
-        let l = OFF + i;
+        let l = off + i;
+        let h = hit(s, base + l as f32, dy, hv);
+        hits.set(i, &h);
+        any |= row.live[l] > 0.0 && kk < row.last[l] && h.alpha >= ALPHA_MIN;
+    }
+    if !any {
+        return;
+    }
+    for i in 0..N {
+        let l = off + i;
         let dx = base + l as f32;
-        let h = hit(s, dx, dy, hv);
+        let h = hits.get(i);
         let ok = row.live[l] > 0.0 && kk < row.last[l] && h.alpha >= ALPHA_MIN;
         // One division for the transmittance and the ten suffix terms.
         let inv_one_m = 1.0 / (1.0 - h.alpha);
@@ -169,22 +189,37 @@ fn accumulate<const N: usize, const OFF: usize>(
         acc[16][l] += if ok2 { dc[0] } else { 0.0 };
         acc[17][l] += if ok2 { dc[1] } else { 0.0 };
         // The pixel's own part of the centre gradient, in absolute value (one branch per pixel).
-        acc[18][l] += if ok3 {
-            dhu[2].abs()
-        } else if ok2 {
-            (s.share * dc[0]).abs()
-        } else {
-            0.0
-        };
-        acc[19][l] += if ok3 {
-            dhv[2].abs()
-        } else if ok2 {
-            (s.share * dc[1]).abs()
-        } else {
-            0.0
-        };
+        if ABS {
+            acc[18][l] += if ok3 {
+                dhu[2].abs()
+            } else if ok2 {
+                (s.share * dc[0]).abs()
+            } else {
+                0.0
+            };
+            acc[19][l] += if ok3 {
+                dhv[2].abs()
+            } else if ok2 {
+                (s.share * dc[1]).abs()
+            } else {
+                0.0
+            };
+        }
         row.t[l] = if ok { tb } else { row.t[l] };
     }
 }
 
-multiversion!(pub fn backward_tile(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) = backward_body);
+#[inline(always)]
+fn backward_plain(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) {
+    backward_body::<false>(splats, list, rect, st, gr, bg, out)
+}
+
+#[inline(always)]
+fn backward_abs(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) {
+    backward_body::<true>(splats, list, rect, st, gr, bg, out)
+}
+
+// The AbsGS sums as a compile-time variant: without them the kernel keeps two accumulators
+// and their selects per pixel fewer.
+multiversion!(pub fn backward_tile(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) = backward_plain);
+multiversion!(pub fn backward_tile_abs(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) = backward_abs);

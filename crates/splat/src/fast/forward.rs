@@ -69,15 +69,29 @@ impl<'a, const N: usize> View<'a, N> {
     }
 }
 
-/// Composites splat `s` (list position kk) over the N lanes of `v`, the first at offset
-/// (dx0, dy) from the splat's centre; returns how many lanes saturated.
+/// Composites splat `s` (list position kk) over the N lanes of `v`, lane i at offset
+/// (base + off + i, dy) from the splat's centre; returns how many lanes saturated.
 #[inline(always)]
-fn composite<const N: usize>(s: &Splat32, kk: u32, dx0: f32, dy: f32, v: &mut View<N>) -> u32 {
+fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f32, v: &mut View<N>) -> u32 {
     let f_const = constant_channels(s);
     let hv = [dy * s.t2[0] - s.t1[0], dy * s.t2[1] - s.t1[1], dy * s.t2[2] - s.t1[2]];
+    // First the lanes' alpha and depth, then - only when some active lane reaches the alpha
+    // threshold (a fifth of the rows a splat's tiles give it reach none) - the compositing.
+    let (mut alpha, mut z) = ([0.0f32; N], [0.0f32; N]);
+    let mut any = false;
+    for i in 0..N {
+        // dx as the backward computes it, so that both take the same threshold decisions.
+        let h = hit(s, base + (off + i) as f32, dy, hv);
+        alpha[i] = h.alpha;
+        z[i] = h.z;
+        any |= v.active[i] > 0.0 && h.alpha >= ALPHA_MIN;
+    }
+    if !any {
+        return 0;
+    }
     let mut ended = 0u32;
     for i in 0..N {
-        let h = hit(s, dx0 + i as f32, dy, hv);
+        let h = Lane { alpha: alpha[i], z: z[i] };
         let t = v.t[i];
         let ok = v.active[i] > 0.0 && h.alpha >= ALPHA_MIN;
         let test_t = t * (1.0 - h.alpha);
@@ -99,8 +113,16 @@ fn composite<const N: usize>(s: &Splat32, kk: u32, dx0: f32, dy: f32, v: &mut Vi
     ended
 }
 
+/// What compositing needs of a lane's `Hit`.
+struct Lane {
+    alpha: f32,
+    z: f32,
+}
+
 /// Which lanes of a tile row a splat's box needs: none, one half (8 lanes, from lane `off`),
-/// or the whole row. Small splats fit one half, and half the lanes cost half the work.
+/// or the whole row. Small splats fit one half, and half the lanes cost half the work. (A
+/// window of 8 lanes at any offset, for small boxes that straddle the halves, measured no
+/// faster.)
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
 pub enum Pass {
     Skip,
@@ -139,6 +161,7 @@ fn forward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &mut TileS
         let (r0, r1) = row_span(s, rect.oy, rect.rows);
         let kk = k as u32;
         let p = pass(s, rect.ox, rect.cols);
+        let base = ox - s.c[0];
         for r in r0..r1 {
             if row_live[r] == 0 {
                 continue;
@@ -147,10 +170,8 @@ fn forward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &mut TileS
             let at = r * LANES;
             let ended = match p {
                 Pass::Skip => 0,
-                Pass::Half(off) => {
-                    composite::<{ LANES / 2 }>(s, kk, ox + off as f32 - s.c[0], dy, &mut View::new(&mut active, st, at + off))
-                }
-                Pass::Row => composite::<LANES>(s, kk, ox - s.c[0], dy, &mut View::new(&mut active, st, at)),
+                Pass::Half(off) => composite::<{ LANES / 2 }>(s, kk, base, off, dy, &mut View::new(&mut active, st, at + off)),
+                Pass::Row => composite::<LANES>(s, kk, base, 0, dy, &mut View::new(&mut active, st, at)),
             };
             row_live[r] -= ended;
             remaining -= ended;

@@ -165,6 +165,59 @@ pub struct Hit {
     pub hu: [f32; 3],
 }
 
+/// The `Hit`s of N lanes, field by field (an array of `Hit`s, with its bools, does not
+/// vectorise: the backward ran 3x slower with one).
+pub struct Hits<const N: usize> {
+    alpha: [f32; N],
+    g: [f32; N],
+    live: [bool; N],
+    use3d: [bool; N],
+    u: [f32; N],
+    v: [f32; N],
+    z: [f32; N],
+    q: [[f32; N]; 3],
+    hu: [[f32; N]; 3],
+}
+
+impl<const N: usize> Default for Hits<N> {
+    fn default() -> Self {
+        let z = [0.0; N];
+        Hits { alpha: z, g: z, live: [false; N], use3d: [false; N], u: z, v: z, z, q: [z; 3], hu: [z; 3] }
+    }
+}
+
+impl<const N: usize> Hits<N> {
+    #[inline(always)]
+    pub fn set(&mut self, i: usize, h: &Hit) {
+        self.alpha[i] = h.alpha;
+        self.g[i] = h.g;
+        self.live[i] = h.live;
+        self.use3d[i] = h.use3d;
+        self.u[i] = h.u;
+        self.v[i] = h.v;
+        self.z[i] = h.z;
+        for c in 0..3 {
+            self.q[c][i] = h.q[c];
+            self.hu[c][i] = h.hu[c];
+        }
+    }
+
+    #[inline(always)]
+    pub fn get(&self, i: usize) -> Hit {
+        Hit {
+            alpha: self.alpha[i],
+            g: self.g[i],
+            live: self.live[i],
+            use3d: self.use3d[i],
+            u: self.u[i],
+            v: self.v[i],
+            z: self.z[i],
+            q: [self.q[0][i], self.q[1][i], self.q[2][i]],
+            hu: [self.hu[0][i], self.hu[1][i], self.hu[2][i]],
+        }
+    }
+}
+
 /// `project::NEAR` in f32.
 const NEAR32: f32 = crate::project::NEAR as f32;
 

@@ -17,7 +17,7 @@ pub use lanes::Simd;
 
 use crate::project::{Proj, ProjGrad};
 use crate::raster::{empty_render, finish_pixel, pixel_grads, Render, RenderGrad, Settings, CH, TILE};
-use backward::{backward_tile, PairGrad, TileGrad, G};
+use backward::{backward_tile, backward_tile_abs, PairGrad, TileGrad, G};
 use forward::{forward_tile, TileRect, TileState};
 use pack::Splat32;
 use rayon::prelude::*;
@@ -27,6 +27,7 @@ use uf_geom::Camera;
 #[derive(Clone)]
 pub struct Saved {
     simd: Simd,
+    absgrad: bool,
     /// Splat index of each visible splat.
     vis: Vec<u32>,
     splats: Vec<Splat32>,
@@ -89,7 +90,7 @@ pub(crate) fn render(proj: Vec<Proj>, cam: &Camera, s: &Settings) -> Render {
         .collect();
     let mut r = empty_render(proj, w, h, s.background);
     write_maps(&mut r, &tiles, s.background);
-    r.fast = Some(Box::new(Saved { simd, vis, splats, bins, tiles }));
+    r.fast = Some(Box::new(Saved { simd, absgrad: s.absgrad, vis, splats, bins, tiles }));
     r
 }
 
@@ -174,7 +175,8 @@ pub(crate) fn backward(n: usize, r: &Render, sv: &Saved, dr: &RenderGrad) -> Vec
         let (a, b) = sv.bins.ranges[ti];
         let st = &sv.tiles[ti];
         let gr = tile_grad(ti, r, st, dr);
-        backward_tile(sv.simd, &sv.splats, &sv.bins.pairs[a..b], tile_rect(ti, w, h), st, &gr, bg, out);
+        let kernel = if sv.absgrad { backward_tile_abs } else { backward_tile };
+        kernel(sv.simd, &sv.splats, &sv.bins.pairs[a..b], tile_rect(ti, w, h), st, &gr, bg, out);
     });
     // Each visible splat's pairs in pair order (= tile order), by a counting sort; then the
     // sums per splat in f64, in parallel over splats and in that order whatever the threads.
