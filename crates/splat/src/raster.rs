@@ -337,12 +337,20 @@ impl Render {
 /// Back-propagates output gradients to the splat parameters, on the path that rendered `r`.
 pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec<ParamGrad> {
     let rc = RCam::new(cam);
-    let sum = match (&r.reference, &r.fast) {
-        (Some(sv), _) => backward_reference(g, r, sv, dr),
-        (None, Some(fs)) => crate::fast::backward(g.len(), r, fs, dr),
-        (None, None) => vec![ProjGrad::default(); g.len()],
+    let each = |get: &(dyn Fn(usize) -> ProjGrad + Sync)| -> Vec<ParamGrad> {
+        (0..g.len()).into_par_iter().map(|i| project_backward(g, i, &rc, &r.proj[i], &get(i))).collect()
     };
-    (0..g.len()).into_par_iter().map(|i| project_backward(g, i, &rc, &r.proj[i], &sum[i])).collect()
+    match (&r.reference, &r.fast) {
+        (Some(sv), _) => {
+            let sum = backward_reference(g, r, sv, dr);
+            each(&|i| sum[i])
+        }
+        (None, Some(fs)) => {
+            let sums = crate::fast::backward(g.len(), r, fs, dr);
+            each(&|i| sums.get(i))
+        }
+        (None, None) => each(&|_| ProjGrad::default()),
+    }
 }
 
 /// The f64 reference backward: per-splat gradients of the projected quantities.

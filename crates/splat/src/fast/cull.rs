@@ -106,21 +106,26 @@ pub struct Bins {
 
 pub fn bin(proj: &[Proj], vis: &[u32], w: usize, h: usize) -> Bins {
     let n_tiles = w.div_ceil(TILE) * h.div_ceil(TILE);
-    // Tiles per splat in parallel, then the keys at their exact size (growing one vector of
-    // ~10^6 keys by doubling re-faults its pages at every step).
-    let lists: Vec<Vec<u32>> = vis
-        .par_iter()
-        .map(|&i| {
-            let mut t = Vec::new();
-            tiles_touched(&proj[i as usize], w, h, &mut t);
-            t
+    // Tiles per splat in parallel, in chunks of splats that each keep one flat list and a
+    // count per splat (a vector per splat costs an allocation per splat).
+    const CHUNK: usize = 2048;
+    let chunks: Vec<(Vec<u32>, Vec<u32>)> = vis
+        .par_chunks(CHUNK)
+        .map(|c| {
+            let (mut tiles, mut counts) = (Vec::new(), Vec::with_capacity(c.len()));
+            for &i in c {
+                let before = tiles.len();
+                tiles_touched(&proj[i as usize], w, h, &mut tiles);
+                counts.push((tiles.len() - before) as u32);
+            }
+            (tiles, counts)
         })
         .collect();
     // Bucket the pairs by tile (a counting sort, in splat order), then sort each tile's
     // bucket by (depth, splat) in parallel: a few hundred keys per tile sort in cache, where
     // one global sort of all pairs does not.
     let mut ranges = vec![(0usize, 0usize); n_tiles];
-    for tiles in &lists {
+    for (tiles, _) in &chunks {
         for &t in tiles {
             ranges[t as usize].1 += 1;
         }
@@ -132,12 +137,16 @@ pub fn bin(proj: &[Proj], vis: &[u32], w: usize, h: usize) -> Bins {
     }
     let mut fill: Vec<usize> = ranges.iter().map(|r| r.0).collect();
     let mut keys = vec![0u64; at];
-    for (v, (tiles, &i)) in lists.iter().zip(vis).enumerate() {
-        // Visible splats lie beyond the near plane, so depth > 0 and its bits sort as it does.
-        let d = ((proj[i as usize].depth as f32).to_bits() as u64) << 32;
-        for &t in tiles {
-            keys[fill[t as usize]] = d | v as u64;
-            fill[t as usize] += 1;
+    for (ci, (tiles, counts)) in chunks.iter().enumerate() {
+        let mut tiles = tiles.iter();
+        for (k, &n) in counts.iter().enumerate() {
+            let v = ci * CHUNK + k;
+            // Visible splats lie beyond the near plane, so depth > 0 and its bits sort as it does.
+            let d = ((proj[vis[v] as usize].depth as f32).to_bits() as u64) << 32;
+            for &t in tiles.by_ref().take(n as usize) {
+                keys[fill[t as usize]] = d | v as u64;
+                fill[t as usize] += 1;
+            }
         }
     }
     let mut buckets: Vec<&mut [u64]> = Vec::with_capacity(n_tiles);

@@ -3,7 +3,8 @@
 //! ray-splat evaluation of one tile row. Kernels are written as loops over the 16 pixels of a
 //! tile row with selects instead of branches; each is compiled three times (AVX-512, AVX2 +
 //! FMA, baseline) and the same operations in the same order run on every level, so the three
-//! give bit-identical results (Rust never contracts a * b + c into an FMA on its own).
+//! give bit-identical results (Rust never contracts a * b + c into an FMA on its own, and an
+//! explicit `mul_add` is exactly rounded everywhere).
 
 use super::pack::Splat32;
 
@@ -88,11 +89,13 @@ macro_rules! multiversion {
 }
 pub(crate) use multiversion;
 
-/// e^x for x <= 0: range reduction by ln 2 and a degree-6 Taylor polynomial on
-/// |r| <= ln2 / 2, relative error under 2e-7; exactly 0 below -30 (e^-30 ~ 1e-13, far below
-/// any alpha that counts). That flush matters for
-/// speed: most lanes of a row lie far outside a splat, and e^-87 ~ 1e-38 would make the
-/// products that follow subnormal, which costs ~100 cycles per vector operation.
+/// e^x for x <= 0: range reduction by ln 2 and a degree-6 Taylor polynomial on |r| <= ln2 / 2
+/// (Horner in fused multiply-adds: exactly rounded on every level, in software on the
+/// baseline one, so the levels still agree to the bit), relative error under 2.5e-7
+/// (measured 2.2e-7); exactly 0 below -30 (e^-30 ~ 1e-13, far below any alpha that counts).
+/// That flush matters for speed: most lanes of a row lie far outside a splat, and
+/// e^-87 ~ 1e-38 would make the products that follow subnormal, which costs ~100 cycles per
+/// vector operation.
 #[inline(always)]
 pub fn exp_neg(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
@@ -100,9 +103,12 @@ pub fn exp_neg(x: f32) -> f32 {
     const LN2_LO: f32 = 1.428_606_8e-6;
     let far = x < -30.0;
     let x = x.max(-30.0);
-    let n = (x * LOG2E + 0.5).floor();
-    let r = x - n * LN2_HI - n * LN2_LO;
-    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    let n = x.mul_add(LOG2E, 0.5).floor();
+    let r = (-n).mul_add(LN2_LO, (-n).mul_add(LN2_HI, x));
+    let mut p = r.mul_add(1.0 / 720.0, 1.0 / 120.0);
+    for c in [1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        p = p.mul_add(r, c);
+    }
     // Safety: n is an integer in [-44, 0] (x was clamped), so the conversion is exact; the
     // checked `as` cast would not vectorise (it tests every lane for NaN and range).
     let ni: i32 = unsafe { n.to_int_unchecked() };
@@ -255,4 +261,26 @@ pub fn clip_span([lo, hi]: [u32; 2], o: usize, n: usize) -> (usize, usize) {
 #[inline(always)]
 pub fn row_span(s: &Splat32, oy: usize, rows: usize) -> (usize, usize) {
     clip_span(s.rows, oy, rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::exp_neg;
+
+    #[test]
+    fn exp_neg_is_within_its_stated_error_and_flushes_below_minus_30() {
+        // Degree-6 Taylor on |r| <= ln2/2 truncates at (ln2/2)^7 / 7! ~ 1.2e-7 relative; the
+        // f32 rounding of the Horner steps and of the range reduction adds a few ulp (6e-8
+        // each): 2.5e-7 bounds both. Checked against f64 exp on a dense grid of [-30, 0].
+        let mut worst = 0.0f64;
+        for k in 0..=300_000 {
+            let x = -30.0 * k as f32 / 300_000.0;
+            let want = (x as f64).exp();
+            worst = worst.max((exp_neg(x) as f64 - want).abs() / want);
+        }
+        assert!(worst < 2.5e-7, "relative error {worst}");
+        assert_eq!(exp_neg(0.0), 1.0);
+        assert_eq!(exp_neg(-30.5), 0.0);
+        assert_eq!(exp_neg(-1e30), 0.0);
+    }
 }

@@ -155,8 +155,57 @@ fn tile_grad(ti: usize, r: &Render, st: &TileState, dr: &RenderGrad) -> Box<Tile
     g
 }
 
-/// Per-splat gradients of the projected quantities (indexed by splat, `n` of them).
-pub(crate) fn backward(n: usize, r: &Render, sv: &Saved, dr: &RenderGrad) -> Vec<ProjGrad> {
+/// The per-splat gradients of the projected quantities of one backward pass: the per-pair
+/// gradients and, per visible splat, where its pairs lie. `get` sums one splat's on demand,
+/// so the caller's per-splat pass (`project_backward`) reads them without a vector of
+/// `ProjGrad`s in between.
+pub(crate) struct Sums<'a> {
+    sv: &'a Saved,
+    pair_grads: Vec<PairGrad>,
+    /// Pair indices grouped by visible splat, each group in pair (= tile) order.
+    order: Vec<u32>,
+    /// Group v is `order[start[v]..start[v + 1]]`.
+    start: Vec<u32>,
+    /// Visible slot of each splat (u32::MAX: not visible).
+    slot: Vec<u32>,
+}
+
+impl Sums<'_> {
+    /// Splat i's gradient, its pairs summed in f64 in pair order whatever the threads.
+    pub fn get(&self, i: usize) -> ProjGrad {
+        let v = self.slot[i];
+        if v == u32::MAX {
+            return ProjGrad::default();
+        }
+        let v = v as usize;
+        let mut s = [0.0f64; G];
+        for &pi in &self.order[self.start[v] as usize..self.start[v + 1] as usize] {
+            for (acc, &x) in s.iter_mut().zip(&self.pair_grads[pi as usize]) {
+                *acc += x as f64;
+            }
+        }
+        let sp = &self.sv.splats[v];
+        let (cx, cy) = (sp.c[0] as f64, sp.c[1] as f64);
+        let mut pg = ProjGrad {
+            color: [s[0], s[1], s[2]],
+            normal: [s[3], s[4], s[5]],
+            alpha0: s[6],
+            c2d: [s[16], s[17]],
+            centre_abs: [s[18], s[19]],
+            ..Default::default()
+        };
+        // Undo the shift t0' = t0 - cx t2, t1' = t1 - cy t2.
+        for c in 0..3 {
+            pg.t[0][c] = s[7 + c];
+            pg.t[1][c] = s[10 + c];
+            pg.t[2][c] = s[13 + c] - cx * s[7 + c] - cy * s[10 + c];
+        }
+        pg
+    }
+}
+
+/// The backward kernels over every tile, for `n` splats; per-splat sums through `Sums::get`.
+pub(crate) fn backward<'a>(n: usize, r: &Render, sv: &'a Saved, dr: &RenderGrad) -> Sums<'a> {
     let (w, h) = (r.width, r.height);
     let bg = [r.bg[0] as f32, r.bg[1] as f32, r.bg[2] as f32];
     let mut pair_grads: Vec<PairGrad> = vec![[0.0; G]; sv.bins.pairs.len()];
@@ -178,8 +227,7 @@ pub(crate) fn backward(n: usize, r: &Render, sv: &Saved, dr: &RenderGrad) -> Vec
         let kernel = if sv.absgrad { backward_tile_abs } else { backward_tile };
         kernel(sv.simd, &sv.splats, &sv.bins.pairs[a..b], tile_rect(ti, w, h), st, &gr, bg, out);
     });
-    // Each visible splat's pairs in pair order (= tile order), by a counting sort; then the
-    // sums per splat in f64, in parallel over splats and in that order whatever the threads.
+    // Each visible splat's pairs in pair order (= tile order), by a counting sort.
     let nv = sv.vis.len();
     let mut start = vec![0u32; nv + 1];
     for &v in &sv.bins.pairs {
@@ -198,37 +246,5 @@ pub(crate) fn backward(n: usize, r: &Render, sv: &Saved, dr: &RenderGrad) -> Vec
     for (v, &i) in sv.vis.iter().enumerate() {
         slot[i as usize] = v as u32;
     }
-    (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let v = slot[i];
-            if v == u32::MAX {
-                return ProjGrad::default();
-            }
-            let v = v as usize;
-            let mut s = [0.0f64; G];
-            for &pi in &order[start[v] as usize..start[v + 1] as usize] {
-                for (acc, &x) in s.iter_mut().zip(&pair_grads[pi as usize]) {
-                    *acc += x as f64;
-                }
-            }
-            let sp = &sv.splats[v];
-            let (cx, cy) = (sp.c[0] as f64, sp.c[1] as f64);
-            let mut pg = ProjGrad {
-                color: [s[0], s[1], s[2]],
-                normal: [s[3], s[4], s[5]],
-                alpha0: s[6],
-                c2d: [s[16], s[17]],
-                centre_abs: [s[18], s[19]],
-                ..Default::default()
-            };
-            // Undo the shift t0' = t0 - cx t2, t1' = t1 - cy t2.
-            for c in 0..3 {
-                pg.t[0][c] = s[7 + c];
-                pg.t[1][c] = s[10 + c];
-                pg.t[2][c] = s[13 + c] - cx * s[7 + c] - cy * s[10 + c];
-            }
-            pg
-        })
-        .collect()
+    Sums { sv, pair_grads, order, start, slot }
 }
