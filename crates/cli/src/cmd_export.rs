@@ -52,6 +52,10 @@ pub struct ExportArgs {
     /// Rendered depths beyond this are not fused (scene units; default: the far side of the grid).
     #[arg(long)]
     max_depth: Option<f64>,
+    /// With --frames: write into an --out that holds another kind of output, the export of
+    /// another model, or files of no run.
+    #[arg(long)]
+    force: bool,
 }
 
 pub fn run_export(a: ExportArgs) -> Result<()> {
@@ -92,6 +96,7 @@ pub fn run_export(a: ExportArgs) -> Result<()> {
             (p, m)
         }
     };
+    // Every output checked before anything is written.
     for &f in &frames {
         let (sp, mp) = paths(f);
         protect_model_files(&sp, &a.model)?;
@@ -99,6 +104,17 @@ pub fn run_export(a: ExportArgs) -> Result<()> {
             uf_io::limits::output_outside(&sp, sd, "input")?;
             uf_io::limits::output_outside(&mp, sd, "input")?;
         }
+    }
+    // A sequence's folder belongs to the export of one model (a single PLY is one atomic file).
+    let _claim = match sequence {
+        true => {
+            let fp = uf_io::run_dir::file_fingerprint(&a.model.join("model.json"))?;
+            Some(uf_io::run_dir::claim(&base, "export", &a.model, fp, a.force)?)
+        }
+        false => None,
+    };
+    for &f in &frames {
+        let (sp, mp) = paths(f);
         let g = model.at(f);
         g.write_ply(&sp)?;
         if a.mesh {

@@ -43,6 +43,8 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let mut scene = Scene::open(&a.scene)?;
+    // prepare rewrites reference/ and mono/ inside the scene: one prepare at a time.
+    let _lock = uf_io::run_dir::lock(&a.scene)?;
     if let Some(w) = &a.depth_model {
         mono(&mut scene, w, a.encoder.as_deref(), a.input_size)?;
     } else if a.encoder.is_some() {

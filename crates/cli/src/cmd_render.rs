@@ -34,6 +34,10 @@ pub struct RenderArgs {
     /// advancing with the path.
     #[arg(long, requires = "model")]
     orbit: Option<usize>,
+    /// Write into an --out that holds another kind of output, the renders of another scene or
+    /// camera, or files of no run.
+    #[arg(long)]
+    force: bool,
 }
 
 /// Cameras on a circle through the training cameras' mean radius and height, looking at the
@@ -166,6 +170,7 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
             bail!("{}: camera must have positive fx, fy, size and a rigid camera_to_world", cp.display());
         }
         uf_io::limits::image_size(cp, cam.width, cam.height)?;
+        let _claim = uf_io::run_dir::claim(&a.out, "render", cp, uf_io::run_dir::file_fingerprint(cp)?, a.force)?;
         write_static(&g, &cam, &a.out, fixed.unwrap_or([0.0; 3]))?;
         println!("rendered {} splats -> {}", g.len(), a.out.display());
         return Ok(());
@@ -176,6 +181,7 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
     let scene = uf_io::Scene::open(sd)?;
     let model = Model::load(md)?;
     let bg = fixed.unwrap_or(model.background);
+    let _claim = uf_io::run_dir::claim(&a.out, "render", sd, scene.fingerprint(), a.force)?;
     if let Some(n) = a.orbit {
         return run_orbit(&scene, &model, n, bg, &a.out);
     }

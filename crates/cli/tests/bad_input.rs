@@ -568,6 +568,12 @@ fn resume_refuses_a_checkpoint_of_another_scene_or_kind() {
 
 #[test]
 fn an_output_directory_belongs_to_one_run() {
+    // Each refusal is counted for the suite's printed total.
+    let refused = std::cell::Cell::new(0);
+    let refuse = |out: &std::process::Output, file: &str, word: &str, name: &str| {
+        assert_one_line_error(out, file, word, name);
+        refused.set(refused.get() + 1);
+    };
     let base = base_scene();
     let scene = base.path().join("s");
     let other = base.path().join("other");
@@ -581,19 +587,42 @@ fn an_output_directory_belongs_to_one_run() {
     assert!(t.join("run.json").is_file() && !t.join(".unifusion.lock").exists());
     // The same run again is fine; another scene, another kind or a live writer is refused.
     assert!(train(&scene, &[]).status.success());
-    assert_one_line_error(&train(&other, &[]), "t", "another scene", "train over another scene's model");
+    refuse(&train(&other, &[]), "t", "another scene", "train over another scene's model");
     let a = bin().args(["align", "--iters", "2", "--scene"]).arg(&scene).arg("--out").arg(&t).output().unwrap();
-    assert_one_line_error(&a, "t", "train output", "align over a model");
+    refuse(&a, "t", "train output", "align over a model");
     std::fs::write(t.join(".unifusion.lock"), "1").unwrap();
-    assert_one_line_error(&train(&scene, &[]), "t", "process 1", "a second writer");
+    refuse(&train(&scene, &[]), "t", "process 1", "a second writer");
     std::fs::remove_file(t.join(".unifusion.lock")).unwrap();
     // A directory of someone's files is not taken without --force.
     let docs = base.path().join("docs");
     std::fs::create_dir_all(&docs).unwrap();
     std::fs::write(docs.join("notes.txt"), "mine").unwrap();
     let r = bin().args(["train", "--depth", "none", "--iters", "2", "--scene"]).arg(&scene).arg("--out").arg(&docs).output().unwrap();
-    assert_one_line_error(&r, "docs", "holds no run", "train into a folder of other files");
+    refuse(&r, "docs", "holds no run", "train into a folder of other files");
+    // render, export --frames and prepare follow the same rules. (Now t holds the model of
+    // `scene`; the renders are of `scene` too.)
+    let (m, s) = (t.to_str().unwrap(), scene.to_str().unwrap());
+    let r_out = base.path().join("renders");
+    let render = |scene: &str, out: &Path, extra: &[&str]| {
+        bin().args(["render", "--model", m, "--scene", scene, "--frames", "0", "--out"]).arg(out).args(extra).output().unwrap()
+    };
+    let ok = render(s, &r_out, &[]);
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    assert!(render(s, &r_out, &[]).status.success(), "rendering again into its own folder");
+    refuse(&render(s, &docs, &[]), "docs", "holds no run", "render into a folder of other files");
+    refuse(&render(s, &t, &[]), "t", "train output", "render into a model");
+    let e_out = base.path().join("seq");
+    let export = |out: &Path| bin().args(["export", "--model", m, "--frames", "all", "--out"]).arg(out).output().unwrap();
+    assert!(export(&e_out).status.success());
+    assert!(export(&e_out).status.success(), "exporting again into its own folder");
+    refuse(&export(&r_out), "renders", "render output", "export into a folder of renders");
+    refuse(&export(&docs), "docs", "holds no run", "export into a folder of other files");
+    std::fs::write(scene.join(".unifusion.lock"), "1").unwrap();
+    let p = bin().args(["prepare", "--reference", "none", "--scene", s]).output().unwrap();
+    refuse(&p, "s", "process 1", "a second prepare of one scene");
+    std::fs::remove_file(scene.join(".unifusion.lock")).unwrap();
     assert!(train(&other, &["--force"]).status.success());
+    println!("output-ownership refusals checked: {}", refused.get());
 }
 
 #[test]

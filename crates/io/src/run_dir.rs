@@ -13,7 +13,7 @@ pub const LOCK: &str = ".unifusion.lock";
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Manifest {
-    /// "align" or "train".
+    /// "align", "train", "render" or "export".
     pub kind: String,
     pub scene: String,
     /// `Scene::fingerprint` of the scene the run reads.
@@ -63,14 +63,17 @@ fn clean_temporaries(dir: &Path, depth: usize) {
     }
 }
 
-/// Claims `out` for a run of `kind` on the scene at `scene` (fingerprint `fingerprint`).
-/// `force` accepts a directory of another run or of foreign files (ours may replace theirs).
-pub fn claim(out: &Path, kind: &str, scene: &Path, fingerprint: u32, force: bool) -> Result<RunDir> {
-    if out.exists() && !out.is_dir() {
-        return Err(Error::new(out, "exists and is not a directory"));
-    }
-    ctx(std::fs::create_dir_all(out), out)?;
-    let lock = out.join(LOCK);
+/// The fingerprint of a run's source that is not a scene (a model's model.json, a camera
+/// file): CRC-32 of its bytes, read with the usual size bound.
+pub fn file_fingerprint(path: &Path) -> Result<u32> {
+    Ok(crc32fast::hash(crate::limits::read_text(path)?.as_bytes()))
+}
+
+/// Takes the advisory lock of `dir` (`.unifusion.lock`, holding this pid): refused while
+/// another live process holds it; a lock whose process is gone is taken over. For commands
+/// that write into a directory they do not own as a run (`prepare` into its scene).
+pub fn lock(dir: &Path) -> Result<RunDir> {
+    let lock = dir.join(LOCK);
     let me = std::process::id();
     match std::fs::OpenOptions::new().write(true).create_new(true).open(&lock) {
         Ok(mut f) => ctx(std::io::Write::write_all(&mut f, me.to_string().as_bytes()), &lock)?,
@@ -78,7 +81,7 @@ pub fn claim(out: &Path, kind: &str, scene: &Path, fingerprint: u32, force: bool
             let held = crate::limits::read_text(&lock).ok().and_then(|t| t.trim().parse::<u32>().ok());
             if let Some(pid) = held.filter(|&p| p != me && alive(p)) {
                 return Err(Error::new(
-                    out,
+                    dir,
                     format!("another unifusion run (process {pid}) is writing into this directory (remove {LOCK} if that process is gone)"),
                 ));
             }
@@ -87,7 +90,17 @@ pub fn claim(out: &Path, kind: &str, scene: &Path, fingerprint: u32, force: bool
         }
         Err(e) => return Err(Error::new(&lock, format!("cannot create the lock: {e}"))),
     }
-    let dir = RunDir { lock };
+    Ok(RunDir { lock })
+}
+
+/// Claims `out` for a run of `kind` on the scene at `scene` (fingerprint `fingerprint`).
+/// `force` accepts a directory of another run or of foreign files (ours may replace theirs).
+pub fn claim(out: &Path, kind: &str, scene: &Path, fingerprint: u32, force: bool) -> Result<RunDir> {
+    if out.exists() && !out.is_dir() {
+        return Err(Error::new(out, "exists and is not a directory"));
+    }
+    ctx(std::fs::create_dir_all(out), out)?;
+    let dir = lock(out)?;
     let mp = out.join(MANIFEST);
     let want = Manifest {
         kind: kind.to_string(),
