@@ -1,0 +1,203 @@
+//! The GPU device of the domain operations that have a WGSL kernel (issue 22): one wgpu
+//! adapter chosen at start (`--device auto|cpu|gpu`), storage buffers, compute dispatches and
+//! read-back. The kernels themselves live with the CPU code they mirror (`uf_splat::gpu`);
+//! this crate only knows devices and buffers. Any Vulkan, Metal or DX12 adapter serves,
+//! including lavapipe (Mesa's Vulkan on the CPU), which the tests use where no GPU is present.
+
+use std::sync::Arc;
+
+/// Which device a command runs on (`--device`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Choice {
+    /// A GPU adapter when one is present, else the CPU.
+    #[default]
+    Auto,
+    Cpu,
+    Gpu,
+}
+
+impl std::str::FromStr for Choice {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Choice, String> {
+        match s {
+            "auto" => Ok(Choice::Auto),
+            "cpu" => Ok(Choice::Cpu),
+            "gpu" => Ok(Choice::Gpu),
+            _ => Err(format!("unknown device {s:?} (auto, cpu or gpu)")),
+        }
+    }
+}
+
+/// An opened adapter with its queue.
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    /// "name (backend, device type)", printed at start.
+    pub name: String,
+    /// Mesa's lavapipe or another CPU implementation (`DeviceType::Cpu`).
+    pub software: bool,
+}
+
+impl std::fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Gpu({})", self.name)
+    }
+}
+
+/// The device `choice` names: `Ok(None)` for the CPU (asked for, or `Auto` without an
+/// adapter), an error when `Gpu` was asked for and none opens. `auto` prefers a hardware
+/// adapter over a software one; a software adapter (lavapipe) serves `gpu` and, when
+/// `UF_GPU_ALLOW_SOFTWARE=1`, `auto` (it is slower than the CPU path).
+pub fn open(choice: Choice) -> Result<Option<Arc<Gpu>>, String> {
+    if choice == Choice::Cpu {
+        return Ok(None);
+    }
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let mut adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+    // Hardware first: discrete, integrated, virtual, then CPU implementations.
+    let rank = |a: &wgpu::Adapter| match a.get_info().device_type {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    };
+    adapters.sort_by_key(rank);
+    let allow_software = choice == Choice::Gpu || std::env::var("UF_GPU_ALLOW_SOFTWARE").is_ok_and(|v| v == "1");
+    let Some(adapter) = adapters.into_iter().find(|a| allow_software || a.get_info().device_type != wgpu::DeviceType::Cpu) else {
+        return match choice {
+            Choice::Gpu => Err("--device gpu: no GPU adapter (Vulkan, Metal or DX12) was found".into()),
+            _ => Ok(None),
+        };
+    };
+    let info = adapter.get_info();
+    let limits =
+        wgpu::Limits { max_storage_buffer_binding_size: adapter.limits().max_storage_buffer_binding_size, ..wgpu::Limits::default() };
+    let desc = wgpu::DeviceDescriptor { label: Some("unifusion"), required_limits: limits, ..Default::default() };
+    let (device, queue) =
+        pollster::block_on(adapter.request_device(&desc)).map_err(|e| format!("GPU adapter {}: cannot open a device: {e}", info.name))?;
+    let software = info.device_type == wgpu::DeviceType::Cpu;
+    let name = format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type);
+    Ok(Some(Arc::new(Gpu { device, queue, name, software })))
+}
+
+/// A compiled kernel: one WGSL entry point whose bindings are storage buffers 0..n of group 0
+/// (`read` ones first, as the WGSL declares them).
+pub struct Kernel {
+    pipeline: wgpu::ComputePipeline,
+}
+
+impl Gpu {
+    pub fn kernel(&self, label: &str, wgsl: &str, entry: &str) -> Kernel {
+        let module = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(label), source: wgpu::ShaderSource::Wgsl(wgsl.into()) });
+        let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(label),
+            layout: None,
+            module: &module,
+            entry_point: Some(entry),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        Kernel { pipeline }
+    }
+
+    /// A storage buffer holding `data` (at least 4 bytes: wgpu refuses empty bindings).
+    pub fn upload<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
+        let mut bytes: Vec<u8> = bytemuck::cast_slice(data).to_vec();
+        bytes.resize(bytes.len().max(4).next_multiple_of(4), 0);
+        let buf = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: bytes.len() as u64,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        self.queue.write_buffer(&buf, 0, &bytes);
+        buf
+    }
+
+    /// A zeroed storage buffer of `len` 32-bit words.
+    pub fn zeros(&self, label: &str, len: usize) -> wgpu::Buffer {
+        self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: (4 * len.max(1)) as u64,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
+    }
+
+    /// Runs `kernel` over `groups` workgroups with `buffers` bound in order.
+    pub fn dispatch(&self, kernel: &Kernel, buffers: &[&wgpu::Buffer], groups: u32) {
+        let layout = kernel.pipeline.get_bind_group_layout(0);
+        let entries: Vec<wgpu::BindGroupEntry> =
+            buffers.iter().enumerate().map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() }).collect();
+        let bind = self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries });
+        let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
+            pass.set_pipeline(&kernel.pipeline);
+            pass.set_bind_group(0, &bind, &[]);
+            // Up to 65,535 workgroups per dimension: larger counts wrap into y.
+            let (x, y) = if groups <= 65_535 { (groups, 1) } else { (65_535, groups.div_ceil(65_535)) };
+            pass.dispatch_workgroups(x, y, 1);
+        }
+        self.queue.submit([enc.finish()]);
+    }
+
+    /// The first `len` elements of `buf`, copied back to the host.
+    pub fn read<T: bytemuck::Pod>(&self, buf: &wgpu::Buffer, len: usize) -> Result<Vec<T>, String> {
+        let bytes = len * std::mem::size_of::<T>();
+        let size = (bytes.max(4).next_multiple_of(4)) as u64;
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("read-back"),
+            size,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        enc.copy_buffer_to_buffer(buf, 0, &staging, 0, size);
+        self.queue.submit([enc.finish()]);
+        let slice = staging.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        let gpu_err = |e: &dyn std::fmt::Display| format!("GPU {}: {e}", self.name);
+        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| gpu_err(&e))?;
+        rx.recv().map_err(|e| gpu_err(&e))?.map_err(|e| gpu_err(&e))?;
+        let data = slice.get_mapped_range().map_err(|e| gpu_err(&e))?;
+        let out = bytemuck::cast_slice::<u8, T>(&data[..bytes]).to_vec();
+        drop(data);
+        staging.unmap();
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_kernel_runs_on_whatever_adapter_is_present() {
+        let Some(gpu) = open(Choice::Gpu).ok().flatten() else {
+            println!("skipped: no GPU adapter (install mesa-vulkan-drivers for lavapipe)");
+            return;
+        };
+        println!("adapter: {}", gpu.name);
+        let k = gpu.kernel(
+            "axpy",
+            "@group(0) @binding(0) var<storage, read> x: array<f32>;
+             @group(0) @binding(1) var<storage, read_write> y: array<f32>;
+             @compute @workgroup_size(64) fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+                 if id.x < arrayLength(&x) { y[id.x] = 2.0 * x[id.x] + y[id.x]; }
+             }",
+            "main",
+        );
+        let x: Vec<f32> = (0..1000).map(|i| i as f32).collect();
+        let (bx, by) = (gpu.upload("x", &x), gpu.upload("y", &vec![1.0f32; 1000]));
+        gpu.dispatch(&k, &[&bx, &by], 1000u32.div_ceil(64));
+        let y: Vec<f32> = gpu.read(&by, 1000).unwrap();
+        assert!(y.iter().enumerate().all(|(i, &v)| v == 2.0 * i as f32 + 1.0));
+    }
+}
