@@ -88,10 +88,24 @@ pub struct Kernel {
 }
 
 impl Gpu {
-    pub fn kernel(&self, label: &str, wgsl: &str, entry: &str) -> Kernel {
+    /// Compiles `entry` of `wgsl`; a WGSL or validation error comes back with its line.
+    pub fn kernel(&self, label: &str, wgsl: &str, entry: &str) -> Result<Kernel, String> {
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = self
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(label), source: wgpu::ShaderSource::Wgsl(wgsl.into()) });
+        let info = pollster::block_on(module.get_compilation_info());
+        let errors: Vec<String> = (info.messages.iter())
+            .filter(|m| m.message_type == wgpu::CompilationMessageType::Error)
+            .map(|m| match m.location {
+                Some(l) => format!("line {}:{}: {}", l.line_number, l.line_position, m.message),
+                None => m.message.clone(),
+            })
+            .collect();
+        if !errors.is_empty() {
+            drop(pollster::block_on(scope.pop()));
+            return Err(format!("kernel {label}: {}", errors.join("; ")));
+        }
         let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(label),
             layout: None,
@@ -100,7 +114,10 @@ impl Gpu {
             compilation_options: Default::default(),
             cache: None,
         });
-        Kernel { pipeline }
+        match pollster::block_on(scope.pop()) {
+            Some(e) => Err(format!("kernel {label}: {e}")),
+            None => Ok(Kernel { pipeline }),
+        }
     }
 
     /// A storage buffer holding `data` (at least 4 bytes: wgpu refuses empty bindings).
@@ -185,15 +202,17 @@ mod tests {
             return;
         };
         println!("adapter: {}", gpu.name);
-        let k = gpu.kernel(
-            "axpy",
-            "@group(0) @binding(0) var<storage, read> x: array<f32>;
+        let k = gpu
+            .kernel(
+                "axpy",
+                "@group(0) @binding(0) var<storage, read> x: array<f32>;
              @group(0) @binding(1) var<storage, read_write> y: array<f32>;
              @compute @workgroup_size(64) fn main(@builtin(global_invocation_id) id: vec3<u32>) {
                  if id.x < arrayLength(&x) { y[id.x] = 2.0 * x[id.x] + y[id.x]; }
              }",
-            "main",
-        );
+                "main",
+            )
+            .unwrap();
         let x: Vec<f32> = (0..1000).map(|i| i as f32).collect();
         let (bx, by) = (gpu.upload("x", &x), gpu.upload("y", &vec![1.0f32; 1000]));
         gpu.dispatch(&k, &[&bx, &by], 1000u32.div_ceil(64));

@@ -39,6 +39,8 @@ pub struct Settings {
     /// The f32 path also sums the AbsGS statistic (`ParamGrad::mean2d_abs`, zero without it:
     /// two more accumulators per pixel in the backward kernel). The f64 reference always does.
     pub absgrad: bool,
+    /// Run the f32 path's tile kernels on this GPU (`fast::gpu`); None: on the CPU.
+    pub gpu: Option<std::sync::Arc<crate::fast::gpu::Raster>>,
 }
 
 impl Settings {
@@ -317,6 +319,11 @@ impl Render {
     /// Whether splat i took part in this render's tiles (3DGS's `radii > 0` visibility filter).
     pub fn visible(&self, i: usize) -> bool {
         self.proj[i].visible
+    }
+
+    /// Whether the f32 path's tile kernels ran on a GPU.
+    pub fn on_gpu(&self) -> bool {
+        self.fast.as_ref().is_some_and(|s| s.on_gpu())
     }
 
     /// The f32 path's work for this render (None for the reference).

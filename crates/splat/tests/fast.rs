@@ -251,3 +251,45 @@ fn same_results_for_any_thread_count_and_instruction_set() {
         }
     }
 }
+
+#[test]
+fn gpu_kernels_match_the_cpu_f32_path() {
+    // The same f32 arithmetic per pixel on both sides, so the bounds are the f32-vs-f64 ones:
+    // outputs to 1e-5 except at rare threshold decisions taken on the other side of rounding
+    // (the GPU may contract a * b + c into one FMA, and its division rounds to 2.5 ulp), and
+    // every gradient group to 1e-4 relative (the per-tile sums run in another order: a tree
+    // over the tile's 256 pixels, where the CPU sums lanes across rows first).
+    let Some(gpu) = uf_gpu::open(uf_gpu::Choice::Gpu).ok().flatten() else {
+        println!("skipped: no GPU adapter (install mesa-vulkan-drivers for lavapipe)");
+        return;
+    };
+    println!("adapter: {}", gpu.name);
+    let raster = std::sync::Arc::new(uf_splat::fast::gpu::Raster::new(gpu).unwrap());
+    let bg = [0.2, 0.4, 0.9];
+    for (seed, absgrad) in [(0, false), (1, true)] {
+        let g = hard_scene(30 + seed, 400);
+        let c = cam(97, 61);
+        let cpu = Settings { absgrad, ..Settings::new(bg) };
+        let on_gpu = Settings { gpu: Some(raster.clone()), ..cpu.clone() };
+        let (a, b) = (render(&g, &c, &cpu), render(&g, &c, &on_gpu));
+        assert!(b.on_gpu() && !a.on_gpu());
+        for ((name, x), (_, y)) in maps(&a).into_iter().zip(maps(&b)) {
+            let scale = if matches!(name, "depth" | "median") { 5.0 } else { 1.0 };
+            let off = x.iter().zip(y).filter(|(p, q)| (*p - *q).abs() / scale > 1e-5).count();
+            assert!((off as f64) < 2e-3 * x.len() as f64, "seed {seed} {name}: {off} of {} values differ by > 1e-5", x.len());
+        }
+        let wg = weights(&a, seed);
+        let (ga, gb) = (backward(&g, &c, &a, &wg), backward(&g, &c, &b, &wg));
+        for ((name, x), (_, y)) in groups(&ga).into_iter().zip(groups(&gb)) {
+            if name == "mean2d_abs" && !absgrad {
+                assert!(y.iter().all(|&v| v == 0.0));
+                continue;
+            }
+            let norm = x.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let err = x.iter().zip(&y).map(|(p, q)| (p - q).powi(2)).sum::<f64>().sqrt();
+            assert!(norm > 0.0 && err < 1e-4 * norm, "seed {seed} {name}: relative error {}", err / norm);
+            println!("seed {seed} {name}: relative error {:.1e}", err / norm);
+        }
+    }
+    assert_eq!(uf_splat::fast::gpu::FAILURES.load(std::sync::atomic::Ordering::Relaxed), 0, "a GPU pass fell back to the CPU");
+}

@@ -9,6 +9,7 @@
 mod backward;
 mod cull;
 mod forward;
+pub mod gpu;
 mod lanes;
 mod pack;
 
@@ -21,6 +22,7 @@ use backward::{backward_tile, backward_tile_abs, PairGrad, TileGrad, G};
 use forward::{forward_tile, TileRect, TileState};
 use pack::Splat32;
 use rayon::prelude::*;
+use std::sync::Arc;
 use uf_geom::Camera;
 
 /// What the f32 forward leaves for its backward.
@@ -28,6 +30,8 @@ use uf_geom::Camera;
 pub struct Saved {
     simd: Simd,
     absgrad: bool,
+    /// The device and the view's buffers when the GPU ran the forward.
+    gpu: Option<Arc<(Arc<gpu::Raster>, gpu::Uploaded)>>,
     /// Splat index of each visible splat.
     vis: Vec<u32>,
     splats: Vec<Splat32>,
@@ -49,6 +53,11 @@ pub struct Work {
 }
 
 impl Saved {
+    /// Whether the forward ran on a GPU (its backward then does too).
+    pub fn on_gpu(&self) -> bool {
+        self.gpu.is_some()
+    }
+
     pub fn work(&self, w: usize, h: usize) -> Work {
         let rows = (self.bins.ranges.par_iter().enumerate())
             .map(|(ti, &(a, b))| {
@@ -78,20 +87,40 @@ pub(crate) fn render(proj: Vec<Proj>, cam: &Camera, s: &Settings) -> Render {
     let vis: Vec<u32> = (0..proj.len() as u32).filter(|&i| proj[i as usize].visible).collect();
     let splats: Vec<Splat32> = vis.par_iter().map(|&i| Splat32::new(&proj[i as usize])).collect();
     let bins = cull::bin(&proj, &vis, w, h);
-    let tiles: Vec<Box<TileState>> = bins
-        .ranges
-        .par_iter()
-        .enumerate()
-        .map(|(ti, &(a, b))| {
-            let mut st = TileState::new();
-            forward_tile(simd, &splats, &bins.pairs[a..b], tile_rect(ti, w, h), &mut st);
-            st
-        })
-        .collect();
+    let on_gpu = s.gpu.as_ref().and_then(|g| match g.forward(&splats, &bins, w, h, s.background, s.absgrad) {
+        Ok((tiles, up)) => Some((tiles, Arc::new((g.clone(), up)))),
+        Err(e) => {
+            gpu_failed(&e);
+            None
+        }
+    });
+    let (tiles, gpu) = match on_gpu {
+        Some((tiles, up)) => (tiles, Some(up)),
+        None => (cpu_forward(simd, &splats, &bins, w, h), None),
+    };
     let mut r = empty_render(proj, w, h, s.background);
     write_maps(&mut r, &tiles, s.background);
-    r.fast = Some(Box::new(Saved { simd, absgrad: s.absgrad, vis, splats, bins, tiles }));
+    r.fast = Some(Box::new(Saved { simd, absgrad: s.absgrad, gpu, vis, splats, bins, tiles }));
     r
+}
+
+/// The forward kernel over every tile on the CPU.
+fn cpu_forward(simd: Simd, splats: &[Splat32], bins: &cull::Bins, w: usize, h: usize) -> Vec<Box<TileState>> {
+    (bins.ranges.par_iter().enumerate())
+        .map(|(ti, &(a, b))| {
+            let mut st = TileState::new();
+            forward_tile(simd, splats, &bins.pairs[a..b], tile_rect(ti, w, h), &mut st);
+            st
+        })
+        .collect()
+}
+
+/// A GPU kernel that failed (a lost device, an out-of-memory buffer): said once, and the CPU
+/// kernels take over for that pass.
+fn gpu_failed(e: &str) {
+    gpu::FAILURES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    static SAID: std::sync::Once = std::sync::Once::new();
+    SAID.call_once(|| eprintln!("warning: {e}; the CPU kernels run instead"));
 }
 
 /// The render's maps from the tiles' accumulators, one band of tile rows per task.
@@ -204,8 +233,8 @@ impl Sums<'_> {
     }
 }
 
-/// The backward kernels over every tile, for `n` splats; per-splat sums through `Sums::get`.
-pub(crate) fn backward<'a>(n: usize, r: &Render, sv: &'a Saved, dr: &RenderGrad) -> Sums<'a> {
+/// The backward kernel over every tile on the CPU: per-pair gradients in pair order.
+fn cpu_backward(r: &Render, sv: &Saved, dr: &RenderGrad) -> Vec<PairGrad> {
     let (w, h) = (r.width, r.height);
     let bg = [r.bg[0] as f32, r.bg[1] as f32, r.bg[2] as f32];
     let mut pair_grads: Vec<PairGrad> = vec![[0.0; G]; sv.bins.pairs.len()];
@@ -227,6 +256,19 @@ pub(crate) fn backward<'a>(n: usize, r: &Render, sv: &'a Saved, dr: &RenderGrad)
         let kernel = if sv.absgrad { backward_tile_abs } else { backward_tile };
         kernel(sv.simd, &sv.splats, &sv.bins.pairs[a..b], tile_rect(ti, w, h), st, &gr, bg, out);
     });
+    pair_grads
+}
+
+/// The backward kernels over every tile, for `n` splats; per-splat sums through `Sums::get`.
+pub(crate) fn backward<'a>(n: usize, r: &Render, sv: &'a Saved, dr: &RenderGrad) -> Sums<'a> {
+    let on_gpu = sv.gpu.as_ref().and_then(|g| {
+        let grads: Vec<Box<TileGrad>> = (0..sv.bins.ranges.len()).into_par_iter().map(|ti| tile_grad(ti, r, &sv.tiles[ti], dr)).collect();
+        g.0.backward(&g.1, &grads, sv.bins.pairs.len()).map_err(|e| gpu_failed(&e)).ok()
+    });
+    let pair_grads = match on_gpu {
+        Some(p) => p,
+        None => cpu_backward(r, sv, dr),
+    };
     // Each visible splat's pairs in pair order (= tile order), by a counting sort.
     let nv = sv.vis.len();
     let mut start = vec![0u32; nv + 1];

@@ -1,0 +1,155 @@
+//! The f32 rasteriser's tile kernels on a GPU (issue 22), in WGSL: the same per-view set-up
+//! on the CPU (projection, packing, exact tile lists, sort), then the forward and backward
+//! tile kernels on the device, one workgroup per tile and one invocation per pixel, with the
+//! same per-pixel arithmetic as `forward.rs` / `backward.rs`. The forward's per-pixel state
+//! comes back as the CPU path's `TileState`s, so maps, loss gradients and the per-splat
+//! reduction are shared code; each splat's per-tile gradient is summed over the tile's pixels
+//! by a fixed tree, so results do not depend on scheduling.
+//! Not yet resident: each view uploads its splats and reads its state back.
+
+use super::backward::{PairGrad, TileGrad, G};
+use super::forward::TileState;
+use super::lanes::{ALPHA_MIN, LANES, T_MIN};
+use super::pack::Splat32;
+use crate::raster::CH;
+use std::sync::Arc;
+use uf_gpu::{Gpu, Kernel};
+
+/// GPU passes that failed and ran on the CPU instead (the tests require none).
+pub static FAILURES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// Words per packed splat record (`common.wgsl`'s REC).
+const REC: usize = 24;
+/// Words of one tile's `TileState` and `TileGrad` blocks.
+const STATE: usize = (CH + 4) * LANES * LANES;
+const GRADS: usize = (CH + 2) * LANES * LANES;
+
+/// The GPU rasteriser: a device and its two compiled kernels.
+pub struct Raster {
+    pub gpu: Arc<Gpu>,
+    forward: Kernel,
+    backward: Kernel,
+}
+
+impl std::fmt::Debug for Raster {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "gpu::Raster({})", self.gpu.name)
+    }
+}
+
+fn source(kernel: &str) -> String {
+    let f = |v: f64| format!("{:?}", v as f32);
+    let common = include_str!("common.wgsl")
+        .replace("{ALPHA_MIN}", &f(ALPHA_MIN as f64))
+        .replace("{T_MIN}", &f(T_MIN as f64))
+        .replace("{DIST_K}", &f(crate::raster::DIST_FAR / (crate::raster::DIST_FAR - crate::raster::DIST_NEAR)))
+        .replace("{DIST_NEAR}", &f(crate::raster::DIST_NEAR))
+        .replace("{NEAR}", &f(crate::project::NEAR));
+    format!("{common}\n{kernel}")
+}
+
+impl Raster {
+    pub fn new(gpu: Arc<Gpu>) -> Result<Raster, String> {
+        let forward = gpu.kernel("splat forward", &source(include_str!("forward.wgsl")), "main")?;
+        let backward = gpu.kernel("splat backward", &source(include_str!("backward.wgsl")), "main")?;
+        Ok(Raster { gpu, forward, backward })
+    }
+}
+
+/// One view's inputs on the device.
+pub(crate) struct Uploaded {
+    params: wgpu::Buffer,
+    splats: wgpu::Buffer,
+    ranges: wgpu::Buffer,
+    pairs: wgpu::Buffer,
+    state: wgpu::Buffer,
+    tiles: usize,
+}
+
+fn record(s: &Splat32) -> [f32; REC] {
+    let mut r = [0.0f32; REC];
+    r[0..3].copy_from_slice(&s.t0);
+    r[3..6].copy_from_slice(&s.t1);
+    r[6..9].copy_from_slice(&s.t2);
+    r[9..11].copy_from_slice(&s.c);
+    r[11] = s.alpha0;
+    r[12..15].copy_from_slice(&s.color);
+    r[15..18].copy_from_slice(&s.normal);
+    r[18] = s.share;
+    for (k, &v) in [s.rows[0], s.rows[1], s.cols[0], s.cols[1]].iter().enumerate() {
+        r[19 + k] = f32::from_bits(v);
+    }
+    r
+}
+
+impl Raster {
+    /// The forward kernel over every tile: the tiles' state, and what the backward reuses.
+    pub(crate) fn forward(
+        &self,
+        splats: &[Splat32],
+        bins: &super::cull::Bins,
+        w: usize,
+        h: usize,
+        bg: [f64; 3],
+        absgrad: bool,
+    ) -> Result<(Vec<Box<TileState>>, Uploaded), String> {
+        let g = &self.gpu;
+        let tiles = bins.ranges.len();
+        let tw = w.div_ceil(LANES);
+        let params: Vec<u32> = [w as u32, h as u32, tw as u32, tiles as u32, absgrad as u32]
+            .into_iter()
+            .chain(bg.iter().map(|&c| (c as f32).to_bits()))
+            .collect();
+        let recs: Vec<[f32; REC]> = splats.iter().map(record).collect();
+        let ranges: Vec<u32> = bins.ranges.iter().flat_map(|&(a, b)| [a as u32, b as u32]).collect();
+        let up = Uploaded {
+            params: g.upload("params", &params),
+            splats: g.upload("splats", recs.as_flattened()),
+            ranges: g.upload("ranges", &ranges),
+            pairs: g.upload("pairs", &bins.pairs),
+            state: g.zeros("state", tiles * STATE),
+            tiles,
+        };
+        g.dispatch(&self.forward, &[&up.params, &up.splats, &up.ranges, &up.pairs, &up.state], tiles as u32);
+        let words: Vec<u32> = g.read(&up.state, tiles * STATE)?;
+        let states = words.chunks_exact(STATE).map(tile_state).collect();
+        Ok((states, up))
+    }
+
+    /// The backward kernel: per-pair gradients (`backward::PairGrad`, in pair order).
+    pub(crate) fn backward(&self, up: &Uploaded, grads: &[Box<TileGrad>], pairs: usize) -> Result<Vec<PairGrad>, String> {
+        let g = &self.gpu;
+        let mut words = vec![0.0f32; up.tiles * GRADS];
+        for (block, tg) in words.chunks_exact_mut(GRADS).zip(grads) {
+            let planes = tg.gc.iter().chain([&tg.gmed, &tg.live]);
+            for (dst, plane) in block.chunks_exact_mut(LANES * LANES).zip(planes) {
+                dst.copy_from_slice(plane.as_flattened());
+            }
+        }
+        let gbuf = g.upload("pixel grads", &words);
+        let out = g.zeros("pair grads", pairs * G);
+        g.dispatch(&self.backward, &[&up.params, &up.splats, &up.ranges, &up.pairs, &up.state, &gbuf, &out], up.tiles as u32);
+        let flat: Vec<f32> = g.read(&out, pairs * G)?;
+        Ok(flat.chunks_exact(G).map(|c| c.try_into().unwrap()).collect())
+    }
+}
+
+/// A tile's state from its block of words (layout of `forward.wgsl`).
+fn tile_state(block: &[u32]) -> Box<TileState> {
+    let mut st = TileState::new();
+    let plane = |i: usize| &block[i * LANES * LANES..(i + 1) * LANES * LANES];
+    for c in 0..CH {
+        for (d, &v) in st.acc[c].as_flattened_mut().iter_mut().zip(plane(c)) {
+            *d = f32::from_bits(v);
+        }
+    }
+    for (d, &v) in st.t.as_flattened_mut().iter_mut().zip(plane(CH)) {
+        *d = f32::from_bits(v);
+    }
+    st.last.as_flattened_mut().copy_from_slice(plane(CH + 1));
+    st.med_idx.as_flattened_mut().copy_from_slice(plane(CH + 2));
+    for (d, &v) in st.med.as_flattened_mut().iter_mut().zip(plane(CH + 3)) {
+        *d = f32::from_bits(v);
+    }
+    st
+}
