@@ -248,7 +248,13 @@ fn bench_splat(a: &Args) -> Result<()> {
     let cam = Camera::look_at("bench", Split::Train, 512, 288, 60.0, DVec3::new(0.0, -4.0, 1.0), DVec3::new(0.0, 0.0, 0.5), DVec3::Z);
     let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
     let simd = uf_splat::Simd::detect();
-    println!("bench splat: 512x288, threads={} simd={} gemm_peak_gflops={:.1}", rayon::current_num_threads(), simd.name(), gemm_peak());
+    let device = uf_splat::fast::gpu::current().map_or("none".to_string(), |g| g.gpu.name.clone());
+    println!(
+        "bench splat: 512x288, threads={} simd={} gemm_peak_gflops={:.1} gpu={device}",
+        rayon::current_num_threads(),
+        simd.name(),
+        gemm_peak()
+    );
     for n in counts {
         let mut g = uf_splat::Gaussians { sh_degree: 1, ..Default::default() };
         // Surfels spread through a 3 m cube, sized so that the image is well covered.
@@ -264,9 +270,16 @@ fn bench_splat(a: &Args) -> Result<()> {
         }
         let steps = a.steps.max(1);
         let mut times = Vec::new();
-        let paths: &[Precision] = if a.f32_only { &[Precision::F32] } else { &[Precision::F64, Precision::F32] };
-        for &precision in paths {
-            let settings = Settings { precision, ..Settings::default() };
+        // The f64 reference, the f32 path on the CPU, and on the `--device` GPU when one is open.
+        let cpu = Settings { gpu: None, ..Settings::new([0.0; 3]) };
+        let mut paths = vec![("f64-reference", Settings { precision: Precision::F64, ..cpu.clone() }), ("f32", cpu.clone())];
+        if a.f32_only {
+            paths.remove(0);
+        }
+        if let Some(g) = uf_splat::fast::gpu::current() {
+            paths.push(("f32-gpu", Settings { gpu: Some(g), ..cpu.clone() }));
+        }
+        for (name, settings) in paths {
             // Median over the timed steps: this machine is shared, and single steps vary by 30 %.
             let median = |mut v: Vec<f64>| {
                 v.sort_by(f64::total_cmp);
@@ -288,19 +301,17 @@ fn bench_splat(a: &Args) -> Result<()> {
             }
             let (fwd, fb) = (median(fwd), median(fb));
             let cover = r.alpha.iter().filter(|&&x| x > 0.5).count() as f64 / r.alpha.len() as f64;
-            let name = if precision == Precision::F64 { "f64-reference" } else { "f32" };
             let work = r.work().map(|w| format!(" tile_pairs={} tile_rows={}", w.pairs, w.rows)).unwrap_or_default();
             println!("splat splats={n} path={name} forward_ms={fwd:.1} forward_backward_ms={fb:.1} coverage={:.0}%{work}", 100.0 * cover);
-            times.push((fwd, fb));
+            times.push((name, fwd, fb));
         }
-        if times.len() < 2 {
-            continue;
+        let of = |name: &str| times.iter().find(|t| t.0 == name).map(|t| (t.1, t.2));
+        if let (Some(r), Some(f)) = (of("f64-reference"), of("f32")) {
+            println!("splat splats={n} speedup_f32_over_f64 forward={:.2}x forward_backward={:.2}x", r.0 / f.0, r.1 / f.1);
         }
-        println!(
-            "splat splats={n} speedup_f32_over_f64 forward={:.2}x forward_backward={:.2}x",
-            times[0].0 / times[1].0,
-            times[0].1 / times[1].1
-        );
+        if let (Some(f), Some(g)) = (of("f32"), of("f32-gpu")) {
+            println!("splat splats={n} speedup_gpu_over_cpu_f32 forward={:.2}x forward_backward={:.2}x", f.0 / g.0, f.1 / g.1);
+        }
     }
     Ok(())
 }

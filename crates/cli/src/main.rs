@@ -41,6 +41,13 @@ fn keep_freed_memory() {
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
+    /// Where the rasteriser's tile kernels run (train, render, eval, export --mesh, bench,
+    /// demo): cpu; auto = a hardware GPU adapter when one is present, else the CPU; gpu = any
+    /// adapter, lavapipe included. The default stays cpu until the GPU path keeps its data
+    /// on the device (today each view is uploaded and read back) and has been measured on a
+    /// GPU. Stage 1 (align) runs on the CPU.
+    #[arg(long, global = true, default_value = "cpu")]
+    device: uf_gpu::Choice,
 }
 
 #[derive(Subcommand)]
@@ -91,10 +98,39 @@ struct TrainOnly {
     a: cmd_train::TrainArgs,
 }
 
+/// Opens the `--device` for the commands that render, and says which it is.
+fn open_device(cmd: &Cmd, choice: uf_gpu::Choice) -> anyhow::Result<()> {
+    if !matches!(cmd, Cmd::Train(_) | Cmd::Render(_) | Cmd::Eval(_) | Cmd::Export(_) | Cmd::Bench(_) | Cmd::Demo(_)) {
+        return Ok(());
+    }
+    let gpu = uf_gpu::open(choice).map_err(anyhow::Error::msg)?;
+    let raster = match gpu {
+        Some(g) => Some(std::sync::Arc::new(uf_splat::fast::gpu::Raster::new(g).map_err(anyhow::Error::msg)?)),
+        None => None,
+    };
+    match &raster {
+        Some(r) => eprintln!("device: {} (rasteriser tile kernels)", r.gpu.name),
+        None if choice == uf_gpu::Choice::Auto => eprintln!("device: cpu (no hardware GPU adapter; --device gpu takes a software one)"),
+        None => {}
+    }
+    uf_splat::fast::gpu::use_device(raster);
+    Ok(())
+}
+
 fn main() {
     keep_freed_memory();
     let cli = Cli::parse();
-    let res = match cli.cmd {
+    let res = open_device(&cli.cmd, cli.device).and_then(|()| dispatch(cli.cmd));
+    if let Err(e) = res {
+        // One line: the cause chain joined, newlines removed.
+        let msg = format!("{e:#}").replace('\n', " ");
+        eprintln!("error: {msg}");
+        std::process::exit(1);
+    }
+}
+
+fn dispatch(cmd: Cmd) -> anyhow::Result<()> {
+    match cmd {
         Cmd::Synth(a) => cmd_synth::run(a),
         Cmd::Import(a) => cmd_import::run(a),
         Cmd::Check(a) => cmd_import::check(a),
@@ -108,11 +144,5 @@ fn main() {
         Cmd::Demo(a) => cmd_demo::run(a),
         Cmd::Eval(a) => cmd_eval::run(a),
         Cmd::Report(a) => cmd_report::run(a),
-    };
-    if let Err(e) = res {
-        // One line: the cause chain joined, newlines removed.
-        let msg = format!("{e:#}").replace('\n', " ");
-        eprintln!("error: {msg}");
-        std::process::exit(1);
     }
 }

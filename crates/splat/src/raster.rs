@@ -44,9 +44,9 @@ pub struct Settings {
 }
 
 impl Settings {
-    /// The f32 path on `background`.
+    /// The f32 path on `background`, on the process's device (`fast::gpu::use_device`).
     pub fn new(background: [f64; 3]) -> Settings {
-        Settings { background, ..Default::default() }
+        Settings { background, gpu: crate::fast::gpu::current(), ..Default::default() }
     }
 
     /// The f64 reference on `background`.

@@ -15,6 +15,20 @@ use crate::raster::CH;
 use std::sync::Arc;
 use uf_gpu::{Gpu, Kernel};
 
+/// The process's GPU rasteriser (`--device`): what `Settings::new` uses.
+static CURRENT: std::sync::RwLock<Option<Arc<Raster>>> = std::sync::RwLock::new(None);
+
+/// Makes `raster` the device of every f32 render made through `Settings::new` from now on
+/// (None: the CPU).
+pub fn use_device(raster: Option<Arc<Raster>>) {
+    *CURRENT.write().unwrap_or_else(|e| e.into_inner()) = raster;
+}
+
+/// The device `use_device` set.
+pub fn current() -> Option<Arc<Raster>> {
+    CURRENT.read().unwrap_or_else(|e| e.into_inner()).clone()
+}
+
 /// GPU passes that failed and ran on the CPU instead (the tests require none).
 pub static FAILURES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 

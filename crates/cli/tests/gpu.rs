@@ -1,0 +1,65 @@
+//! `--device gpu` end to end on whatever adapter is present (lavapipe in CI): a short Stage 2
+//! run and renders agree with the CPU ones. Without an adapter the test says so and passes.
+
+mod common;
+
+use common::{rgb, run_ok, trained_tiny};
+
+fn metrics(dir: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn train_and_render_on_the_gpu_agree_with_the_cpu() {
+    if let Err(e) = uf_gpu::open(uf_gpu::Choice::Gpu) {
+        println!("skipped: {e} (install mesa-vulkan-drivers for lavapipe)");
+        return;
+    }
+    let d = tempfile::tempdir().unwrap();
+    let (scene, model) = trained_tiny(d.path(), 2, 60);
+    let s = scene.to_str().unwrap();
+    // Renders of one model: the kernels differ only in rounding (4e-7 relative, see
+    // crates/splat/tests/fast.rs), far below the 8-bit quantisation of the PNGs, so a pixel
+    // may move by one level where a value sits at a rounding boundary, and by no more.
+    let (rc, rg) = (d.path().join("r_cpu"), d.path().join("r_gpu"));
+    for (dev, out) in [("cpu", &rc), ("gpu", &rg)] {
+        run_ok(&[
+            "--device",
+            dev,
+            "render",
+            "--model",
+            model.to_str().unwrap(),
+            "--scene",
+            s,
+            "--split",
+            "train",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+    }
+    let mut compared = 0;
+    for cam in std::fs::read_dir(&rc).unwrap().flatten().filter(|e| e.path().is_dir()) {
+        for img in std::fs::read_dir(cam.path()).unwrap().flatten().filter(|e| e.path().extension().is_some_and(|x| x == "png")) {
+            let other = rg.join(cam.file_name()).join(img.file_name());
+            let (a, b) = (rgb(&img.path()), rgb(&other));
+            let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+            assert!(worst <= 1.0 / 255.0 + 1e-9, "{}: a pixel moved by {} levels", other.display(), worst * 255.0);
+            compared += 1;
+        }
+    }
+    assert!(compared >= 4, "only {compared} renders compared");
+    // Training for 60 iterations (before the first density round, so both runs keep the same
+    // splats): per-step differences of ~1e-7 relative do not grow into a different model, so
+    // the scores agree to 0.01 dB. (Past density rounds a threshold decision can flip and
+    // the two runs become different, equally valid trajectories.)
+    let (tc, tg) = (d.path().join("t_cpu"), d.path().join("t_gpu"));
+    for (dev, out) in [("cpu", &tc), ("gpu", &tg)] {
+        run_ok(&["--device", dev, "train", "--scene", s, "--depth", "none", "--iters", "60", "--out", out.to_str().unwrap()]);
+    }
+    let (a, b) = (metrics(&tc), metrics(&tg));
+    assert_eq!(a["splats"], b["splats"]);
+    for split in ["novel_view", "train_views"] {
+        let (x, y) = (a[split]["psnr"].as_f64().unwrap(), b[split]["psnr"].as_f64().unwrap());
+        assert!((x - y).abs() < 0.01, "{split}: PSNR {x} on the CPU, {y} on the GPU");
+    }
+}
