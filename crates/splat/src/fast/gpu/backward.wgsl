@@ -51,12 +51,12 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid:
         let s = pairs[range.x + kk];
         var acc = array<f32, 20>();
         if live && kk < last && covers(s, tl.ox, tl.oy, tl.cols, tl.rows, rr, l) {
-            let dx = (fx - splats[s * REC + 9u]) + f32(l);
-            let dy = fy + f32(rr) - splats[s * REC + 10u];
-            let t1 = v3(s, 3u);
+            let p = pixel_hit(s, fx, fy, l, rr);
+            let h = p.h;
+            let dx = p.dx;
+            let dy = p.dy;
+            let hv = p.hv;
             let t2 = v3(s, 6u);
-            let hv = vec3<f32>(dy * t2.x - t1.x, dy * t2.y - t1.y, dy * t2.z - t1.z);
-            let h = hit(s, dx, dy, hv);
             if h.alpha >= ALPHA_MIN {
                 let inv_one_m = 1.0 / (1.0 - h.alpha);
                 let tb = t * inv_one_m;

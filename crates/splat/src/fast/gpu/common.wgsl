@@ -78,6 +78,25 @@ fn hit(s: u32, dx: f32, dy: f32, hv: vec3<f32>) -> Hit {
     return Hit(min(a, 0.99), g, a < 0.99, use3d, u, v, z, q, hu);
 }
 
+struct PixelHit {
+    dx: f32,
+    dy: f32,
+    hv: vec3<f32>,
+    h: Hit,
+}
+
+// Pixel (lane l, row rr) of the tile whose first pixel centre is (fx, fy) against splat s,
+// as both kernels must compute it to take the same threshold decisions (and as the CPU
+// kernels do: dx = (x0 - c.x) + l, dy = (y0 + rr) - c.y, hv = dy t2 - t1').
+fn pixel_hit(s: u32, fx: f32, fy: f32, l: u32, rr: u32) -> PixelHit {
+    let dx = (fx - splats[s * REC + 9u]) + f32(l);
+    let dy = fy + f32(rr) - splats[s * REC + 10u];
+    let t1 = v3(s, 3u);
+    let t2 = v3(s, 6u);
+    let hv = vec3<f32>(dy * t2.x - t1.x, dy * t2.y - t1.y, dy * t2.z - t1.z);
+    return PixelHit(dx, dy, hv, hit(s, dx, dy, hv));
+}
+
 // The part [a, b) of a box's range [lo, hi) inside [o, o + n), relative to o (`lanes::clip_span`).
 fn clip_span(lo: u32, hi: u32, o: u32, n: u32) -> vec2<u32> {
     let a = max(lo, o) - o;

@@ -29,12 +29,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid:
         if !covers(s, tl.ox, tl.oy, tl.cols, tl.rows, rr, l) {
             continue;
         }
-        let dx = (fx - splats[s * REC + 9u]) + f32(l);
-        let dy = fy + f32(rr) - splats[s * REC + 10u];
-        let t1 = v3(s, 3u);
-        let t2 = v3(s, 6u);
-        let hv = vec3<f32>(dy * t2.x - t1.x, dy * t2.y - t1.y, dy * t2.z - t1.z);
-        let h = hit(s, dx, dy, hv);
+        let h = pixel_hit(s, fx, fy, l, rr).h;
         if h.alpha < ALPHA_MIN {
             continue;
         }
