@@ -121,27 +121,29 @@ impl Gpu {
     }
 
     /// A storage buffer holding `data` (at least 4 bytes: wgpu refuses empty bindings).
-    pub fn upload<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
+    pub fn upload<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> Result<wgpu::Buffer, String> {
         let mut bytes: Vec<u8> = bytemuck::cast_slice(data).to_vec();
         bytes.resize(bytes.len().max(4).next_multiple_of(4), 0);
-        let buf = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some(label),
-            size: bytes.len() as u64,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let buf = self.zeros(label, bytes.len() / 4)?;
         self.queue.write_buffer(&buf, 0, &bytes);
-        buf
+        Ok(buf)
     }
 
-    /// A zeroed storage buffer of `len` 32-bit words.
-    pub fn zeros(&self, label: &str, len: usize) -> wgpu::Buffer {
-        self.device.create_buffer(&wgpu::BufferDescriptor {
+    /// A zeroed storage buffer of `len` 32-bit words; a size beyond what one binding of this
+    /// device holds is an error (wgpu would otherwise abort on the validation failure).
+    pub fn zeros(&self, label: &str, len: usize) -> Result<wgpu::Buffer, String> {
+        let size = (len.max(1) as u64).saturating_mul(4);
+        let limits = self.device.limits();
+        let max = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+        if size > max {
+            return Err(format!("GPU {}: {label} needs {size} bytes, more than one buffer binding holds ({max})", self.name));
+        }
+        Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
-            size: (4 * len.max(1)) as u64,
+            size,
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
-        })
+        }))
     }
 
     /// Runs `kernel` over `groups` workgroups with `buffers` bound in order.
@@ -214,7 +216,8 @@ mod tests {
             )
             .unwrap();
         let x: Vec<f32> = (0..1000).map(|i| i as f32).collect();
-        let (bx, by) = (gpu.upload("x", &x), gpu.upload("y", &vec![1.0f32; 1000]));
+        let (bx, by) = (gpu.upload("x", &x).unwrap(), gpu.upload("y", &vec![1.0f32; 1000]).unwrap());
+        assert!(gpu.zeros("huge", usize::MAX / 8).unwrap_err().contains("more than one buffer binding holds"));
         gpu.dispatch(&k, &[&bx, &by], 1000u32.div_ceil(64));
         let y: Vec<f32> = gpu.read(&by, 1000).unwrap();
         assert!(y.iter().enumerate().all(|(i, &v)| v == 2.0 * i as f32 + 1.0));

@@ -4,7 +4,8 @@
 //! once by (tile, depth); per tile, a forward and a backward kernel over 16-pixel rows in
 //! SIMD lanes (AVX-512, AVX2 or baseline, chosen at run time). Per-splat gradients are written
 //! per (tile, splat) pair and reduced in pair order in f64: the same output for any number of
-//! threads and any instruction set.
+//! threads and any instruction set. With `Settings::gpu` the two tile kernels run on a GPU
+//! instead (`gpu`, WGSL), the set-up and the reduction staying here.
 
 mod backward;
 mod cull;

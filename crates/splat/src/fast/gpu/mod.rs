@@ -117,11 +117,11 @@ impl Raster {
         let recs: Vec<[f32; REC]> = splats.iter().map(record).collect();
         let ranges: Vec<u32> = bins.ranges.iter().flat_map(|&(a, b)| [a as u32, b as u32]).collect();
         let up = Uploaded {
-            params: g.upload("params", &params),
-            splats: g.upload("splats", recs.as_flattened()),
-            ranges: g.upload("ranges", &ranges),
-            pairs: g.upload("pairs", &bins.pairs),
-            state: g.zeros("state", tiles * STATE),
+            params: g.upload("params", &params)?,
+            splats: g.upload("splats", recs.as_flattened())?,
+            ranges: g.upload("ranges", &ranges)?,
+            pairs: g.upload("pairs", &bins.pairs)?,
+            state: g.zeros("state", tiles * STATE)?,
             tiles,
         };
         g.dispatch(&self.forward, &[&up.params, &up.splats, &up.ranges, &up.pairs, &up.state], tiles as u32);
@@ -140,8 +140,8 @@ impl Raster {
                 dst.copy_from_slice(plane.as_flattened());
             }
         }
-        let gbuf = g.upload("pixel grads", &words);
-        let out = g.zeros("pair grads", pairs * G);
+        let gbuf = g.upload("pixel grads", &words)?;
+        let out = g.zeros("pair grads", pairs * G)?;
         g.dispatch(&self.backward, &[&up.params, &up.splats, &up.ranges, &up.pairs, &up.state, &gbuf, &out], up.tiles as u32);
         let flat: Vec<f32> = g.read(&out, pairs * G)?;
         Ok(flat.chunks_exact(G).map(|c| c.try_into().unwrap()).collect())
