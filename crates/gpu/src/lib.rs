@@ -134,7 +134,7 @@ impl Gpu {
     pub fn zeros(&self, label: &str, len: usize) -> Result<wgpu::Buffer, String> {
         let size = (len.max(1) as u64).saturating_mul(4);
         let limits = self.device.limits();
-        let max = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+        let max = limits.max_storage_buffer_binding_size.min(limits.max_buffer_size);
         if size > max {
             return Err(format!("GPU {}: {label} needs {size} bytes, more than one buffer binding holds ({max})", self.name));
         }
