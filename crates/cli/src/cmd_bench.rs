@@ -32,7 +32,7 @@ pub struct Args {
     /// python3 can import torch).
     #[arg(long)]
     no_peer: bool,
-    /// splat: time only the f32 path (for profiling; no ratio is printed).
+    /// splat: skip the f64 reference (for profiling, and beside a slow --device gpu).
     #[arg(long)]
     f32_only: bool,
 }
@@ -135,6 +135,9 @@ fn torch_peer(points: &[usize]) -> Option<Vec<(usize, f64)>> {
 }
 
 fn bench_field(a: &Args) -> Result<()> {
+    if uf_splat::fast::gpu::current().is_some() {
+        println!("bench field: the Stage 1 field has no GPU kernels yet; these are CPU figures");
+    }
     let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
     // Stage 1 field of a 160x120 view: 4 levels at [0.05, 0.1, 0.2, 0.4] x (H, W), 8 channels
     // (MAtCha), a 60-bin depth grid (UniFusion code), 32-64-64-64-1 MLP with rank-8 ResField.

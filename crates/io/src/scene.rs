@@ -215,15 +215,23 @@ fn check_frames_contiguous(dir: &Path, ext: &str, frames: usize) -> Result<()> {
     Ok(())
 }
 
+/// Set to 1 to let scene.json name files outside the scene directory (absolute paths or
+/// `..`): the documented opt-out of `check_confined`, for scenes that share data on purpose.
+pub const ALLOW_OUTSIDE_PATHS: &str = "UNIFUSION_ALLOW_OUTSIDE_PATHS";
+
 /// Paths that scene.json names must stay inside the scene directory: relative, without `..`
-/// (a scene handed over by someone else must not make the tools read `/etc/passwd`).
-fn check_confined(path: &Path, j: &SceneJson) -> Result<()> {
+/// (a scene handed over by someone else must not make the tools read `/etc/passwd`), unless
+/// `allow_outside` (`UNIFUSION_ALLOW_OUTSIDE_PATHS=1`).
+fn check_confined(path: &Path, j: &SceneJson, allow_outside: bool) -> Result<()> {
     if let Some(v) = j.extra.get("reference_points") {
         let Some(rel) = v.as_str() else { return Err(Error::new(path, "\"reference_points\" must be a string")) };
         let p = Path::new(rel);
         let inside = !rel.is_empty() && p.components().all(|c| matches!(c, std::path::Component::Normal(_)));
-        if !inside {
-            return Err(Error::new(path, "\"reference_points\" must be a relative path inside the scene directory, without '..'"));
+        if !inside && !(allow_outside && !rel.is_empty()) {
+            return Err(Error::new(
+                path,
+                format!("\"reference_points\" must be a relative path inside the scene directory, without '..' (set {ALLOW_OUTSIDE_PATHS}=1 to allow others)"),
+            ));
         }
     }
     Ok(())
@@ -239,7 +247,7 @@ impl Scene {
         }
         let json = read_scene_json(&jp)?;
         check_cameras(&jp, &json)?;
-        check_confined(&jp, &json)?;
+        check_confined(&jp, &json, std::env::var(ALLOW_OUTSIDE_PATHS).is_ok_and(|v| v == "1"))?;
         let cameras = json.cameras.iter().map(|c| c.to_camera()).collect();
         let scene = Scene { layout, json, cameras };
         scene.validate_files()?;
@@ -457,4 +465,28 @@ impl Scene {
 /// Writes scene.json atomically.
 pub fn write_scene_json(dir: &Path, json: &SceneJson) -> Result<()> {
     atomic::write_json(&dir.join("scene.json"), json)
+}
+
+#[cfg(test)]
+mod confined_tests {
+    use super::*;
+
+    #[test]
+    fn scene_paths_stay_inside_unless_the_opt_out_is_set() {
+        let with = |rel: &str| -> SceneJson {
+            let mut j: SceneJson =
+                serde_json::from_str(r#"{"version": 1, "frames": 1, "fps": 1.0, "mono_kind": "depth", "cameras": []}"#).unwrap();
+            j.extra.insert("reference_points".into(), rel.into());
+            j
+        };
+        let p = Path::new("scene.json");
+        assert!(check_confined(p, &with("points.ply"), false).is_ok());
+        for bad in ["/etc/passwd", "../../x.ply", "a/../../b.ply", ""] {
+            let e = check_confined(p, &with(bad), false).unwrap_err().to_string();
+            assert!(e.contains("inside the scene") && e.contains(ALLOW_OUTSIDE_PATHS), "{bad}: {e}");
+        }
+        assert!(check_confined(p, &with("/data/shared/points.ply"), true).is_ok());
+        assert!(check_confined(p, &with("../shared/points.ply"), true).is_ok());
+        assert!(check_confined(p, &with(""), true).is_err());
+    }
 }
