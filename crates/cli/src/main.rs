@@ -101,6 +101,9 @@ struct TrainOnly {
 /// Opens the `--device` for the commands that render, and says which it is.
 fn open_device(cmd: &Cmd, choice: uf_gpu::Choice) -> anyhow::Result<()> {
     if !matches!(cmd, Cmd::Train(_) | Cmd::Render(_) | Cmd::Eval(_) | Cmd::Export(_) | Cmd::Bench(_) | Cmd::Demo(_)) {
+        if matches!(cmd, Cmd::Align(_)) && choice != uf_gpu::Choice::Cpu {
+            eprintln!("device: cpu (Stage 1 has no GPU kernels yet)");
+        }
         return Ok(());
     }
     let gpu = uf_gpu::open(choice).map_err(anyhow::Error::msg)?;
