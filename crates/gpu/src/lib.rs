@@ -71,8 +71,15 @@ pub fn open(choice: Choice) -> Result<Option<Arc<Gpu>>, String> {
         };
     };
     let info = adapter.get_info();
-    let limits =
-        wgpu::Limits { max_storage_buffer_binding_size: adapter.limits().max_storage_buffer_binding_size, ..wgpu::Limits::default() };
+    // The adapter's own sizes for storage bindings and workgroup memory (the kernels size
+    // their reductions by the latter); the WebGPU defaults otherwise.
+    let have = adapter.limits();
+    let limits = wgpu::Limits {
+        max_storage_buffer_binding_size: have.max_storage_buffer_binding_size,
+        max_buffer_size: have.max_buffer_size,
+        max_compute_workgroup_storage_size: have.max_compute_workgroup_storage_size,
+        ..wgpu::Limits::default()
+    };
     let desc = wgpu::DeviceDescriptor { label: Some("unifusion"), required_limits: limits, ..Default::default() };
     let (device, queue) =
         pollster::block_on(adapter.request_device(&desc)).map_err(|e| format!("GPU adapter {}: cannot open a device: {e}", info.name))?;

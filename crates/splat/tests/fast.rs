@@ -264,9 +264,12 @@ fn gpu_kernels_match_the_cpu_f32_path() {
         return;
     };
     println!("adapter: {}", gpu.name);
-    let raster = std::sync::Arc::new(uf_splat::fast::gpu::Raster::new(gpu).unwrap());
+    // Both reductions of the backward: one tree of all 20 terms, and two of 10 (devices with
+    // only WebGPU's 16 KiB of workgroup memory).
+    let whole = std::sync::Arc::new(uf_splat::fast::gpu::Raster::with_reduction(gpu.clone(), true).unwrap());
+    let halves = std::sync::Arc::new(uf_splat::fast::gpu::Raster::with_reduction(gpu, false).unwrap());
     let bg = [0.2, 0.4, 0.9];
-    for (seed, absgrad) in [(0, false), (1, true)] {
+    for (seed, absgrad, raster) in [(0, false, &whole), (1, true, &halves)] {
         let g = hard_scene(30 + seed, 400);
         let c = cam(97, 61);
         let cpu = Settings { absgrad, ..Settings::new(bg) };

@@ -1,7 +1,8 @@
 // The backward kernel: one workgroup per tile, one invocation per pixel, splats back to front
 // (`backward::backward_body`); each splat's 20 gradient terms are summed over the tile's
-// pixels by a fixed tree in workgroup memory (two halves of 10: WebGPU guarantees 16 KiB)
-// and written to its pair's slot. Reads the forward's `TileState` blocks and the per-pixel
+// pixels by a fixed tree in workgroup memory and written to its pair's slot: all 20 in one
+// tree where the device has 20 KiB of workgroup memory, else two trees of 10 (WebGPU
+// guarantees 16 KiB). Reads the forward's `TileState` blocks and the per-pixel
 // loss gradients (`TileGrad`: gc (CH x 256), gmed, live).
 
 @group(0) @binding(4) var<storage, read> state: array<u32>;
@@ -9,9 +10,9 @@
 @group(0) @binding(6) var<storage, read_write> out: array<f32>;
 
 const G: u32 = 20u;
-const HALF: u32 = 10u;
+const HALF: u32 = {HALF}u;
 
-var<workgroup> red: array<f32, 2560>;
+var<workgroup> red: array<f32, {RED}>;
 var<workgroup> wg_range: vec2<u32>;
 
 @compute @workgroup_size(16, 16)
@@ -114,7 +115,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid:
             }
         }
         let me = rr * LANES + l;
-        for (var half = 0u; half < 2u; half++) {
+        for (var half = 0u; half < G / HALF; half++) {
             for (var c = 0u; c < HALF; c++) {
                 red[me * HALF + c] = acc[half * HALF + c];
             }

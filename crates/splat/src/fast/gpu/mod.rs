@@ -63,9 +63,21 @@ fn source(kernel: &str) -> String {
 }
 
 impl Raster {
+    /// The kernels for `gpu`: the per-tile sums of the backward in one tree of all G terms
+    /// when 256 x G floats fit the device's workgroup memory (9 barriers per splat), else in
+    /// two trees of G / 2 (18).
     pub fn new(gpu: Arc<Gpu>) -> Result<Raster, String> {
+        let whole = gpu.device.limits().max_compute_workgroup_storage_size as usize >= 256 * G * 4;
+        Raster::with_reduction(gpu, whole)
+    }
+
+    /// As `new`, with the reduction chosen (`whole`: one tree; else two, which every WebGPU
+    /// device can run).
+    pub fn with_reduction(gpu: Arc<Gpu>, whole: bool) -> Result<Raster, String> {
         let forward = gpu.kernel("splat forward", &source(include_str!("forward.wgsl")), "main")?;
-        let backward = gpu.kernel("splat backward", &source(include_str!("backward.wgsl")), "main")?;
+        let half = if whole { G } else { G / 2 };
+        let bw = source(include_str!("backward.wgsl")).replace("{HALF}", &half.to_string()).replace("{RED}", &(256 * half).to_string());
+        let backward = gpu.kernel("splat backward", &bw, "main")?;
         Ok(Raster { gpu, forward, backward })
     }
 }
