@@ -227,7 +227,8 @@ fn check_confined(path: &Path, j: &SceneJson, allow_outside: bool) -> Result<()>
         let Some(rel) = v.as_str() else { return Err(Error::new(path, "\"reference_points\" must be a string")) };
         let p = Path::new(rel);
         let inside = !rel.is_empty() && p.components().all(|c| matches!(c, std::path::Component::Normal(_)));
-        if !inside && !(allow_outside && !rel.is_empty()) {
+        let allowed = inside || (allow_outside && !rel.is_empty());
+        if !allowed {
             return Err(Error::new(
                 path,
                 format!("\"reference_points\" must be a relative path inside the scene directory, without '..' (set {ALLOW_OUTSIDE_PATHS}=1 to allow others)"),
