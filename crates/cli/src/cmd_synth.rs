@@ -34,6 +34,10 @@ pub struct Args {
     /// Leave out the built-in articulated figure.
     #[arg(long)]
     no_figure: bool,
+    /// Extra error families of the simulated monocular prior (comma separated): scale
+    /// (spatially varying), bleed (depth edges), drift (over time), dynamic (moving parts).
+    #[arg(long, value_delimiter = ',')]
+    prior_errors: Vec<String>,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -47,6 +51,7 @@ pub fn run(a: Args) -> Result<()> {
     cfg.difficulty = a.difficulty;
     cfg.figure = !a.no_figure;
     cfg.actor_gltf = a.actor_gltf;
+    cfg.prior_errors = a.prior_errors;
     use uf_io::limits::{MAX_CAMERAS, MAX_FRAMES};
     uf_io::limits::image_size(&a.out, cfg.width, cfg.height)?;
     if cfg.frames == 0 || cfg.frames > MAX_FRAMES || cfg.cams + cfg.test_cams > MAX_CAMERAS {

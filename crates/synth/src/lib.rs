@@ -8,6 +8,7 @@ pub mod figure;
 pub mod gltf_actor;
 pub mod mesh;
 pub mod prior;
+pub mod prior_errors;
 pub mod raster;
 pub mod texture;
 pub mod world;
@@ -36,6 +37,8 @@ pub struct SynthConfig {
     pub actor_gltf: Option<PathBuf>,
     /// Colour supersampling factor per axis.
     pub supersample: usize,
+    /// Extra error families of the monocular prior (`prior_errors::NAMES`); none by default.
+    pub prior_errors: Vec<String>,
 }
 
 impl SynthConfig {
@@ -59,6 +62,7 @@ impl SynthConfig {
             figure: true,
             actor_gltf: None,
             supersample: 3,
+            prior_errors: Vec::new(),
         })
     }
 }
@@ -87,6 +91,12 @@ pub fn generate(cfg: &SynthConfig, out: &Path, tick: &(dyn Fn() + Sync)) -> Resu
     let cams = world::camera_ring(cfg.cams, cfg.test_cams, cfg.width, cfg.height, &mut rng);
     let view_priors: Vec<ViewPrior> = cams.iter().map(|_| ViewPrior::draw(&diff, &mut rng)).collect();
     let werr = WorldError::draw(&mut rng);
+    // Families draw from streams of their own (seeded 1000 + view): the base scene is the same
+    // with or without them.
+    let families = cfg.prior_errors.iter().map(|n| prior_errors::Family::named(n)).collect::<Result<Vec<_>, _>>()?;
+    let view_errors: Vec<prior_errors::ViewErrors> = (0..cams.len())
+        .map(|ci| prior_errors::ViewErrors::draw(&families, diff.bias_amp, &mut seeded(cfg.seed, 1000 + ci as u64, 0)))
+        .collect();
     let layout = Layout { root: out.to_path_buf() };
     let dt = 1.0 / cfg.fps;
     let meshes: Vec<mesh::Mesh> = (0..cfg.frames).into_par_iter().map(|f| world.mesh(f as f64 * dt, dt)).collect();
@@ -120,7 +130,10 @@ pub fn generate(cfg: &SynthConfig, out: &Path, tick: &(dyn Fn() + Sync)) -> Resu
         e(arrays::write_f32_3d(&out.join("gt/normal").join(&cam.name).join(format!("{}.npy", uf_io::scene::frame_name(f))), &normal))?;
         e(images::write_mask(&layout.gt_mask(&cam.name, f), w, h, &g.dynamic))?;
         let mut r = seeded(cfg.seed, 2 + ci as u64, f as u64);
-        let mono = prior::mono_prior(&g.depth, w, h, f as f64 * dt, &view_priors[ci], &diff, &mut r);
+        let mut mono = prior::mono_prior(&g.depth, w, h, f as f64 * dt, &view_priors[ci], &diff, &mut r);
+        if !families.is_empty() {
+            view_errors[ci].apply(&mut mono, &g.dynamic, w, h, f as f64 * dt, &mut seeded(cfg.seed, 5000 + ci as u64, f as u64));
+        }
         e(arrays::write_f32_2d(&layout.mono(&cam.name, f), &arrays::from_vec(h, w, mono)))?;
         let hole_seed = cfg.seed.wrapping_mul(31).wrapping_add((ci * 1000 + f) as u64);
         let (rd, rc) = prior::reference(cam, &g.depth, &g.dynamic, &werr, &diff, hole_seed, &mut r);
@@ -142,6 +155,13 @@ pub fn generate(cfg: &SynthConfig, out: &Path, tick: &(dyn Fn() + Sync)) -> Resu
             "units": "metres, world Z up",
         }),
     );
+    // Recorded only when used, so a scene without families keeps its scene.json (and its
+    // fingerprint) byte for byte.
+    if !cfg.prior_errors.is_empty() {
+        if let Some(g) = extra.get_mut("generator").and_then(|g| g.as_object_mut()) {
+            g.insert("prior_errors".into(), serde_json::json!(cfg.prior_errors));
+        }
+    }
     let json = SceneJson {
         version: 1,
         frames: cfg.frames,

@@ -227,3 +227,27 @@ fn reference_is_coarse_consistent_and_weak_on_moving_parts() {
     // Coarse but close: error well above zero (not GT) and well below the prior's.
     assert!(mean_err > 0.003 && mean_err < 0.08, "static reference AbsRel {mean_err}");
 }
+
+#[test]
+fn prior_error_families_change_only_the_prior() {
+    // The families draw from streams of their own: with them the images, ground truth and
+    // reference are byte for byte those of the same seed without them; the prior is not.
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    make(a.path(), "medium", 3);
+    let mut cfg = SynthConfig::preset("tiny").unwrap();
+    cfg.seed = 3;
+    cfg.prior_errors = vec!["scale".into(), "bleed".into(), "drift".into(), "dynamic".into()];
+    generate(&cfg, b.path(), &|| {}).unwrap();
+    let s = Scene::open(b.path()).unwrap();
+    for rel in ["images/cam01/00002.png", "gt/depth/cam00/00001.npy", "reference/cam02/00001.npy", "gt/flow/cam01/00000.npy"] {
+        assert_eq!(std::fs::read(a.path().join(rel)).unwrap(), std::fs::read(b.path().join(rel)).unwrap(), "{rel} changed");
+    }
+    for c in s.train_indices() {
+        let name = &s.cameras[c].name;
+        let rel = format!("mono/{name}/00001.npy");
+        assert_ne!(std::fs::read(a.path().join(&rel)).unwrap(), std::fs::read(b.path().join(&rel)).unwrap(), "{rel} unchanged");
+    }
+    cfg.prior_errors = vec!["warp".into()];
+    let err = generate(&cfg, tempfile::tempdir().unwrap().path(), &|| {}).err().unwrap();
+    assert!(err.contains("unknown prior error family"), "{err}");
+}
