@@ -18,6 +18,9 @@ pub struct Args {
     /// quality: synth seeds (medium difficulty, 4 cameras, default size).
     #[arg(long, default_value = "0,1,2", value_delimiter = ',')]
     seeds: Vec<u64>,
+    /// quality: error families added to the scenes' simulated prior (`synth --prior-errors`).
+    #[arg(long, value_delimiter = ',')]
+    prior_errors: Vec<String>,
     /// quality: Stage 1 iterations of every ablation row (same for all, so iterations per
     /// frame are equal).
     #[arg(long, default_value_t = 1500)]
@@ -327,12 +330,18 @@ fn bench_quality(a: &Args) -> Result<()> {
     let mut table: Vec<Vec<(f64, f64, f64, f64)>> = vec![Vec::new(); rows.len()];
     let mut init_rows = Vec::new();
     let mut stage2 = Vec::new();
+    for f in &a.prior_errors {
+        uf_synth::prior_errors::Family::named(f).map_err(anyhow::Error::msg)?;
+    }
     for &seed in &a.seeds {
-        let sd = a.dir.join(format!("seed{seed}"));
+        // One scene folder per (seed, families), so cached scenes are never reused across them.
+        let fam = if a.prior_errors.is_empty() { String::new() } else { format!("_{}", a.prior_errors.join("+")) };
+        let sd = a.dir.join(format!("seed{seed}{fam}"));
         let scene_dir = sd.join("scene");
         if !scene_dir.join("scene.json").exists() {
             let mut cfg = uf_synth::SynthConfig::preset("default").unwrap();
             cfg.seed = seed;
+            cfg.prior_errors = a.prior_errors.clone();
             uf_synth::generate(&cfg, &scene_dir, &|| {}).map_err(anyhow::Error::msg)?;
         }
         let scene = uf_io::Scene::open(&scene_dir)?;
