@@ -106,12 +106,11 @@ pub fn run_export(a: ExportArgs) -> Result<()> {
         }
     }
     // A sequence's folder belongs to the export of one model (a single PLY is one atomic file).
-    let _claim = match sequence {
-        true => {
-            let fp = uf_io::run_dir::file_fingerprint(&a.model.join("model.json"))?;
-            Some(uf_io::run_dir::claim(&base, "export", &a.model, fp, a.force)?)
-        }
-        false => None,
+    let _claim = if sequence {
+        let fp = uf_io::run_dir::file_fingerprint(&a.model.join("model.json"))?;
+        Some(uf_io::run_dir::claim(&base, "export", &a.model, fp, a.force)?)
+    } else {
+        None
     };
     for &f in &frames {
         let (sp, mp) = paths(f);

@@ -32,10 +32,8 @@ impl std::str::FromStr for Choice {
 pub struct Gpu {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
-    /// "name (backend, device type)", printed at start.
+    /// "name (backend, device type)", printed at start (a software adapter shows `Cpu`).
     pub name: String,
-    /// Mesa's lavapipe or another CPU implementation (`DeviceType::Cpu`).
-    pub software: bool,
 }
 
 impl std::fmt::Debug for Gpu {
@@ -83,9 +81,8 @@ pub fn open(choice: Choice) -> Result<Option<Arc<Gpu>>, String> {
     let desc = wgpu::DeviceDescriptor { label: Some("unifusion"), required_limits: limits, ..Default::default() };
     let (device, queue) =
         pollster::block_on(adapter.request_device(&desc)).map_err(|e| format!("GPU adapter {}: cannot open a device: {e}", info.name))?;
-    let software = info.device_type == wgpu::DeviceType::Cpu;
     let name = format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type);
-    Ok(Some(Arc::new(Gpu { device, queue, name, software })))
+    Ok(Some(Arc::new(Gpu { device, queue, name })))
 }
 
 /// A compiled kernel: one WGSL entry point whose bindings are storage buffers 0..n of group 0

@@ -116,7 +116,8 @@ impl Layout {
     pub fn gt_mask(&self, cam: &str, f: usize) -> PathBuf {
         self.root.join("gt/mask").join(cam).join(format!("{}.png", frame_name(f)))
     }
-    /// Optional sparse reference points (scene.json `"reference_points"`, relative path).
+    /// Optional sparse reference points (scene.json `"reference_points"`: a path relative to
+    /// the scene, or absolute under `UNIFUSION_ALLOW_OUTSIDE_PATHS=1`).
     pub fn reference_points(&self, rel: &str) -> PathBuf {
         self.root.join(rel)
     }

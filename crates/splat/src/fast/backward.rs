@@ -209,17 +209,7 @@ fn accumulate<const N: usize, const ABS: bool>(
     }
 }
 
-#[inline(always)]
-fn backward_plain(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) {
-    backward_body::<false>(splats, list, rect, st, gr, bg, out)
-}
-
-#[inline(always)]
-fn backward_abs(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) {
-    backward_body::<true>(splats, list, rect, st, gr, bg, out)
-}
-
 // The AbsGS sums as a compile-time variant: without them the kernel keeps two accumulators
 // and their selects per pixel fewer.
-multiversion!(pub fn backward_tile(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) = backward_plain);
-multiversion!(pub fn backward_tile_abs(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) = backward_abs);
+multiversion!(pub fn backward_tile(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) = backward_body::<false>);
+multiversion!(pub fn backward_tile_abs(splats: &[Splat32], list: &[u32], rect: TileRect, st: &TileState, gr: &TileGrad, bg: [f32; 3], out: &mut [PairGrad]) = backward_body::<true>);

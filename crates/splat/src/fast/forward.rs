@@ -91,32 +91,26 @@ fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f3
     }
     let mut ended = 0u32;
     for i in 0..N {
-        let h = Lane { alpha: alpha[i], z: z[i] };
+        let (a, zi) = (alpha[i], z[i]);
         let t = v.t[i];
-        let ok = v.active[i] > 0.0 && h.alpha >= ALPHA_MIN;
-        let test_t = t * (1.0 - h.alpha);
+        let ok = v.active[i] > 0.0 && a >= ALPHA_MIN;
+        let test_t = t * (1.0 - a);
         let end = ok && test_t < T_MIN;
         let contrib = ok && !end;
         ended += end as u32;
         v.active[i] = if end { 0.0 } else { v.active[i] };
-        let w = h.alpha * t;
-        let (f, _) = channels(&f_const, h.z);
+        let w = a * t;
+        let (f, _) = channels(&f_const, zi);
         for c in 0..CH {
             v.acc[c][i] += if contrib { w * f[c] } else { 0.0 };
         }
         let median = contrib && t > 0.5;
-        v.med[i] = if median { h.z } else { v.med[i] };
+        v.med[i] = if median { zi } else { v.med[i] };
         v.med_idx[i] = if median { kk } else { v.med_idx[i] };
         v.last[i] = if contrib { kk + 1 } else { v.last[i] };
         v.t[i] = if contrib { test_t } else { t };
     }
     ended
-}
-
-/// What compositing needs of a lane's `Hit`.
-struct Lane {
-    alpha: f32,
-    z: f32,
 }
 
 /// Which lanes of a tile row a splat's box needs: none, one half (8 lanes, from lane `off`),

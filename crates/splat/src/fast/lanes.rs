@@ -68,7 +68,7 @@ impl Simd {
 
 /// Defines `$name(simd, args..)` that runs `$body(args..)` compiled for the chosen level.
 macro_rules! multiversion {
-    ($vis:vis fn $name:ident($($arg:ident: $ty:ty),*) = $body:ident) => {
+    ($vis:vis fn $name:ident($($arg:ident: $ty:ty),*) = $body:path) => {
         $vis fn $name(simd: $crate::fast::Simd, $($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
             {
@@ -122,8 +122,8 @@ pub fn exp_neg(x: f32) -> f32 {
 
 pub const ALPHA_MIN: f32 = crate::project::ALPHA_MIN as f32;
 pub const T_MIN: f32 = crate::raster::T_MIN as f32;
-const DIST_K: f32 = (crate::raster::DIST_FAR / (crate::raster::DIST_FAR - crate::raster::DIST_NEAR)) as f32;
-const DIST_NEAR: f32 = crate::raster::DIST_NEAR as f32;
+pub const DIST_K: f32 = (crate::raster::DIST_FAR / (crate::raster::DIST_FAR - crate::raster::DIST_NEAR)) as f32;
+pub const DIST_NEAR: f32 = crate::raster::DIST_NEAR as f32;
 
 /// The 2DGS NDC-mapped depth m(z) and dm/dz (`raster::dist_m` in f32), with one division
 /// (a 16-lane division costs as much as a dozen multiplications).
@@ -225,7 +225,7 @@ impl<const N: usize> Hits<N> {
 }
 
 /// `project::NEAR` in f32.
-const NEAR32: f32 = crate::project::NEAR as f32;
+pub const NEAR32: f32 = crate::project::NEAR as f32;
 
 #[inline(always)]
 pub fn hit(s: &Splat32, dx: f32, dy: f32, hv: [f32; 3]) -> Hit {

@@ -88,12 +88,9 @@ pub(crate) fn render(proj: Vec<Proj>, cam: &Camera, s: &Settings) -> Render {
     let vis: Vec<u32> = (0..proj.len() as u32).filter(|&i| proj[i as usize].visible).collect();
     let splats: Vec<Splat32> = vis.par_iter().map(|&i| Splat32::new(&proj[i as usize])).collect();
     let bins = cull::bin(&proj, &vis, w, h);
-    let on_gpu = s.gpu.as_ref().and_then(|g| match g.forward(&splats, &bins, w, h, s.background, s.absgrad) {
-        Ok((tiles, up)) => Some((tiles, Arc::new((g.clone(), up)))),
-        Err(e) => {
-            gpu_failed(&e);
-            None
-        }
+    let on_gpu = s.gpu.as_ref().and_then(|g| {
+        let (tiles, up) = g.forward(&splats, &bins, w, h, s.background, s.absgrad).map_err(|e| gpu_failed(&e)).ok()?;
+        Some((tiles, Arc::new((g.clone(), up))))
     });
     let (tiles, gpu) = match on_gpu {
         Some((tiles, up)) => (tiles, Some(up)),

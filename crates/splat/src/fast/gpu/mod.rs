@@ -9,7 +9,7 @@
 
 use super::backward::{PairGrad, TileGrad, G};
 use super::forward::TileState;
-use super::lanes::{ALPHA_MIN, LANES, T_MIN};
+use super::lanes::{Rows, ALPHA_MIN, DIST_K, DIST_NEAR, LANES, NEAR32, T_MIN};
 use super::pack::Splat32;
 use crate::raster::CH;
 use std::sync::Arc;
@@ -52,13 +52,14 @@ impl std::fmt::Debug for Raster {
 }
 
 fn source(kernel: &str) -> String {
-    let f = |v: f64| format!("{:?}", v as f32);
+    // The CPU kernels' f32 constants, printed so that they parse back to the same bits.
+    let f = |v: f32| format!("{v:?}");
     let common = include_str!("common.wgsl")
-        .replace("{ALPHA_MIN}", &f(ALPHA_MIN as f64))
-        .replace("{T_MIN}", &f(T_MIN as f64))
-        .replace("{DIST_K}", &f(crate::raster::DIST_FAR / (crate::raster::DIST_FAR - crate::raster::DIST_NEAR)))
-        .replace("{DIST_NEAR}", &f(crate::raster::DIST_NEAR))
-        .replace("{NEAR}", &f(crate::project::NEAR));
+        .replace("{ALPHA_MIN}", &f(ALPHA_MIN))
+        .replace("{T_MIN}", &f(T_MIN))
+        .replace("{DIST_K}", &f(DIST_K))
+        .replace("{DIST_NEAR}", &f(DIST_NEAR))
+        .replace("{NEAR}", &f(NEAR32));
     format!("{common}\n{kernel}")
 }
 
@@ -164,18 +165,13 @@ impl Raster {
 fn tile_state(block: &[u32]) -> Box<TileState> {
     let mut st = TileState::new();
     let plane = |i: usize| &block[i * LANES * LANES..(i + 1) * LANES * LANES];
+    let floats = |dst: &mut Rows, src: &[u32]| dst.as_flattened_mut().iter_mut().zip(src).for_each(|(d, &v)| *d = f32::from_bits(v));
     for c in 0..CH {
-        for (d, &v) in st.acc[c].as_flattened_mut().iter_mut().zip(plane(c)) {
-            *d = f32::from_bits(v);
-        }
+        floats(&mut st.acc[c], plane(c));
     }
-    for (d, &v) in st.t.as_flattened_mut().iter_mut().zip(plane(CH)) {
-        *d = f32::from_bits(v);
-    }
+    floats(&mut st.t, plane(CH));
     st.last.as_flattened_mut().copy_from_slice(plane(CH + 1));
     st.med_idx.as_flattened_mut().copy_from_slice(plane(CH + 2));
-    for (d, &v) in st.med.as_flattened_mut().iter_mut().zip(plane(CH + 3)) {
-        *d = f32::from_bits(v);
-    }
+    floats(&mut st.med, plane(CH + 3));
     st
 }
