@@ -16,4 +16,4 @@ pub mod problem;
 
 pub use optimize::{LossParts, State};
 pub use problem::Problem;
-pub mod report;
+pub mod outputs;

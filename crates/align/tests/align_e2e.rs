@@ -82,17 +82,17 @@ fn short_run_improves_and_is_deterministic_for_any_thread_count() {
     let b = run(&s, 150, 2);
     assert_eq!(a, b, "results depend on the thread count");
     let p = Problem::new(&s, &AlignConfig::preset("fast").unwrap()).unwrap();
-    let to = |v: &Vec<f64>| uf_align::report::to_scene_units(&p, v);
+    let to = |v: &Vec<f64>| uf_align::outputs::to_scene_units(&p, v);
     let init: Vec<Vec<f32>> = p.charts.iter().map(|c| to(&c.d0)).collect();
     let al: Vec<Vec<f32>> = a.iter().map(to).collect();
-    let mi = uf_align::report::gt_metrics(&s, &p, &init).unwrap().unwrap();
-    let ma = uf_align::report::gt_metrics(&s, &p, &al).unwrap().unwrap();
+    let mi = uf_align::outputs::gt_metrics(&s, &p, &init).unwrap().unwrap();
+    let ma = uf_align::outputs::gt_metrics(&s, &p, &al).unwrap().unwrap();
     eprintln!("init {mi:?}\naligned {ma:?}");
     assert!(ma.abs_rel < mi.abs_rel && ma.order_violation < mi.order_violation, "no improvement");
     // Where ground truth ranks the result above the init, so do the metrics without it.
-    let images = uf_align::report::view_images(&s, &p).unwrap();
-    let ci = uf_align::report::consistency_metrics(&p, &images, &init);
-    let ca = uf_align::report::consistency_metrics(&p, &images, &al);
+    let images = uf_align::outputs::view_images(&s, &p).unwrap();
+    let ci = uf_align::outputs::consistency_metrics(&p, &images, &init);
+    let ca = uf_align::outputs::consistency_metrics(&p, &images, &al);
     eprintln!("GT-free init {ci:?}\nGT-free aligned {ca:?}");
     assert!(ca.cross_view_abs_rel < ci.cross_view_abs_rel && ca.order_violation < ci.order_violation, "GT-free ranking");
     assert!(al.iter().flatten().all(|v| v.is_finite() && *v > 0.0));

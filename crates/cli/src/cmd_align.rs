@@ -1,8 +1,10 @@
-//! `unifusion align`: Stage 1, unified spatio-temporal depth alignment.
+//! `unifusion align`: Stage 1, unified spatio-temporal depth alignment; the arguments become a
+//! `uf_pipeline::align::AlignJob`.
 
 use anyhow::{bail, Result};
 use std::path::PathBuf;
-use uf_align::{config::PRESETS, AlignConfig, Problem, State};
+use uf_align::{config::PRESETS, AlignConfig};
+use uf_pipeline::align::AlignJob;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -88,8 +90,7 @@ pub fn config_from(a: &Args) -> Result<AlignConfig> {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let cfg = config_from(&a)?;
-    uf_io::limits::output_outside(&a.out, &a.scene, "scene directory")?;
+    let config = config_from(&a)?;
     let rerun = match &a.rerun {
         Some(r) => {
             uf_io::limits::output_outside(r, &a.scene, "input")?;
@@ -100,49 +101,8 @@ pub fn run(a: Args) -> Result<()> {
         }
         None => None,
     };
-    let scene = uf_io::Scene::open(&a.scene)?;
-    let t0 = std::time::Instant::now();
-    let problem = Problem::new(&scene, &cfg)?;
-    for n in &problem.notes {
-        eprintln!("note: {n}");
-    }
-    let ckpt = a.out.join("checkpoint.bin");
-    // What checkpoints are tied to (read back on --resume, written into each save).
-    let fingerprint = scene.fingerprint();
-    // The directory is this run's until it returns (lock, run.json; stale temporaries removed).
-    let _claim = uf_io::run_dir::claim(&a.out, "align", &a.scene, fingerprint, a.force)?;
-    let mut state = if a.resume && ckpt.exists() {
-        let s = State::load(&ckpt, &cfg, fingerprint)?;
-        eprintln!("resuming from {} at iteration {}", ckpt.display(), s.iter);
-        s
-    } else {
-        State::new(&problem)
-    };
-    let mut ckpt_err = None;
-    let pb = crate::progress::bar(cfg.iterations as u64, "align");
-    let run = state.run(
-        &problem,
-        &mut |s, lp| {
-            pb.set_position(s.iter as u64);
-            if s.iter % 10 == 0 {
-                pb.set_message(format!("loss {:.4} (fit {:.3} order {:.4})", lp.total(), lp.fit, lp.order));
-            }
-        },
-        &mut |s| {
-            if let Err(e) = s.save(&ckpt, fingerprint) {
-                ckpt_err.get_or_insert(e);
-            }
-        },
-    );
-    pb.finish_and_clear();
-    run.map_err(|e| uf_io::Error::new(scene.root(), e))?;
-    // A checkpoint that could not be written (disk full, quota) costs the ability to resume,
-    // never the finished run: warn and write the outputs.
-    if let Some(e) = ckpt_err {
-        eprintln!("warning: {e} (no checkpoint was kept; the finished run's outputs are written)");
-    }
-    let secs = t0.elapsed().as_secs_f64();
-    let w = uf_align::report::write_outputs(&scene, &problem, &state, &a.out, &a.preset, secs)?;
+    let job = AlignJob { scene: a.scene.clone(), out: a.out.clone(), config, preset: a.preset.clone(), resume: a.resume, force: a.force };
+    let o = uf_pipeline::align::run(&job)?;
     if let Some((tool, rrd)) = &rerun {
         let st = std::process::Command::new(tool).arg("--scene").arg(&a.scene).arg("--align").arg(&a.out).arg("--out").arg(rrd).status();
         match st {
@@ -151,32 +111,6 @@ pub fn run(a: Args) -> Result<()> {
             Err(e) => bail!("{}: cannot run {}: {e} (the alignment outputs are written)", rrd.display(), tool.display()),
         }
     }
-    // The run is complete: its checkpoint is no longer needed.
-    let _ = std::fs::remove_file(&ckpt);
-    println!(
-        "aligned {} views x {} frames in {secs:.1} s ({} iterations) -> {}",
-        problem.views.len(),
-        problem.frames,
-        state.iter,
-        a.out.display()
-    );
-    let (i, g) = (&w.consistency_init, &w.consistency_aligned);
-    println!(
-        "without ground truth: cross-view disagreement {:.4} -> {:.4}, reprojection {:.2} -> {:.2} px, temporal {:.4} -> {:.4}, order violations {:.2}% -> {:.2}%",
-        i.cross_view_abs_rel,
-        g.cross_view_abs_rel,
-        i.reprojection_px,
-        g.reprojection_px,
-        i.temporal_abs_rel,
-        g.temporal_abs_rel,
-        100.0 * i.order_violation,
-        100.0 * g.order_violation
-    );
-    if let (Some(i), Some(g)) = (w.gt_init, w.gt_aligned) {
-        println!(
-            "AbsRel {:.4} -> {:.4}, delta<1.25 {:.3} -> {:.3}, order violations {:.2}% -> {:.2}%, reprojection {:.2} -> {:.2} px, flicker {:.4} -> {:.4}",
-            i.abs_rel, g.abs_rel, i.delta1, g.delta1, 100.0 * i.order_violation, 100.0 * g.order_violation, i.reprojection_px, g.reprojection_px, i.flicker, g.flicker
-        );
-    }
+    uf_pipeline::align::summary(&o, &a.out).iter().for_each(|l| println!("{l}"));
     Ok(())
 }

@@ -94,7 +94,7 @@ fn gemm_shapes() {
             _ => (m, n, k, n as isize, 1, &w, k as isize, 1, 0.0, m * k),
         };
         for plain in [false, true] {
-            let gemm = if plain { uf_field::real::sgemm_plain } else { <f32 as uf_field::Real>::gemm };
+            let gemm = if plain { uf_field::scalar::sgemm_plain } else { <f32 as uf_field::Real>::gemm };
             let mut best = f64::INFINITY;
             for _trial in 0..5 {
                 let t0 = Instant::now();
@@ -106,7 +106,7 @@ fn gemm_shapes() {
             let gf = 2.0 * (m * k * n) as f64 * reps as f64 / best / 1e9;
             let label = if plain {
                 "matrixmultiply"
-            } else if uf_field::narrow::available() {
+            } else if uf_field::gemm_narrow::available() {
                 "narrow"
             } else {
                 "default(matrixmultiply)"
@@ -325,7 +325,7 @@ fn bench_splat(a: &Args) -> Result<()> {
 /// Ablation rows (a)-(e) of Stage 1 and the two Stage 2 variants over synth seeds; prints the
 /// markdown tables that docs/BENCHMARKS.md records.
 fn bench_quality(a: &Args) -> Result<()> {
-    use uf_align::{AlignConfig, Problem, State};
+    use uf_align::AlignConfig;
     let rows = ["ablation-a", "ablation-b", "ablation-c", "ablation-d", "ablation-e"];
     let mut table: Vec<Vec<(f64, f64, f64, f64)>> = vec![Vec::new(); rows.len()];
     let mut init_rows = Vec::new();
@@ -342,20 +342,22 @@ fn bench_quality(a: &Args) -> Result<()> {
             let mut cfg = uf_synth::SynthConfig::preset("default").unwrap();
             cfg.seed = seed;
             cfg.prior_errors = a.prior_errors.clone();
-            uf_synth::generate(&cfg, &scene_dir, &|| {}).map_err(anyhow::Error::msg)?;
+            uf_pipeline::synth::run(&cfg, &scene_dir)?;
         }
-        let scene = uf_io::Scene::open(&scene_dir)?;
         for (ri, name) in rows.iter().enumerate() {
             let mut cfg = AlignConfig::preset(name).unwrap();
             cfg.iterations = a.align_iters;
             cfg.checkpoint_every = 0;
-            let p = Problem::new(&scene, &cfg)?;
-            let t0 = Instant::now();
-            let mut st = State::new(&p);
-            st.run(&p, &mut |_, _| {}, &mut |_| {}).map_err(|e| uf_io::Error::new(scene.root(), e))?;
-            let secs = t0.elapsed().as_secs_f64();
-            let out = sd.join(name);
-            let w = uf_align::report::write_outputs(&scene, &p, &st, &out, name, secs)?;
+            let job = uf_pipeline::align::AlignJob {
+                scene: scene_dir.clone(),
+                out: sd.join(name),
+                config: cfg,
+                preset: name.to_string(),
+                resume: false,
+                force: true,
+            };
+            let o = uf_pipeline::align::run(&job)?;
+            let (secs, w) = (o.seconds, o.metrics);
             let (gi, ga) = (w.gt_init.expect("synth scenes have ground truth"), w.gt_aligned.expect("synth scenes have ground truth"));
             if ri == 0 {
                 init_rows.push((gi.abs_rel, gi.order_violation, gi.flicker));
@@ -371,26 +373,25 @@ fn bench_quality(a: &Args) -> Result<()> {
         if a.train_iters > 0 {
             let mut res = Vec::new();
             // The three variants of issue 16: Def-2DGS, + aligned depth (canonical init), + per-frame surfels.
-            let aligned = sd.join("ablation-e").display().to_string();
-            for (label, depth, canonical) in
-                [("none", "none".to_string(), false), ("canonical", aligned.clone(), true), ("aligned", aligned.clone(), false)]
-            {
-                let args = crate::cmd_train::TrainArgs {
+            let aligned = sd.join("ablation-e");
+            for (k, (dir, _)) in uf_io::layout::VARIANTS.iter().enumerate() {
+                let mut config = uf_recon::TrainConfig::preset("default").expect("built-in preset");
+                config.iterations = a.train_iters;
+                config.seed = seed;
+                config.dynamic_splats = k != 1;
+                let job = uf_pipeline::train::TrainJob {
                     scene: scene_dir.clone(),
-                    depth,
-                    out: sd.join(format!("train_{label}")),
-                    schedule: None,
-                    iters: Some(a.train_iters),
-                    holdout_frame_stride: None,
-                    seed: Some(seed),
-                    preset: "default".into(),
-                    config: None,
-                    background: "black".into(),
-                    canonical_init: canonical,
+                    depth: (k > 0).then(|| aligned.clone()),
+                    out: sd.join(dir),
+                    config,
+                    background: uf_pipeline::train::Background::Black,
                     resume: false,
                     force: false,
+                    config_file: None,
                 };
-                res.push(crate::cmd_train::run_train(&args)?);
+                let m = uf_pipeline::train::run(&job)?;
+                println!("{}", uf_pipeline::train::summary(&m));
+                res.push(m);
             }
             stage2.push(res);
         }
@@ -422,9 +423,9 @@ fn bench_quality(a: &Args) -> Result<()> {
     }
     if !stage2.is_empty() {
         println!("\n| Stage 2 variant | held-out cams PSNR | SSIM | depth AbsRel | held-out frames PSNR | train views PSNR | splats | ms/iter |\n|---|---|---|---|---|---|---|---|");
-        for (k, l) in ["(1) Def-2DGS", "(2) + aligned depth, canonical init", "(3) + per-frame surfels (UniFusion)"].iter().enumerate() {
+        for (k, (_, l)) in uf_io::layout::VARIANTS.iter().enumerate() {
             let m = stage2.len() as f64;
-            let avg = |f: &dyn Fn(&crate::cmd_train::TrainReport) -> f64| stage2.iter().map(|r| f(&r[k])).sum::<f64>() / m;
+            let avg = |f: &dyn Fn(&uf_recon::eval::TrainMetrics) -> f64| stage2.iter().map(|r| f(&r[k])).sum::<f64>() / m;
             println!(
                 "| {l} | {:.2} | {:.3} | {:.4} | {} | {:.2} | {:.0} | {:.0} |",
                 avg(&|r| r.novel_view.psnr),

@@ -1,8 +1,10 @@
 //! `unifusion demo`: the whole pipeline on the built-in default scene — synth, Stage 1
-//! alignment, Stage 2 training with and without aligned depth, evaluation, report.
+//! alignment, Stage 2 training with and without aligned depth, evaluation, report
+//! (`uf_pipeline::demo`).
 
 use anyhow::Result;
 use std::path::PathBuf;
+use uf_pipeline::demo::DemoJob;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -19,56 +21,24 @@ pub struct Args {
     quick: bool,
 }
 
-fn sh(args: &[&str]) -> Vec<String> {
-    args.iter().map(|s| s.to_string()).collect()
-}
-
 pub fn run(a: Args) -> Result<()> {
-    use clap::Parser;
-    let t0 = std::time::Instant::now();
-    let o = |p: &str| a.out.join(p).display().to_string();
-    let scene = o("scene");
-    eprintln!("[1/4] synth -> {scene}");
-    let preset = if a.quick { "tiny" } else { "default" };
-    crate::cmd_synth::run(crate::SynthOnly::parse_from(sh(&["x", "--out", &scene, "--preset", preset])).a)?;
-    eprintln!("[2/4] align ({})", a.align_preset);
-    // The demo owns its output tree: a rerun (another seed, scene or version) replaces it.
-    let mut al = sh(&["x", "--scene", &scene, "--out", &o("align"), "--preset", &a.align_preset, "--force"]);
-    if a.quick {
-        al.extend(sh(&["--iters", "20"]));
-    }
-    crate::cmd_align::run(crate::AlignOnly::parse_from(al).a)?;
-    let iters = if a.quick { 30 } else { a.train_iters }.to_string();
-    // Both models render what no training camera saw (the ceiling above them all) in the
-    // training images' mean colour rather than black.
-    let bg = ["--background", "mean"];
-    let train = |depth: &str, dir: &str, extra: &[&str]| {
-        let mut args = sh(&["x", "--scene", &scene, "--depth", depth, "--out", &o(dir), "--iters", &iters, bg[0], bg[1], "--force"]);
-        args.extend(sh(extra));
-        crate::cmd_train::run_train(&crate::TrainOnly::parse_from(args).a)
-    };
-    eprintln!("[3/4] train: (1) Def-2DGS without depth, (2) + aligned depth with the canonical init, (3) + per-frame surfels");
-    let tn = train("none", "train_none", &[])?;
-    let tc = train(&o("align"), "train_canonical", &["--canonical-init"])?;
-    let ta = train(&o("align"), "train_aligned", &[])?;
-    eprintln!("[4/4] report");
-    let report = a.out.join("report.html");
-    crate::cmd_report::write_report(&a.out, &report)?;
-    println!("demo finished in {:.0} s", t0.elapsed().as_secs_f64());
+    let o = uf_pipeline::demo::run(&DemoJob { out: a.out, align_preset: a.align_preset, train_iters: a.train_iters, quick: a.quick })?;
+    println!("demo finished in {:.0} s", o.seconds);
     // All three held-out figures: PSNR alone rewards blur.
     let rel = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{x:.4}"));
     println!("| variant | held-out cams PSNR | SSIM | LPIPS | depth AbsRel | train views PSNR | splats |");
-    for (lab, r) in [("(1) Def-2DGS", &tn), ("(2) + aligned depth, canonical init", &tc), ("(3) + per-frame surfels", &ta)] {
+    for (lab, r) in &o.variants {
         let v = &r.novel_view;
         let lp = v.lpips.map_or("n/a (UNIFUSION_LPIPS unset)".to_string(), |x| format!("{x:.3}"));
         println!("| {lab} | {:.2} | {:.3} | {lp} | {} | {:.2} | {} |", v.psnr, v.ssim, rel(v.depth_abs_rel), r.train_views.psnr, r.splats);
     }
+    let (none, aligned) = (&o.variants[0].1, &o.variants[2].1);
     println!(
         "held-out cameras PSNR: aligned depth {:.2} dB vs none {:.2} dB ({:+.2} dB)",
-        ta.novel_view.psnr,
-        tn.novel_view.psnr,
-        ta.novel_view.psnr - tn.novel_view.psnr
+        aligned.novel_view.psnr,
+        none.novel_view.psnr,
+        aligned.novel_view.psnr - none.novel_view.psnr
     );
-    println!("report: {}", report.display());
+    println!("report: {}", o.report.display());
     Ok(())
 }

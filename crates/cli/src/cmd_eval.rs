@@ -50,10 +50,7 @@ pub fn run(a: Args) -> Result<()> {
         for c in scene.train_indices() {
             for f in 0..scene.frames() {
                 let cam = &scene.cameras[c];
-                let p = uf_io::arrays::read_f32_2d(
-                    &al.join("depth").join(&cam.name).join(format!("{f:05}.npy")),
-                    Some((cam.height, cam.width)),
-                )?;
+                let p = uf_io::arrays::read_f32_2d(&uf_io::layout::AlignDir::new(al).depth(&cam.name, f), Some((cam.height, cam.width)))?;
                 let Some(g) = scene.gt_depth(c, f)? else { bail!("{}: the scene has no ground-truth depth", sd.display()) };
                 let (p, g): (Vec<f32>, Vec<f32>) = (p.iter().copied().collect(), g.iter().copied().collect());
                 let st = uf_metrics::abs_rel_delta(&p, &g);

@@ -86,7 +86,7 @@ pub fn run_export(a: ExportArgs) -> Result<()> {
         ..MeshConfig::default()
     };
     let sequence = a.frame.is_none();
-    let base = a.out.clone().unwrap_or_else(|| a.model.join("frames"));
+    let base = a.out.clone().unwrap_or_else(|| uf_io::layout::ModelDir::new(&a.model).frames());
     let paths = |f: usize| -> (PathBuf, PathBuf) {
         if sequence {
             (base.join(format!("{f:05}.ply")), base.join("mesh").join(format!("{f:05}.ply")))
@@ -107,7 +107,7 @@ pub fn run_export(a: ExportArgs) -> Result<()> {
     }
     // A sequence's folder belongs to the export of one model (a single PLY is one atomic file).
     let _claim = if sequence {
-        let fp = uf_io::run_dir::file_fingerprint(&a.model.join("model.json"))?;
+        let fp = uf_io::run_dir::file_fingerprint(&uf_io::layout::ModelDir::new(&a.model).model_json())?;
         Some(uf_io::run_dir::claim(&base, "export", &a.model, fp, a.force)?)
     } else {
         None

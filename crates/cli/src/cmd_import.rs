@@ -1,5 +1,5 @@
-//! `unifusion import` (nerfstudio / COLMAP / LLFF / Dynamic 3D Gaussians / videos / Neural 3D
-//! Video into a scene directory) and `unifusion check`.
+//! `unifusion import`: nerfstudio / COLMAP / LLFF / Dynamic 3D Gaussians / videos / Neural 3D
+//! Video into a scene directory.
 
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
@@ -93,7 +93,7 @@ pub fn run(a: Args) -> Result<()> {
         let st = &staging;
         let frames = a.frames.unwrap_or(import::d3dgs::FrameRange::ALL);
         let sel = import::video::Selection { frames, size: a.size, downscale: a.downscale };
-        let pb = crate::progress::bar(0, "frames");
+        let pb = uf_pipeline::progress::bar(0, "frames");
         let progress = |done: usize, total: usize| {
             pb.set_length(total as u64);
             pb.set_position(done as u64);
@@ -195,28 +195,4 @@ fn parse_size(s: &str) -> std::result::Result<(usize, usize), String> {
     }
     uf_io::limits::image_size(std::path::Path::new("--size"), w, h).map_err(|e| e.to_string())?;
     Ok((w, h))
-}
-
-#[derive(clap::Args)]
-pub struct CheckArgs {
-    /// Scene directory.
-    #[arg(long)]
-    scene: PathBuf,
-}
-
-pub fn check(a: CheckArgs) -> Result<()> {
-    let s = uf_io::Scene::open(&a.scene)?;
-    let (e, _) = uf_geom::scene_extent(&s.cameras);
-    println!(
-        "{}: ok, {} cameras ({} train), {} frames at {} fps, mono {:?}{}, extent {:.3}",
-        a.scene.display(),
-        s.cameras.len(),
-        s.train_indices().len(),
-        s.frames(),
-        s.json.fps,
-        s.mono_kind(),
-        if s.has_mono() { "" } else { " (absent)" },
-        e
-    );
-    Ok(())
 }

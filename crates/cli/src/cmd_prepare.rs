@@ -114,9 +114,9 @@ fn mono(scene: &mut Scene, weights: &std::path::Path, encoder: Option<&str>, inp
     let enc = encoder.map(|s| s.parse::<Encoder>()).transpose().map_err(anyhow::Error::msg)?;
     let model = DepthAnything::load(weights, enc)?;
     let views: Vec<(usize, usize)> = scene.train_indices().into_iter().flat_map(|c| (0..scene.frames()).map(move |f| (c, f))).collect();
-    let pb = crate::progress::bar(views.len() as u64, "depth");
+    let pb = uf_pipeline::progress::bar(views.len() as u64, "depth");
     // mono/ is staged and swapped in whole: an interrupted run keeps the previous priors.
-    let staged = uf_io::atomic::StagedDir::new(&scene.root().join("mono"))?;
+    let staged = uf_io::atomic::StagedDir::new(&scene.layout.mono_dir())?;
     let staged_layout = uf_io::scene::Layout { root: staged.root.clone() };
     for &(c, f) in &views {
         let img = scene.image(c, f)?;

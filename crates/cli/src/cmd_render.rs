@@ -142,8 +142,8 @@ fn write_static(g: &uf_splat::Gaussians, cam: &uf_geom::Camera, out: &Path, bg: 
 /// Writing into a model's folder is fine (export's default is <model>/frames), over the files
 /// that make it loadable is not.
 pub(crate) fn protect_model_files(out: &Path, model: &Path) -> Result<()> {
-    for f in ["gaussians.ply", "model.json", "deformation.json", "metrics.json", "checkpoint.bin"] {
-        uf_io::limits::output_outside(out, &model.join(f), "model file")?;
+    for f in uf_io::layout::ModelDir::new(model).own_files() {
+        uf_io::limits::output_outside(out, &f, "model file")?;
     }
     Ok(())
 }

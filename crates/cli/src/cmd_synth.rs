@@ -52,25 +52,8 @@ pub fn run(a: Args) -> Result<()> {
     cfg.figure = !a.no_figure;
     cfg.actor_gltf = a.actor_gltf;
     cfg.prior_errors = a.prior_errors;
-    use uf_io::limits::{MAX_CAMERAS, MAX_FRAMES};
-    uf_io::limits::image_size(&a.out, cfg.width, cfg.height)?;
-    if cfg.frames == 0 || cfg.frames > MAX_FRAMES || cfg.cams + cfg.test_cams > MAX_CAMERAS {
-        bail!("--frames must be 1-{MAX_FRAMES} and the cameras at most {MAX_CAMERAS} in all");
-    }
     let t0 = std::time::Instant::now();
-    let pb = crate::progress::bar((cfg.cams + cfg.test_cams) as u64 * cfg.frames as u64, "synth");
-    let rep = uf_synth::generate(&cfg, &a.out, &|| pb.inc(1)).map_err(anyhow::Error::msg)?;
-    pb.finish_and_clear();
-    println!(
-        "wrote {} ({} cameras x {} frames, {}x{}, {}{}) in {:.1} s",
-        a.out.display(),
-        rep.cameras,
-        rep.frames,
-        cfg.width,
-        cfg.height,
-        cfg.difficulty,
-        rep.gltf_animation.map(|n| format!(", glTF animation '{n}'")).unwrap_or_default(),
-        t0.elapsed().as_secs_f64()
-    );
+    let rep = uf_pipeline::synth::run(&cfg, &a.out)?;
+    println!("{} in {:.1} s", uf_pipeline::synth::summary(&rep, &cfg, &a.out), t0.elapsed().as_secs_f64());
     Ok(())
 }

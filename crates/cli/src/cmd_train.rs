@@ -1,10 +1,10 @@
-//! `unifusion train`: Stage 2 (the model directory, its test renders and metrics.json).
+//! `unifusion train`: Stage 2 (the model directory, its test renders and metrics.json); the
+//! arguments become a `uf_pipeline::train::TrainJob`.
 
-use anyhow::{bail, Result};
-use std::path::{Path, PathBuf};
-use uf_recon::eval::{render_and_score, SplitMetrics};
-use uf_recon::model_io::{self, Model};
-use uf_recon::{train, DepthSource, TrainConfig};
+use anyhow::Result;
+use std::path::PathBuf;
+use uf_pipeline::train::{Background, TrainJob};
+use uf_recon::TrainConfig;
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
@@ -37,7 +37,7 @@ pub struct TrainArgs {
     /// Background colour: black, white, or the mean colour of the training images (`mean`: what
     /// no training view saw, e.g. a ceiling above every camera, then renders as the scene's average
     /// colour instead of black).
-    #[arg(long, default_value = "black", value_parser = ["white", "black", "mean"])]
+    #[arg(long, default_value = "black", value_parser = Background::NAMES)]
     pub background: String,
     /// With aligned depth: the paper's single canonical-time initialisation instead of our
     /// per-frame surfels for moving parts (`dynamic_splats = false`).
@@ -52,35 +52,8 @@ pub struct TrainArgs {
     pub force: bool,
 }
 
-#[derive(Clone, serde::Serialize)]
-pub struct TrainReport {
-    pub seconds: f64,
-    pub ms_per_iter: f64,
-    pub splats: usize,
-    /// Splats at the start and what each density-control round did (iteration, counts).
-    pub initial_splats: usize,
-    pub density_rounds: Vec<(usize, uf_recon::density::Round)>,
-    pub novel_view: SplitMetrics,
-    pub novel_time: Option<SplitMetrics>,
-    pub train_views: SplitMetrics,
-}
-
-/// Mean colour of the training cameras' images at the training frames.
-fn mean_colour(scene: &uf_io::Scene, frames: &[usize]) -> Result<[f64; 3]> {
-    let mut sum = [0.0f64; 3];
-    let mut n = 0usize;
-    for c in scene.train_indices() {
-        for &f in frames {
-            for p in scene.image(c, f)?.data.chunks(3) {
-                (0..3).for_each(|k| sum[k] += p[k] as f64);
-                n += 1;
-            }
-        }
-    }
-    Ok(sum.map(|v| v / n.max(1) as f64))
-}
-
-pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
+/// The job the arguments describe: the preset, the `--config` overrides over it, then the flags.
+pub fn job(a: &TrainArgs) -> Result<TrainJob> {
     let mut cfg = TrainConfig::preset(&a.preset).ok_or_else(|| anyhow::anyhow!("unknown preset {}", a.preset))?;
     if let Some(p) = &a.config {
         let text = uf_io::limits::read_text(p)?;
@@ -101,109 +74,20 @@ pub fn run_train(a: &TrainArgs) -> Result<TrainReport> {
     if a.canonical_init {
         cfg.dynamic_splats = false;
     }
-    if cfg.iterations == 0 {
-        bail!("--iters must be positive");
-    }
-    if let Err(e) = cfg.validate() {
-        match &a.config {
-            Some(p) => bail!("{}: {e}", p.display()),
-            None => bail!("{e}"),
-        }
-    }
-    uf_io::limits::output_outside(&a.out, &a.scene, "scene directory")?;
-    if a.depth != "none" {
-        uf_io::limits::output_outside(&a.out, Path::new(&a.depth), "alignment output")?;
-    }
-    let scene = uf_io::Scene::open(&a.scene)?;
-    cfg.background = match a.background.as_str() {
-        "white" => [1.0; 3],
-        "mean" => mean_colour(&scene, &uf_recon::train::train_frames(&cfg, scene.frames()))?,
-        _ => [0.0; 3],
-    };
-    let depth_dir = PathBuf::from(&a.depth);
-    let src = if a.depth == "none" {
-        DepthSource::None
-    } else {
-        if !depth_dir.join("depth").is_dir() {
-            bail!("{}: not an alignment output (no depth/ folder)", depth_dir.display());
-        }
-        DepthSource::Aligned(&depth_dir)
-    };
-    let t0 = std::time::Instant::now();
-    let ckpt = a.out.join("checkpoint.bin");
-    // What checkpoints are tied to (read back on --resume, written into each save).
-    let fingerprint = scene.fingerprint();
-    // The directory is this run's until it returns (lock, run.json; stale temporaries removed).
-    let _claim = uf_io::run_dir::claim(&a.out, "train", &a.scene, fingerprint, a.force)?;
-    let resume = if a.resume && ckpt.exists() {
-        let t = uf_recon::Trainer::load_checkpoint(&ckpt, &cfg, fingerprint)?;
-        eprintln!("resuming from {} at iteration {}", ckpt.display(), t.iter);
-        Some(t)
-    } else {
-        None
-    };
-    let pb = crate::progress::bar(cfg.iterations as u64, "train");
-    let mut ckpt_err = None;
-    let tr = train(
-        &scene,
-        src,
-        &cfg,
-        resume,
-        &mut |it, loss, n| {
-            pb.set_position(it as u64);
-            if it % 10 == 0 {
-                pb.set_message(format!("loss {loss:.4}, {n} splats"));
-            }
-        },
-        &mut |t| {
-            if let Err(e) = t.save_checkpoint(&ckpt, fingerprint) {
-                ckpt_err.get_or_insert(e);
-            }
-        },
-    )?;
-    pb.finish_and_clear();
-    // A checkpoint that could not be written (disk full, quota) costs the ability to resume,
-    // never the finished run: warn and write the outputs.
-    if let Some(e) = ckpt_err {
-        eprintln!("warning: {e} (no checkpoint was kept; the finished run's outputs are written)");
-    }
-    let secs = t0.elapsed().as_secs_f64();
-    model_io::save(&tr, scene.frames(), &a.out)?;
-    let _ = std::fs::remove_file(&ckpt);
-    let model = Model::load(&a.out)?;
-    let frames = scene.frames();
-    let test_pairs: Vec<(usize, usize)> =
-        scene.split_indices(uf_geom::Split::Test).into_iter().flat_map(|c| (0..frames).map(move |f| (c, f))).collect();
-    let train_frames = uf_recon::train::train_frames(&cfg, frames);
-    let held: Vec<(usize, usize)> = scene
-        .train_indices()
-        .into_iter()
-        .flat_map(|c| (0..frames).filter(|f| !train_frames.contains(f)).map(move |f| (c, f)))
-        .collect::<Vec<_>>();
-    let train_pairs: Vec<(usize, usize)> =
-        scene.train_indices().into_iter().flat_map(|c| train_frames.iter().map(move |&f| (c, f))).collect();
-    let rep = TrainReport {
-        seconds: secs,
-        ms_per_iter: 1e3 * secs / tr.iter.max(1) as f64,
-        splats: tr.gauss.len(),
-        initial_splats: tr.initial_splats,
-        density_rounds: tr.rounds.clone(),
-        novel_view: render_and_score(&scene, &model, &test_pairs, cfg.background, Some(&a.out.join("renders/test")))?,
-        novel_time: if held.is_empty() { None } else { Some(render_and_score(&scene, &model, &held, cfg.background, None)?) },
-        train_views: render_and_score(&scene, &model, &train_pairs, cfg.background, None)?,
-    };
-    uf_io::atomic::write_json(&a.out.join("metrics.json"), &rep)?;
-    if tr.capped() > 0 {
-        eprintln!("warning: the memory guard (max_splats = {}) left {} densification candidates out", cfg.max_splats, tr.capped());
-    }
-    println!(
-        "trained {} splats in {secs:.1} s ({:.0} ms/iter); held-out cameras: PSNR {:.2} SSIM {:.3} depth AbsRel {}; train views PSNR {:.2}",
-        rep.splats,
-        rep.ms_per_iter,
-        rep.novel_view.psnr,
-        rep.novel_view.ssim,
-        rep.novel_view.depth_abs_rel.map(|v| format!("{v:.4}")).unwrap_or("n/a".into()),
-        rep.train_views.psnr
-    );
-    Ok(rep)
+    Ok(TrainJob {
+        scene: a.scene.clone(),
+        depth: (a.depth != "none").then(|| PathBuf::from(&a.depth)),
+        out: a.out.clone(),
+        config: cfg,
+        background: Background::parse(&a.background).expect("clap checked the name"),
+        resume: a.resume,
+        force: a.force,
+        config_file: a.config.clone(),
+    })
+}
+
+pub fn run(a: &TrainArgs) -> Result<()> {
+    let m = uf_pipeline::train::run(&job(a)?)?;
+    println!("{}", uf_pipeline::train::summary(&m));
+    Ok(())
 }

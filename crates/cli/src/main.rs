@@ -1,8 +1,10 @@
-//! The `unifusion` command line: one subcommand per pipeline step (DESIGN.md §8). Errors on
-//! user data print one line naming the file and the problem and exit with status 1.
+//! The `unifusion` command line: one subcommand per pipeline step (docs/INTERFACES.md), each
+//! file mostly argument parsing over `uf_pipeline` and the stage crates. Errors on user data
+//! print one line naming the file and the problem and exit with status 1.
 
 mod cmd_align;
 mod cmd_bench;
+mod cmd_check;
 mod cmd_demo;
 mod cmd_eval;
 mod cmd_export;
@@ -13,7 +15,6 @@ mod cmd_report;
 mod cmd_synth;
 mod cmd_train;
 mod cmd_view;
-mod progress;
 
 use clap::{Parser, Subcommand};
 
@@ -69,7 +70,7 @@ enum Cmd {
     /// Interactive 4D viewer of a trained model in the browser (a local server on 127.0.0.1).
     View(cmd_view::Args),
     /// Load and validate a scene directory; prints a summary.
-    Check(cmd_import::CheckArgs),
+    Check(cmd_check::Args),
     /// The whole pipeline on the built-in scene: synth, align, train (with and without aligned
     /// depth), evaluate, report.
     Demo(cmd_demo::Args),
@@ -79,23 +80,6 @@ enum Cmd {
     Report(cmd_report::Args),
     /// Speed and quality benchmarks (field, splat, quality).
     Bench(cmd_bench::Args),
-}
-
-/// Parsers for one subcommand's arguments, so that `demo` can chain the others.
-#[derive(Parser)]
-struct SynthOnly {
-    #[command(flatten)]
-    a: cmd_synth::Args,
-}
-#[derive(Parser)]
-struct AlignOnly {
-    #[command(flatten)]
-    a: cmd_align::Args,
-}
-#[derive(Parser)]
-struct TrainOnly {
-    #[command(flatten)]
-    a: cmd_train::TrainArgs,
 }
 
 /// Opens the `--device` for the commands that render, and says which it is.
@@ -136,10 +120,10 @@ fn dispatch(cmd: Cmd) -> anyhow::Result<()> {
     match cmd {
         Cmd::Synth(a) => cmd_synth::run(a),
         Cmd::Import(a) => cmd_import::run(a),
-        Cmd::Check(a) => cmd_import::check(a),
+        Cmd::Check(a) => cmd_check::run(a),
         Cmd::Prepare(a) => cmd_prepare::run(a),
         Cmd::Align(a) => cmd_align::run(a),
-        Cmd::Train(a) => cmd_train::run_train(&a).map(|_| ()),
+        Cmd::Train(a) => cmd_train::run(&a),
         Cmd::Render(a) => cmd_render::run_render(a),
         Cmd::Export(a) => cmd_export::run_export(a),
         Cmd::View(a) => cmd_view::run(a),

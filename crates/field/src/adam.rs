@@ -1,7 +1,7 @@
 //! Adam with per-group learning rates and schedules (cosine decay to a floor, as the public
 //! UniFusion code; log-linear exponential decay, as 3DGS position learning rates).
 
-use crate::real::Real;
+use crate::scalar::Real;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 

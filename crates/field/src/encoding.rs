@@ -3,7 +3,7 @@
 //! feature row once; backward reads each gradient row once), instead of one pass per grid.
 
 use crate::grid::{Grid1D, MultiGrid2D};
-use crate::real::Real;
+use crate::scalar::Real;
 use crate::scratch::{Scratch, CHUNKS};
 use crate::BLOCK;
 use rayon::prelude::*;

@@ -4,7 +4,7 @@
 //! through per-chunk accumulators reduced in a fixed order, and optionally returns the gradient
 //! with respect to the query coordinates.
 
-use crate::real::Real;
+use crate::scalar::Real;
 use crate::scratch::Scratch;
 use crate::BLOCK;
 use rand::Rng;

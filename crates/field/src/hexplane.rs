@@ -3,7 +3,7 @@
 //! across the planes within a scale and concatenated across scales. Coordinates are given
 //! normalised to [0, 1]; outside values are clamped (border).
 
-use crate::real::Real;
+use crate::scalar::Real;
 use crate::scratch::{Scratch, CHUNKS};
 use crate::BLOCK;
 use rand::Rng;

@@ -2,26 +2,26 @@
 //! feature grids, 1-D grids, HexPlane planes, an MLP with optional ResField temporal residuals
 //! (paper eq. 5-7), and Adam. Every op has a fused forward and a hand-derived backward, runs
 //! in parallel over points with rayon in fixed-size blocks (so results do not depend on the
-//! thread count), and does its matrix products through `matrixmultiply` or, for the narrow f32 products of the
-//! MLPs, an AVX-512 kernel of its own (`narrow`), and direct loops for output layers
-//! narrower than 16 (`thin`). Generic over f32
-//! (compute) and f64 (finite-difference tests).
+//! thread count), and does its matrix products through `matrixmultiply` or, for the narrow
+//! f32 products of the MLPs, an AVX-512 kernel of its own (`gemm_narrow`), and direct loops for
+//! output layers narrower than 16 (`gemm_thin`). Generic over f32 (compute) and f64
+//! (finite-difference tests) through [`Real`] (`scalar`).
 
 pub mod adam;
 pub mod encoding;
+pub mod gemm_narrow;
+pub mod gemm_thin;
 pub mod grid;
 pub mod hexplane;
 pub mod mlp;
-pub mod narrow;
-pub mod real;
+pub mod scalar;
 pub mod scratch;
-pub mod thin;
 
 pub use adam::{Adam, AdamConfig, RowTensor, Schedule};
 pub use grid::{Grid1D, MultiGrid2D};
 pub use hexplane::HexPlane;
 pub use mlp::{Mlp, MlpCache, MlpGrad, ResFieldConfig};
-pub use real::Real;
+pub use scalar::Real;
 pub use scratch::Scratch;
 
 /// Points per parallel work block. Fixed, so that reductions happen in the same order for any

@@ -3,8 +3,8 @@
 //! frame). Forward for a batch of points that share one frame; backward takes dL/d(output)
 //! and accumulates gradients for W, b, c, M and optionally returns dL/d(input).
 
-use crate::real::{Epilogue, Real};
-use crate::thin;
+use crate::gemm_thin as thin;
+use crate::scalar::{Epilogue, Real};
 use crate::BLOCK;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -365,7 +365,7 @@ mod tests {
 
     #[test]
     fn gradients_match_finite_differences() {
-        // Narrow layers (the `thin` loops) and layers of 16 or more (GEMM) with a thin output.
+        // Narrow layers (the `gemm_thin` loops) and layers of 16 or more (GEMM) with a thin output.
         check_mlp_gradients(&[5, 7, 6, 6, 2]);
         check_mlp_gradients(&[5, 20, 17, 18, 2]);
     }

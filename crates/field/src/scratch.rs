@@ -2,7 +2,7 @@
 //! buffers filled in parallel and reduced in chunk order (so results do not depend on the
 //! thread count), kept between calls so that the steady state does not allocate.
 
-use crate::real::Real;
+use crate::scalar::Real;
 use rayon::prelude::*;
 
 /// Number of accumulators (fixed for determinism).

@@ -1,6 +1,7 @@
-//! Reading and writing everything on disk: the scene directory of DESIGN.md §8 (validated into
-//! typed structures), npy arrays, PNG images, PLY point clouds, and importers from nerfstudio /
-//! Blender `transforms.json`, COLMAP (text and binary) and LLFF `poses_bounds.npy`.
+//! Reading and writing everything on disk: the scene directory of docs/INTERFACES.md (validated
+//! into typed structures), the names of the stages' output directories ([`layout`]), npy
+//! arrays, PNG images, PLY point clouds, and importers from nerfstudio / Blender
+//! `transforms.json`, COLMAP (text and binary) and LLFF `poses_bounds.npy`.
 //!
 //! Every failure on user data is an [`Error`] whose message is one line naming the file and the
 //! problem. Sizes a file declares are bounded before allocation and inputs must be regular
@@ -14,6 +15,7 @@ pub mod checkpoint;
 mod error;
 pub mod images;
 pub mod import;
+pub mod layout;
 pub mod limits;
 pub mod ply;
 pub mod programs;

@@ -1,6 +1,6 @@
 //! PLY files through the `ply-rs-bw` crate: a generic "vertex" table of named scalar columns
 //! (binary little-endian float32, plus optional uchar red/green/blue), used for coloured point
-//! clouds and for the 3DGS/2DGS Gaussian layout (DESIGN.md §8).
+//! clouds and for the 3DGS/2DGS Gaussian layout (docs/INTERFACES.md).
 
 use crate::atomic;
 use crate::error::{Error, Result};

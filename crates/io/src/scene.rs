@@ -1,4 +1,4 @@
-//! The scene directory of DESIGN.md §8 and its validation.
+//! The scene directory of docs/INTERFACES.md and its validation.
 //!
 //! `Scene::open` parses scene.json and checks every referenced file once (existence, sizes,
 //! dtype and shape, finiteness, frame contiguity) so that later stages can trust what they read.
@@ -113,6 +113,20 @@ impl Layout {
     pub fn gt_flow(&self, cam: &str, f: usize) -> PathBuf {
         self.root.join("gt/flow").join(cam).join(format!("{}.npy", frame_name(f)))
     }
+    /// Ground-truth world-space normals (synth scenes; H x W x 3).
+    pub fn gt_normal(&self, cam: &str, f: usize) -> PathBuf {
+        self.root.join("gt/normal").join(cam).join(format!("{}.npy", frame_name(f)))
+    }
+    /// The folder of the monocular priors (staged and swapped whole by `prepare`).
+    pub fn mono_dir(&self) -> PathBuf {
+        self.root.join("mono")
+    }
+    /// The folder of the reference geometry (staged and swapped whole).
+    pub fn reference_dir(&self) -> PathBuf {
+        self.root.join("reference")
+    }
+    /// Where importers and `prepare` put a sparse point reference (named in scene.json).
+    pub const REFERENCE_POINTS: &'static str = "reference/points.ply";
     pub fn gt_mask(&self, cam: &str, f: usize) -> PathBuf {
         self.root.join("gt/mask").join(cam).join(format!("{}.png", frame_name(f)))
     }

@@ -27,21 +27,27 @@ pub const OCCLUSION_TOL: f64 = 0.05;
 pub const STATIC_RGB_TOL: f32 = 0.02;
 
 /// The ground-truth-free metrics of one set of depth maps.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct Consistency {
     /// Mean capped |z' - D_j| / D_j over the reprojected, unoccluded pixels.
+    #[serde(deserialize_with = "crate::json::nan_if_null")]
     pub cross_view_abs_rel: f64,
     /// Fraction of those pixels that agree within 2 %.
+    #[serde(deserialize_with = "crate::json::nan_if_null")]
     pub cross_view_agree: f64,
     pub cross_view_pixels: usize,
     /// Mean L1 forward-backward reprojection error over the same pixels (pixels; 10 when the
     /// way back leaves the image).
+    #[serde(deserialize_with = "crate::json::nan_if_null")]
     pub reprojection_px: f64,
     /// Mean |D_{t+1} - D_t| / D_t over static pixels of consecutive frames (0 for one frame).
+    #[serde(deserialize_with = "crate::json::nan_if_null")]
     pub temporal_abs_rel: f64,
     pub temporal_pixels: usize,
     /// Depth-order violation rate at margin `order_margin`.
+    #[serde(deserialize_with = "crate::json::nan_if_null")]
     pub order_violation: f64,
+    #[serde(deserialize_with = "crate::json::nan_if_null")]
     pub order_margin: f64,
 }
 

@@ -6,6 +6,7 @@
 pub mod consistency;
 pub mod depth;
 pub mod image;
+pub mod json;
 pub mod lpips;
 
 pub use consistency::{consistency, Consistency};

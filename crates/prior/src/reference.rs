@@ -1,5 +1,5 @@
 //! Writing reference geometry into a scene: sparse z-depth + confidence maps per (training
-//! camera, frame) as DESIGN.md §8 `reference/`, the points as a PLY named by scene.json
+//! camera, frame) as docs/INTERFACES.md `reference/`, the points as a PLY named by scene.json
 //! `"reference_points"`, and checks of points against ground-truth depth on synth scenes.
 
 use crate::triangulate::Point;
@@ -102,7 +102,7 @@ fn project_set(scene: &Scene, c: usize, positions: &[DVec3], conf: &[f32], mut k
 /// swapped in at the end (`uf_io::atomic::StagedDir`): an interrupted run leaves the previous
 /// reference whole, never a mix of old and new maps; files it does not rewrite are kept.
 pub fn write(scene: &Scene, cams: &[usize], maps: &Maps, points: Option<&VertexTable>) -> Result<()> {
-    let staged = uf_io::atomic::StagedDir::new(&scene.root().join("reference"))?;
+    let staged = uf_io::atomic::StagedDir::new(&scene.layout.reference_dir())?;
     let l = uf_io::scene::Layout { root: staged.root.clone() };
     for (k, &c) in cams.iter().enumerate() {
         let name = &scene.cameras[c].name;
@@ -111,7 +111,7 @@ pub fn write(scene: &Scene, cams: &[usize], maps: &Maps, points: Option<&VertexT
             arrays::write_f32_2d(&l.reference_conf(name, f), cf)?;
         }
     }
-    let rel = "reference/points.ply";
+    let rel = uf_io::scene::Layout::REFERENCE_POINTS;
     if let Some(t) = points {
         uf_io::ply::write_vertices(&l.reference_points(rel), t)?;
     }

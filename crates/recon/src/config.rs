@@ -129,7 +129,7 @@ pub struct TrainConfig {
     pub lr_deform_final: f64,
     /// Sizes of the deformation field (`[deform]` in TOML; `DeformSizes::four_dgaussians()`
     /// for 4DGaussians' own).
-    pub deform: crate::model::DeformSizes,
+    pub deform: crate::deformation::DeformSizes,
     pub background: [f64; 3],
     /// Rasteriser: "f32" (the SIMD path, default) or "f64" (the scalar reference the
     /// gradient tests check; 2-4x slower, for comparisons).
@@ -226,7 +226,7 @@ impl TrainConfig {
                 densify_until: 15_000,
                 prune_opacity: 0.05,
                 lr_short_schedule_exponent: 0.0,
-                deform: crate::model::DeformSizes::four_dgaussians(),
+                deform: crate::deformation::DeformSizes::four_dgaussians(),
                 ..TrainConfig::default()
             }),
             _ => None,
@@ -405,7 +405,7 @@ mod tests {
     fn presets_and_toml_over_a_preset() {
         let off = TrainConfig::preset("official").unwrap();
         assert_eq!((off.iterations, off.densify_grad_threshold, off.prune_opacity, off.densify_absgrad), (30_000, 0.0002, 0.05, false));
-        assert_eq!((off.lr_factor(), off.deform.clone()), (1.0, crate::model::DeformSizes::four_dgaussians()));
+        assert_eq!((off.lr_factor(), off.deform.clone()), (1.0, crate::deformation::DeformSizes::four_dgaussians()));
         assert!(off.validate().is_ok() && TrainConfig::preset("paper").is_some() && TrainConfig::preset("nope").is_none());
         let dense = TrainConfig::preset("dense").unwrap();
         assert!(dense.densify_absgrad && dense.validate().is_ok() && TrainConfig { iterations: 8_000, ..dense }.lr_factor() > 1.5);
@@ -429,7 +429,7 @@ mod tests {
         assert!(TrainConfig::from_toml("no_such_field = 1").unwrap_err().contains("no_such_field"));
         // 4DGaussians' field sizes by TOML; sizes that would allocate without bound are refused.
         let c = TrainConfig::from_toml("[deform]\nfeatures = 32\nresolutions = [64, 128]\ntime_resolution = 25\n").unwrap();
-        assert_eq!(c.deform, crate::model::DeformSizes::four_dgaussians());
+        assert_eq!(c.deform, crate::deformation::DeformSizes::four_dgaussians());
         assert!(c.validate().is_ok());
         let c = TrainConfig::from_toml("[deform]\nfeatures = 256\nresolutions = [1024, 1024, 1024]\n").unwrap();
         assert!(c.validate().unwrap_err().contains("200 million"));

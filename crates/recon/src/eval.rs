@@ -2,17 +2,20 @@
 //! PSNR / SSIM on images, AbsRel of the rendered expected depth, for novel views (test
 //! cameras) and novel times (held-out frames of training cameras).
 
+use crate::config::TrainConfig;
 use crate::model_io::Model;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 use uf_io::{arrays, Error, RgbImage, Scene};
 use uf_metrics::{abs_rel_delta, psnr, ssim};
 use uf_splat::{render, Settings};
 
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct SplitMetrics {
     pub images: usize,
+    #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
     pub psnr: f64,
+    #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
     pub ssim: f64,
     pub depth_abs_rel: Option<f64>,
     /// Dynamic-region PSNR / SSIM (mask bounding box on a 1.4x white canvas; paper appendix).
@@ -86,4 +89,58 @@ pub fn render_and_score(
     m.dynamic_psnr = (dnum > 0).then(|| dp / dnum as f64);
     m.dynamic_ssim = (dnum > 0).then(|| dss / dnum as f64).filter(|v| v.is_finite());
     Ok(m)
+}
+
+/// A trained model's `metrics.json`: how training went and the three evaluation splits.
+/// Written by the pipeline after `train`, read back by `report` and `bench` through this type.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainMetrics {
+    pub seconds: f64,
+    pub ms_per_iter: f64,
+    pub splats: usize,
+    /// Splats at the start and what each density-control round did (iteration, counts).
+    pub initial_splats: usize,
+    pub density_rounds: Vec<(usize, crate::density::Round)>,
+    pub novel_view: SplitMetrics,
+    pub novel_time: Option<SplitMetrics>,
+    pub train_views: SplitMetrics,
+}
+
+/// The evaluation protocol's three sets of (camera, frame) pairs.
+pub struct Protocol {
+    /// Held-out cameras at every frame (novel views).
+    pub novel_view: Vec<(usize, usize)>,
+    /// Training cameras at the held-out frames (novel times; empty without a frame hold-out).
+    pub novel_time: Vec<(usize, usize)>,
+    /// Training cameras at the training frames (does the model fit what it saw).
+    pub train_views: Vec<(usize, usize)>,
+}
+
+impl Protocol {
+    pub fn new(scene: &Scene, cfg: &TrainConfig) -> Protocol {
+        let frames = scene.frames();
+        let train_frames = crate::train::train_frames(cfg, frames);
+        let test = scene.split_indices(uf_geom::Split::Test);
+        let train = scene.train_indices();
+        Protocol {
+            novel_view: test.iter().flat_map(|&c| (0..frames).map(move |f| (c, f))).collect(),
+            novel_time: train.iter().flat_map(|&c| (0..frames).filter(|f| !train_frames.contains(f)).map(move |f| (c, f))).collect(),
+            train_views: train.iter().flat_map(|&c| train_frames.iter().map(move |&f| (c, f))).collect(),
+        }
+    }
+
+    /// Scores `model` on the three sets; the novel-view renders go to `renders` when given.
+    /// Returns (novel view, novel time, training views).
+    pub fn score(
+        &self,
+        scene: &Scene,
+        model: &Model,
+        bg: [f64; 3],
+        renders: Option<&Path>,
+    ) -> Result<(SplitMetrics, Option<SplitMetrics>, SplitMetrics), Error> {
+        let novel_view = render_and_score(scene, model, &self.novel_view, bg, renders)?;
+        let novel_time = if self.novel_time.is_empty() { None } else { Some(render_and_score(scene, model, &self.novel_time, bg, None)?) };
+        let train_views = render_and_score(scene, model, &self.train_views, bg, None)?;
+        Ok((novel_view, novel_time, train_views))
+    }
 }

@@ -3,11 +3,11 @@
 //! depth supervision, normal consistency and normal priors, per-frame surfels with lifespans for moving parts, densification and pruning; evaluation on held-out cameras and frames; meshes by TSDF fusion of rendered depth (`mesh`).
 
 pub mod config;
+pub mod deformation;
 pub mod density;
 pub mod init;
 pub mod loss;
 pub mod mesh;
-pub mod model;
 pub mod normals;
 pub mod temporal;
 pub mod train;

@@ -3,11 +3,12 @@
 //! (settings), and a loss curve.
 
 use crate::config::TrainConfig;
-use crate::model::{DeformCache, Deformation};
+use crate::deformation::{DeformCache, Deformation};
 use crate::temporal::{self, Lifespan};
 use crate::train::Trainer;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+use uf_io::layout::ModelDir;
 use uf_io::Error;
 use uf_splat::Gaussians;
 
@@ -21,6 +22,15 @@ pub struct ModelInfo {
     pub deformed: bool,
     pub config: TrainConfig,
     pub loss_curve: Vec<(usize, f64)>,
+}
+
+impl ModelInfo {
+    /// `<dir>/model.json`.
+    pub fn read(dir: &Path) -> Result<ModelInfo, Error> {
+        let p = ModelDir::new(dir).model_json();
+        let text = uf_io::limits::read_text(&p)?;
+        serde_json::from_str(&text).map_err(|e| Error::new(&p, format!("invalid model.json: {e}")))
+    }
 }
 
 pub struct Model {
@@ -53,22 +63,22 @@ impl Model {
     }
 
     pub fn load(dir: &Path) -> Result<Model, Error> {
-        let info_p = dir.join("model.json");
-        let text = uf_io::limits::read_text(&info_p)?;
-        let info: ModelInfo = serde_json::from_str(&text).map_err(|e| Error::new(&info_p, format!("invalid model.json: {e}")))?;
+        let layout = ModelDir::new(dir);
+        let info_p = layout.model_json();
+        let info = ModelInfo::read(dir)?;
         if info.sh_degree > 3 {
             return Err(Error::new(&info_p, format!("sh_degree {} is not 0-3", info.sh_degree)));
         }
-        let mut gauss = Gaussians::read_ply(&dir.join("gaussians.ply"))?;
+        let mut gauss = Gaussians::read_ply(&layout.gaussians())?;
         gauss.sh_degree = info.sh_degree;
         let deform = if info.deformed {
-            let p = dir.join("deformation.json");
+            let p = layout.deformation();
             let t = uf_io::limits::read_text(&p)?;
             Some(serde_json::from_str(&t).map_err(|e| Error::new(&p, format!("invalid deformation: {e}")))?)
         } else {
             None
         };
-        let lp = dir.join("lifespans.npy");
+        let lp = layout.lifespans();
         let life = if lp.exists() {
             let a = uf_io::arrays::read_f32_2d(&lp, Some((gauss.len(), 2)))?;
             // Centre frame and 1/sigma (0 = static): finite, 1/sigma never negative.
@@ -84,13 +94,14 @@ impl Model {
 }
 
 pub fn save(t: &Trainer, frames: usize, dir: &Path) -> Result<(), Error> {
-    t.gauss.write_ply(&dir.join("gaussians.ply"))?;
+    let layout = ModelDir::new(dir);
+    t.gauss.write_ply(&layout.gaussians())?;
     let coarse = (t.cfg.coarse_fraction * t.cfg.iterations as f64) as usize;
     let deformed = t.iter > coarse;
     if deformed {
-        uf_io::atomic::write_json(&dir.join("deformation.json"), &t.deform)?;
+        uf_io::atomic::write_json(&layout.deformation(), &t.deform)?;
     }
-    let lp = dir.join("lifespans.npy");
+    let lp = layout.lifespans();
     if t.life.iter().any(|l| l[1] > 0.0) {
         let v: Vec<f32> = t.life.iter().flat_map(|l| [l[0] as f32, l[1] as f32]).collect();
         uf_io::arrays::write_f32_2d(&lp, &uf_io::arrays::from_vec(t.life.len(), 2, v))?;
@@ -106,5 +117,5 @@ pub fn save(t: &Trainer, frames: usize, dir: &Path) -> Result<(), Error> {
         config: t.cfg.clone(),
         loss_curve: t.curve.clone(),
     };
-    uf_io::atomic::write_json(&dir.join("model.json"), &info)
+    uf_io::atomic::write_json(&layout.model_json(), &info)
 }

@@ -6,10 +6,10 @@
 //! 4DGaussians learning rates scaled by the scene extent.
 
 use crate::config::TrainConfig;
+use crate::deformation::{DeformCache, DeformGrad, Deformation};
 use crate::density::{self, Round, Stats};
 use crate::init;
 use crate::loss::{depth_l1, photometric};
-use crate::model::{DeformCache, DeformGrad, Deformation};
 use crate::normals::{normal_terms, prior_normals, Maps, NormalWeights, Prior, View};
 use crate::temporal::{self, Lifespan};
 use rand::seq::SliceRandom;
@@ -66,8 +66,9 @@ struct Target {
 }
 
 fn load_depth(dir: &Path, cam: &Camera, f: usize) -> Result<(Vec<f32>, Vec<f32>), Error> {
-    let d = uf_io::arrays::read_f32_2d(&dir.join("depth").join(&cam.name).join(format!("{f:05}.npy")), Some((cam.height, cam.width)))?;
-    let cp = dir.join("confidence").join(&cam.name).join(format!("{f:05}.npy"));
+    let layout = uf_io::layout::AlignDir::new(dir);
+    let d = uf_io::arrays::read_f32_2d(&layout.depth(&cam.name, f), Some((cam.height, cam.width)))?;
+    let cp = layout.confidence(&cam.name, f);
     let c = if cp.exists() {
         uf_io::arrays::read_f32_2d(&cp, Some((cam.height, cam.width)))?.iter().copied().collect()
     } else {

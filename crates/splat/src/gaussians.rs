@@ -1,4 +1,4 @@
-//! 2D Gaussian surfels and their PLY file in the 3DGS/2DGS layout (DESIGN.md §8): x y z,
+//! 2D Gaussian surfels and their PLY file in the 3DGS/2DGS layout (docs/INTERFACES.md): x y z,
 //! nx ny nz, f_dc_0..2, f_rest_* (channel-major), opacity (logit), scale_0..1 (log),
 //! rot_0..3 (w x y z).
 

@@ -127,7 +127,7 @@ pub fn generate(cfg: &SynthConfig, out: &Path, tick: &(dyn Fn() + Sync)) -> Resu
             }
         }
         e(arrays::write_f32_3d(&layout.gt_flow(&cam.name, f), &flow))?;
-        e(arrays::write_f32_3d(&out.join("gt/normal").join(&cam.name).join(format!("{}.npy", uf_io::scene::frame_name(f))), &normal))?;
+        e(arrays::write_f32_3d(&layout.gt_normal(&cam.name, f), &normal))?;
         e(images::write_mask(&layout.gt_mask(&cam.name, f), w, h, &g.dynamic))?;
         let mut r = seeded(cfg.seed, 2 + ci as u64, f as u64);
         let mut mono = prior::mono_prior(&g.depth, w, h, f as f64 * dt, &view_priors[ci], &diff, &mut r);

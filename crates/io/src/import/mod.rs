@@ -1,4 +1,4 @@
-//! Importers from common capture formats into the scene directory of DESIGN.md §8.
+//! Importers from common capture formats into the scene directory of docs/INTERFACES.md.
 //! Imported scenes are static (one frame) unless the source carries per-image time
 //! (Dynamic 3D Gaussians captures, nerfstudio `time`, synchronised videos).
 
@@ -312,8 +312,8 @@ pub fn import_colmap(
             positions: model.points.iter().map(|p| [p.xyz[0] as f32, p.xyz[1] as f32, p.xyz[2] as f32]).collect(),
             colors: model.points.iter().map(|p| p.rgb).collect(),
         };
-        pc.write(&out.join("reference/points.ply"))?;
-        extra.insert("reference_points".into(), "reference/points.ply".into());
+        pc.write(&crate::scene::Layout { root: out.to_path_buf() }.reference_points(crate::scene::Layout::REFERENCE_POINTS))?;
+        extra.insert("reference_points".into(), crate::scene::Layout::REFERENCE_POINTS.into());
     }
     let json = write_scene(out, &views, 1, 1.0, Background::White, extra, downscale)?;
     Ok(ImportReport { cameras: json.cameras.len(), frames: 1, points: model.points.len(), notes })

@@ -3,7 +3,7 @@
 //! the whole activation block to produce one column; direct dot products and row updates
 //! do not. All orders of summation are fixed (deterministic).
 
-use crate::real::Real;
+use crate::scalar::Real;
 
 /// Below this output width the MLP uses these loops.
 pub const MAX_WIDTH: usize = 16;

@@ -1,5 +1,5 @@
 //! Scalar abstraction over f32 / f64 with a strided GEMM from `matrixmultiply` (narrow f32
-//! products go to `narrow`).
+//! products go to `gemm_narrow`).
 
 use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
 
@@ -185,10 +185,10 @@ impl Narrow for f32 {
         rsc: isize,
         csc: isize,
     ) -> bool {
-        if !crate::narrow::applies(m, n, csc) {
+        if !crate::gemm_narrow::applies(m, n, csc) {
             return false;
         }
-        crate::narrow::sgemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc);
+        crate::gemm_narrow::sgemm(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc);
         true
     }
 
@@ -206,7 +206,7 @@ impl Narrow for f32 {
         c: &mut [f32],
         ldc: usize,
     ) -> bool {
-        if !crate::narrow::applies(m, n, 1) || !crate::narrow::fuses(k) {
+        if !crate::gemm_narrow::applies(m, n, 1) || !crate::gemm_narrow::fuses(k) {
             return false;
         }
         check_extent(a.len(), m, k, rsa, csa);
@@ -215,14 +215,14 @@ impl Narrow for f32 {
         let e = match epi {
             Epilogue::BiasRelu { bias, relu } => {
                 assert!(bias.len() >= n, "bias shorter than the product's width");
-                crate::narrow::Epi::BiasRelu { bias, relu }
+                crate::gemm_narrow::Epi::BiasRelu { bias, relu }
             }
             Epilogue::ReluMask { act } => {
                 check_extent(act.len(), m, n, ldc as isize, 1);
-                crate::narrow::Epi::Mask { act }
+                crate::gemm_narrow::Epi::Mask { act }
             }
         };
-        crate::narrow::sgemm_epi(m, k, n, a, rsa, csa, b, rsb, csb, e, c, ldc as isize);
+        crate::gemm_narrow::sgemm_epi(m, k, n, a, rsa, csa, b, rsb, csb, e, c, ldc as isize);
         true
     }
 }

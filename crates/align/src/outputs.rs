@@ -1,4 +1,4 @@
-//! Stage 1 outputs (DESIGN.md §8): aligned depth and confidence per (camera, frame) in scene
+//! Stage 1 outputs (docs/INTERFACES.md): aligned depth and confidence per (camera, frame) in scene
 //! units, a fused coloured point cloud per frame, and metrics.json with the loss curve and,
 //! for the affine initialisation and for the aligned depth: the direct alignment metrics
 //! without ground truth (every scene), and depth and direct alignment metrics against ground
@@ -6,7 +6,7 @@
 
 use crate::optimize::State;
 use crate::problem::Problem;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 use uf_io::{arrays, ply::PointCloud, Error, Scene};
 use uf_metrics::{
@@ -17,17 +17,25 @@ use uf_metrics::{
 /// Relative tolerance of the depth-order violation rate (DESIGN.md §4).
 pub const ORDER_TOL: f64 = 0.02;
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct GtMetrics {
+    #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
     pub abs_rel: f64,
+    #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
     pub delta1: f64,
     /// Static-pixel AbsRel / dynamic-pixel AbsRel (dynamic mask).
+    #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
     pub abs_rel_static: f64,
+    #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
     pub abs_rel_dynamic: f64,
+    #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
     pub order_violation: f64,
+    #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
     pub reprojection_px: f64,
+    #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
     pub flow_warped: f64,
     /// Flow-warped error on static pixels only: temporal flicker.
+    #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
     pub flicker: f64,
 }
 
@@ -136,21 +144,23 @@ pub fn to_scene_units(p: &Problem, d: &[f64]) -> Vec<f32> {
     d.iter().map(|&z| (z / p.norm.scale).clamp(1e-6, 1e6) as f32).collect()
 }
 
-#[derive(Serialize)]
-pub struct Metrics<'a> {
-    pub preset: &'a str,
-    pub config: &'a crate::AlignConfig,
+/// An alignment output's `metrics.json`, written by `write_outputs` and read back by `report`
+/// and `bench` through this type.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct AlignMetrics {
+    pub preset: String,
+    pub config: crate::AlignConfig,
     pub iterations: usize,
     pub seconds: f64,
     pub seconds_per_iter: f64,
-    pub notes: &'a [String],
+    pub notes: Vec<String>,
     pub init: Option<GtMetrics>,
     pub aligned: Option<GtMetrics>,
     /// The direct alignment metrics without ground truth, for the affine init and the result.
     pub consistency_init: Consistency,
     pub consistency_aligned: Consistency,
-    pub final_loss: Option<&'a crate::optimize::LogRow>,
-    pub loss_curve: &'a [crate::optimize::LogRow],
+    pub final_loss: Option<crate::optimize::LogRow>,
+    pub loss_curve: Vec<crate::optimize::LogRow>,
 }
 
 /// The metrics `write_outputs` wrote, for the caller to print.
@@ -167,22 +177,14 @@ pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, pres
     let aligned: Vec<Vec<f32>> = res.iter().map(|(d, _)| to_scene_units(p, d)).collect();
     let init: Vec<Vec<f32>> = p.charts.iter().map(|c| to_scene_units(p, &c.d0)).collect();
     let t = p.frames;
+    let dir = uf_io::layout::AlignDir::new(out);
     for (ci, c) in p.charts.iter().enumerate() {
         let cam = &p.cams[c.view];
         let (w, h) = (cam.width, cam.height);
-        arrays::write_f32_2d(
-            &out.join("depth").join(&cam.name).join(format!("{:05}.npy", c.frame)),
-            &arrays::from_vec(h, w, aligned[ci].clone()),
-        )?;
-        arrays::write_f32_2d(
-            &out.join("confidence").join(&cam.name).join(format!("{:05}.npy", c.frame)),
-            &arrays::from_vec(h, w, res[ci].1.clone()),
-        )?;
-        // The affine initialisation, for reports and comparisons (an extension of DESIGN.md §8).
-        arrays::write_f32_2d(
-            &out.join("init").join(&cam.name).join(format!("{:05}.npy", c.frame)),
-            &arrays::from_vec(h, w, init[ci].clone()),
-        )?;
+        arrays::write_f32_2d(&dir.depth(&cam.name, c.frame), &arrays::from_vec(h, w, aligned[ci].clone()))?;
+        arrays::write_f32_2d(&dir.confidence(&cam.name, c.frame), &arrays::from_vec(h, w, res[ci].1.clone()))?;
+        // The affine initialisation, for reports and comparisons (docs/INTERFACES.md).
+        arrays::write_f32_2d(&dir.init(&cam.name, c.frame), &arrays::from_vec(h, w, init[ci].clone()))?;
     }
     let images = view_images(scene, p)?;
     for f in 0..t {
@@ -198,26 +200,26 @@ pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, pres
                 pc.colors.push(c.map(|v| (v * 255.0).round() as u8));
             }
         }
-        pc.write(&out.join("points").join(format!("{f:05}.ply")))?;
+        pc.write(&dir.points(f))?;
     }
     let gi = gt_metrics(scene, p, &init)?;
     let ga = gt_metrics(scene, p, &aligned)?;
     let ci = consistency_metrics(p, &images, &init);
     let ca = consistency_metrics(p, &images, &aligned);
-    let m = Metrics {
-        preset,
-        config: &p.cfg,
+    let m = AlignMetrics {
+        preset: preset.to_string(),
+        config: p.cfg.clone(),
         iterations: state.iter,
         seconds,
         seconds_per_iter: seconds / state.iter.max(1) as f64,
-        notes: &p.notes,
+        notes: p.notes.clone(),
         init: gi.clone(),
         aligned: ga.clone(),
         consistency_init: ci.clone(),
         consistency_aligned: ca.clone(),
-        final_loss: state.curve.last(),
-        loss_curve: &state.curve,
+        final_loss: state.curve.last().cloned(),
+        loss_curve: state.curve.clone(),
     };
-    uf_io::atomic::write_json(&out.join("metrics.json"), &m)?;
+    uf_io::atomic::write_json(&dir.metrics(), &m)?;
     Ok(Written { gt_init: gi, gt_aligned: ga, consistency_init: ci, consistency_aligned: ca })
 }

@@ -118,7 +118,7 @@ pub fn sgemm_epi(
     }
     #[cfg(not(target_arch = "x86_64"))]
     unreachable!(
-        "narrow::sgemm without x86_64 ({m}x{k}x{n} {rsa} {csa} {rsb} {csb} {rsc} {} {} {} {})",
+        "gemm_narrow::sgemm without x86_64 ({m}x{k}x{n} {rsa} {csa} {rsb} {csb} {rsc} {} {} {} {})",
         a.len(),
         b.len(),
         c.len(),
