@@ -19,22 +19,8 @@ pub struct Args {
     /// TOML file of config overrides (field names as in metrics.json "config").
     #[arg(long)]
     config: Option<PathBuf>,
-    #[arg(long)]
-    iters: Option<usize>,
-    #[arg(long)]
-    seed: Option<u64>,
-    #[arg(long)]
-    frames_per_iter: Option<usize>,
-    #[arg(long)]
-    rank: Option<usize>,
-    #[arg(long)]
-    w_order: Option<f64>,
-    #[arg(long)]
-    w_ssi: Option<f64>,
-    #[arg(long)]
-    w_match: Option<f64>,
-    #[arg(long)]
-    w_struct: Option<f64>,
+    #[command(flatten)]
+    overrides: Overrides,
     /// Continue from <out>/checkpoint.bin when it exists (written every checkpoint_every
     /// iterations, atomically).
     #[arg(long)]
@@ -50,6 +36,39 @@ pub struct Args {
     rerun: Option<PathBuf>,
 }
 
+/// Config fields settable by flag. Declared once: each field's serde name is the
+/// `AlignConfig` field it sets (which rejects unknown names), and the flags given are laid over
+/// the preset and `--config` as one more TOML table.
+#[derive(clap::Args, serde::Serialize, Default)]
+pub struct Overrides {
+    /// Iterations (paper eq. 12's optimisation length).
+    #[arg(long)]
+    #[serde(rename = "iterations", skip_serializing_if = "Option::is_none")]
+    iters: Option<usize>,
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    seed: Option<u64>,
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frames_per_iter: Option<usize>,
+    /// ResField residual rank R (paper eq. 7).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rank: Option<usize>,
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    w_order: Option<f64>,
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    w_ssi: Option<f64>,
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    w_match: Option<f64>,
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    w_struct: Option<f64>,
+}
+
 /// `unifusion-rerun` beside this binary or on PATH.
 fn rerun_tool() -> Option<PathBuf> {
     let name = format!("unifusion-rerun{}", std::env::consts::EXE_SUFFIX);
@@ -63,25 +82,8 @@ pub fn config_from(a: &Args) -> Result<AlignConfig> {
         let text = uf_io::limits::read_text(p)?;
         cfg = cfg.with_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
     }
-    if let Some(v) = a.iters {
-        cfg.iterations = v;
-    }
-    if let Some(v) = a.seed {
-        cfg.seed = v;
-    }
-    if let Some(v) = a.frames_per_iter {
-        cfg.frames_per_iter = v;
-    }
-    if let Some(v) = a.rank {
-        cfg.rank = v;
-    }
-    for (dst, v) in
-        [(&mut cfg.w_order, a.w_order), (&mut cfg.w_ssi, a.w_ssi), (&mut cfg.w_match, a.w_match), (&mut cfg.w_struct, a.w_struct)]
-    {
-        if let Some(v) = v {
-            *dst = v;
-        }
-    }
+    let flags = toml::to_string(&a.overrides)?;
+    cfg = cfg.with_toml(&flags).map_err(|e| anyhow::anyhow!("flags: {e}"))?;
     cfg.validate().map_err(|e| match &a.config {
         Some(p) => anyhow::anyhow!("{}: {e}", p.display()),
         None => anyhow::anyhow!("{e}"),
@@ -113,4 +115,29 @@ pub fn run(a: Args) -> Result<()> {
     }
     uf_pipeline::align::summary(&o, &a.out).iter().for_each(|l| println!("{l}"));
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every flag names a config field: all flags given land in the config, none is rejected.
+    #[test]
+    fn every_override_flag_sets_its_config_field() {
+        let o = Overrides {
+            iters: Some(11),
+            seed: Some(3),
+            frames_per_iter: Some(2),
+            rank: Some(4),
+            w_order: Some(0.5),
+            w_ssi: Some(0.25),
+            w_match: Some(0.125),
+            w_struct: Some(2.0),
+        };
+        let base = AlignConfig::default();
+        let c = base.with_toml(&toml::to_string(&o).unwrap()).unwrap();
+        assert_eq!((c.iterations, c.seed, c.frames_per_iter, c.rank), (11, 3, 2, 4));
+        assert_eq!((c.w_order, c.w_ssi, c.w_match, c.w_struct), (0.5, 0.25, 0.125, 2.0));
+        assert_eq!(base.with_toml(&toml::to_string(&Overrides::default()).unwrap()).unwrap(), base);
+    }
 }

@@ -6,6 +6,24 @@ use std::path::PathBuf;
 use uf_pipeline::train::{Background, TrainJob};
 use uf_recon::TrainConfig;
 
+/// Config fields settable by flag. Declared once: each field's serde name is the `TrainConfig`
+/// field it sets (which rejects unknown names), and the flags given are laid over the preset,
+/// `--config` and `--schedule` as one more TOML table.
+#[derive(clap::Args, serde::Serialize, Default)]
+pub struct Overrides {
+    /// Iterations (over --schedule's length).
+    #[arg(long)]
+    #[serde(rename = "iterations", skip_serializing_if = "Option::is_none")]
+    pub iters: Option<usize>,
+    /// Hold out frames with index % N == 1 (the paper's Ego-Exo4D protocol uses 3).
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub holdout_frame_stride: Option<usize>,
+    #[arg(long)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+}
+
 #[derive(clap::Args)]
 pub struct TrainArgs {
     #[arg(long)]
@@ -19,13 +37,8 @@ pub struct TrainArgs {
     /// SH and normal schedules scale with it. `--iters` overrides the length.
     #[arg(long, value_enum)]
     pub schedule: Option<uf_recon::ScheduleName>,
-    #[arg(long)]
-    pub iters: Option<usize>,
-    /// Hold out frames with index % N == 1 (the paper's Ego-Exo4D protocol uses 3).
-    #[arg(long)]
-    pub holdout_frame_stride: Option<usize>,
-    #[arg(long)]
-    pub seed: Option<u64>,
+    #[command(flatten)]
+    pub overrides: Overrides,
     /// Named training configuration: `default` (measured best on sparse-camera scenes,
     /// docs/BENCHMARKS.md), `dense` (many views of one object, e.g. NeRF-synthetic) or
     /// `official` / `paper` (the public 2DGS / 4DGaussians configuration, 30,000 iterations).
@@ -62,15 +75,7 @@ pub fn job(a: &TrainArgs) -> Result<TrainJob> {
     if let Some(s) = a.schedule {
         cfg.iterations = s.iterations();
     }
-    if let Some(v) = a.iters {
-        cfg.iterations = v;
-    }
-    if let Some(v) = a.holdout_frame_stride {
-        cfg.holdout_frame_stride = v;
-    }
-    if let Some(v) = a.seed {
-        cfg.seed = v;
-    }
+    cfg = TrainConfig::from_toml_over(&cfg, &toml::to_string(&a.overrides)?).map_err(|e| anyhow::anyhow!("flags: {e}"))?;
     if a.canonical_init {
         cfg.dynamic_splats = false;
     }
@@ -90,4 +95,19 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     let m = uf_pipeline::train::run(&job(a)?)?;
     println!("{}", uf_pipeline::train::summary(&m));
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every flag names a config field: all flags given land in the config, none is rejected.
+    #[test]
+    fn every_override_flag_sets_its_config_field() {
+        let o = Overrides { iters: Some(123), holdout_frame_stride: Some(5), seed: Some(9) };
+        let c = TrainConfig::from_toml_over(&TrainConfig::default(), &toml::to_string(&o).unwrap()).unwrap();
+        assert_eq!((c.iterations, c.holdout_frame_stride, c.seed), (123, 5, 9));
+        let none = TrainConfig::from_toml_over(&TrainConfig::default(), &toml::to_string(&Overrides::default()).unwrap()).unwrap();
+        assert_eq!(toml::to_string(&none).unwrap(), toml::to_string(&TrainConfig::default()).unwrap());
+    }
 }
