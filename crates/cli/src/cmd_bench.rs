@@ -142,15 +142,21 @@ fn bench_field(a: &Args) -> Result<()> {
         println!("bench field: the Stage 1 field has no GPU kernels yet; these are CPU figures");
     }
     let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-    // Stage 1 field of a 160x120 view: 4 levels at [0.05, 0.1, 0.2, 0.4] x (H, W), 8 channels
-    // (MAtCha), a 60-bin depth grid (UniFusion code), 32-64-64-64-1 MLP with rank-8 ResField.
+    // Stage 1 field of a 160x120 view with the paper preset's sizes (MAtCha's 4 grid levels x
+    // 8 channels, UniFusion's 60 depth bins, the 3 x 64 MLP, rank-8 ResField). The residuals sit
+    // on the two 64 x 64 layers as in bench/field_torch.py, the peer, whose shapes are fixed.
+    let pc = uf_align::AlignConfig::preset("paper").expect("built-in preset");
     let (w, h) = (160.0, 120.0);
-    let sizes: Vec<(usize, usize)> = [0.05, 0.1, 0.2, 0.4].iter().map(|s: &f64| ((s * w) as usize, (s * h) as usize)).collect();
-    let grid: MultiGrid2D<f32> = MultiGrid2D::new(&sizes, 8, 1e-4, &mut rng);
-    let zgrid: Grid1D<f32> = Grid1D::new(60, 32, 1e-4, &mut rng);
+    let sizes: Vec<(usize, usize)> = pc.grid_levels.iter().map(|s: &f64| ((s * w) as usize, (s * h) as usize)).collect();
+    let grid: MultiGrid2D<f32> = MultiGrid2D::new(&sizes, pc.grid_channels, 1e-4, &mut rng);
+    let width = grid.n_out();
+    let zgrid: Grid1D<f32> = Grid1D::new(pc.depth_bins, width, 1e-4, &mut rng);
     let frames = 2;
-    let cfg = ResFieldConfig { rank: 8, frames, layers: vec![1, 2] };
-    let mut mlp: Mlp<f32> = Mlp::new(&[32, 64, 64, 64, 1], Some(&cfg), &mut rng);
+    let dims: Vec<usize> = std::iter::once(width).chain(pc.hidden.iter().copied()).chain([1]).collect();
+    let cfg = ResFieldConfig { rank: pc.rank, frames, layers: (1..dims.len() - 2).collect() };
+    let mut mlp: Mlp<f32> = Mlp::new(&dims, Some(&cfg), &mut rng);
+    // The peer measures these shapes only.
+    let peer_shapes = dims == [32, 64, 64, 64, 1] && pc.rank == 8 && pc.depth_bins == 60;
     let mut grid = grid;
     let mut zgrid = zgrid;
     let peak = gemm_peak();
@@ -161,16 +167,21 @@ fn bench_field(a: &Args) -> Result<()> {
         let uv: Vec<f32> = (0..2 * n).map(|_| rng.gen()).collect();
         let u: Vec<f32> = (0..n).map(|_| rng.gen()).collect();
         let target: Vec<f32> = (0..n).map(|_| rng.gen::<f32>() - 0.5).collect();
-        let mut feat = vec![0.0f32; n * 32];
-        let mut dfeat = vec![0.0f32; n * 32];
+        let mut feat = vec![0.0f32; n * width];
+        let mut dfeat = vec![0.0f32; n * width];
         let mut dy = vec![0.0f32; n];
         let mut cache = MlpCache::default();
         let mut enc_scratch = uf_field::encoding::EncodingScratch::default();
         let mut g = mlp.zero_grad();
         let mut gg = vec![0.0f32; grid.data.len()];
         let mut gz = vec![0.0f32; zgrid.data.len()];
-        let mut adam =
-            Adam::new(AdamConfig { beta1: 0.9, beta2: 0.999, eps: 1e-15, lr: vec![1e-3, 1e-2], schedule: vec![Schedule::Constant; 2] });
+        let mut adam = Adam::new(AdamConfig {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: pc.adam_eps,
+            lr: vec![pc.lr_mlp, pc.lr_encoding],
+            schedule: vec![Schedule::Constant; 2],
+        });
         let mut mlp_times = Vec::new();
         let mut totals = Vec::new();
         let (mut enc_times, mut adam_times) = (Vec::new(), Vec::new());
@@ -186,13 +197,13 @@ fn bench_field(a: &Args) -> Result<()> {
             for f in 0..frames {
                 let r = f * per..if f + 1 == frames { n } else { (f + 1) * per };
                 let m = r.len();
-                let x = &feat[r.start * 32..r.end * 32];
+                let x = &feat[r.start * width..r.end * width];
                 let tm0 = Instant::now();
                 let y = mlp.forward(x, m, f, &mut cache);
                 for (i, d) in dy[r.clone()].iter_mut().enumerate() {
                     *d = 2.0 * (y[i] - target[r.start + i]) / n as f32;
                 }
-                mlp.backward(x, &dy[r.clone()], &mut cache, &mut g, Some(&mut dfeat[r.start * 32..r.end * 32]));
+                mlp.backward(x, &dy[r.clone()], &mut cache, &mut g, Some(&mut dfeat[r.start * width..r.end * width]));
                 tm += tm0.elapsed().as_secs_f64();
             }
             let t1 = Instant::now();
@@ -228,6 +239,10 @@ fn bench_field(a: &Args) -> Result<()> {
         ours.push((n, ms));
     }
     if a.no_peer {
+        return Ok(());
+    }
+    if !peer_shapes {
+        println!("peer torch skipped: the paper preset's field shapes differ from bench/field_torch.py's");
         return Ok(());
     }
     match torch_peer(&a.points) {

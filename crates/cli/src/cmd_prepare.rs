@@ -3,12 +3,10 @@
 //! (or from a PLY / COLMAP model).
 
 use anyhow::{bail, Context, Result};
-use rayon::prelude::*;
 use std::path::PathBuf;
 use uf_io::Scene;
-use uf_prior::features::Grey;
 use uf_prior::reference;
-use uf_prior::triangulate::{self, TriangulateConfig};
+use uf_prior::triangulate::TriangulateConfig;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -60,47 +58,14 @@ pub fn run(a: Args) -> Result<()> {
                 mutual_two_view: !a.three_view,
                 ..Default::default()
             };
-            let images: Vec<Vec<Grey>> = train
-                .iter()
-                .map(|&c| {
-                    (0..scene.frames())
-                        .into_par_iter()
-                        .map(|f| scene.image(c, f).map(|i| Grey::from_rgb(&i)))
-                        .collect::<uf_io::Result<Vec<_>>>()
-                })
-                .collect::<uf_io::Result<_>>()?;
-            let cams: Vec<_> = train.iter().map(|&c| scene.cameras[c].clone()).collect();
-            let (e, _) = uf_geom::scene_extent(&cams);
-            let (points, stats) = triangulate::reference_points(&cams, images, e, &cfg);
-            if points.is_empty() {
-                bail!("{}: triangulation found no points (try --reference <ply|colmap>)", scene.root().display());
-            }
-            let gt = reference::check_against_gt(&scene, &train, &points)?;
-            let summary = reference::TriangulationSummary::new(&scene, &train, &points, &stats, &cfg, gt);
+            let summary = reference::triangulated(&scene, &train, &cfg)?;
             println!("reference: {}", serde_json::to_string(&summary)?);
-            let maps = reference::maps_from_tracks(&scene, &train, &points);
-            reference::write(&scene, &train, &maps, Some(&reference::table(&points)))?;
-            uf_io::atomic::write_json(&scene.root().join("reference/prepare.json"), &summary)?;
         }
         other => {
             let p = PathBuf::from(other);
-            let (pos, conf, frames) = reference::read_points(&p, scene.frames())?;
-            let maps = reference::maps_from_cloud(&scene, &train, &pos, &conf, frames.as_deref());
-            let cloud = uf_io::ply::VertexTable {
-                columns: vec![
-                    ("x".into(), pos.iter().map(|v| v.x as f32).collect()),
-                    ("y".into(), pos.iter().map(|v| v.y as f32).collect()),
-                    ("z".into(), pos.iter().map(|v| v.z as f32).collect()),
-                    ("confidence".into(), conf),
-                ]
-                .into_iter()
-                .chain(frames.as_ref().map(|f| ("frame".to_string(), f.iter().map(|&v| v as f32).collect())))
-                .collect(),
-                rgb: None,
-            };
-            reference::write(&scene, &train, &maps, Some(&cloud))?;
-            let kind = if frames.is_some() { "per frame" } else { "static, every frame" };
-            println!("reference: {} points ({kind}) from {}", pos.len(), p.display());
+            let (n, per_frame) = reference::imported(&scene, &train, &p)?;
+            let kind = if per_frame { "per frame" } else { "static, every frame" };
+            println!("reference: {n} points ({kind}) from {}", p.display());
         }
     }
     Scene::open(&a.scene).context("the prepared scene does not validate")?;

@@ -40,38 +40,11 @@ pub struct RenderArgs {
     force: bool,
 }
 
-/// Cameras on a circle through the training cameras' mean radius and height, looking at the
-/// centroid of the canonical splats.
-fn orbit_cameras(scene: &uf_io::Scene, target: uf_geom::DVec3, n: usize) -> Vec<uf_geom::Camera> {
-    let tr: Vec<&uf_geom::Camera> = scene.train_indices().into_iter().map(|i| &scene.cameras[i]).collect();
-    let c0 = tr[0];
-    let k = tr.len() as f64;
-    let r = tr.iter().map(|c| (c.center() - target).truncate().length()).sum::<f64>() / k;
-    let hgt = tr.iter().map(|c| c.center().z).sum::<f64>() / k;
-    let a0 = (c0.center().y - target.y).atan2(c0.center().x - target.x);
-    let fov = 2.0 * (0.5 * c0.width as f64 / c0.fx).atan().to_degrees();
-    (0..n)
-        .map(|i| {
-            let a = a0 + std::f64::consts::TAU * i as f64 / n as f64;
-            let eye = uf_geom::DVec3::new(target.x + r * a.cos(), target.y + r * a.sin(), hgt);
-            uf_geom::Camera::look_at(
-                &format!("orbit{i:03}"),
-                uf_geom::Split::Test,
-                c0.width,
-                c0.height,
-                fov,
-                eye,
-                target,
-                uf_geom::DVec3::Z,
-            )
-        })
-        .collect()
-}
-
 fn run_orbit(scene: &uf_io::Scene, model: &Model, n: usize, bg: [f64; 3], out: &Path) -> Result<()> {
     let g0 = &model.gauss;
     let c = g0.mean.iter().fold(uf_geom::DVec3::ZERO, |a, m| a + uf_geom::DVec3::from_array(*m)) / g0.len().max(1) as f64;
-    let cams = orbit_cameras(scene, c, n.max(2));
+    let train: Vec<uf_geom::Camera> = scene.train_indices().into_iter().map(|i| scene.cameras[i].clone()).collect();
+    let cams = uf_geom::Camera::orbit(&train, c, n.max(2));
     let mut frames = Vec::new();
     for (i, cam) in cams.iter().enumerate() {
         let g = model.at(i % scene.frames());

@@ -98,6 +98,25 @@ impl Camera {
     /// Builds a camera at `eye` looking at `target` with world `up` (OpenCV axes: y down in the
     /// image, so the camera y axis points along -up).
     #[allow(clippy::too_many_arguments)]
+    /// `n` cameras on a circle at the mean horizontal radius and mean height of `cams` around
+    /// `target` (z up), starting at the first camera's angle, looking at `target` with its
+    /// image size and field of view: a viewing path through a capture ring. `cams` is not empty.
+    pub fn orbit(cams: &[Camera], target: DVec3, n: usize) -> Vec<Camera> {
+        let c0 = &cams[0];
+        let k = cams.len() as f64;
+        let r = cams.iter().map(|c| (c.center() - target).truncate().length()).sum::<f64>() / k;
+        let hgt = cams.iter().map(|c| c.center().z).sum::<f64>() / k;
+        let a0 = (c0.center().y - target.y).atan2(c0.center().x - target.x);
+        let fov = 2.0 * (0.5 * c0.width as f64 / c0.fx).atan().to_degrees();
+        (0..n)
+            .map(|i| {
+                let a = a0 + std::f64::consts::TAU * i as f64 / n as f64;
+                let eye = DVec3::new(target.x + r * a.cos(), target.y + r * a.sin(), hgt);
+                Camera::look_at(&format!("orbit{i:03}"), Split::Test, c0.width, c0.height, fov, eye, target, DVec3::Z)
+            })
+            .collect()
+    }
+
     pub fn look_at(name: &str, split: Split, width: usize, height: usize, fov_x_deg: f64, eye: DVec3, target: DVec3, up: DVec3) -> Camera {
         let z = (target - eye).normalize();
         let x = z.cross(up).normalize();
@@ -143,6 +162,33 @@ mod tests {
 
     fn cam() -> Camera {
         Camera::look_at("c", Split::Train, 64, 48, 70.0, DVec3::new(3.0, -1.0, 2.0), DVec3::ZERO, DVec3::Z)
+    }
+
+    /// The orbit keeps the ring's radius and height, looks at the target (which lands on the
+    /// principal point) and starts at the first camera's angle.
+    #[test]
+    fn orbit_circles_the_target_at_the_rings_radius() {
+        let target = DVec3::new(0.5, -0.25, 0.3);
+        let ring: Vec<Camera> = (0..4)
+            .map(|i| {
+                let a = 0.3 + i as f64 * std::f64::consts::FRAC_PI_2;
+                let eye = target + DVec3::new(2.0 * a.cos(), 2.0 * a.sin(), 0.0) + DVec3::new(0.0, 0.0, 1.2 + 0.1 * i as f64);
+                Camera::look_at("r", Split::Train, 64, 48, 60.0, eye, target, DVec3::Z)
+            })
+            .collect();
+        let orbit = Camera::orbit(&ring, target, 7);
+        assert_eq!(orbit.len(), 7);
+        let height = target.z + 1.2 + 0.15;
+        for c in &orbit {
+            let e = c.center();
+            assert!(((e - target).truncate().length() - 2.0).abs() < 1e-9);
+            assert!((e.z - height).abs() < 1e-9);
+            let (uv, _) = c.project(target).unwrap();
+            assert!((uv - DVec2::new(c.cx, c.cy)).length() < 1e-6, "{uv:?}");
+            assert_eq!((c.width, c.height), (64, 48));
+        }
+        let a0 = (orbit[0].center() - target).truncate();
+        assert!((a0.y.atan2(a0.x) - 0.3).abs() < 1e-9);
     }
 
     #[test]

@@ -272,3 +272,53 @@ impl TriangulationSummary {
         }
     }
 }
+
+/// `prepare --reference triangulate`: triangulates the training cameras' images (corners
+/// matched along epipolar lines, tracked through time), writes the maps, the points and
+/// `reference/prepare.json`, and returns the summary (checked against ground truth when the
+/// scene has it).
+pub fn triangulated(scene: &Scene, train: &[usize], cfg: &crate::triangulate::TriangulateConfig) -> Result<TriangulationSummary> {
+    use rayon::prelude::*;
+    let images: Vec<Vec<crate::features::Grey>> = train
+        .iter()
+        .map(|&c| {
+            (0..scene.frames())
+                .into_par_iter()
+                .map(|f| scene.image(c, f).map(|i| crate::features::Grey::from_rgb(&i)))
+                .collect::<Result<Vec<_>>>()
+        })
+        .collect::<Result<_>>()?;
+    let cams: Vec<_> = train.iter().map(|&c| scene.cameras[c].clone()).collect();
+    let (e, _) = uf_geom::scene_extent(&cams);
+    let (points, stats) = crate::triangulate::reference_points(&cams, images, e, cfg);
+    if points.is_empty() {
+        return Err(Error::new(scene.root(), "triangulation found no points (try --reference <ply|colmap>)"));
+    }
+    let gt = check_against_gt(scene, train, &points)?;
+    let summary = TriangulationSummary::new(scene, train, &points, &stats, cfg, gt);
+    let maps = maps_from_tracks(scene, train, &points);
+    write(scene, train, &maps, Some(&table(&points)))?;
+    uf_io::atomic::write_json(&scene.layout.reference_dir().join("prepare.json"), &summary)?;
+    Ok(summary)
+}
+
+/// `prepare --reference <ply|colmap>`: reference maps from imported points (x y z
+/// [confidence] [frame]); returns the point count and whether the points are per frame.
+pub fn imported(scene: &Scene, train: &[usize], path: &Path) -> Result<(usize, bool)> {
+    let (pos, conf, frames) = read_points(path, scene.frames())?;
+    let maps = maps_from_cloud(scene, train, &pos, &conf, frames.as_deref());
+    let cloud = VertexTable {
+        columns: vec![
+            ("x".into(), pos.iter().map(|v| v.x as f32).collect()),
+            ("y".into(), pos.iter().map(|v| v.y as f32).collect()),
+            ("z".into(), pos.iter().map(|v| v.z as f32).collect()),
+            ("confidence".into(), conf),
+        ]
+        .into_iter()
+        .chain(frames.as_ref().map(|f| ("frame".to_string(), f.iter().map(|&v| v as f32).collect())))
+        .collect(),
+        rgb: None,
+    };
+    write(scene, train, &maps, Some(&cloud))?;
+    Ok((pos.len(), frames.is_some()))
+}
