@@ -199,7 +199,9 @@ pub struct Grid1D<T> {
     pub data: Vec<T>,
 }
 
-fn tap1(u: f64, n: usize) -> (usize, usize, f64, bool) {
+/// The two taps of linear interpolation at u in [0, 1] over n samples (align_corners): the
+/// indices, the weight of the second, and whether u is inside (clamped ends have no gradient).
+pub(crate) fn linear_tap(u: f64, n: usize) -> (usize, usize, f64, bool) {
     let x = u * (n - 1) as f64;
     if x <= 0.0 {
         return (0, 0, 0.0, false);
@@ -231,7 +233,7 @@ impl<T: Real> Grid1D<T> {
     #[inline]
     pub(crate) fn add_point(&self, u: T, orow: &mut [T]) {
         let c = self.c;
-        let (i0, i1, f, _) = tap1(u.to_f64(), self.n);
+        let (i0, i1, f, _) = linear_tap(u.to_f64(), self.n);
         let (w0, w1) = (T::from_f64(1.0 - f), T::from_f64(f));
         let (d0, d1) = (&self.data[i0 * c..(i0 + 1) * c], &self.data[i1 * c..(i1 + 1) * c]);
         for (ch, o) in orow[..c].iter_mut().enumerate() {
@@ -243,7 +245,7 @@ impl<T: Real> Grid1D<T> {
     #[inline]
     pub(crate) fn scatter_point(&self, u: T, g: &[T], acc: &mut [T]) {
         let c = self.c;
-        let (i0, i1, f, _) = tap1(u.to_f64(), self.n);
+        let (i0, i1, f, _) = linear_tap(u.to_f64(), self.n);
         let (w0, w1) = (T::from_f64(1.0 - f), T::from_f64(f));
         let (a0, a1) = (i0 * c, i1 * c);
         for (ch, &gc) in g[..c].iter().enumerate() {
@@ -259,7 +261,7 @@ impl<T: Real> Grid1D<T> {
             .scatter_reduce(self.data.len(), u.len(), grad, |p, acc| self.scatter_point(u[p], &dout[p * c..(p + 1) * c], acc));
         if let Some(du) = du {
             du.par_iter_mut().enumerate().for_each(|(p, d)| {
-                let (i0, i1, _, live) = tap1(u[p].to_f64(), self.n);
+                let (i0, i1, _, live) = linear_tap(u[p].to_f64(), self.n);
                 let mut s = 0.0;
                 if live {
                     for ch in 0..c {

@@ -3,6 +3,7 @@
 //! across the planes within a scale and concatenated across scales. Coordinates are given
 //! normalised to [0, 1]; outside values are clamped (border).
 
+use crate::grid::linear_tap;
 use crate::scalar::Real;
 use crate::scratch::{Scratch, CHUNKS};
 use crate::BLOCK;
@@ -20,18 +21,6 @@ pub struct HexPlane<T> {
     /// Scale by scale, plane by plane, each h x w x c.
     pub data: Vec<T>,
     offsets: Vec<[(usize, usize, usize); 6]>,
-}
-
-fn tap(u: f64, n: usize) -> (usize, usize, f64, bool) {
-    let x = u * (n - 1) as f64;
-    if x <= 0.0 {
-        return (0, 0, 0.0, false);
-    }
-    if x >= (n - 1) as f64 {
-        return (n - 1, n - 1, 0.0, false);
-    }
-    let i = x.floor() as usize;
-    (i, i + 1, x - i as f64, true)
 }
 
 impl<T: Real> HexPlane<T> {
@@ -70,8 +59,8 @@ impl<T: Real> HexPlane<T> {
         let mut taps = [([0; 4], [0.0; 4], (0.0, 0.0), (false, false), 0, 0); 6];
         for (p, &(a, b)) in PLANES.iter().enumerate() {
             let (off, w, h) = self.offsets[s][p];
-            let (x0, x1, fx, lx) = tap(q[a], w);
-            let (y0, y1, fy, ly) = tap(q[b], h);
+            let (x0, x1, fx, lx) = linear_tap(q[a], w);
+            let (y0, y1, fy, ly) = linear_tap(q[b], h);
             let idx = [off + (y0 * w + x0) * c, off + (y0 * w + x1) * c, off + (y1 * w + x0) * c, off + (y1 * w + x1) * c];
             let wt = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
             for ch in 0..c {
