@@ -136,8 +136,14 @@ pub fn run_render(a: RenderArgs) -> Result<()> {
     if let (Some(ply), Some(cp)) = (&a.ply, &a.camera) {
         let g = uf_splat::Gaussians::read_ply(ply)?;
         let text = uf_io::limits::read_text(cp)?;
-        let cj: uf_io::scene::CameraJson =
-            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: invalid camera: {e}", cp.display()))?;
+        let invalid = |e: serde_json::Error| anyhow::anyhow!("{}: invalid camera: {e}", cp.display());
+        // One camera alone needs no name or split (they only order a scene's cameras).
+        let mut v: serde_json::Value = serde_json::from_str(&text).map_err(invalid)?;
+        if let Some(o) = v.as_object_mut() {
+            o.entry("name").or_insert_with(|| "camera".into());
+            o.entry("split").or_insert_with(|| "test".into());
+        }
+        let cj: uf_io::scene::CameraJson = serde_json::from_value(v).map_err(invalid)?;
         let cam = cj.to_camera();
         if !(cam.fx > 0.0 && cam.fy > 0.0 && cam.width > 0 && cam.height > 0 && cam.pose_is_rigid(1e-4)) {
             bail!("{}: camera must have positive fx, fy, size and a rigid camera_to_world", cp.display());

@@ -105,4 +105,12 @@ fn quick_demo_runs_the_whole_pipeline() {
     for f in ["rgb.png", "rgb.npy", "alpha.npy", "depth.npy", "median_depth.npy", "normal.npy"] {
         assert!(sr.join(f).exists(), "missing {f}");
     }
+    // A single camera needs no name or split; it renders the same image.
+    let mut bare = scene["cameras"][0].clone();
+    bare.as_object_mut().unwrap().retain(|k, _| k != "name" && k != "split");
+    std::fs::write(&cj, serde_json::to_string(&bare).unwrap()).unwrap();
+    let sr2 = d.path().join("static_bare");
+    let r = bin().args(["render", "--ply"]).arg(&e).arg("--camera").arg(&cj).arg("--out").arg(&sr2).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(std::fs::read(sr.join("rgb.npy")).unwrap(), std::fs::read(sr2.join("rgb.npy")).unwrap());
 }
