@@ -116,23 +116,26 @@ impl<T: Real> Deformation<T> {
     /// Given gradients w.r.t. the deformed splats, accumulates the deformation gradients and
     /// returns the gradients w.r.t. the canonical splats (identity path plus the path through
     /// the HexPlane coordinates).
-    pub fn backward(&self, g: &Gaussians, dg: &[ParamGrad], cache: &mut DeformCache<T>, grad: &mut DeformGrad<T>) -> Vec<ParamGrad> {
+    /// Turns the gradients of the deformed splats `dg` into those of the canonical splats `g`
+    /// (in place: only the centres change, through the field's input), and adds the field's
+    /// own gradients into `grad`. The buffers live in `cache` (no allocation once sized).
+    pub fn backward(&self, g: &Gaussians, dg: &mut [ParamGrad], cache: &mut DeformCache<T>, grad: &mut DeformGrad<T>) {
         let n = g.len();
-        let dout: Vec<T> = dg
-            .iter()
-            .flat_map(|p| {
-                let mut o = [0.0; DOUT];
-                o[..3].copy_from_slice(&p.mean);
-                o[3..7].copy_from_slice(&p.quat);
-                o[7..].copy_from_slice(&p.log_scale);
-                o.map(T::from_f64)
-            })
-            .collect();
-        let mut dfeat = vec![T::ZERO; n * self.planes.n_out()];
-        self.mlp.backward(&cache.feat, &dout, &mut cache.mlp, &mut grad.mlp, Some(&mut dfeat));
-        let mut dc = vec![T::ZERO; 4 * n];
-        self.planes.backward_with(&cache.coords, &dfeat, &mut grad.planes, Some(&mut dc), &mut cache.planes);
-        let mut out = dg.to_vec();
+        cache.dout.clear();
+        cache.dout.extend(dg.iter().flat_map(|p| {
+            let mut o = [0.0; DOUT];
+            o[..3].copy_from_slice(&p.mean);
+            o[3..7].copy_from_slice(&p.quat);
+            o[7..].copy_from_slice(&p.log_scale);
+            o.map(T::from_f64)
+        }));
+        cache.dfeat.clear();
+        cache.dfeat.resize(n * self.planes.n_out(), T::ZERO);
+        self.mlp.backward(&cache.feat, &cache.dout, &mut cache.mlp, &mut grad.mlp, Some(&mut cache.dfeat));
+        cache.dcoords.clear();
+        cache.dcoords.resize(4 * n, T::ZERO);
+        self.planes.backward_with(&cache.coords, &cache.dfeat, &mut grad.planes, Some(&mut cache.dcoords), &mut cache.planes);
+        let (dc, out) = (&cache.dcoords, dg);
         for i in 0..n {
             for k in 0..3 {
                 let span = self.hi[k] - self.lo[k];
@@ -142,7 +145,16 @@ impl<T: Real> Deformation<T> {
                 }
             }
         }
-        out
+    }
+
+    /// `grad` zeroed with this field's shapes (resized only when they changed).
+    pub fn reset_grad(&self, grad: &mut DeformGrad<T>) {
+        if grad.planes.len() != self.planes.data.len() || grad.mlp.w.len() != self.mlp.w.len() {
+            *grad = self.zero_grad();
+        } else {
+            grad.planes.fill(T::ZERO);
+            grad.mlp.zero();
+        }
     }
 
     pub fn zero_grad(&self) -> DeformGrad<T> {
@@ -155,14 +167,27 @@ pub struct DeformCache<T = f32> {
     feat: Vec<T>,
     mlp: MlpCache<T>,
     planes: Scratch<T>,
+    /// Backward: gradients of the head's output, the features and the coordinates.
+    dout: Vec<T>,
+    dfeat: Vec<T>,
+    dcoords: Vec<T>,
 }
 
 impl<T: Real> Default for DeformCache<T> {
     fn default() -> Self {
-        DeformCache { coords: Vec::new(), feat: Vec::new(), mlp: MlpCache::default(), planes: Scratch::default() }
+        DeformCache {
+            coords: Vec::new(),
+            feat: Vec::new(),
+            mlp: MlpCache::default(),
+            planes: Scratch::default(),
+            dout: Vec::new(),
+            dfeat: Vec::new(),
+            dcoords: Vec::new(),
+        }
     }
 }
 
+#[derive(Clone, Debug)]
 pub struct DeformGrad<T = f32> {
     pub planes: Vec<T>,
     pub mlp: MlpGrad<T>,
@@ -214,7 +239,8 @@ mod tests {
         let mut c = DeformCache::default();
         d.apply(&g, 3, &mut c);
         let mut gr = d.zero_grad();
-        let canon = d.backward(&g, &dg, &mut c, &mut gr);
+        let mut canon = dg.clone();
+        d.backward(&g, &mut canon, &mut c, &mut gr);
         let h = 1e-6;
         for i in 0..6 {
             for k in 0..3 {

@@ -21,7 +21,7 @@ use std::path::Path;
 use uf_field::{Adam, AdamConfig, RowTensor, Schedule};
 use uf_geom::{depth_normals::pixel_rays, Camera, DVec3};
 use uf_io::{Error, RgbImage, Scene};
-use uf_splat::{backward, params, render, Gaussians, ParamGrad, RenderGrad, Settings};
+use uf_splat::{backward_into, params, render, Gaussians, ParamGrad, RenderGrad, Settings};
 
 /// Where the depth supervision comes from.
 pub enum DepthSource<'a> {
@@ -48,6 +48,20 @@ pub struct Trainer {
     extent: f64,
     /// Remaining shuffled training pairs of the current epoch.
     order: Vec<usize>,
+    /// Buffers of a step, kept across iterations (not part of a checkpoint).
+    #[serde(skip)]
+    work: StepBuffers,
+}
+
+/// What a step writes and reads back within one view, sized by the largest view so far.
+#[derive(Clone, Default)]
+struct StepBuffers {
+    /// Per-splat gradients of the view's splats (deformed, then canonical in place).
+    dg: Vec<ParamGrad>,
+    /// The deformation field's gradient (zeroed each view).
+    dgrad: Option<DeformGrad>,
+    /// Gradients packed as the optimiser's rows: mean, quat, log-scale, opacity, SH.
+    rows: [Vec<f64>; 5],
 }
 
 /// Training frames: all frames but the held-out ones.
@@ -298,6 +312,7 @@ pub fn train(
                 rounds: Vec::new(),
                 extent: data.extent,
                 order: Vec::new(),
+                work: StepBuffers::default(),
             }
         }
     };
@@ -402,30 +417,32 @@ impl Trainer {
             loss += cfg.distortion_weight * r.distortion.iter().sum::<f64>() / npx;
             rg.distortion = vec![cfg.distortion_weight / npx; r.distortion.len()];
         }
-        let mut dg_t = backward(&g_t, cam, &r, &rg);
+        let mut dg = std::mem::take(&mut self.work.dg);
+        backward_into(&g_t, cam, &r, &rg, &mut dg);
         // Screen-space statistics of the splats as rendered (deformed), by canonical index.
-        self.stats.add_view(&idx, &dg_t, &r, cfg.densify_absgrad);
-        temporal::fade_backward(&mut dg_t, &sub.opacity, &fac);
-        let mut dgrad = self.deform.zero_grad();
-        let dg_sub = if deformed { self.deform.backward(&sub, &dg_t, dc, &mut dgrad) } else { dg_t };
+        self.stats.add_view(&idx, &dg, &r, cfg.densify_absgrad);
+        temporal::fade_backward(&mut dg, &sub.opacity, &fac);
+        let mut dgrad = self.work.dgrad.take().unwrap_or_else(|| self.deform.zero_grad());
+        self.deform.reset_grad(&mut dgrad);
+        if deformed {
+            self.deform.backward(&sub, &mut dg, dc, &mut dgrad);
+        }
         drop((g_t, sub));
-        self.step(&dg_sub, &idx, &dgrad, deformed);
+        self.step(&dg, &idx, &dgrad);
+        self.work.dg = dg;
+        self.work.dgrad = Some(dgrad);
         loss
     }
 
     /// Adam on the splats that took part in this view (`idx`, gradients `dg` in that order;
     /// selective Adam) and on the deformation field (dense; zero gradient in the coarse stage).
-    fn step(&mut self, dg: &[ParamGrad], idx: &[usize], dgrad: &DeformGrad, deformed: bool) {
+    fn step(&mut self, dg: &[ParamGrad], idx: &[usize], dgrad: &DeformGrad) {
         let table = params::table(self.cfg.max_sh_degree);
         let sh_w = table[params::index("sh")].width;
-        let n = dg.len();
-        let (mut gm, mut gq, mut gs, mut go, mut gsh) = (
-            Vec::with_capacity(3 * n),
-            Vec::with_capacity(4 * n),
-            Vec::with_capacity(2 * n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(sh_w * n),
-        );
+        let [gm, gq, gs, go, gsh] = &mut self.work.rows;
+        for v in [&mut *gm, &mut *gq, &mut *gs, &mut *go, &mut *gsh] {
+            v.clear();
+        }
         for p in dg {
             gm.extend_from_slice(&p.mean);
             gq.extend_from_slice(&p.quat);
@@ -434,7 +451,6 @@ impl Trainer {
             // SH DC and the coefficients up to the maximum degree as one row.
             gsh.extend_from_slice(&p.sh.as_flattened()[..sh_w]);
         }
-        let zero_planes = vec![0.0f32; dgrad.planes.len()];
         let g = &mut self.gauss;
         let row = |param, stride, spec: params::ParamSpec, grad| RowTensor {
             param,
@@ -456,8 +472,7 @@ impl Trainer {
                 ..row(g.sh.as_flattened_mut().as_flattened_mut(), 48, table[4], &gsh[..])
             },
         ];
-        let mut dense: Vec<(&mut [f32], &[f32], usize)> =
-            vec![(self.deform.planes.data.as_mut_slice(), if deformed { &dgrad.planes } else { &zero_planes }, 6)];
+        let mut dense: Vec<(&mut [f32], &[f32], usize)> = vec![(self.deform.planes.data.as_mut_slice(), &dgrad.planes, 6)];
         for (p, gr, _) in self.deform.mlp.tensors(&dgrad.mlp) {
             dense.push((p, gr, 7));
         }

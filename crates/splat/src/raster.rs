@@ -343,9 +343,17 @@ impl Render {
 
 /// Back-propagates output gradients to the splat parameters, on the path that rendered `r`.
 pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec<ParamGrad> {
+    let mut out = Vec::new();
+    backward_into(g, cam, r, dr, &mut out);
+    out
+}
+
+/// [`backward`] into `out` (one `ParamGrad` per splat), reusing its allocation: a training
+/// loop keeps one buffer instead of faulting in ~50 MB per view at 100,000 splats.
+pub fn backward_into(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad, out: &mut Vec<ParamGrad>) {
     let rc = RCam::new(cam);
-    let each = |get: &(dyn Fn(usize) -> ProjGrad + Sync)| -> Vec<ParamGrad> {
-        (0..g.len()).into_par_iter().map(|i| project_backward(g, i, &rc, &r.proj[i], &get(i))).collect()
+    let mut each = |get: &(dyn Fn(usize) -> ProjGrad + Sync)| {
+        (0..g.len()).into_par_iter().map(|i| project_backward(g, i, &rc, &r.proj[i], &get(i))).collect_into_vec(out)
     };
     match (&r.reference, &r.fast) {
         (Some(sv), _) => {
