@@ -53,6 +53,13 @@ pub struct AlignConfig {
     pub w_match: f64,
     pub w_order: f64,
     pub w_ssi: f64,
+    /// The share of L_order's gradient that goes into the surface it is compared with (the
+    /// sampled d_j of eq. 8); the point (z_{j<-k}) always gets all of its own. 1 is the
+    /// paper's loss as written: it has a trivial minimum where every depth shrinks toward its
+    /// camera, which only the fit term holds off, so with a sparse reference far geometry is
+    /// compressed; 0 expands it instead (docs/BENCHMARKS.md, "L_order with a sparse
+    /// reference").
+    pub order_surface_share: f64,
     pub ssi: SsiKind,
     /// Confidence regulariser alpha of L_fit (MAtCha: 0.2).
     pub fit_alpha: f64,
@@ -101,6 +108,7 @@ impl Default for AlignConfig {
             w_match: 5.0,
             w_order: 5.0,
             w_ssi: 1.0,
+            order_surface_share: 1.0,
             ssi: SsiKind::MedianMad,
             fit_alpha: 0.2,
             fit_use_ref_conf: true,
@@ -132,12 +140,17 @@ impl AlignConfig {
             "paper" | "ablation-e" => {}
             // The paper's model and losses in the 5-minute budget on the default synth scene:
             // 3000 single-timestamp iterations (the same compute as 1500 of the paper's
-            // two-timestamp ones) and a stronger depth-order weight (40; the public code uses
-            // 25 effective) to make up for the shorter schedule (docs/BENCHMARKS.md).
+            // two-timestamp ones), a stronger depth-order weight (40; the public code uses
+            // 25 effective) to make up for the shorter schedule (docs/BENCHMARKS.md), and half
+            // the order loss's surface-side gradient.
             "fast" => {
                 c.iterations = 3000;
                 c.frames_per_iter = 1;
                 c.w_order = 40.0;
+                // Half of L_order's surface-side gradient: unbiased in scale with a sparse
+                // (triangulated) reference, where the exact gradient shrinks far geometry;
+                // equal with a dense one (docs/BENCHMARKS.md, "L_order with a sparse reference").
+                c.order_surface_share = 0.5;
             }
             "official" => {
                 c.iterations = 5000;

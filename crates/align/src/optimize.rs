@@ -106,7 +106,7 @@ pub fn batch_loss(p: &Problem, frames: &[usize], depths: &[Vec<f64>], thetas: &[
         let ds: Vec<&[f64]> = (0..nv).map(|v| depths[fi * nv + v].as_slice()).collect();
         let mut gs: Vec<&mut [f64]> = gds[fi * nv..(fi + 1) * nv].iter_mut().map(|g| g.as_mut_slice()).collect();
         if cfg.w_order > 0.0 {
-            parts.order += order(&views, &ds, cfg.w_order * frame_w, &mut gs);
+            parts.order += order(&views, &ds, cfg.w_order * frame_w, cfg.order_surface_share, &mut gs);
         }
         if cfg.w_match > 0.0 {
             parts.matching += matching(&views, &ds, &p.matches[f], p.extent(), cfg.w_match * frame_w, &mut gs);

@@ -12,7 +12,7 @@ use uf_geom::sampling::Bilinear;
 /// Gradient contributions of one ordered pair: (pixel of k, dL/dD_k) and (pixel of j, dL/dD_j).
 type PairGrad = (f64, Vec<(usize, f64)>, Vec<(usize, f64)>);
 
-fn pair(k: &ViewGeom, j: &ViewGeom, dk: &[f64], dj: &[f64]) -> PairGrad {
+fn pair(k: &ViewGeom, j: &ViewGeom, dk: &[f64], dj: &[f64], surface_share: f64) -> PairGrad {
     let rj = j.cam.rotation().transpose();
     let a = rj * (k.cam.center() - j.cam.center());
     let (fx, fy, cx, cy) = (j.cam.fx, j.cam.fy, j.cam.cx, j.cam.cy);
@@ -44,16 +44,19 @@ fn pair(k: &ViewGeom, j: &ViewGeom, dk: &[f64], dj: &[f64]) -> PairGrad {
         let du = fx * (b.x * p.z - p.x * b.z) / (p.z * p.z);
         let dv = fy * (b.y * p.z - p.y * b.z) / (p.z * p.z);
         gk.push((i, dh_dz * b.z + dh_dd * (gu * du + gv * dv)));
-        for q in 0..4 {
-            gj.push((t.idx[q], dh_dd * t.w[q]));
+        if surface_share != 0.0 {
+            for q in 0..4 {
+                gj.push((t.idx[q], surface_share * dh_dd * t.w[q]));
+            }
         }
     }
     (loss, gk, gj)
 }
 
 /// L_order over all ordered pairs of `views` (one time step), normalised by the number of
-/// ordered pairs and pixels. Returns weight * loss; adds weight * gradients into `grads`.
-pub fn order(views: &[&ViewGeom], depths: &[&[f64]], weight: f64, grads: &mut [&mut [f64]]) -> f64 {
+/// ordered pairs and pixels. Returns weight * loss; adds weight * gradients into `grads`,
+/// those into the sampled surface d_j scaled by `surface_share` (1 = the exact gradient).
+pub fn order(views: &[&ViewGeom], depths: &[&[f64]], weight: f64, surface_share: f64, grads: &mut [&mut [f64]]) -> f64 {
     let nv = views.len();
     let pairs: Vec<(usize, usize)> = (0..nv).flat_map(|k| (0..nv).filter(move |&j| j != k).map(move |j| (k, j))).collect();
     if pairs.is_empty() {
@@ -61,7 +64,7 @@ pub fn order(views: &[&ViewGeom], depths: &[&[f64]], weight: f64, grads: &mut [&
     }
     let npix: usize = views.iter().map(|v| v.len()).sum::<usize>() / nv;
     let norm = 1.0 / (pairs.len() * npix) as f64;
-    let results: Vec<PairGrad> = pairs.par_iter().map(|&(k, j)| pair(views[k], views[j], depths[k], depths[j])).collect();
+    let results: Vec<PairGrad> = pairs.par_iter().map(|&(k, j)| pair(views[k], views[j], depths[k], depths[j], surface_share)).collect();
     let mut loss = 0.0;
     // Ordered reduction: the same result for any thread count.
     for (&(k, j), (l, gk, gj)) in pairs.iter().zip(results) {
@@ -95,13 +98,38 @@ pub(crate) mod tests {
         let da = fd::bumpy(14, 10, 0.4);
         // View b's surface a bit farther in places, so that some of a's points violate.
         let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
-        let f = |da: &[f64], db: &[f64]| order(&[&a, &b], &[da, db], 1.5, &mut [&mut vec![0.0; n], &mut vec![0.0; n]]);
+        let f = |da: &[f64], db: &[f64]| order(&[&a, &b], &[da, db], 1.5, 1.0, &mut [&mut vec![0.0; n], &mut vec![0.0; n]]);
         let (mut ga, mut gb) = (vec![0.0; n], vec![0.0; n]);
-        let l = order(&[&a, &b], &[&da, &db], 1.5, &mut [&mut ga, &mut gb]);
+        let l = order(&[&a, &b], &[&da, &db], 1.5, 1.0, &mut [&mut ga, &mut gb]);
         assert!(l > 0.0, "test needs violations");
         let idx: Vec<usize> = (0..n).collect();
         fd::check("dA", &da, &ga, &idx, |x| f(x, &db));
         fd::check("dB", &db, &gb, &idx, |x| f(&da, x));
         assert!(gb.iter().any(|&g| g != 0.0) && ga.iter().any(|&g| g != 0.0));
+    }
+
+    /// `surface_share` scales only the surface side: the gradient is linear in the share, the
+    /// loss does not depend on it, and share 0 leaves the surface-only pixels without gradient.
+    #[test]
+    fn surface_share_scales_only_the_surface_gradient() {
+        let (a, b) = two_views();
+        let n = a.len();
+        let da = fd::bumpy(14, 10, 0.4);
+        let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
+        let grads = |s: f64| {
+            let (mut ga, mut gb) = (vec![0.0; n], vec![0.0; n]);
+            let l = order(&[&a, &b], &[&da, &db], 1.5, s, &mut [&mut ga, &mut gb]);
+            (l, ga, gb)
+        };
+        let ((l0, a0, b0), (l1, a1, b1), (lq, aq, bq)) = (grads(0.0), grads(1.0), grads(0.25));
+        assert_eq!(l0, l1);
+        assert_eq!(l0, lq);
+        for (g0, g1, gq) in [(&a0, &a1, &aq), (&b0, &b1, &bq)] {
+            assert_ne!(g0, g1, "the surface side contributes");
+            for i in 0..n {
+                let want = 0.75 * g0[i] + 0.25 * g1[i];
+                assert!((gq[i] - want).abs() <= 1e-12 * (1.0 + want.abs()), "{i}: {} vs {want}", gq[i]);
+            }
+        }
     }
 }
