@@ -27,6 +27,48 @@ fn quick_demo_runs_the_whole_pipeline() {
     ] {
         assert!(out.join(p).exists(), "missing {p}");
     }
+    // eval on the run: the aligned depth against ground truth, recomputed here from the files
+    // (the tiny scene's depth maps have no invalid pixels), and the held-out renders.
+    let ev = d.path().join("eval.json");
+    let r = bin()
+        .args(["eval", "--scene"])
+        .arg(out.join("scene"))
+        .arg("--aligned")
+        .arg(out.join("align"))
+        .arg("--out")
+        .arg(&ev)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&ev).unwrap()).unwrap();
+    let (mut sum, mut n) = (0.0, 0usize);
+    for v in m["per_view"].as_array().unwrap() {
+        let (c, f) = (v["camera"].as_str().unwrap(), v["frame"].as_u64().unwrap());
+        let p: ndarray::Array2<f32> = ndarray_npy::read_npy(out.join(format!("align/depth/{c}/{f:05}.npy"))).unwrap();
+        let g: ndarray::Array2<f32> = ndarray_npy::read_npy(out.join(format!("scene/gt/depth/{c}/{f:05}.npy"))).unwrap();
+        for (&p, &g) in p.iter().zip(g.iter()).filter(|(_, &g)| g > 0.0) {
+            sum += ((p - g).abs() / g) as f64;
+            n += 1;
+        }
+    }
+    let abs_rel = m["abs_rel"].as_f64().unwrap();
+    assert!(n > 0 && (abs_rel - sum / n as f64).abs() < 1e-9, "{abs_rel} vs {}", sum / n as f64);
+    let r = bin()
+        .args(["eval", "--scene"])
+        .arg(out.join("scene"))
+        .arg("--renders")
+        .arg(out.join("train_aligned/renders/test"))
+        .arg("--out")
+        .arg(&ev)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&ev).unwrap()).unwrap();
+    let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("train_aligned/metrics.json")).unwrap()).unwrap();
+    // The same pairs as the model's held-out score; the PNGs are quantised to 8 bits (the
+    // error of rounding, 1/255 uniform, is far below the render error at these PSNRs).
+    assert_eq!(m["images"], t["novel_view"]["images"]);
+    assert!((m["psnr"].as_f64().unwrap() - t["novel_view"]["psnr"].as_f64().unwrap()).abs() < 0.1, "{m} vs {}", t["novel_view"]);
     // Render the trained model and export a frame as a standard PLY.
     let rd = d.path().join("renders");
     let r = bin()

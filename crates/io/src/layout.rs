@@ -86,12 +86,9 @@ impl ModelDir {
     pub fn checkpoint(&self) -> PathBuf {
         self.root.join(CHECKPOINT)
     }
-    /// Where the held-out camera renders go (`render_test(cam, f)` names one of them).
-    pub fn renders_test(&self) -> PathBuf {
-        self.root.join("renders").join("test")
-    }
-    pub fn render_test(&self, cam: &str, f: usize) -> PathBuf {
-        self.renders_test().join(cam).join(format!("{}.png", frame_name(f)))
+    /// Where the held-out camera renders go.
+    pub fn renders_test(&self) -> RenderDir {
+        RenderDir::new(&self.root.join("renders").join("test"))
     }
     /// Export's default output folder.
     pub fn frames(&self) -> PathBuf {
@@ -100,6 +97,25 @@ impl ModelDir {
     /// The files that make the directory loadable, which no other output may replace.
     pub fn own_files(&self) -> [PathBuf; 5] {
         [self.gaussians(), self.model_json(), self.deformation(), self.metrics(), self.checkpoint()]
+    }
+}
+
+/// Renders of scene cameras: `<camera>/<frame>.png` and `<camera>/<frame>.depth.npy`
+/// (`render --out`, a model's `renders/test/`).
+#[derive(Clone, Debug)]
+pub struct RenderDir {
+    pub root: PathBuf,
+}
+
+impl RenderDir {
+    pub fn new(root: &Path) -> RenderDir {
+        RenderDir { root: root.to_path_buf() }
+    }
+    pub fn image(&self, cam: &str, f: usize) -> PathBuf {
+        self.root.join(cam).join(format!("{}.png", frame_name(f)))
+    }
+    pub fn depth(&self, cam: &str, f: usize) -> PathBuf {
+        self.root.join(cam).join(format!("{}.depth.npy", frame_name(f)))
     }
 }
 
@@ -152,7 +168,8 @@ mod tests {
         assert_eq!(a.init("c", 12), Path::new("/r/align/init/c/00012.npy"));
         assert_eq!(a.points(3), Path::new("/r/align/points/00003.ply"));
         let m = ModelDir::new(Path::new("/m"));
-        assert_eq!(m.render_test("test00", 0), Path::new("/m/renders/test/test00/00000.png"));
+        assert_eq!(m.renders_test().image("test00", 0), Path::new("/m/renders/test/test00/00000.png"));
+        assert_eq!(m.renders_test().depth("test00", 0), Path::new("/m/renders/test/test00/00000.depth.npy"));
         assert_eq!(m.own_files().len(), 5);
         let r = RunDir::new(Path::new("/r"));
         assert_eq!(r.model("train_none").metrics(), Path::new("/r/train_none/metrics.json"));

@@ -293,7 +293,7 @@ fn stage2_renders(h: &mut String, run: &RunDir, variants: &[(&str, &str, TrainMe
         let bytes = |v: &[f32]| v.iter().map(|v| (v * 255.0) as u8).collect::<Vec<u8>>();
         let _ = write!(h, "<figure>{}<figcaption>ground truth</figcaption></figure>", png_b64(*w, *hh, bytes(g)));
         for (d, _, _) in variants {
-            let Some((r, _, _)) = rgb_img(&run.model(d).render_test(name, f)) else { continue };
+            let Some((r, _, _)) = rgb_img(&run.model(d).renders_test().image(name, f)) else { continue };
             let _ = write!(h, "<figure>{}<figcaption>{d}</figcaption></figure>", png_b64(*w, *hh, bytes(&r)));
             let e: Vec<f32> = (0..w * hh).map(|i| (0..3).map(|k| (r[3 * i + k] - g[3 * i + k]).abs()).sum::<f32>() / 3.0 + 1e-6).collect();
             let _ = write!(h, "<figure>{}<figcaption>|error| {d} (0..0.25)</figcaption></figure>", map_img(&e, *w, *hh, 0.0, 0.25));

@@ -134,7 +134,7 @@ pub fn run(job: &TrainJob) -> Result<TrainMetrics> {
     let _ = std::fs::remove_file(&ckpt);
     let model = Model::load(&job.out)?;
     let (novel_view, novel_time, train_views) =
-        Protocol::new(&scene, &cfg).score(&scene, &model, cfg.background, Some(&out.renders_test()))?;
+        Protocol::new(&scene, &cfg).score(&scene, &model, cfg.background, Some(&out.renders_test().root))?;
     let rep = TrainMetrics {
         seconds: secs,
         ms_per_iter: 1e3 * secs / tr.iter.max(1) as f64,

@@ -51,11 +51,9 @@ pub fn render_and_score(
         let img = RgbImage { width: cam.width, height: cam.height, data: r.rgb.iter().map(|&v| v as f32).collect() };
         let depth: Vec<f32> = r.depth_sum.iter().zip(&r.alpha).map(|(&d, &a)| if a > 1e-3 { (d / a) as f32 } else { 0.0 }).collect();
         if let Some(dir) = out {
-            img.write(&dir.join(&cam.name).join(format!("{f:05}.png")))?;
-            arrays::write_f32_2d(
-                &dir.join(&cam.name).join(format!("{f:05}.depth.npy")),
-                &arrays::from_vec(cam.height, cam.width, depth.clone()),
-            )?;
+            let dir = uf_io::layout::RenderDir::new(dir);
+            img.write(&dir.image(&cam.name, f))?;
+            arrays::write_f32_2d(&dir.depth(&cam.name, f), &arrays::from_vec(cam.height, cam.width, depth.clone()))?;
         }
         let gt = scene.image(c, f)?;
         ps += psnr(&img.data, &gt.data);

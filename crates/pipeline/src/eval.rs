@@ -1,0 +1,100 @@
+//! `eval` as functions with typed results: two images, an alignment output against a scene's
+//! ground-truth depth, or a folder of renders against a scene's images. Each result serialises
+//! to the JSON `eval --out` writes.
+
+use anyhow::{bail, Result};
+use serde::Serialize;
+use std::path::Path;
+use uf_io::layout::{AlignDir, RenderDir};
+use uf_io::{RgbImage, Scene};
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ImagePair {
+    pub psnr: f64,
+    pub ssim: f64,
+    /// None when no LPIPS weights were given (`--lpips` or `UNIFUSION_LPIPS`).
+    pub lpips: Option<f64>,
+}
+
+/// PSNR, SSIM and (with weights) LPIPS of image `b` against image `a` (same size).
+pub fn images(a: &Path, b: &Path, lpips: Option<&Path>) -> Result<ImagePair> {
+    let x = RgbImage::read(a, None)?;
+    let y = RgbImage::read(b, Some((x.width, x.height)))?;
+    let net = uf_metrics::lpips::from_env(lpips).map_err(anyhow::Error::msg)?;
+    Ok(ImagePair {
+        psnr: uf_metrics::psnr(&x.data, &y.data),
+        ssim: uf_metrics::ssim(&x.data, &y.data, x.width, x.height, 3),
+        lpips: net.map(|n| n.distance(&x.data, &y.data, x.width, x.height)),
+    })
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ViewDepth {
+    pub camera: String,
+    pub frame: usize,
+    pub abs_rel: f64,
+    pub delta1: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct AlignedDepth {
+    /// Over every pixel with ground truth of every training view and frame.
+    pub abs_rel: f64,
+    pub delta1: f64,
+    #[serde(skip)]
+    pub pixels: usize,
+    pub per_view: Vec<ViewDepth>,
+}
+
+/// AbsRel and delta < 1.25 of an alignment output against the scene's ground-truth depth.
+pub fn aligned(scene_dir: &Path, align: &Path) -> Result<AlignedDepth> {
+    let scene = Scene::open(scene_dir)?;
+    let dir = AlignDir::new(align);
+    let (mut per_view, mut all_p, mut all_g) = (Vec::new(), Vec::new(), Vec::new());
+    for c in scene.train_indices() {
+        for f in 0..scene.frames() {
+            let cam = &scene.cameras[c];
+            let p = uf_io::arrays::read_f32_2d(&dir.depth(&cam.name, f), Some((cam.height, cam.width)))?;
+            let Some(g) = scene.gt_depth(c, f)? else { bail!("{}: the scene has no ground-truth depth", scene_dir.display()) };
+            let (p, g): (Vec<f32>, Vec<f32>) = (p.iter().copied().collect(), g.iter().copied().collect());
+            let st = uf_metrics::abs_rel_delta(&p, &g);
+            per_view.push(ViewDepth { camera: cam.name.clone(), frame: f, abs_rel: st.abs_rel, delta1: st.delta1 });
+            all_p.extend(p);
+            all_g.extend(g);
+        }
+    }
+    let st = uf_metrics::abs_rel_delta(&all_p, &all_g);
+    Ok(AlignedDepth { abs_rel: st.abs_rel, delta1: st.delta1, pixels: st.pixels, per_view })
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct RenderScores {
+    pub psnr: f64,
+    pub ssim: f64,
+    pub images: usize,
+}
+
+/// Mean PSNR and SSIM of the renders in `renders` (`<camera>/<frame>.png`, any subset of the
+/// scene's cameras and frames) against the scene's images.
+pub fn renders(scene_dir: &Path, renders: &Path) -> Result<RenderScores> {
+    let scene = Scene::open(scene_dir)?;
+    let dir = RenderDir::new(renders);
+    let (mut ps, mut ss, mut n) = (0.0, 0.0, 0);
+    for (c, cam) in scene.cameras.iter().enumerate() {
+        for f in 0..scene.frames() {
+            let p = dir.image(&cam.name, f);
+            if !p.exists() {
+                continue;
+            }
+            let x = RgbImage::read(&p, Some((cam.width, cam.height)))?;
+            let y = scene.image(c, f)?;
+            ps += uf_metrics::psnr(&x.data, &y.data);
+            ss += uf_metrics::ssim(&x.data, &y.data, cam.width, cam.height, 3);
+            n += 1;
+        }
+    }
+    if n == 0 {
+        bail!("{}: no renders named <camera>/<frame>.png for this scene", renders.display());
+    }
+    Ok(RenderScores { psnr: ps / n as f64, ssim: ss / n as f64, images: n })
+}
