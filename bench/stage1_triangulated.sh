@@ -1,7 +1,8 @@
 #!/bin/bash
 # Stage 1 with the triangulated reference over 3 / 4 / 6 training cameras (seed 1), fast preset
 # at 1500 iterations, order_surface_share 0.5 (the fast preset) against 1 (the paper's gradient).
-U=${UNIFUSION:-target/release/unifusion}
+# Run from a scratch folder (it writes c3/, c4/, c6/ and exact.toml there); UNIFUSION names the binary.
+U=${UNIFUSION:-unifusion}
 printf 'order_surface_share = 1.0\n' > exact.toml
 for n in 3 4 6; do
   $U synth --out c$n/scene --seed 1 --cams $n > /dev/null 2>&1
