@@ -20,6 +20,7 @@ fn depth_image(d: &ndarray::Array2<f32>) -> rerun::DepthImage {
 
 /// Writes the recording of the alignment output `out` of `scene` to `rrd`.
 pub fn write(scene: &uf_io::Scene, out: &Path, rrd: &Path) -> Result<()> {
+    let al = uf_io::layout::AlignDir::new(out);
     let rec =
         rerun::RecordingStreamBuilder::new("unifusion_align").save(rrd).with_context(|| format!("{}: cannot write", rrd.display()))?;
     let train = scene.train_indices();
@@ -38,9 +39,8 @@ pub fn write(scene: &uf_io::Scene, out: &Path, rrd: &Path) -> Result<()> {
             let img = scene.image(c, f)?;
             let rgb: Vec<u8> = img.data.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
             rec.log(format!("{path}/image/rgb"), &rerun::Image::from_rgb24(rgb, [cam.width as u32, cam.height as u32]))?;
-            let name = format!("{f:05}.npy");
-            let read = |dir: &str| uf_io::arrays::read_f32_2d(&out.join(dir).join(&cam.name).join(&name), Some((cam.height, cam.width)));
-            let (init, aligned, conf) = (read("init")?, read("depth")?, read("confidence")?);
+            let read = |p: std::path::PathBuf| uf_io::arrays::read_f32_2d(&p, Some((cam.height, cam.width)));
+            let (init, aligned, conf) = (read(al.init(&cam.name, f))?, read(al.depth(&cam.name, f))?, read(al.confidence(&cam.name, f))?);
             rec.log(format!("{path}/image/depth_init"), &depth_image(&init))?;
             rec.log(format!("{path}/image/depth_aligned"), &depth_image(&aligned))?;
             rec.log(format!("world/confidence/{}", cam.name), &depth_image(&conf))?;
@@ -53,7 +53,7 @@ pub fn write(scene: &uf_io::Scene, out: &Path, rrd: &Path) -> Result<()> {
         }
     }
     // The loss curve from metrics.json.
-    let m: serde_json::Value = serde_json::from_str(&uf_io::limits::read_text(&out.join("metrics.json"))?)?;
+    let m: serde_json::Value = serde_json::from_str(&uf_io::limits::read_text(&al.metrics())?)?;
     for row in m["loss_curve"].as_array().into_iter().flatten() {
         let Some(it) = row["iter"].as_i64() else { continue };
         rec.set_time_sequence("iteration", it);
