@@ -7,7 +7,7 @@ use uf_align::outputs::{AlignMetrics, Written};
 use uf_align::{AlignConfig, Problem, State};
 use uf_io::layout::AlignDir;
 
-/// One Stage 1 run. `config` is complete and validated by the caller's preset / overrides.
+/// One Stage 1 run. `config` is complete (preset, overrides); it is validated here.
 pub struct AlignJob {
     pub scene: PathBuf,
     pub out: PathBuf,
@@ -32,6 +32,7 @@ pub struct AlignOutcome {
 /// Runs Stage 1 and writes its outputs; the checkpoint is removed once they are written.
 pub fn run(job: &AlignJob) -> Result<AlignOutcome> {
     let cfg = &job.config;
+    cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     uf_io::limits::output_outside(&job.out, &job.scene, "scene directory")?;
     let scene = uf_io::Scene::open(&job.scene)?;
     let t0 = std::time::Instant::now();

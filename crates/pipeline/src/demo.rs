@@ -39,7 +39,6 @@ pub fn run(job: &DemoJob) -> Result<DemoOutcome> {
     if job.quick {
         config.iterations = 20;
     }
-    config.validate().map_err(|e| anyhow!("{e}"))?;
     let align = run.align().root;
     // The demo owns its output tree: a rerun (another seed, scene or version) replaces it.
     let o = crate::align::run(&AlignJob {
