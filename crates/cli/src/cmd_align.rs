@@ -76,6 +76,7 @@ fn rerun_tool() -> Option<PathBuf> {
     beside.or_else(|| uf_io::programs::on_path("unifusion-rerun"))
 }
 
+/// The preset, the `--config` overrides over it, then the flags (validated by the job).
 pub fn config_from(a: &Args) -> Result<AlignConfig> {
     let Some(mut cfg) = AlignConfig::preset(&a.preset) else { bail!("unknown preset '{}' (one of {})", a.preset, PRESETS.join(", ")) };
     if let Some(p) = &a.config {
@@ -84,10 +85,6 @@ pub fn config_from(a: &Args) -> Result<AlignConfig> {
     }
     let flags = toml::to_string(&a.overrides)?;
     cfg = cfg.with_toml(&flags).map_err(|e| anyhow::anyhow!("flags: {e}"))?;
-    cfg.validate().map_err(|e| match &a.config {
-        Some(p) => anyhow::anyhow!("{}: {e}", p.display()),
-        None => anyhow::anyhow!("{e}"),
-    })?;
     Ok(cfg)
 }
 
@@ -103,7 +100,15 @@ pub fn run(a: Args) -> Result<()> {
         }
         None => None,
     };
-    let job = AlignJob { scene: a.scene.clone(), out: a.out.clone(), config, preset: a.preset.clone(), resume: a.resume, force: a.force };
+    let job = AlignJob {
+        scene: a.scene.clone(),
+        out: a.out.clone(),
+        config,
+        preset: a.preset.clone(),
+        resume: a.resume,
+        force: a.force,
+        config_file: a.config.clone(),
+    };
     let o = uf_pipeline::align::run(&job)?;
     if let Some((tool, rrd)) = &rerun {
         let st = std::process::Command::new(tool).arg("--scene").arg(&a.scene).arg("--align").arg(&a.out).arg("--out").arg(rrd).status();

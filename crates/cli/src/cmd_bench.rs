@@ -370,6 +370,7 @@ fn bench_quality(a: &Args) -> Result<()> {
                 preset: name.to_string(),
                 resume: false,
                 force: true,
+                config_file: None,
             };
             let o = uf_pipeline::align::run(&job)?;
             let (secs, w) = (o.seconds, o.metrics);
@@ -393,17 +394,15 @@ fn bench_quality(a: &Args) -> Result<()> {
                 let mut config = uf_recon::TrainConfig::preset("default").expect("built-in preset");
                 config.iterations = a.train_iters;
                 config.seed = seed;
-                config.dynamic_splats = k != 1;
-                let job = uf_pipeline::train::TrainJob {
-                    scene: scene_dir.clone(),
-                    depth: (k > 0).then(|| aligned.clone()),
-                    out: sd.join(dir),
+                let job = uf_pipeline::train::variant_job(
+                    k,
+                    &scene_dir,
+                    &aligned,
+                    sd.join(dir),
                     config,
-                    background: uf_pipeline::train::Background::Black,
-                    resume: false,
-                    force: false,
-                    config_file: None,
-                };
+                    uf_pipeline::train::Background::Black,
+                    false,
+                );
                 let m = uf_pipeline::train::run(&job)?;
                 println!("{}", uf_pipeline::train::summary(&m));
                 res.push(m);

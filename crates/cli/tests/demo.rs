@@ -28,19 +28,15 @@ fn quick_demo_runs_the_whole_pipeline() {
         assert!(out.join(p).exists(), "missing {p}");
     }
     // eval on the run: the aligned depth against ground truth, recomputed here from the files
-    // (the tiny scene's depth maps have no invalid pixels), and the held-out renders.
+    // (aligned depth is positive everywhere, so every pixel with ground truth counts), and the
+    // held-out renders.
     let ev = d.path().join("eval.json");
-    let r = bin()
-        .args(["eval", "--scene"])
-        .arg(out.join("scene"))
-        .arg("--aligned")
-        .arg(out.join("align"))
-        .arg("--out")
-        .arg(&ev)
-        .output()
-        .unwrap();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&ev).unwrap()).unwrap();
+    let eval = |mode: &str, dir: &str| -> serde_json::Value {
+        let r = bin().args(["eval", "--scene"]).arg(out.join("scene")).arg(mode).arg(out.join(dir)).arg("--out").arg(&ev).output().unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        serde_json::from_str(&std::fs::read_to_string(&ev).unwrap()).unwrap()
+    };
+    let m = eval("--aligned", "align");
     let (mut sum, mut n) = (0.0, 0usize);
     for v in m["per_view"].as_array().unwrap() {
         let (c, f) = (v["camera"].as_str().unwrap(), v["frame"].as_u64().unwrap());
@@ -53,17 +49,7 @@ fn quick_demo_runs_the_whole_pipeline() {
     }
     let abs_rel = m["abs_rel"].as_f64().unwrap();
     assert!(n > 0 && (abs_rel - sum / n as f64).abs() < 1e-9, "{abs_rel} vs {}", sum / n as f64);
-    let r = bin()
-        .args(["eval", "--scene"])
-        .arg(out.join("scene"))
-        .arg("--renders")
-        .arg(out.join("train_aligned/renders/test"))
-        .arg("--out")
-        .arg(&ev)
-        .output()
-        .unwrap();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&ev).unwrap()).unwrap();
+    let m = eval("--renders", "train_aligned/renders/test");
     let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("train_aligned/metrics.json")).unwrap()).unwrap();
     // The same pairs as the model's held-out score; the PNGs are quantised to 8 bits (the
     // error of rounding, 1/255 uniform, is far below the render error at these PSNRs).

@@ -18,6 +18,8 @@ pub struct AlignJob {
     pub resume: bool,
     /// Write into an output that holds another run's output or other files.
     pub force: bool,
+    /// Where a config error is reported against (the `--config` file), if anywhere.
+    pub config_file: Option<PathBuf>,
 }
 
 /// What a finished run did, for the caller to print.
@@ -32,7 +34,10 @@ pub struct AlignOutcome {
 /// Runs Stage 1 and writes its outputs; the checkpoint is removed once they are written.
 pub fn run(job: &AlignJob) -> Result<AlignOutcome> {
     let cfg = &job.config;
-    cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    cfg.validate().map_err(|e| match &job.config_file {
+        Some(p) => anyhow::anyhow!("{}: {e}", p.display()),
+        None => anyhow::anyhow!("{e}"),
+    })?;
     uf_io::limits::output_outside(&job.out, &job.scene, "scene directory")?;
     let scene = uf_io::Scene::open(&job.scene)?;
     let t0 = std::time::Instant::now();

@@ -2,7 +2,7 @@
 //! variants (issue 16), report — one function per stage with typed inputs.
 
 use crate::align::AlignJob;
-use crate::train::{Background, TrainJob};
+use crate::train::Background;
 use anyhow::{anyhow, Result};
 use std::path::PathBuf;
 use uf_io::layout::{RunDir, VARIANTS};
@@ -48,6 +48,7 @@ pub fn run(job: &DemoJob) -> Result<DemoOutcome> {
         preset: job.align_preset.clone(),
         resume: false,
         force: true,
+        config_file: None,
     })?;
     crate::align::summary(&o, &align).iter().for_each(|l| println!("{l}"));
     eprintln!("[3/4] train: (1) Def-2DGS without depth, (2) + aligned depth with the canonical init, (3) + per-frame surfels");
@@ -55,20 +56,9 @@ pub fn run(job: &DemoJob) -> Result<DemoOutcome> {
     for (k, &(dir, label)) in VARIANTS.iter().enumerate() {
         let mut config = uf_recon::TrainConfig::preset("default").expect("built-in preset");
         config.iterations = if job.quick { 30 } else { job.train_iters };
-        // (2) is the paper's canonical-time initialisation.
-        config.dynamic_splats = k != 1;
-        let m = crate::train::run(&TrainJob {
-            scene: scene.clone(),
-            depth: (k > 0).then(|| align.clone()),
-            out: run.model(dir).root,
-            config,
-            // What no training camera saw (the ceiling above them all) renders in the training
-            // images' mean colour rather than black.
-            background: Background::Mean,
-            resume: false,
-            force: true,
-            config_file: None,
-        })?;
+        // What no training camera saw (the ceiling above them all) renders in the training
+        // images' mean colour rather than black.
+        let m = crate::train::run(&crate::train::variant_job(k, &scene, &align, run.model(dir).root, config, Background::Mean, true))?;
         println!("{}", crate::train::summary(&m));
         variants.push((label, m));
     }

@@ -63,10 +63,10 @@ fn depth_timeline(al: &AlignDir, s: &uf_io::Scene) -> String {
             let (Some((a, w, hh)), Some((b, _, _))) = (npy(&al.init(name, f)), npy(&al.depth(name, f))) else {
                 break;
             };
-            let (lo, hi) = b.iter().filter(|v| **v > 0.0).fold((f32::INFINITY, 0.0f32), |(l, u), &v| (l.min(v), u.max(v)));
+            let (lo, hi) = positive_range(&b);
             let side: Vec<f32> =
                 (0..hh).flat_map(|y| a[y * w..(y + 1) * w].iter().chain(&b[y * w..(y + 1) * w]).copied().collect::<Vec<_>>()).collect();
-            uris.push(png_uri(2 * w, hh, map_rgb(&side, lo as f64, hi as f64)));
+            uris.push(png_uri(2 * w, hh, map_rgb(&side, lo, hi)));
         }
         if uris.len() != frames {
             continue;
@@ -142,7 +142,7 @@ fn fmt_opt(x: Option<f64>) -> String {
     fmt(x.unwrap_or(f64::NAN))
 }
 
-/// Range of the positive values of a map, and the lowest value and the highest.
+/// The colour range of a depth map: (its lowest positive value, its highest value).
 fn positive_range(v: &[f32]) -> (f64, f64) {
     (v.iter().copied().filter(|&x| x > 0.0).fold(f32::INFINITY, f32::min) as f64, v.iter().copied().fold(0.0f32, f32::max) as f64)
 }

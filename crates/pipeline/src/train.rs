@@ -48,6 +48,32 @@ pub struct TrainJob {
     pub config_file: Option<PathBuf>,
 }
 
+/// The job of Stage 2 variant `k` of [`uf_io::layout::VARIANTS`] (issue 16) on `scene` into
+/// `out`: (0) Def-2DGS without depth, (1) with the aligned depth in `align` and the paper's
+/// canonical-time initialisation, (2) with the aligned depth and per-frame surfels. `config`
+/// holds everything else (its `dynamic_splats` is set here).
+pub fn variant_job(
+    k: usize,
+    scene: &Path,
+    align: &Path,
+    out: PathBuf,
+    mut config: TrainConfig,
+    background: Background,
+    force: bool,
+) -> TrainJob {
+    config.dynamic_splats = k != 1;
+    TrainJob {
+        scene: scene.to_path_buf(),
+        depth: (k > 0).then(|| align.to_path_buf()),
+        out,
+        config,
+        background,
+        resume: false,
+        force,
+        config_file: None,
+    }
+}
+
 /// Mean colour of the training cameras' images at the training frames.
 fn mean_colour(scene: &uf_io::Scene, frames: &[usize]) -> Result<[f64; 3]> {
     let mut sum = [0.0f64; 3];

@@ -113,9 +113,6 @@ impl<T: Real> Deformation<T> {
         d
     }
 
-    /// Given gradients w.r.t. the deformed splats, accumulates the deformation gradients and
-    /// returns the gradients w.r.t. the canonical splats (identity path plus the path through
-    /// the HexPlane coordinates).
     /// Turns the gradients of the deformed splats `dg` into those of the canonical splats `g`
     /// (in place: only the centres change, through the field's input), and adds the field's
     /// own gradients into `grad`. The buffers live in `cache` (no allocation once sized).
@@ -144,16 +141,6 @@ impl<T: Real> Deformation<T> {
                     out[i].mean[k] += dc[4 * i + k].to_f64() / span;
                 }
             }
-        }
-    }
-
-    /// `grad` zeroed with this field's shapes (resized only when they changed).
-    pub fn reset_grad(&self, grad: &mut DeformGrad<T>) {
-        if grad.planes.len() != self.planes.data.len() || grad.mlp.w.len() != self.mlp.w.len() {
-            *grad = self.zero_grad();
-        } else {
-            grad.planes.fill(T::ZERO);
-            grad.mlp.zero();
         }
     }
 
@@ -191,6 +178,14 @@ impl<T: Real> Default for DeformCache<T> {
 pub struct DeformGrad<T = f32> {
     pub planes: Vec<T>,
     pub mlp: MlpGrad<T>,
+}
+
+impl<T: Real> DeformGrad<T> {
+    /// Every gradient back to zero, keeping the buffers.
+    pub fn zero(&mut self) {
+        self.planes.fill(T::ZERO);
+        self.mlp.zero();
+    }
 }
 
 #[cfg(test)]

@@ -422,8 +422,13 @@ impl Trainer {
         // Screen-space statistics of the splats as rendered (deformed), by canonical index.
         self.stats.add_view(&idx, &dg, &r, cfg.densify_absgrad);
         temporal::fade_backward(&mut dg, &sub.opacity, &fac);
-        let mut dgrad = self.work.dgrad.take().unwrap_or_else(|| self.deform.zero_grad());
-        self.deform.reset_grad(&mut dgrad);
+        let mut dgrad = match self.work.dgrad.take() {
+            Some(mut g) => {
+                g.zero();
+                g
+            }
+            None => self.deform.zero_grad(),
+        };
         if deformed {
             self.deform.backward(&sub, &mut dg, dc, &mut dgrad);
         }

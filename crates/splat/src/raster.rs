@@ -349,7 +349,9 @@ pub fn backward(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad) -> Vec
 }
 
 /// [`backward`] into `out` (one `ParamGrad` per splat), reusing its allocation: a training
-/// loop keeps one buffer instead of faulting in ~50 MB per view at 100,000 splats.
+/// loop keeps one ~50 MB buffer (100,000 splats) instead of allocating it per view. Under
+/// mimalloc (the CLI's allocator) this measured no faster; it spares allocators that return
+/// such blocks to the kernel.
 pub fn backward_into(g: &Gaussians, cam: &Camera, r: &Render, dr: &RenderGrad, out: &mut Vec<ParamGrad>) {
     let rc = RCam::new(cam);
     let mut each = |get: &(dyn Fn(usize) -> ProjGrad + Sync)| {
