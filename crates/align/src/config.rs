@@ -1,5 +1,5 @@
 //! Stage 1 settings. Defaults follow the paper (§3, appendix "Losses"); values the paper does
-//! not give come from the public code, as DESIGN.md §2 lists them. Every preset is a named
+//! not give come from the public code, as docs/METHOD.md §1 lists them. Every preset is a named
 //! set of overrides; `--config <toml>` and flags override a preset.
 
 use serde::{Deserialize, Serialize};

@@ -1,6 +1,6 @@
 //! Inputs of Stage 1 in the normalised scene (E = target extent): per-(view, frame) reference
 //! depth with confidence (dense maps, or sparse points splatted with a z-buffer), and the
-//! closed-form affine initialisation of the monocular prior (DESIGN.md §2): weighted least
+//! closed-form affine initialisation of the monocular prior (docs/METHOD.md §1): weighted least
 //! squares in disparity space (1/z_ref = a + b disp) or depth space, with guards.
 
 use uf_geom::Camera;
@@ -151,7 +151,7 @@ pub fn quantiles(values: &[f64], n: usize) -> Vec<f64> {
 }
 
 /// Quantile-normalised coordinate in [0, 1]: u = (i + (d - q_i) / (q_{i+1} - q_i)) / (n - 1)
-/// for q_i <= d < q_{i+1} (DESIGN.md §2), clamped at the ends.
+/// for q_i <= d < q_{i+1} (docs/METHOD.md §1), clamped at the ends.
 pub fn quantile_coord(q: &[f64], d: f64) -> f64 {
     let n = q.len();
     if d <= q[0] {

@@ -1,4 +1,4 @@
-//! Stage 1: unified spatio-temporal depth alignment (paper §3.1-3.2, DESIGN.md §2).
+//! Stage 1: unified spatio-temporal depth alignment (paper §3.1-3.2, docs/METHOD.md §1).
 //! Scene -> normalisation -> per-(view, frame) affine initialisation -> per-view neural
 //! fields (spatial + depth encodings, deformation MLP with ResField temporal residuals) whose
 //! offsets along the rays are optimised jointly over all views and frames with the fit,

@@ -14,7 +14,7 @@ use uf_metrics::{
     DepthStats, View,
 };
 
-/// Relative tolerance of the depth-order violation rate (DESIGN.md §4).
+/// Relative tolerance of the depth-order violation rate (docs/METHOD.md §3).
 pub const ORDER_TOL: f64 = 0.02;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]

@@ -53,7 +53,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Write a ground-truth benchmark scene (DESIGN.md §5).
+    /// Write a ground-truth benchmark scene (docs/METHOD.md §4).
     Synth(cmd_synth::Args),
     /// Convert a nerfstudio/Blender or COLMAP capture into a scene directory.
     Import(cmd_import::Args),

@@ -1,4 +1,4 @@
-//! The Stage 1 view encoding (paper eq. 3, DESIGN.md §2): the spatial grid E_k(u) plus the depth
+//! The Stage 1 view encoding (paper eq. 3, docs/METHOD.md §1): the spatial grid E_k(u) plus the depth
 //! grid z_k(D) of the same width, summed, in one pass over the points (forward writes each
 //! feature row once; backward reads each gradient row once), instead of one pass per grid.
 

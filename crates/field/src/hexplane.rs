@@ -1,4 +1,4 @@
-//! HexPlane / K-Planes encoding of (x, y, z, t) (4DGaussians, DESIGN.md §3): six 2-D planes
+//! HexPlane / K-Planes encoding of (x, y, z, t) (4DGaussians, docs/METHOD.md §2): six 2-D planes
 //! (xy, xz, yz, xt, yt, zt) per scale, bilinear with align_corners=True, features multiplied
 //! across the planes within a scale and concatenated across scales. Coordinates are given
 //! normalised to [0, 1]; outside values are clamped (border).

@@ -1,4 +1,4 @@
-//! The neural-field compute core shared by both stages (DESIGN.md §6): multi-resolution 2-D
+//! The neural-field compute core shared by both stages (docs/METHOD.md §5): multi-resolution 2-D
 //! feature grids, 1-D grids, HexPlane planes, an MLP with optional ResField temporal residuals
 //! (paper eq. 5-7), and Adam. Every op has a fused forward and a hand-derived backward, runs
 //! in parallel over points with rayon in fixed-size blocks (so results do not depend on the

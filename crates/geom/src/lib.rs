@@ -1,6 +1,6 @@
 //! Geometry shared by every stage: pinhole cameras in OpenCV axes (x right, y down, z forward),
 //! projection and unprojection with z-depth, pixel rays, and the scene normalisation of
-//! DESIGN.md §2 (extent E = 1.1 x max camera-centre distance from the mean), and the lens
+//! docs/METHOD.md §1 (extent E = 1.1 x max camera-centre distance from the mean), and the lens
 //! distortion models importers undistort with (`lens`).
 //!
 //! Convention: the continuous pixel coordinate of the centre of pixel (col, row) is

@@ -1,4 +1,4 @@
-//! Scene normalisation (DESIGN.md §2, MAtCha): translate the camera centres' mean to the origin
+//! Scene normalisation (docs/METHOD.md §1, MAtCha): translate the camera centres' mean to the origin
 //! and scale so that the extent E = 1.1 x max distance of a camera centre from the mean equals a
 //! target (MAtCha uses E = 5).
 

@@ -127,6 +127,10 @@ impl Layout {
     }
     /// Where importers and `prepare` put a sparse point reference (named in scene.json).
     pub const REFERENCE_POINTS: &'static str = "reference/points.ply";
+    /// What `prepare --reference triangulate` reports about its points.
+    pub fn reference_summary(&self) -> PathBuf {
+        self.reference_dir().join("prepare.json")
+    }
     pub fn gt_mask(&self, cam: &str, f: usize) -> PathBuf {
         self.root.join("gt/mask").join(cam).join(format!("{}.png", frame_name(f)))
     }

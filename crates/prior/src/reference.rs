@@ -298,7 +298,7 @@ pub fn triangulated(scene: &Scene, train: &[usize], cfg: &crate::triangulate::Tr
     let summary = TriangulationSummary::new(scene, train, &points, &stats, cfg, gt);
     let maps = maps_from_tracks(scene, train, &points);
     write(scene, train, &maps, Some(&table(&points)))?;
-    uf_io::atomic::write_json(&scene.layout.reference_dir().join("prepare.json"), &summary)?;
+    uf_io::atomic::write_json(&scene.layout.reference_summary(), &summary)?;
     Ok(summary)
 }
 

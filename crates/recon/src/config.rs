@@ -49,7 +49,7 @@ pub struct TrainConfig {
     pub normal_weight: f64,
     /// Iteration (of the reference schedule) from which normal consistency is on (2DGS: 7,000).
     pub normal_from: usize,
-    /// Priors from the aligned depth's normals (DESIGN.md §3, MAtCha's schedule): on the
+    /// Priors from the aligned depth's normals (docs/METHOD.md §2, MAtCha's schedule): on the
     /// rendered normal and on the normal of the rendered depth; they decay with the depth weight.
     pub normal_prior_weight: f64,
     pub depth_normal_prior_weight: f64,

@@ -1,4 +1,4 @@
-//! Stage 2 normal terms (DESIGN.md §3), each a mean over the image:
+//! Stage 2 normal terms (docs/METHOD.md §2), each a mean over the image:
 //! - 2DGS normal consistency: alpha * (1 - n_r . N(d_r)), n_r the rendered normal (weighted
 //!   sum, world space), N(d_r) the normal of the rendered expected depth, alpha not
 //!   differentiated (as 2DGS);

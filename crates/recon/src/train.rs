@@ -1,4 +1,4 @@
-//! Stage 2 training (paper §3.3, appendix A.1; DESIGN.md §3): a static coarse stage, then the
+//! Stage 2 training (paper §3.3, appendix A.1; docs/METHOD.md §2): a static coarse stage, then the
 //! deformation stage; photometric (1 - 0.2) L1 + 0.2 D-SSIM, confidence-weighted depth
 //! supervision by the aligned depth and priors from its normals with a decaying weight
 //! (MAtCha-style schedule), 2DGS normal consistency, optional 2DGS distortion; 3DGS adaptive

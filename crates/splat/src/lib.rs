@@ -1,4 +1,4 @@
-//! Differentiable 2D Gaussian splatting on the CPU (DESIGN.md §3): surfels with position,
+//! Differentiable 2D Gaussian splatting on the CPU (docs/METHOD.md §2): surfels with position,
 //! quaternion, two log-scales, logit opacity and SH colour up to degree 3; a tile-based
 //! forward rasteriser (colour, alpha, expected and median depth, normals, distortion) and a
 //! hand-written backward for every parameter and output; the 3DGS/2DGS PLY layout. Two paths

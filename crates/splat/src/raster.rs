@@ -1,4 +1,4 @@
-//! Tile-based forward and backward rasterisation of 2D Gaussian surfels (DESIGN.md §3):
+//! Tile-based forward and backward rasterisation of 2D Gaussian surfels (docs/METHOD.md §2):
 //! 16x16 tiles, per-tile stable sort by camera-space centre depth, ray-splat intersection in
 //! the splat's local frame, low-pass floor, alpha = min(0.99, o exp(-rho/2)), skip
 //! alpha < 1/255, stop before transmittance would fall below 1e-4. Accumulated per pixel:

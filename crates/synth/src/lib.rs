@@ -1,4 +1,4 @@
-//! The ground-truth benchmark generator (DESIGN.md §5): a textured room with props and moving
+//! The ground-truth benchmark generator (docs/METHOD.md §4): a textured room with props and moving
 //! actors (an articulated figure, a spinning box, optionally a skinned glTF model), a ring of
 //! training cameras with held-out cameras between them, rendered with exact depth, flow,
 //! normals and dynamic masks, plus a simulated monocular prior and reference geometry.

@@ -1,4 +1,4 @@
-//! Simulated inputs with known error structure (DESIGN.md §5):
+//! Simulated inputs with known error structure (docs/METHOD.md §4):
 //! - the monocular prior: disparity with soft edges, a per-view non-affine response, a smooth
 //!   low-frequency bias that drifts and flickers over time, an unknown per-(view, frame)
 //!   affine map and pixel noise — so no single affine fit recovers ground truth;

@@ -1,4 +1,4 @@
-//! The benchmark world (DESIGN.md §5): a textured room with props, moving actors, and a ring
+//! The benchmark world (docs/METHOD.md §4): a textured room with props, moving actors, and a ring
 //! of training cameras ~360/n degrees apart with held-out cameras between them. World Z is up.
 
 use crate::figure::{CirclePath, Figure, LinePath, SpinningBox};

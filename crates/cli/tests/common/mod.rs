@@ -1,6 +1,8 @@
 //! Helpers shared by the CLI integration tests that train a small model.
 #![allow(dead_code)]
 
+pub mod hostile;
+
 use std::path::Path;
 use std::process::Command;
 
