@@ -21,8 +21,9 @@ pub struct Args {
     /// Network input size: shorter side in pixels (official default 518).
     #[arg(long, default_value_t = 518)]
     input_size: usize,
-    /// Reference geometry: `triangulate`, `none`, a PLY (x y z [confidence]) or a COLMAP sparse
-    /// model directory.
+    /// Reference geometry: `triangulate`, `none`, a PLY (x y z [confidence] [frame]), a COLMAP
+    /// sparse model directory, or MASt3R-SfM output as the public UniFusion code writes it (a
+    /// folder with cameras.json and pointmaps/, or frame_<NNNNN>/mast3r_sfm/ per frame).
     #[arg(long, default_value = "triangulate")]
     reference: String,
     /// Triangulation: do not follow matches through time.

@@ -93,26 +93,21 @@ fn resume_refuses_a_checkpoint_of_another_scene_or_kind() {
     // checkpoint of scene `other` offered for `scene`.
     let t_out = base.path().join("t");
     std::fs::create_dir_all(&t_out).unwrap();
+    let resume_train = || {
+        bin()
+            .args(["train", "--depth", "none", "--iters", "2", "--resume", "--force", "--scene"])
+            .arg(&scene)
+            .arg("--out")
+            .arg(&t_out)
+            .output()
+            .unwrap()
+    };
     let other_fp = uf_io::Scene::open(&other).unwrap().fingerprint();
     uf_io::checkpoint::save(&t_out.join("checkpoint.bin"), uf_io::checkpoint::Kind::Train, other_fp, &0u32).unwrap();
-    let r = bin()
-        .args(["train", "--depth", "none", "--iters", "2", "--resume", "--force", "--scene"])
-        .arg(&scene)
-        .arg("--out")
-        .arg(&t_out)
-        .output()
-        .unwrap();
-    assert_one_line_error(&r, "checkpoint.bin", "another scene", "train checkpoint of another scene");
+    assert_one_line_error(&resume_train(), "checkpoint.bin", "another scene", "train checkpoint of another scene");
     let fp = uf_io::Scene::open(&scene).unwrap().fingerprint();
     uf_io::checkpoint::save(&t_out.join("checkpoint.bin"), uf_io::checkpoint::Kind::Align, fp, &0u32).unwrap();
-    let r = bin()
-        .args(["train", "--depth", "none", "--iters", "2", "--resume", "--force", "--scene"])
-        .arg(&scene)
-        .arg("--out")
-        .arg(&t_out)
-        .output()
-        .unwrap();
-    assert_one_line_error(&r, "checkpoint.bin", "alignment", "align checkpoint given to train");
+    assert_one_line_error(&resume_train(), "checkpoint.bin", "alignment", "align checkpoint given to train");
     std::fs::write(t_out.join("checkpoint.bin"), b"not a checkpoint at all").unwrap();
     let r = bin().args(["align", "--iters", "2", "--resume", "--force", "--scene"]).arg(&scene).arg("--out").arg(&t_out).output().unwrap();
     assert_one_line_error(&r, "checkpoint.bin", "not a unifusion checkpoint", "garbage checkpoint given to align");

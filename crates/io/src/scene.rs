@@ -127,7 +127,7 @@ impl Layout {
     }
     /// Where importers and `prepare` put a sparse point reference (named in scene.json).
     pub const REFERENCE_POINTS: &'static str = "reference/points.ply";
-    /// What `prepare --reference triangulate` reports about its points.
+    /// What `prepare` reports about the reference it wrote (triangulation, MASt3R import).
     pub fn reference_summary(&self) -> PathBuf {
         self.reference_dir().join("prepare.json")
     }

@@ -26,7 +26,8 @@ pub enum ReferenceSource {
     Keep,
     /// Triangulate matches between the training images (`uf_prior::triangulate`).
     Triangulate(TriangulateConfig),
-    /// A PLY (x y z [confidence], optionally per frame) or a COLMAP sparse model directory.
+    /// A PLY (x y z [confidence], optionally per frame), a COLMAP sparse model directory, or
+    /// MASt3R-SfM output (one run, or `frame_<NNNNN>/` runs: `uf_prior::mast3r`).
     Import(PathBuf),
 }
 
@@ -57,6 +58,10 @@ pub fn run(job: &PrepareJob) -> Result<PrepareSummary> {
         ReferenceSource::Keep => {}
         ReferenceSource::Triangulate(cfg) => {
             let summary = reference::triangulated(&scene, &train, cfg)?;
+            out.lines.push(format!("reference: {}", serde_json::to_string(&summary)?));
+        }
+        ReferenceSource::Import(p) if uf_io::import::mast3r::is_mast3r(p) => {
+            let summary = uf_prior::mast3r::reference(&scene, &train, p, uf_prior::mast3r::MIN_CONF)?;
             out.lines.push(format!("reference: {}", serde_json::to_string(&summary)?));
         }
         ReferenceSource::Import(p) => {

@@ -47,6 +47,25 @@ pub fn maps_from_tracks(scene: &Scene, cams: &[usize], points: &[Point]) -> Maps
     maps
 }
 
+/// Points each seen by one view (a dense point map's pixels: visibility known), into that view
+/// only: `(view index into cams, frame or None for every frame, position, confidence)`.
+pub fn maps_from_own_views(scene: &Scene, cams: &[usize], points: &[(usize, Option<usize>, DVec3, f32)]) -> Maps {
+    let mut maps = empty_maps(scene, cams);
+    for &(k, frame, p, conf) in points {
+        let cam = &scene.cameras[cams[k]];
+        let Some((uv, z)) = cam.project(p) else { continue };
+        let (x, y) = (uv.x.floor(), uv.y.floor());
+        if x < 0.0 || y < 0.0 || x as usize >= cam.width || y as usize >= cam.height || z <= 0.0 {
+            continue;
+        }
+        let frames = frame.map_or(0..scene.frames(), |f| f..f + 1);
+        for f in frames {
+            put(&mut maps[k][f], x as usize, y as usize, z as f32, conf);
+        }
+    }
+    maps
+}
+
 /// Points from elsewhere projected into every training camera, at their frame when `frames` is
 /// given and at every frame otherwise (static points). Without observations, visibility comes
 /// from a z-buffer: a point is kept only if no other point of that frame within 2 pixels is

@@ -5,6 +5,7 @@
 pub mod colmap;
 pub mod d3dgs;
 pub mod llff;
+pub mod mast3r;
 pub mod nerfstudio;
 pub mod undistort;
 pub mod video;
