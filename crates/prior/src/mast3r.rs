@@ -6,11 +6,10 @@
 //! scale and offset from their centres by least squares, as the public code aligns camera
 //! locations) and refused when the cameras do not fit it.
 
-use crate::reference::{maps_from_own_views, write};
+use crate::reference::{maps_from_own_views, points_table, write};
 use glam::{DMat3, DQuat, DVec3};
 use std::path::Path;
 use uf_io::import::mast3r::{self, Run};
-use uf_io::ply::VertexTable;
 use uf_io::{Error, Result, Scene};
 
 /// MAtCha keeps MASt3R points above this confidence as its SfM points
@@ -138,19 +137,7 @@ pub fn reference(scene: &Scene, train: &[usize], dir: &Path, min_conf: f32) -> R
     let maps = maps_from_own_views(scene, train, &obs);
     let (pos, conf): (Vec<DVec3>, Vec<f32>) = obs.iter().map(|o| (o.2, o.3)).unzip();
     let frames: Option<Vec<usize>> = obs.iter().map(|o| o.1).collect();
-    let cloud = VertexTable {
-        columns: vec![
-            ("x".into(), pos.iter().map(|v| v.x as f32).collect()),
-            ("y".into(), pos.iter().map(|v| v.y as f32).collect()),
-            ("z".into(), pos.iter().map(|v| v.z as f32).collect()),
-            ("confidence".into(), conf),
-        ]
-        .into_iter()
-        .chain(frames.as_ref().map(|f| ("frame".to_string(), f.iter().map(|&v| v as f32).collect())))
-        .collect(),
-        rgb: None,
-    };
-    write(scene, train, &maps, Some(&cloud))?;
+    write(scene, train, &maps, Some(&points_table(&pos, conf, frames.as_deref())))?;
     uf_io::atomic::write_json(&scene.layout.reference_summary(), &s)?;
     Ok(s)
 }

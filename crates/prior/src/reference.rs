@@ -326,7 +326,13 @@ pub fn triangulated(scene: &Scene, train: &[usize], cfg: &crate::triangulate::Tr
 pub fn imported(scene: &Scene, train: &[usize], path: &Path) -> Result<(usize, bool)> {
     let (pos, conf, frames) = read_points(path, scene.frames())?;
     let maps = maps_from_cloud(scene, train, &pos, &conf, frames.as_deref());
-    let cloud = VertexTable {
+    write(scene, train, &maps, Some(&points_table(&pos, conf, frames.as_deref())))?;
+    Ok((pos.len(), frames.is_some()))
+}
+
+/// The reference points as `reference/points.ply` holds them: x y z confidence [frame].
+pub fn points_table(pos: &[DVec3], conf: Vec<f32>, frames: Option<&[usize]>) -> VertexTable {
+    VertexTable {
         columns: vec![
             ("x".into(), pos.iter().map(|v| v.x as f32).collect()),
             ("y".into(), pos.iter().map(|v| v.y as f32).collect()),
@@ -334,10 +340,8 @@ pub fn imported(scene: &Scene, train: &[usize], path: &Path) -> Result<(usize, b
             ("confidence".into(), conf),
         ]
         .into_iter()
-        .chain(frames.as_ref().map(|f| ("frame".to_string(), f.iter().map(|&v| v as f32).collect())))
+        .chain(frames.map(|f| ("frame".to_string(), f.iter().map(|&v| v as f32).collect())))
         .collect(),
         rgb: None,
-    };
-    write(scene, train, &maps, Some(&cloud))?;
-    Ok((pos.len(), frames.is_some()))
+    }
 }

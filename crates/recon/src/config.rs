@@ -101,6 +101,12 @@ pub struct TrainConfig {
     /// leaves, so a reset does not prune by itself; 2DGS: 0.05, which relies on 100 iterations of
     /// recovery before the next round, too few in a scaled schedule).
     pub prune_opacity: f64,
+    /// Opacity logits are kept at or below this after every step (ours; None = off, as in
+    /// 3DGS and the `official` / `paper` presets). Rendering caps alpha at 0.99, so logits past
+    /// ~7 (opacity 0.999) change a pixel by under 0.1 %, but there the sigmoid's slope (~e^-x)
+    /// leaves a splat's opacity without a gradient: a floater that saturated stays opaque
+    /// (docs/BENCHMARKS.md, "Floaters on lego": 7 keeps lego's test views free of them).
+    pub max_opacity_logit: Option<f64>,
     /// After the first opacity reset, also prune splats whose screen radius exceeded this many
     /// pixels (3DGS / 2DGS: 20) or whose larger scale exceeds this fraction of the extent (0.1).
     pub prune_screen_radius: f64,
@@ -172,6 +178,7 @@ impl Default for TrainConfig {
             densify_absgrad: false,
             percent_dense: 0.01,
             prune_opacity: 0.005,
+            max_opacity_logit: Some(7.0),
             prune_screen_radius: 20.0,
             prune_world_fraction: 0.1,
             max_splats: 2_000_000,
@@ -225,6 +232,7 @@ impl TrainConfig {
                 densify_absgrad: false,
                 densify_until: 15_000,
                 prune_opacity: 0.05,
+                max_opacity_logit: None,
                 lr_short_schedule_exponent: 0.0,
                 deform: crate::deformation::DeformSizes::four_dgaussians(),
                 ..TrainConfig::default()
@@ -331,6 +339,9 @@ impl TrainConfig {
         frac("lambda_dssim", self.lambda_dssim)?;
         frac("percent_dense", self.percent_dense)?;
         frac("prune_opacity", self.prune_opacity)?;
+        if let Some(m) = self.max_opacity_logit.filter(|m| !m.is_finite() || *m <= 0.0) {
+            return Err(format!("max_opacity_logit must be a positive number, got {m}"));
+        }
         pos("prune_world_fraction", self.prune_world_fraction)?;
         pos("prune_screen_radius", self.prune_screen_radius)?;
         pos("densify_grad_threshold", self.densify_grad_threshold)?;
@@ -426,6 +437,11 @@ mod tests {
         assert!(bad.validate().unwrap_err().contains("lr_opacity"));
         let bad = TrainConfig { prune_opacity: 1.5, ..Default::default() };
         assert!(bad.validate().unwrap_err().contains("prune_opacity"));
+        for m in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let bad = TrainConfig { max_opacity_logit: Some(m), ..Default::default() };
+            assert!(bad.validate().unwrap_err().contains("max_opacity_logit"), "{m}");
+        }
+        assert_eq!(TrainConfig::from_toml("max_opacity_logit = 7.0").unwrap().max_opacity_logit, Some(7.0));
         assert!(TrainConfig::from_toml("no_such_field = 1").unwrap_err().contains("no_such_field"));
         // 4DGaussians' field sizes by TOML; sizes that would allocate without bound are refused.
         let c = TrainConfig::from_toml("[deform]\nfeatures = 32\nresolutions = [64, 128]\ntime_resolution = 25\n").unwrap();

@@ -482,6 +482,9 @@ impl Trainer {
             dense.push((p, gr, 7));
         }
         self.adam.update_rows(&mut sparse, idx, &mut dense, 1.0);
+        if let Some(cap) = self.cfg.max_opacity_logit {
+            idx.iter().for_each(|&i| self.gauss.opacity[i] = self.gauss.opacity[i].min(cap));
+        }
     }
 
     /// One density-control round (`density::densify_and_prune`); the optimiser state and the

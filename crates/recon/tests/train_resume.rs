@@ -54,3 +54,23 @@ fn resumed_training_continues_the_same_loss_curve() {
     let other = TrainConfig { iterations: 61, ..cfg };
     assert!(Trainer::load_checkpoint(&ck, &other, scene.fingerprint()).err().unwrap().to_string().contains("different"));
 }
+
+#[test]
+fn opacity_logits_stay_under_their_cap() {
+    let d = tempfile::tempdir().unwrap();
+    let sc = uf_synth::SynthConfig::preset("tiny").unwrap();
+    uf_synth::generate(&sc, d.path(), &|| {}).unwrap();
+    let scene = uf_io::Scene::open(d.path()).unwrap();
+    let gt = d.path().join("gt");
+    let run = |cap: Option<f64>| {
+        let cfg = TrainConfig { iterations: 80, max_opacity_logit: cap, ..Default::default() };
+        let t = train(&scene, DepthSource::Aligned(&gt), &cfg, None, &mut |_, _, _| {}, &mut |_| {}).unwrap();
+        t.gauss.opacity.iter().copied().fold(f64::MIN, f64::max)
+    };
+    // Without a cap (3DGS, the `official` preset), opaque surfaces drive some logits past 1
+    // (opacity 0.73) in 80 steps.
+    let free = run(None);
+    assert!(free > 1.0, "uncapped maximum logit {free}");
+    let capped = run(Some(1.0));
+    assert!(capped <= 1.0, "capped maximum logit {capped}");
+}

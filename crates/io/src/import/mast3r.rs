@@ -3,7 +3,8 @@
 //! (`filepaths`, `focals`, `cams2world`: 4x4 camera-to-world, OpenCV axes, in the run's own
 //! world) and `pointmaps/<image stem>.json` (`points`: one [x, y, z] per pixel of MASt3R's
 //! resized image, `confs`: its H' x W' confidences, >= 1, and `rgb`, unused here). A dynamic
-//! capture has one run per frame, `frame_<NNNNN>/mast3r_sfm/`; a folder holding one run is
+//! capture has one run per frame, `frame_<NNNNN>/mast3r_sfm/`, where NNNNN is the scene's frame
+//! index (a scene imported with `--frames a:b` starts at 0); a folder holding one run is
 //! static (it stands for every frame).
 
 use crate::error::{Error, Result};
