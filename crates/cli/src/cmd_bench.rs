@@ -2,7 +2,9 @@
 //! `uf_pipeline::bench` runs them.
 
 use anyhow::{bail, Result};
-use uf_pipeline::bench::{field::FieldBench, quality::QualityBench, splat::SplatBench};
+use uf_pipeline::bench::field::FieldBench;
+use uf_pipeline::bench::quality::{QualityBench, Reference};
+use uf_pipeline::bench::splat::SplatBench;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -14,9 +16,19 @@ pub struct Args {
     /// Timed steps per size (after 2 warm-up steps).
     #[arg(long, default_value_t = 10)]
     steps: usize,
-    /// quality: synth seeds (medium difficulty, 4 cameras, default size).
+    /// quality: synth seeds (medium difficulty).
     #[arg(long, default_value = "0,1,2", value_delimiter = ',')]
     seeds: Vec<u64>,
+    /// quality: training camera counts, one table each (the suite: 3,4,6).
+    #[arg(long, default_value = "4", value_delimiter = ',')]
+    cams: Vec<usize>,
+    /// quality: scene size (synth preset: tiny, small, default).
+    #[arg(long, default_value = "default")]
+    synth_preset: String,
+    /// quality: reference geometry, `oracle` (the generator's, simulated from ground truth)
+    /// or `triangulate` (`prepare` from the images, as for a real capture).
+    #[arg(long, default_value = "oracle")]
+    reference: String,
     /// quality: error families added to the scenes' simulated prior (`synth --prior-errors`).
     #[arg(long, value_delimiter = ',')]
     prior_errors: Vec<String>,
@@ -49,6 +61,13 @@ pub fn run(a: Args) -> Result<()> {
         }
         "quality" => uf_pipeline::bench::quality::run(&QualityBench {
             seeds: a.seeds,
+            cams: a.cams,
+            synth_preset: a.synth_preset,
+            reference: match a.reference.as_str() {
+                "oracle" => Reference::Oracle,
+                "triangulate" => Reference::Triangulated,
+                r => bail!("--reference must be oracle or triangulate, got '{r}'"),
+            },
             prior_errors: a.prior_errors,
             align_iters: a.align_iters,
             train_iters: a.train_iters,

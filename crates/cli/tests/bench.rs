@@ -41,3 +41,28 @@ fn bench_field_prints_a_step_time_per_point_count() {
     }
     assert!(!out.contains("peer torch"), "--no-peer runs no peer");
 }
+
+#[test]
+fn bench_quality_runs_the_rows_on_a_triangulated_reference() {
+    let d = tempfile::tempdir().unwrap();
+    let dir = d.path().to_str().unwrap();
+    let args = ["bench", "quality", "--synth-preset", "small", "--seeds", "0", "--cams", "3", "--reference", "triangulate"];
+    let out = common::run_ok(&[&args[..], &["--align-iters", "2", "--train-iters", "0", "--dir", dir]].concat());
+    assert!(out.contains("3 training cameras") && out.contains("reference triangulated from the images"), "{out}");
+    // The scene went through `prepare`: its reference is the triangulation's.
+    let scene = d.path().join("small_seed0_c3_tri/scene");
+    assert!(scene.join("reference/prepare.json").is_file() && !d.path().join("small_seed0_c3_tri/scene.partial").exists());
+    assert_eq!(uf_io::Scene::open(&scene).unwrap().train_indices().len(), 3);
+    // The init row and the five ablation rows, each with finite AbsRel and ratios.
+    let rows: Vec<&str> = out.lines().filter(|l| l.starts_with("| affine init") || l.starts_with("| (")).collect();
+    assert_eq!(rows.len(), 6, "{out}");
+    for r in rows {
+        let cells: Vec<&str> = r.split('|').map(str::trim).collect();
+        for c in [2, 3] {
+            let v: f64 = cells[c].parse().unwrap_or_else(|e| panic!("{r}: {e}"));
+            assert!(v.is_finite() && v > 0.0, "{r}");
+        }
+    }
+    let e = common::bin().args(["bench", "quality", "--reference", "guess", "--dir", dir]).output().unwrap();
+    assert!(!e.status.success() && String::from_utf8_lossy(&e.stderr).contains("oracle or triangulate"));
+}

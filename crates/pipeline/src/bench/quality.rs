@@ -1,5 +1,6 @@
 //! Stage 1 ablation rows (a)-(e) (paper Table 4) and the three Stage 2 variants over synth
-//! seeds; prints the markdown tables that docs/BENCHMARKS.md records.
+//! seeds and training-camera counts, with the simulated (oracle) reference or one triangulated
+//! from the images; prints the markdown tables that docs/BENCHMARKS.md records.
 
 use anyhow::Result;
 use std::path::{Path, PathBuf};
@@ -7,8 +8,16 @@ use uf_align::AlignConfig;
 use uf_recon::eval::TrainMetrics;
 
 pub struct QualityBench {
-    /// Synth seeds (medium difficulty, 4 cameras, default size).
+    /// Synth seeds (medium difficulty).
     pub seeds: Vec<u64>,
+    /// Training camera counts (the suite: 3, 4, 6); one table per count.
+    pub cams: Vec<usize>,
+    /// Scene size (`uf_synth::SynthConfig::preset`: tiny, small, default).
+    pub synth_preset: String,
+    /// Where the reference geometry comes from: the generator's simulated one (an oracle:
+    /// derived from ground truth, and so are the matches built from it), or triangulated from
+    /// the images by `prepare`, as for a real capture.
+    pub reference: Reference,
     /// Error families added to the scenes' simulated prior (`synth --prior-errors`).
     pub prior_errors: Vec<String>,
     /// Stage 1 iterations of every ablation row (equal, so iterations per frame are equal).
@@ -17,6 +26,21 @@ pub struct QualityBench {
     pub train_iters: usize,
     /// Working directory (scenes are generated once per seed and families, then reused).
     pub dir: PathBuf,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reference {
+    Oracle,
+    Triangulated,
+}
+
+impl Reference {
+    pub fn name(self) -> &'static str {
+        match self {
+            Reference::Oracle => "oracle (simulated from ground truth)",
+            Reference::Triangulated => "triangulated from the images",
+        }
+    }
 }
 
 const ROWS: [(&str, &str); 5] = [
@@ -36,17 +60,31 @@ struct Depth {
     seconds: f64,
 }
 
-/// The scene of one seed (generated when absent): one folder per (seed, families), so cached
-/// scenes are never reused across them.
-fn scene(b: &QualityBench, seed: u64) -> Result<PathBuf> {
+/// The scene of one (seed, camera count), generated when absent (and its reference
+/// triangulated when asked): one folder per (size, seed, cameras, families, reference), so
+/// cached scenes are never reused across them.
+fn scene(b: &QualityBench, seed: u64, cams: usize) -> Result<PathBuf> {
     let fam = if b.prior_errors.is_empty() { String::new() } else { format!("_{}", b.prior_errors.join("+")) };
-    let sd = b.dir.join(format!("seed{seed}{fam}"));
+    let tri = if b.reference == Reference::Triangulated { "_tri" } else { "" };
+    let sd = b.dir.join(format!("{}_seed{seed}_c{cams}{fam}{tri}", b.synth_preset));
     let scene_dir = sd.join("scene");
     if !scene_dir.join("scene.json").exists() {
-        let mut cfg = uf_synth::SynthConfig::preset("default").expect("built-in preset");
-        cfg.seed = seed;
+        let mut cfg = uf_synth::SynthConfig::preset(&b.synth_preset)
+            .ok_or_else(|| anyhow::anyhow!("unknown synth preset '{}' (tiny, small, default)", b.synth_preset))?;
+        (cfg.seed, cfg.cams) = (seed, cams);
         cfg.prior_errors = b.prior_errors.clone();
-        crate::synth::run(&cfg, &scene_dir)?;
+        // Generated and prepared beside the final folder, then moved: an interrupted run
+        // leaves no half-prepared scene to be reused.
+        let staging = sd.join("scene.partial");
+        if staging.exists() {
+            std::fs::remove_dir_all(&staging)?;
+        }
+        crate::synth::run(&cfg, &staging)?;
+        if b.reference == Reference::Triangulated {
+            let reference = crate::prepare::ReferenceSource::Triangulate(uf_prior::triangulate::TriangulateConfig::default());
+            crate::prepare::run(&crate::prepare::PrepareJob { scene: staging.clone(), mono: None, reference })?;
+        }
+        std::fs::rename(&staging, &scene_dir)?;
     }
     Ok(sd)
 }
@@ -102,23 +140,24 @@ fn train_variants(sd: &Path, seed: u64, iters: usize) -> Result<Vec<TrainMetrics
     Ok(out)
 }
 
+/// Means over the seeds; the ratios are the means of each seed's aligned / init.
 fn print_depth_table(init: &[Depth], rows: &[Vec<Depth>]) {
-    let mean = |v: &[Depth], f: fn(&Depth) -> f64| v.iter().map(f).sum::<f64>() / v.len().max(1) as f64;
-    println!("\n| row | AbsRel | order violations | flicker | wall s |\n|---|---|---|---|---|");
-    println!(
-        "| affine init | {:.4} | {:.2}% | {:.4} | - |",
-        mean(init, |d| d.abs_rel),
-        100.0 * mean(init, |d| d.violations),
-        mean(init, |d| d.flicker)
-    );
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let of = |v: &[Depth], f: fn(&Depth) -> f64| v.iter().map(f).collect::<Vec<f64>>();
+    println!("\n| row | AbsRel | x init | order violations | x init | flicker | wall s |\n|---|---|---|---|---|---|---|");
+    let (ia, iv, ifl) = (mean(&of(init, |d| d.abs_rel)), mean(&of(init, |d| d.violations)), mean(&of(init, |d| d.flicker)));
+    println!("| affine init | {ia:.4} | 1 | {:.2}% | 1 | {ifl:.4} | - |", 100.0 * iv);
     for (ri, (_, label)) in ROWS.iter().enumerate() {
         let v: Vec<Depth> = rows.iter().map(|seed| seed[ri]).collect();
+        let ratio = |f: fn(&Depth) -> f64| mean(&v.iter().zip(init).map(|(a, i)| f(a) / f(i)).collect::<Vec<f64>>());
         println!(
-            "| {label} | {:.4} | {:.2}% | {:.4} | {:.0} |",
-            mean(&v, |d| d.abs_rel),
-            100.0 * mean(&v, |d| d.violations),
-            mean(&v, |d| d.flicker),
-            mean(&v, |d| d.seconds)
+            "| {label} | {:.4} | {:.2} | {:.2}% | {:.2} | {:.4} | {:.0} |",
+            mean(&of(&v, |d| d.abs_rel)),
+            ratio(|d| d.abs_rel),
+            100.0 * mean(&of(&v, |d| d.violations)),
+            ratio(|d| d.violations),
+            mean(&of(&v, |d| d.flicker)),
+            mean(&of(&v, |d| d.seconds))
         );
     }
 }
@@ -145,24 +184,30 @@ fn print_stage2_table(stage2: &[Vec<TrainMetrics>]) {
     }
 }
 
-/// Runs every seed, then prints the Stage 1 table (means over seeds) and the Stage 2 one.
+/// Runs every camera count and seed; per camera count prints the Stage 1 table (means over
+/// the seeds) and the Stage 2 one.
 pub fn run(b: &QualityBench) -> Result<()> {
     for f in &b.prior_errors {
         uf_synth::prior_errors::Family::named(f).map_err(anyhow::Error::msg)?;
     }
-    let (mut init, mut rows, mut stage2) = (Vec::new(), Vec::new(), Vec::new());
-    for &seed in &b.seeds {
-        let sd = scene(b, seed)?;
-        let (i, r) = align_rows(&sd, seed, b.align_iters)?;
-        init.push(i);
-        rows.push(r);
-        if b.train_iters > 0 {
-            stage2.push(train_variants(&sd, seed, b.train_iters)?);
+    for &cams in &b.cams {
+        let (mut init, mut rows, mut stage2) = (Vec::new(), Vec::new(), Vec::new());
+        for &seed in &b.seeds {
+            let sd = scene(b, seed, cams)?;
+            let (i, r) = align_rows(&sd, seed, b.align_iters)?;
+            init.push(i);
+            rows.push(r);
+            if b.train_iters > 0 {
+                stage2.push(train_variants(&sd, seed, b.train_iters)?);
+            }
         }
-    }
-    print_depth_table(&init, &rows);
-    if !stage2.is_empty() {
-        print_stage2_table(&stage2);
+        let fam = if b.prior_errors.is_empty() { "none".to_string() } else { b.prior_errors.join(", ") };
+        let (seeds, size, reference) = (&b.seeds, &b.synth_preset, b.reference.name());
+        println!("\n{cams} training cameras, seeds {seeds:?}, {size} scenes, prior error families: {fam}; reference {reference}");
+        print_depth_table(&init, &rows);
+        if !stage2.is_empty() {
+            print_stage2_table(&stage2);
+        }
     }
     Ok(())
 }
