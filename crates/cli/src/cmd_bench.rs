@@ -39,6 +39,14 @@ pub struct Args {
     /// quality: Stage 2 iterations of both variants (0 skips Stage 2).
     #[arg(long, default_value_t = 800)]
     train_iters: usize,
+    /// quality: residual ranks R for extra rows "(e) with rank R" (the paper's rank study:
+    /// 4,16; row (e) is R = 8).
+    #[arg(long, value_delimiter = ',')]
+    ranks: Vec<usize>,
+    /// quality: score every Stage 1 row by Stage 2 too (variant (2) on that row's depth, as
+    /// paper Table 4 does), not only row (e).
+    #[arg(long)]
+    score_rows: bool,
     /// quality: working directory.
     #[arg(long, default_value = "out/bench_quality")]
     dir: std::path::PathBuf,
@@ -71,6 +79,8 @@ pub fn run(a: Args) -> Result<()> {
             prior_errors: a.prior_errors,
             align_iters: a.align_iters,
             train_iters: a.train_iters,
+            ranks: a.ranks,
+            score_rows: a.score_rows,
             dir: a.dir,
         }),
         w => bail!("unknown benchmark '{w}' (field, splat, quality)"),

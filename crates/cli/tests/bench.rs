@@ -66,3 +66,41 @@ fn bench_quality_runs_the_rows_on_a_triangulated_reference() {
     let e = common::bin().args(["bench", "quality", "--reference", "guess", "--dir", dir]).output().unwrap();
     assert!(!e.status.success() && String::from_utf8_lossy(&e.stderr).contains("oracle or triangulate"));
 }
+
+#[test]
+fn bench_quality_scores_every_row_and_the_rank_rows_by_stage2() {
+    let d = tempfile::tempdir().unwrap();
+    let dir = d.path().to_str().unwrap();
+    let args = ["bench", "quality", "--synth-preset", "tiny", "--seeds", "0", "--cams", "3", "--align-iters", "2", "--train-iters", "3"];
+    let out = common::run_ok(&[&args[..], &["--ranks", "4,8,16", "--score-rows", "--dir", dir]].concat());
+    // Rank 8 is row (e) itself; 4 and 16 add one row each, aligned with that rank.
+    for r in [4, 16] {
+        let run: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.path().join(format!("tiny_seed0_c3/ablation-e-rank{r}/metrics.json"))).unwrap())
+                .unwrap();
+        assert_eq!(run["config"]["rank"], r, "{run}");
+    }
+    assert!(!out.contains("rank R = 8"), "{out}");
+    // Depth table: init + 5 + 2 rank rows; the scored table: the same 7 Stage 1 rows, each with
+    // a finite held-out PSNR from its own Stage 2 run (row (e) reuses variant (2)'s).
+    let table = |title: &str| -> Vec<Vec<String>> {
+        let start = out.find(title).unwrap_or_else(|| panic!("no '{title}' in:\n{out}"));
+        out[start..]
+            .lines()
+            .skip(2)
+            .take_while(|l| l.starts_with('|'))
+            .map(|l| l.split('|').map(|c| c.trim().to_string()).collect())
+            .collect()
+    };
+    assert_eq!(table("| row | AbsRel").len(), 8, "{out}");
+    let scored = table("| Stage 1 row, scored by Stage 2 variant (2)");
+    assert_eq!(scored.len(), 7, "{out}");
+    for r in &scored {
+        let psnr: f64 = r[2].parse().unwrap_or_else(|e| panic!("{r:?}: {e}"));
+        assert!(psnr.is_finite() && psnr > 0.0, "{r:?}");
+    }
+    assert!(d.path().join("tiny_seed0_c3/ablation-a-stage2/metrics.json").is_file());
+    assert!(!d.path().join("tiny_seed0_c3/ablation-e-stage2").exists(), "row (e) is variant (2)'s run");
+    let variants = table("| Stage 2 variant");
+    assert_eq!(scored[4][2], variants[1][2], "row (e) scored = variant (2)");
+}

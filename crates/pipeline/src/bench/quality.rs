@@ -24,6 +24,12 @@ pub struct QualityBench {
     pub align_iters: usize,
     /// Stage 2 iterations of every variant (0 skips Stage 2).
     pub train_iters: usize,
+    /// Residual ranks R for extra rows "(e) with R = r" (paper supplement, residual-rank
+    /// study: R in {4, 8, 16}; row (e) itself is the paper's R = 8).
+    pub ranks: Vec<usize>,
+    /// Score every Stage 1 row by Stage 2 as well (paper Table 4 reports rows (a)-(e) by the
+    /// backend's held-out PSNR / SSIM / LPIPS): variant (2), Def-2DGS with that row's depth.
+    pub score_rows: bool,
     /// Working directory (scenes are generated once per seed and families, then reused).
     pub dir: PathBuf,
 }
@@ -50,6 +56,27 @@ const ROWS: [(&str, &str); 5] = [
     ("ablation-d", "(d) (c) + L_order"),
     ("ablation-e", "(e) (d) + L_ssi (full)"),
 ];
+
+/// One Stage 1 row: its output folder, its label, the preset it runs and the rank override.
+struct Row {
+    dir: String,
+    label: String,
+    preset: &'static str,
+    rank: Option<usize>,
+}
+
+/// The five ablation rows, then one row (e) per extra rank (the paper's R = 8 is row (e)).
+fn rows(b: &QualityBench) -> Vec<Row> {
+    let mut v: Vec<Row> = ROWS.iter().map(|&(p, l)| Row { dir: p.to_string(), label: l.to_string(), preset: p, rank: None }).collect();
+    let base = AlignConfig::preset("ablation-e").expect("built-in preset").rank;
+    let mut ranks = b.ranks.clone();
+    ranks.sort_unstable();
+    ranks.dedup();
+    for r in ranks.into_iter().filter(|&r| r != base) {
+        v.push(Row { dir: format!("ablation-e-rank{r}"), label: format!("(e) with rank R = {r}"), preset: "ablation-e", rank: Some(r) });
+    }
+    v
+}
 
 /// Ground-truth depth figures of one alignment: AbsRel, order violations, flicker, seconds.
 #[derive(Clone, Copy)]
@@ -89,19 +116,22 @@ fn scene(b: &QualityBench, seed: u64, cams: usize) -> Result<PathBuf> {
     Ok(sd)
 }
 
-/// Aligns the scene with every ablation row; returns the affine init's figures and each row's.
-fn align_rows(sd: &Path, seed: u64, iters: usize) -> Result<(Depth, Vec<Depth>)> {
+/// Aligns the scene with every row; returns the affine init's figures and each row's.
+fn align_rows(sd: &Path, seed: u64, iters: usize, rows: &[Row]) -> Result<(Depth, Vec<Depth>)> {
     let mut init = None;
-    let mut rows = Vec::new();
-    for (name, _) in ROWS {
-        let mut cfg = AlignConfig::preset(name).expect("built-in preset");
+    let mut out = Vec::new();
+    for row in rows {
+        let mut cfg = AlignConfig::preset(row.preset).expect("built-in preset");
         cfg.iterations = iters;
         cfg.checkpoint_every = 0;
+        if let Some(r) = row.rank {
+            cfg.rank = r;
+        }
         let job = crate::align::AlignJob {
             scene: sd.join("scene"),
-            out: sd.join(name),
+            out: sd.join(&row.dir),
             config: cfg,
-            preset: name.to_string(),
+            preset: row.preset.to_string(),
             resume: false,
             force: true,
             config_file: None,
@@ -112,42 +142,54 @@ fn align_rows(sd: &Path, seed: u64, iters: usize) -> Result<(Depth, Vec<Depth>)>
         init.get_or_insert(Depth { abs_rel: gi.abs_rel, violations: gi.order_violation, flicker: gi.flicker, seconds: f64::NAN });
         let d = Depth { abs_rel: ga.abs_rel, violations: ga.order_violation, flicker: ga.flicker, seconds: o.seconds };
         eprintln!(
-            "seed {seed} {name}: AbsRel {:.4} violations {:.2}% flicker {:.4} ({:.0} s)",
+            "seed {seed} {}: AbsRel {:.4} violations {:.2}% flicker {:.4} ({:.0} s)",
+            row.dir,
             d.abs_rel,
             100.0 * d.violations,
             d.flicker,
             d.seconds
         );
-        rows.push(d);
+        out.push(d);
     }
-    Ok((init.expect("at least one row"), rows))
+    Ok((init.expect("at least one row"), out))
 }
 
 /// The three variants of issue 16 (Def-2DGS, + aligned depth with the canonical init, +
 /// per-frame surfels) trained on the full row's alignment.
 fn train_variants(sd: &Path, seed: u64, iters: usize) -> Result<Vec<TrainMetrics>> {
-    let (scene, aligned) = (sd.join("scene"), sd.join(ROWS[4].0));
-    let mut out = Vec::new();
-    for (k, (dir, _)) in uf_io::layout::VARIANTS.iter().enumerate() {
-        let mut config = uf_recon::TrainConfig::preset("default").expect("built-in preset");
-        config.iterations = iters;
-        config.seed = seed;
-        let job = crate::train::variant_job(k, &scene, &aligned, sd.join(dir), config, crate::train::Background::Black, false);
-        let m = crate::train::run(&job)?;
-        println!("{}", crate::train::summary(&m));
-        out.push(m);
-    }
-    Ok(out)
+    (0..uf_io::layout::VARIANTS.len()).map(|k| train_one(sd, ROWS[4].0, k, sd.join(uf_io::layout::VARIANTS[k].0), seed, iters)).collect()
+}
+
+/// Stage 2 variant `k` (default preset, black background) on the alignment in `sd/align`.
+fn train_one(sd: &Path, align: &str, k: usize, out: PathBuf, seed: u64, iters: usize) -> Result<TrainMetrics> {
+    let mut config = uf_recon::TrainConfig::preset("default").expect("built-in preset");
+    config.iterations = iters;
+    config.seed = seed;
+    let job = crate::train::variant_job(k, &sd.join("scene"), &sd.join(align), out, config, crate::train::Background::Black, false);
+    let m = crate::train::run(&job)?;
+    println!("{}", crate::train::summary(&m));
+    Ok(m)
+}
+
+/// Variant (2) (the paper's backend use: Def-2DGS supervised by the aligned depth, canonical
+/// initialisation) on each row's alignment; row (e)'s is the variant run's own.
+fn score_rows(sd: &Path, seed: u64, iters: usize, rows: &[Row], variants: &[TrainMetrics]) -> Result<Vec<TrainMetrics>> {
+    rows.iter()
+        .map(|row| match (row.dir.as_str() == ROWS[4].0, variants.get(1)) {
+            (true, Some(m)) => Ok(m.clone()),
+            _ => train_one(sd, &row.dir, 1, sd.join(format!("{}-stage2", row.dir)), seed, iters),
+        })
+        .collect()
 }
 
 /// Means over the seeds; the ratios are the means of each seed's aligned / init.
-fn print_depth_table(init: &[Depth], rows: &[Vec<Depth>]) {
+fn print_depth_table(labels: &[Row], init: &[Depth], rows: &[Vec<Depth>]) {
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let of = |v: &[Depth], f: fn(&Depth) -> f64| v.iter().map(f).collect::<Vec<f64>>();
     println!("\n| row | AbsRel | x init | order violations | x init | flicker | wall s |\n|---|---|---|---|---|---|---|");
     let (ia, iv, ifl) = (mean(&of(init, |d| d.abs_rel)), mean(&of(init, |d| d.violations)), mean(&of(init, |d| d.flicker)));
     println!("| affine init | {ia:.4} | 1 | {:.2}% | 1 | {ifl:.4} | - |", 100.0 * iv);
-    for (ri, (_, label)) in ROWS.iter().enumerate() {
+    for (ri, Row { label, .. }) in labels.iter().enumerate() {
         let v: Vec<Depth> = rows.iter().map(|seed| seed[ri]).collect();
         let ratio = |f: fn(&Depth) -> f64| mean(&v.iter().zip(init).map(|(a, i)| f(a) / f(i)).collect::<Vec<f64>>());
         println!(
@@ -162,18 +204,18 @@ fn print_depth_table(init: &[Depth], rows: &[Vec<Depth>]) {
     }
 }
 
-fn print_stage2_table(stage2: &[Vec<TrainMetrics>]) {
-    println!("\n| Stage 2 variant | held-out cams PSNR | SSIM | depth AbsRel | held-out frames PSNR | train views PSNR | splats | ms/iter |\n|---|---|---|---|---|---|---|---|");
-    for (k, (_, l)) in uf_io::layout::VARIANTS.iter().enumerate() {
+/// One row per entry (`labels[k]` for `stage2[seed][k]`), means over the seeds; LPIPS (VGG
+/// or AlexNet) when UNIFUSION_LPIPS names the weights, else "-".
+fn print_stage2_table(title: &str, labels: &[&str], stage2: &[Vec<TrainMetrics>]) {
+    println!("\n| {title} | held-out cams PSNR | SSIM | LPIPS | depth AbsRel | held-out frames PSNR | train views PSNR | splats | ms/iter |\n|---|---|---|---|---|---|---|---|---|");
+    for (k, l) in labels.iter().enumerate() {
         let m = stage2.len() as f64;
         let avg = |f: &dyn Fn(&TrainMetrics) -> f64| stage2.iter().map(|r| f(&r[k])).sum::<f64>() / m;
-        let novel_time = if stage2[0][k].novel_time.is_some() {
-            format!("{:.2}", avg(&|r| r.novel_time.as_ref().map(|m| m.psnr).unwrap_or(f64::NAN)))
-        } else {
-            "-".into()
-        };
+        let opt = |present: bool, v: f64, digits: usize| if present { format!("{v:.digits$}") } else { "-".into() };
+        let novel_time = opt(stage2[0][k].novel_time.is_some(), avg(&|r| r.novel_time.as_ref().map_or(f64::NAN, |m| m.psnr)), 2);
+        let lpips = opt(stage2[0][k].novel_view.lpips.is_some(), avg(&|r| r.novel_view.lpips.unwrap_or(f64::NAN)), 3);
         println!(
-            "| {l} | {:.2} | {:.3} | {:.4} | {novel_time} | {:.2} | {:.0} | {:.0} |",
+            "| {l} | {:.2} | {:.3} | {lpips} | {:.4} | {novel_time} | {:.2} | {:.0} | {:.0} |",
             avg(&|r| r.novel_view.psnr),
             avg(&|r| r.novel_view.ssim),
             avg(&|r| r.novel_view.depth_abs_rel.unwrap_or(f64::NAN)),
@@ -185,28 +227,38 @@ fn print_stage2_table(stage2: &[Vec<TrainMetrics>]) {
 }
 
 /// Runs every camera count and seed; per camera count prints the Stage 1 table (means over
-/// the seeds) and the Stage 2 one.
+/// the seeds), the Stage 2 variants and, with `score_rows`, every row scored by Stage 2.
 pub fn run(b: &QualityBench) -> Result<()> {
     for f in &b.prior_errors {
         uf_synth::prior_errors::Family::named(f).map_err(anyhow::Error::msg)?;
     }
+    let rows = rows(b);
     for &cams in &b.cams {
-        let (mut init, mut rows, mut stage2) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut init, mut depth, mut stage2, mut scored) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for &seed in &b.seeds {
             let sd = scene(b, seed, cams)?;
-            let (i, r) = align_rows(&sd, seed, b.align_iters)?;
+            let (i, r) = align_rows(&sd, seed, b.align_iters, &rows)?;
             init.push(i);
-            rows.push(r);
+            depth.push(r);
             if b.train_iters > 0 {
-                stage2.push(train_variants(&sd, seed, b.train_iters)?);
+                let v = train_variants(&sd, seed, b.train_iters)?;
+                if b.score_rows {
+                    scored.push(score_rows(&sd, seed, b.train_iters, &rows, &v)?);
+                }
+                stage2.push(v);
             }
         }
         let fam = if b.prior_errors.is_empty() { "none".to_string() } else { b.prior_errors.join(", ") };
         let (seeds, size, reference) = (&b.seeds, &b.synth_preset, b.reference.name());
         println!("\n{cams} training cameras, seeds {seeds:?}, {size} scenes, prior error families: {fam}; reference {reference}");
-        print_depth_table(&init, &rows);
+        print_depth_table(&rows, &init, &depth);
         if !stage2.is_empty() {
-            print_stage2_table(&stage2);
+            let labels: Vec<&str> = uf_io::layout::VARIANTS.iter().map(|v| v.1).collect();
+            print_stage2_table("Stage 2 variant", &labels, &stage2);
+        }
+        if !scored.is_empty() {
+            let labels: Vec<&str> = rows.iter().map(|r| r.label.as_str()).collect();
+            print_stage2_table("Stage 1 row, scored by Stage 2 variant (2)", &labels, &scored);
         }
     }
     Ok(())
