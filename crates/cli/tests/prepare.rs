@@ -186,4 +186,10 @@ fn mast3r_reference_round_trips() {
     std::fs::write(&pm, r#"{"rgb": null, "points": [[0, 0, 1]], "confs": [[1, 2]]}"#).unwrap();
     let e = run_err(&["prepare", "--scene", s.to_str().unwrap(), "--reference", bad.to_str().unwrap()]);
     assert!(e.contains(pm.file_name().unwrap().to_str().unwrap()) && e.contains("1 points but 2 confidences"), "{e}");
+    // A run (it holds cameras.json) without its point maps is still read as MASt3R output,
+    // not handed to the COLMAP reader, and the missing point map is named.
+    let run = m.join("frame_00000/mast3r_sfm");
+    std::fs::remove_dir_all(run.join("pointmaps")).unwrap();
+    let e = run_err(&["prepare", "--scene", s.to_str().unwrap(), "--reference", run.to_str().unwrap()]);
+    assert!(e.contains("pointmaps") && e.contains(".json") && !e.to_lowercase().contains("colmap"), "{e}");
 }

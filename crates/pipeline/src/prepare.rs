@@ -60,15 +60,7 @@ pub fn run(job: &PrepareJob) -> Result<PrepareSummary> {
             let summary = reference::triangulated(&scene, &train, cfg)?;
             out.lines.push(format!("reference: {}", serde_json::to_string(&summary)?));
         }
-        ReferenceSource::Import(p) if uf_io::import::mast3r::is_mast3r(p) => {
-            let summary = uf_prior::mast3r::reference(&scene, &train, p, uf_prior::mast3r::MIN_CONF)?;
-            out.lines.push(format!("reference: {}", serde_json::to_string(&summary)?));
-        }
-        ReferenceSource::Import(p) => {
-            let (n, per_frame) = reference::imported(&scene, &train, p)?;
-            let kind = if per_frame { "per frame" } else { "static, every frame" };
-            out.lines.push(format!("reference: {n} points ({kind}) from {}", p.display()));
-        }
+        ReferenceSource::Import(p) => out.lines.push(reference::import(&scene, &train, p)?.line(p)),
     }
     Scene::open(&job.scene).context("the prepared scene does not validate")?;
     Ok(out)

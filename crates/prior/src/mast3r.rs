@@ -117,9 +117,9 @@ pub fn reference(scene: &Scene, train: &[usize], dir: &Path, min_conf: f32) -> R
     // own image's points): a dense map's pixel is visible there by construction.
     let mut obs = Vec::new();
     for run in &runs {
-        let sim = align_run(scene, train, run, extent, &mut s)?;
-        for v in &run.views {
-            let Some(k) = camera_of(scene, train, &v.stem) else { continue };
+        let (sim, matched) = align_run(scene, train, run, extent, &mut s)?;
+        for &(vi, k) in &matched {
+            let v = &run.views[vi];
             for (p, &c) in v.points.iter().zip(&v.conf) {
                 if c < min_conf {
                     s.points_below_confidence += 1;
@@ -142,15 +142,18 @@ pub fn reference(scene: &Scene, train: &[usize], dir: &Path, min_conf: f32) -> R
     Ok(s)
 }
 
-/// The similarity of one run, checked against the scene's cameras; records it in `s`.
-fn align_run(scene: &Scene, train: &[usize], run: &Run, extent: f64, s: &mut Mast3rSummary) -> Result<Similarity> {
+/// The similarity of one run, checked against the scene's cameras, and the run's views that
+/// name a training camera as (view index in the run, index into `train`); records it in `s`.
+fn align_run(scene: &Scene, train: &[usize], run: &Run, extent: f64, s: &mut Mast3rSummary) -> Result<(Similarity, Vec<(usize, usize)>)> {
     let mut pairs = Vec::new();
-    for v in &run.views {
+    let mut matched = Vec::new();
+    for (vi, v) in run.views.iter().enumerate() {
         match camera_of(scene, train, &v.stem) {
             Some(k) => {
                 let cam = &scene.cameras[train[k]];
                 let m = v.cam_to_world;
                 pairs.push(((DMat3::from_mat4(m), m.w_axis.truncate()), (cam.rotation(), cam.center())));
+                matched.push((vi, k));
             }
             None => s.views_unmatched.push(v.stem.clone()),
         }
@@ -179,7 +182,7 @@ fn align_run(scene: &Scene, train: &[usize], run: &Run, extent: f64, s: &mut Mas
     s.scales.push(sim.scale);
     s.max_centre_residual = s.max_centre_residual.max(rel);
     s.max_angle_deg = s.max_angle_deg.max(angle);
-    Ok(sim)
+    Ok((sim, matched))
 }
 
 #[cfg(test)]

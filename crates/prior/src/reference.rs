@@ -321,13 +321,39 @@ pub fn triangulated(scene: &Scene, train: &[usize], cfg: &crate::triangulate::Tr
     Ok(summary)
 }
 
-/// `prepare --reference <ply|colmap>`: reference maps from imported points (x y z
-/// [confidence] [frame]); returns the point count and whether the points are per frame.
-pub fn imported(scene: &Scene, train: &[usize], path: &Path) -> Result<(usize, bool)> {
+/// What `prepare --reference <path>` imported.
+#[derive(Clone, Debug)]
+pub enum ImportSummary {
+    /// A PLY or a COLMAP model: the point count and whether the points are per frame.
+    Points { points: usize, per_frame: bool },
+    /// MASt3R-SfM output (also written to `reference/prepare.json`).
+    Mast3r(crate::mast3r::Mast3rSummary),
+}
+
+impl ImportSummary {
+    /// The line `prepare` prints.
+    pub fn line(&self, path: &Path) -> String {
+        match self {
+            ImportSummary::Points { points, per_frame } => {
+                let kind = if *per_frame { "per frame" } else { "static, every frame" };
+                format!("reference: {points} points ({kind}) from {}", path.display())
+            }
+            ImportSummary::Mast3r(s) => format!("reference: {}", serde_json::to_string(s).unwrap_or_default()),
+        }
+    }
+}
+
+/// `prepare --reference <path>`: the reference from MASt3R-SfM output (a folder with
+/// `cameras.json`, or `frame_<NNNNN>/` runs), a COLMAP sparse model (any other folder) or a
+/// PLY of points (x y z [confidence] [frame]). The one place that tells the three apart.
+pub fn import(scene: &Scene, train: &[usize], path: &Path) -> Result<ImportSummary> {
+    if uf_io::import::mast3r::is_mast3r(path) {
+        return crate::mast3r::reference(scene, train, path, crate::mast3r::MIN_CONF).map(ImportSummary::Mast3r);
+    }
     let (pos, conf, frames) = read_points(path, scene.frames())?;
     let maps = maps_from_cloud(scene, train, &pos, &conf, frames.as_deref());
     write(scene, train, &maps, Some(&points_table(&pos, conf, frames.as_deref())))?;
-    Ok((pos.len(), frames.is_some()))
+    Ok(ImportSummary::Points { points: pos.len(), per_frame: frames.is_some() })
 }
 
 /// The reference points as `reference/points.ply` holds them: x y z confidence [frame].

@@ -41,9 +41,15 @@ struct PointmapJson {
     confs: Vec<Vec<f32>>,
 }
 
-/// Whether `dir` looks like MASt3R-SfM output (one run, or per-frame runs).
+/// Whether `dir` is one MASt3R-SfM run: it holds `cameras.json` (its point maps are then
+/// required, and a missing one is named by `read_run`). The one test of what a run is.
+fn is_run(dir: &Path) -> bool {
+    dir.join("cameras.json").is_file()
+}
+
+/// Whether `dir` is MASt3R-SfM output: one run, or `frame_<NNNNN>/` runs.
 pub fn is_mast3r(dir: &Path) -> bool {
-    dir.join("cameras.json").is_file() && dir.join("pointmaps").is_dir() || !frame_runs(dir).unwrap_or_default().is_empty()
+    is_run(dir) || !frame_runs(dir).unwrap_or_default().is_empty()
 }
 
 /// The per-frame runs below `dir`: (frame, run folder) for every `frame_<NNNNN>` that holds
@@ -54,7 +60,7 @@ fn frame_runs(dir: &Path) -> Result<Vec<(usize, PathBuf)>> {
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
         let Some(f) = name.strip_prefix("frame_").and_then(|n| n.parse::<usize>().ok()) else { continue };
-        let run = [e.path().join("mast3r_sfm"), e.path()].into_iter().find(|p| p.join("cameras.json").is_file());
+        let run = [e.path().join("mast3r_sfm"), e.path()].into_iter().find(|p| is_run(p));
         if let Some(run) = run {
             out.push((f, run));
         }
@@ -66,7 +72,7 @@ fn frame_runs(dir: &Path) -> Result<Vec<(usize, PathBuf)>> {
 /// Reads the runs in `dir`: itself when it holds `cameras.json`, else its `frame_*` runs (at
 /// most `frames`, the scene's frame count: a run past it is an error).
 pub fn read(dir: &Path, frames: usize) -> Result<Vec<Run>> {
-    if dir.join("cameras.json").is_file() {
+    if is_run(dir) {
         return Ok(vec![read_run(dir, None)?]);
     }
     let runs = frame_runs(dir)?;
