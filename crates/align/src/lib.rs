@@ -8,6 +8,7 @@
 pub mod config;
 pub mod init;
 pub mod losses;
+pub mod match_check;
 
 pub use config::{AlignConfig, SsiKind, Temporal};
 pub mod model;

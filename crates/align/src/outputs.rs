@@ -159,6 +159,10 @@ pub struct AlignMetrics {
     /// The direct alignment metrics without ground truth, for the affine init and the result.
     pub consistency_init: Consistency,
     pub consistency_aligned: Consistency,
+    /// L_match's correspondences against ground truth (synth scenes; absent in files written
+    /// before session 12).
+    #[serde(default)]
+    pub matches_gt: Option<uf_metrics::matches::MatchCheck>,
     pub final_loss: Option<crate::optimize::LogRow>,
     pub loss_curve: Vec<crate::optimize::LogRow>,
 }
@@ -169,6 +173,7 @@ pub struct Written {
     pub gt_aligned: Option<GtMetrics>,
     pub consistency_init: Consistency,
     pub consistency_aligned: Consistency,
+    pub matches_gt: Option<uf_metrics::matches::MatchCheck>,
 }
 
 /// Writes depth/, confidence/, init/ (affine initialisation), points/ and metrics.json.
@@ -206,6 +211,7 @@ pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, pres
     let ga = gt_metrics(scene, p, &aligned)?;
     let ci = consistency_metrics(p, &images, &init);
     let ca = consistency_metrics(p, &images, &aligned);
+    let mg = crate::match_check::check(scene, p)?;
     let m = AlignMetrics {
         preset: preset.to_string(),
         config: p.cfg.clone(),
@@ -217,9 +223,10 @@ pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, pres
         aligned: ga.clone(),
         consistency_init: ci.clone(),
         consistency_aligned: ca.clone(),
+        matches_gt: mg.clone(),
         final_loss: state.curve.last().cloned(),
         loss_curve: state.curve.clone(),
     };
     uf_io::atomic::write_json(&dir.metrics(), &m)?;
-    Ok(Written { gt_init: gi, gt_aligned: ga, consistency_init: ci, consistency_aligned: ca })
+    Ok(Written { gt_init: gi, gt_aligned: ga, consistency_init: ci, consistency_aligned: ca, matches_gt: mg })
 }

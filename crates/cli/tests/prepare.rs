@@ -57,6 +57,15 @@ fn triangulated_reference_agrees_with_ground_truth() {
     assert!(gt["median_abs_rel"].as_f64().unwrap() < 0.03, "{line}");
     assert!(gt["within_5pct"].as_f64().unwrap() > 0.8, "{line}");
     assert!(v["median_reprojection_px"].as_f64().unwrap() < 1.0, "{line}");
+    // The image matches against the true correspondences: the inliers (within 3 px) agree to
+    // well under a pixel (the refinement searches a 0.5 px grid: at most 0.35 px off from the
+    // grid alone), most matches are within 1 px, and the outlier rate is reported (corners on
+    // depth edges, where the true point is hidden in the other view, count as outliers).
+    let m = &gt["matches"];
+    assert!(m["matches"].as_u64().unwrap() >= 100, "{line}");
+    assert!(m["inlier_median_px"].as_f64().unwrap() < 0.75, "{line}");
+    assert!(m["within_1px"].as_f64().unwrap() > 0.5, "{line}");
+    assert!(m["outlier_rate"].as_f64().unwrap() < 0.3, "{line}");
     // The scene validates with the new reference; its PLY carries confidence and frame.
     run_ok(&["check", "--scene", s.to_str().unwrap()]);
     let t = uf_io::ply::read_vertices(&s.join("reference/points.ply")).unwrap();

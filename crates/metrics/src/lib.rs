@@ -8,6 +8,7 @@ pub mod depth;
 pub mod image;
 pub mod json;
 pub mod lpips;
+pub mod matches;
 
 pub use consistency::{consistency, Consistency};
 pub use depth::{abs_rel_delta, flow_warped_error, order_violation_rate, reprojection_consistency, DepthStats, View};

@@ -124,5 +124,8 @@ pub fn summary(o: &AlignOutcome, out: &Path) -> Vec<String> {
             i.abs_rel, g.abs_rel, i.delta1, g.delta1, 100.0 * i.order_violation, 100.0 * g.order_violation, i.reprojection_px, g.reprojection_px, i.flicker, g.flicker
         ));
     }
+    if let Some(m) = &o.metrics.matches_gt {
+        lines.push(format!("L_match pairs against ground truth: {}", m.line()));
+    }
     lines
 }

@@ -204,23 +204,35 @@ pub struct GtCheck {
     pub median_abs_rel: f64,
     /// Fraction of observations within 5 % of the GT depth.
     pub within_5pct: f64,
+    /// The image matches themselves: every ordered pair of a point's observations at its frame,
+    /// the second against the true correspondence of the first (`uf_metrics::matches`).
+    pub matches: Option<uf_metrics::matches::MatchCheck>,
 }
 
-/// Compares every observation's z-depth with the scene's GT depth at that pixel.
+/// Compares every observation's z-depth with the scene's GT depth at that pixel, and every
+/// pair of observations with the true correspondence.
 pub fn check_against_gt(scene: &Scene, cams: &[usize], points: &[Point]) -> Result<Option<GtCheck>> {
     let mut errs = Vec::new();
-    let mut cache = std::collections::HashMap::new();
+    let mut pairs = Vec::new();
+    let mut cache: std::collections::HashMap<(usize, usize), Option<Vec<f32>>> = std::collections::HashMap::new();
     for p in points {
-        for &(k, uv) in &p.views {
+        for &(k, _) in &p.views {
             let c = cams[k];
             if let std::collections::hash_map::Entry::Vacant(e) = cache.entry((c, p.frame)) {
-                e.insert(scene.gt_depth(c, p.frame)?);
+                e.insert(scene.gt_depth(c, p.frame)?.map(|g| g.iter().copied().collect()));
             }
-            let Some(gt) = &cache[&(c, p.frame)] else { return Ok(None) };
-            let Some((_, z)) = scene.cameras[c].project(p.pos) else { continue };
-            let g = gt[(uv.y as usize, uv.x as usize)] as f64;
-            if g > 0.0 {
-                errs.push((z - g).abs() / g);
+        }
+        let gt = |k: usize| cache[&(cams[k], p.frame)].as_deref();
+        for &(k, uv) in &p.views {
+            let (cam, Some(g)) = (&scene.cameras[cams[k]], gt(k)) else { return Ok(None) };
+            let Some((_, z)) = cam.project(p.pos) else { continue };
+            let gz = g[(uv.y as usize).min(cam.height - 1) * cam.width + (uv.x as usize).min(cam.width - 1)] as f64;
+            if gz > 0.0 {
+                errs.push((z - gz).abs() / gz);
+            }
+            for &(k2, uv2) in p.views.iter().filter(|v| v.0 != k) {
+                let (c2, Some(g2)) = (&scene.cameras[cams[k2]], gt(k2)) else { return Ok(None) };
+                pairs.push(uf_metrics::matches::error_px(cam, g, uv, c2, g2, uv2));
             }
         }
     }
@@ -229,7 +241,8 @@ pub fn check_against_gt(scene: &Scene, cams: &[usize], points: &[Point]) -> Resu
     }
     errs.sort_by(f64::total_cmp);
     let within = errs.iter().filter(|&&e| e < 0.05).count() as f64 / errs.len() as f64;
-    Ok(Some(GtCheck { observations: errs.len(), median_abs_rel: errs[errs.len() / 2], within_5pct: within }))
+    let matches = uf_metrics::matches::MatchCheck::from_errors(&pairs);
+    Ok(Some(GtCheck { observations: errs.len(), median_abs_rel: errs[errs.len() / 2], within_5pct: within, matches }))
 }
 
 /// What `prepare --reference triangulate` reports (reference/prepare.json).

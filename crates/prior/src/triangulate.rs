@@ -332,7 +332,7 @@ fn refine(ci: &Camera, pa: (usize, usize), d: &[f32], x: DVec3, n: DVec3, cj: &C
             if let Some(w) = warped_patch(ci, pa, x, n, cj, gj, s) {
                 let c = features::ncc(d, &w);
                 if best.is_none_or(|b| c > b.1) {
-                    best = Some((uv - s, c));
+                    best = Some((uv + s, c));
                 }
             }
         }
