@@ -320,24 +320,46 @@ pub fn reference_points(cams: &[Camera], images: Vec<Vec<Grey>>, extent: f64, cf
     (points, stats)
 }
 
-/// Best-correlating observation within ±2 px (0.5 px steps) of the plane-predicted one in camera
-/// j: the pixel and its NCC. Without it every observation would sit exactly on the swept point
-/// and the reprojection error would say nothing.
+/// Best-correlating observation within ±2 px of the plane-predicted one in camera j: the
+/// position and its NCC. The NCC is sampled on a 0.5 px grid and the peak refined to sub-pixel
+/// by a parabola through it and its neighbours along each axis. Without it every observation
+/// would sit exactly on the swept point and the reprojection error would say nothing.
 fn refine(ci: &Camera, pa: (usize, usize), d: &[f32], x: DVec3, n: DVec3, cj: &Camera, gj: &Grey) -> Option<(DVec2, f32)> {
+    const R: i32 = 4;
+    const STEP: f64 = 0.5;
     let (uv, _) = cj.project(x)?;
-    let mut best: Option<(DVec2, f32)> = None;
-    for sy in -4..=4 {
-        for sx in -4..=4 {
-            let s = DVec2::new(sx as f64, sy as f64) * 0.5;
+    // The patch is read at positions shifted by s, so texture found there sits at uv + s.
+    let side = (2 * R + 1) as usize;
+    let mut grid = vec![f32::NEG_INFINITY; side * side];
+    let mut best: Option<(i32, i32, f32)> = None;
+    for sy in -R..=R {
+        for sx in -R..=R {
+            let s = DVec2::new(sx as f64, sy as f64) * STEP;
             if let Some(w) = warped_patch(ci, pa, x, n, cj, gj, s) {
                 let c = features::ncc(d, &w);
-                if best.is_none_or(|b| c > b.1) {
-                    best = Some((uv + s, c));
+                grid[((sy + R) as usize) * side + (sx + R) as usize] = c;
+                if best.is_none_or(|b| c > b.2) {
+                    best = Some((sx, sy, c));
                 }
             }
         }
     }
-    best
+    let (bx, by, c) = best?;
+    let at = |x: i32, y: i32| -> Option<f64> {
+        ((-R..=R).contains(&x) && (-R..=R).contains(&y)).then(|| grid[((y + R) as usize) * side + (x + R) as usize] as f64).filter(|v| v.is_finite())
+    };
+    // Vertex of the parabola through (-1, l), (0, m), (1, r): (l - r) / (2 (l - 2m + r)), in
+    // (-0.5, 0.5) at a strict maximum; none at the grid's edge or on a flat peak.
+    let vertex = |l: Option<f64>, m: f64, r: Option<f64>| -> f64 {
+        match (l, r) {
+            (Some(l), Some(r)) if l - 2.0 * m + r < -1e-9 => ((l - r) / (2.0 * (l - 2.0 * m + r))).clamp(-0.5, 0.5),
+            _ => 0.0,
+        }
+    };
+    let m = c as f64;
+    let ox = vertex(at(bx - 1, by), m, at(bx + 1, by));
+    let oy = vertex(at(bx, by - 1), m, at(bx, by + 1));
+    Some((uv + DVec2::new(bx as f64 + ox, by as f64 + oy) * STEP, c))
 }
 
 /// Other training cameras that see the point (in front, inside the image) and whose image,
