@@ -73,6 +73,12 @@ pub struct AlignConfig {
     /// Regularisers: L2 of spatial encodings, TV of the depth encoding.
     pub w_enc_l2: f64,
     pub w_depth_tv: f64,
+    /// Smooth correction of the initial depth (our change, `init_smooth`; not in the paper):
+    /// cosine basis functions per axis of a multiplicative field fitted robustly to the
+    /// reference after the affine fit (0 = the paper's affine init only).
+    pub init_smooth: usize,
+    /// Its ridge penalty on the non-constant terms (measured on the synth suite: 1).
+    pub init_smooth_ridge: f64,
     /// Match threshold |z_j(P) - D_j| < match_tol * E when building correspondences.
     pub match_tol: f64,
     /// At most this many correspondences per (frame, view pair).
@@ -117,6 +123,8 @@ impl Default for AlignConfig {
             w_depth_grad: 0.0,
             w_enc_l2: 1e-2,
             w_depth_tv: 1e-2,
+            init_smooth: 0,
+            init_smooth_ridge: 1.0,
             match_tol: 0.05,
             max_matches: 4000,
             lr_encoding: 1e-2,
@@ -209,6 +217,7 @@ impl AlignConfig {
             ("depth_bins", self.depth_bins, 4096),
             ("frames_per_iter", self.frames_per_iter, 4096),
             ("hidden layers", self.hidden.len(), 32),
+            ("init_smooth", self.init_smooth, 8),
         ] {
             if v > max {
                 return Err(format!("{n} = {v} is more than the supported {max}"));
@@ -230,6 +239,7 @@ impl AlignConfig {
             ("w_ssi", self.w_ssi),
             ("lr_mlp", self.lr_mlp),
             ("lr_encoding", self.lr_encoding),
+            ("init_smooth_ridge", self.init_smooth_ridge),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{n} must be finite and non-negative"));

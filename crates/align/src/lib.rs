@@ -7,6 +7,7 @@
 
 pub mod config;
 pub mod init;
+pub mod init_smooth;
 pub mod losses;
 pub mod match_check;
 

@@ -142,7 +142,11 @@ impl Problem {
                     (near.2, Some(msg))
                 }
             };
-            let d0 = apply_affine(mono, scene.mono_kind(), &affine, max_depth);
+            let mut d0 = apply_affine(mono, scene.mono_kind(), &affine, max_depth);
+            let (w, h) = (views[v].cam.width, views[v].cam.height);
+            if crate::init_smooth::correct(&mut d0, dref, wref, w, h, cfg.init_smooth, cfg.init_smooth_ridge) {
+                d0.iter_mut().for_each(|z| *z = z.clamp(crate::init::MIN_DEPTH, max_depth));
+            }
             charts.push(Chart { view: v, frame: f, d0, dref: dref.clone(), wref: wref.clone(), zq: Vec::new(), affine, fallback });
         }
         // Depth-encoding coordinates from the quantiles of each view's D0 over all frames.

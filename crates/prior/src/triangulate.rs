@@ -346,7 +346,9 @@ fn refine(ci: &Camera, pa: (usize, usize), d: &[f32], x: DVec3, n: DVec3, cj: &C
     }
     let (bx, by, c) = best?;
     let at = |x: i32, y: i32| -> Option<f64> {
-        ((-R..=R).contains(&x) && (-R..=R).contains(&y)).then(|| grid[((y + R) as usize) * side + (x + R) as usize] as f64).filter(|v| v.is_finite())
+        ((-R..=R).contains(&x) && (-R..=R).contains(&y))
+            .then(|| grid[((y + R) as usize) * side + (x + R) as usize] as f64)
+            .filter(|v| v.is_finite())
     };
     // Vertex of the parabola through (-1, l), (0, m), (1, r): (l - r) / (2 (l - 2m + r)), in
     // (-0.5, 0.5) at a strict maximum; none at the grid's edge or on a flat peak.
