@@ -159,6 +159,10 @@ impl AlignConfig {
                 // (triangulated) reference, where the exact gradient shrinks far geometry;
                 // equal with a dense one (docs/BENCHMARKS.md, "L_order with a sparse reference").
                 c.order_surface_share = 0.5;
+                // The affine init's smooth scale error removed from the reference first
+                // (docs/BENCHMARKS.md, session 12: aligned AbsRel 0.0581 -> 0.0546 with a
+                // triangulated reference, 0.0231 -> 0.0222 with the dense simulated one).
+                c.init_smooth = 4;
             }
             "official" => {
                 c.iterations = 5000;

@@ -14,6 +14,10 @@
 /// ~1 %, a point on a depth edge tens of percent off).
 const CAUCHY: f64 = 0.03;
 const IRLS_STEPS: usize = 15;
+/// At most this many reference pixels enter the fit (evenly strided): 16 smooth terms need no
+/// more, and a dense reference (MASt3R point maps: every pixel) would otherwise cost
+/// IRLS_STEPS x pixels x K^4 per chart.
+const MAX_ROWS: usize = 4096;
 
 /// Cosine basis values at pixel (x, y) of a w x h image, k = i * n + j.
 fn basis(x: usize, y: usize, w: usize, h: usize, n: usize, out: &mut [f64]) {
@@ -76,6 +80,10 @@ pub fn correct(d0: &mut [f64], dref: &[f64], wref: &[f64], w: usize, h: usize, n
     }
     if rows.len() < m.max(10) {
         return false;
+    }
+    if rows.len() > MAX_ROWS {
+        let step = rows.len() as f64 / MAX_ROWS as f64;
+        rows = (0..MAX_ROWS).map(|k| rows[(k as f64 * step) as usize].clone()).collect();
     }
     let mut c = vec![0.0; m];
     let mut robust = vec![1.0; rows.len()];
