@@ -14,7 +14,7 @@ fn quick_demo_runs_the_whole_pipeline() {
     let stdout = String::from_utf8_lossy(&r.stdout);
     assert!(stdout.contains("report:") && stdout.contains("PSNR"), "{stdout}");
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
-    for needle in ["Stage 1", "Stage 2", "affine init", "data:image/png;base64", "<svg"] {
+    for needle in ["Stage 1", "Stage 2", "initial depth", "data:image/png;base64", "<svg"] {
         assert!(html.contains(needle), "report lacks {needle}");
     }
     for p in [

@@ -47,13 +47,13 @@ fn map_img(v: &[f32], w: usize, h: usize, lo: f64, hi: f64) -> String {
     png_b64(w, h, map_rgb(v, lo, hi))
 }
 
-/// Before / after depth of every training view over time: per view one image of the affine
-/// init beside the aligned depth (same colour range), and a slider that steps the frame.
+/// Before / after depth of every training view over time: per view one image of the initial
+/// depth beside the aligned depth (same colour range), and a slider that steps the frame.
 fn depth_timeline(al: &AlignDir, s: &uf_io::Scene) -> String {
     let mut h = String::new();
     let frames = s.frames();
     let mut any = false;
-    h.push_str("<h3>Depth over time (affine init | aligned)</h3><p>frame <input id=\"dt\" type=\"range\" min=\"0\" value=\"0\" ");
+    h.push_str("<h3>Depth over time (initial depth | aligned)</h3><p>frame <input id=\"dt\" type=\"range\" min=\"0\" value=\"0\" ");
     let _ = write!(h, "max=\"{}\"> <span id=\"dtl\">0</span></p><div>", frames.saturating_sub(1));
     let mut lists = Vec::new();
     for (k, &c) in s.train_indices().iter().enumerate() {
@@ -150,9 +150,16 @@ fn positive_range(v: &[f32]) -> (f64, f64) {
 /// Stage 1's tables: metrics against ground truth and without it, before and after.
 fn stage1_tables(h: &mut String, m: &AlignMetrics) {
     let _ = write!(h, "<p>preset <b>{}</b>, {} iterations in {} s</p>", m.preset, m.iterations, fmt(m.seconds));
+    if m.config.init_smooth > 0 {
+        let k = m.config.init_smooth;
+        let _ = write!(
+            h,
+            "<p>initial depth: the affine fit, then a smooth {k} x {k} scale field fitted to the reference (<code>init_smooth</code>)</p>"
+        );
+    }
     if m.init.is_some() {
         h.push_str("<table><tr><th>depth</th><th>AbsRel</th><th>&delta;&lt;1.25</th><th>AbsRel static</th><th>AbsRel dynamic</th><th>order violations</th><th>reprojection (px)</th><th>flow-warped</th><th>flicker</th></tr>");
-        for (lab, r) in [("affine init", &m.init), ("aligned", &m.aligned)] {
+        for (lab, r) in [("initial depth", &m.init), ("aligned", &m.aligned)] {
             let Some(r) = r else { continue };
             let _ = write!(
                 h,
@@ -170,7 +177,7 @@ fn stage1_tables(h: &mut String, m: &AlignMetrics) {
         h.push_str("</table>");
     }
     h.push_str("<p>Without ground truth (from the depths, cameras and images alone):</p><table><tr><th>depth</th><th>cross-view disagreement</th><th>agree within 2 %</th><th>reprojection (px)</th><th>temporal (static pixels)</th><th>order violations</th></tr>");
-    for (lab, r) in [("affine init", &m.consistency_init), ("aligned", &m.consistency_aligned)] {
+    for (lab, r) in [("initial depth", &m.consistency_init), ("aligned", &m.consistency_aligned)] {
         let _ = write!(
             h,
             "<tr><th>{lab}</th><td>{}</td><td>{:.1}%</td><td>{}</td><td>{}</td><td>{:.2}%</td></tr>",
@@ -208,10 +215,10 @@ fn stage1_tables(h: &mut String, m: &AlignMetrics) {
 }
 
 /// Depth maps of the first two training views at the middle frame: ground truth, prior,
-/// affine init, aligned and the error.
+/// initial depth, aligned and the error.
 fn stage1_depth_maps(h: &mut String, al: &AlignDir, s: &uf_io::Scene) {
     let f = s.frames() / 2;
-    h.push_str("<h3>Depth maps (GT / monocular prior / affine init / aligned / |aligned - GT|)</h3>");
+    h.push_str("<h3>Depth maps (GT / monocular prior / initial depth / aligned / |aligned - GT|)</h3>");
     for &c in s.train_indices().iter().take(2) {
         let name = &s.cameras[c].name;
         let gt = npy(&s.layout.gt_depth(name, f));
@@ -227,7 +234,7 @@ fn stage1_depth_maps(h: &mut String, al: &AlignDir, s: &uf_io::Scene) {
             let inv: Vec<f32> = m.iter().map(|&v| (hi - (v as f64 - a) / (b - a).max(1e-9) * (hi - lo)) as f32).collect();
             let _ = write!(h, "<figure>{}<figcaption>prior (disparity, inverted)</figcaption></figure>", map_img(&inv, w, hh, lo, hi));
         }
-        for (lab, d) in [("affine init", &init), ("aligned", &aligned)] {
+        for (lab, d) in [("initial depth", &init), ("aligned", &aligned)] {
             if let Some((d, _, _)) = d {
                 let _ = write!(h, "<figure>{}<figcaption>{lab}</figcaption></figure>", map_img(d, w, hh, lo, hi));
             }
