@@ -13,8 +13,9 @@ pub struct Args {
     /// Output directory (depth/, confidence/, points/, metrics.json).
     #[arg(long)]
     out: PathBuf,
-    /// paper (default), fast, official, ablation-a ... ablation-e.
-    #[arg(long, default_value = "paper")]
+    /// fast (default: measured best on the bench quality suite, docs/BENCHMARKS.md session 12),
+    /// paper (the paper's numbers), official (the public code's), ablation-a ... ablation-e.
+    #[arg(long, default_value = "fast")]
     preset: String,
     /// TOML file of config overrides (field names as in metrics.json "config").
     #[arg(long)]
