@@ -19,13 +19,33 @@ const IRLS_STEPS: usize = 15;
 /// IRLS_STEPS x pixels x K^4 per chart.
 const MAX_ROWS: usize = 4096;
 
-/// Cosine basis values at pixel (x, y) of a w x h image, k = i * n + j.
-fn basis(x: usize, y: usize, w: usize, h: usize, n: usize, out: &mut [f64]) {
-    let (u, v) = ((x as f64 + 0.5) / w as f64, (y as f64 + 0.5) / h as f64);
-    for i in 0..n {
-        let cu = (std::f64::consts::PI * i as f64 * u).cos();
-        for j in 0..n {
-            out[i * n + j] = cu * (std::f64::consts::PI * j as f64 * v).cos();
+/// The separable cosine basis of a w x h image: cos(pi i u) per column and cos(pi j v) per
+/// row, tabulated once (a dense chart would otherwise cost n^2 cosines per pixel).
+struct Basis {
+    n: usize,
+    w: usize,
+    h: usize,
+    /// cu[i * w + x], cv[j * h + y].
+    cu: Vec<f64>,
+    cv: Vec<f64>,
+}
+
+impl Basis {
+    fn new(w: usize, h: usize, n: usize) -> Basis {
+        let table = |len: usize| -> Vec<f64> {
+            (0..n).flat_map(|i| (0..len).map(move |x| (std::f64::consts::PI * i as f64 * ((x as f64 + 0.5) / len as f64)).cos())).collect()
+        };
+        Basis { n, w, h, cu: table(w), cv: table(h) }
+    }
+
+    /// The basis values at pixel p (row-major), k = i * n + j.
+    fn at(&self, p: usize, out: &mut [f64]) {
+        let (x, y) = (p % self.w, p / self.w);
+        for i in 0..self.n {
+            let cu = self.cu[i * self.w + x];
+            for j in 0..self.n {
+                out[i * self.n + j] = cu * self.cv[j * self.h + y];
+            }
         }
     }
 }
@@ -70,21 +90,23 @@ pub fn correct(d0: &mut [f64], dref: &[f64], wref: &[f64], w: usize, h: usize, n
         return false;
     }
     let m = n * n;
-    let mut rows = Vec::new();
-    let mut b = vec![0.0; m];
-    for (p, (&z, &wt)) in dref.iter().zip(wref).enumerate() {
-        if z > crate::init::MIN_DEPTH && wt > 0.0 && d0[p] > 0.0 {
-            basis(p % w, p / w, w, h, n, &mut b);
-            rows.push((b.clone(), (z / d0[p]).ln(), wt));
-        }
-    }
-    if rows.len() < m.max(10) {
+    let mut pix: Vec<usize> = (0..dref.len()).filter(|&p| dref[p] > crate::init::MIN_DEPTH && wref[p] > 0.0 && d0[p] > 0.0).collect();
+    if pix.len() < m.max(10) {
         return false;
     }
-    if rows.len() > MAX_ROWS {
-        let step = rows.len() as f64 / MAX_ROWS as f64;
-        rows = (0..MAX_ROWS).map(|k| rows[(k as f64 * step) as usize].clone()).collect();
+    if pix.len() > MAX_ROWS {
+        let step = pix.len() as f64 / MAX_ROWS as f64;
+        pix = (0..MAX_ROWS).map(|k| pix[(k as f64 * step) as usize]).collect();
     }
+    let basis = Basis::new(w, h, n);
+    let mut b = vec![0.0; m];
+    let rows: Vec<(Vec<f64>, f64, f64)> = pix
+        .iter()
+        .map(|&p| {
+            basis.at(p, &mut b);
+            (b.clone(), (dref[p] / d0[p]).ln(), wref[p])
+        })
+        .collect();
     let mut c = vec![0.0; m];
     let mut robust = vec![1.0; rows.len()];
     for _ in 0..IRLS_STEPS {
@@ -112,7 +134,7 @@ pub fn correct(d0: &mut [f64], dref: &[f64], wref: &[f64], w: usize, h: usize, n
         }
     }
     for (p, d) in d0.iter_mut().enumerate() {
-        basis(p % w, p / w, w, h, n, &mut b);
+        basis.at(p, &mut b);
         *d *= b.iter().zip(&c).map(|(x, k)| x * k).sum::<f64>().exp();
     }
     true

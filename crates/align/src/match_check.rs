@@ -5,30 +5,21 @@
 
 use crate::problem::Problem;
 use glam::DVec2;
-use uf_io::{Error, Scene};
 use uf_metrics::matches::{error_px, MatchCheck};
 
-/// None when the scene has no ground-truth depth or Stage 1 built no matches.
-pub fn check(scene: &Scene, p: &Problem) -> Result<Option<MatchCheck>, Error> {
+/// `gt_depth`: the ground-truth depth of every chart (`outputs::GroundTruth`). None when
+/// Stage 1 built no matches.
+pub fn check(p: &Problem, gt_depth: &[Vec<f32>]) -> Option<MatchCheck> {
     let t = p.frames;
-    let mut gt = Vec::with_capacity(p.views.len() * t);
-    for &sv in &p.scene_views {
-        for f in 0..t {
-            match scene.gt_depth(sv, f)? {
-                Some(g) => gt.push(g.iter().copied().collect::<Vec<f32>>()),
-                None => return Ok(None),
-            }
-        }
-    }
     let mut errors = Vec::new();
     for (f, sets) in p.matches.iter().enumerate() {
         for m in sets {
             let (a, b) = (&p.cams[m.i], &p.cams[m.j]);
             for &(px, u, v) in &m.pix {
                 let uv_a = DVec2::new((px % a.width) as f64 + 0.5, (px / a.width) as f64 + 0.5);
-                errors.push(error_px(a, &gt[m.i * t + f], uv_a, b, &gt[m.j * t + f], DVec2::new(u, v)));
+                errors.push(error_px(a, &gt_depth[m.i * t + f], uv_a, b, &gt_depth[m.j * t + f], DVec2::new(u, v)));
             }
         }
     }
-    Ok(MatchCheck::from_errors(&errors))
+    MatchCheck::from_errors(&errors)
 }

@@ -39,21 +39,46 @@ pub struct GtMetrics {
     pub flicker: f64,
 }
 
+/// The scene's ground truth over `p`'s charts (chart order v * frames + f), read once and
+/// shared by every metric computed against it.
+pub struct GroundTruth {
+    pub depth: Vec<Vec<f32>>,
+    /// Dynamic-pixel masks, where the scene has them.
+    pub masks: Vec<Option<Vec<bool>>>,
+    /// Optical flow from frame f to f + 1 (None for the last frame or where absent).
+    pub flow: Vec<Option<Vec<f32>>>,
+}
+
+impl GroundTruth {
+    /// None when a chart has no ground-truth depth.
+    pub fn read(scene: &Scene, p: &Problem) -> Result<Option<GroundTruth>, Error> {
+        let t = p.frames;
+        let mut g = GroundTruth { depth: Vec::new(), masks: Vec::new(), flow: Vec::new() };
+        for &sv in &p.scene_views {
+            for f in 0..t {
+                match scene.gt_depth(sv, f)? {
+                    Some(d) => g.depth.push(d.iter().copied().collect()),
+                    None => return Ok(None),
+                }
+                g.masks.push(scene.gt_mask(sv, f)?);
+                let flow = if f + 1 < t { scene.gt_flow(sv, f)? } else { None };
+                g.flow.push(flow.map(|fl| fl.iter().copied().collect()));
+            }
+        }
+        Ok(Some(g))
+    }
+}
+
 /// Metrics of a set of depth maps (scene units, chart order of `p`) against ground truth.
 pub fn gt_metrics(scene: &Scene, p: &Problem, depths: &[Vec<f32>]) -> Result<Option<GtMetrics>, Error> {
+    Ok(GroundTruth::read(scene, p)?.map(|g| gt_metrics_of(p, &g, depths)))
+}
+
+/// `gt_metrics` with the ground truth already read.
+pub fn gt_metrics_of(p: &Problem, g: &GroundTruth, depths: &[Vec<f32>]) -> GtMetrics {
     let nv = p.views.len();
     let t = p.frames;
-    let mut gts = Vec::new();
-    let mut masks = Vec::new();
-    for v in 0..nv {
-        for f in 0..t {
-            match scene.gt_depth(p.scene_views[v], f)? {
-                Some(g) => gts.push(g.iter().copied().collect::<Vec<f32>>()),
-                None => return Ok(None),
-            }
-            masks.push(scene.gt_mask(p.scene_views[v], f)?);
-        }
-    }
+    let (gts, masks) = (&g.depth, &g.masks);
     let (mut pr, mut gt, mut prs, mut gs, mut prd, mut gd) = (vec![], vec![], vec![], vec![], vec![], vec![]);
     for (ci, d) in depths.iter().enumerate() {
         pr.extend_from_slice(d);
@@ -92,22 +117,21 @@ pub fn gt_metrics(scene: &Scene, p: &Problem, depths: &[Vec<f32>]) -> Result<Opt
     let (mut fw, mut fwn, mut fl, mut fln) = (0.0, 0usize, 0.0, 0usize);
     for v in 0..nv {
         for f in 0..t.saturating_sub(1) {
-            let Some(flow) = scene.gt_flow(p.scene_views[v], f)? else { continue };
-            let flow: Vec<f32> = flow.iter().copied().collect();
-            let (w, h) = (p.cams[v].width, p.cams[v].height);
             let (a, b) = (v * t + f, v * t + f + 1);
-            let (e, n) = flow_warped_error(&depths[a], &depths[b], &gts[a], &gts[b], &flow, w, h, None);
+            let Some(flow) = &g.flow[a] else { continue };
+            let (w, h) = (p.cams[v].width, p.cams[v].height);
+            let (e, n) = flow_warped_error(&depths[a], &depths[b], &gts[a], &gts[b], flow, w, h, None);
             fw += e * n as f64;
             fwn += n;
             if let Some(m) = &masks[a] {
                 let stat: Vec<bool> = m.iter().map(|&d| !d).collect();
-                let (e, n) = flow_warped_error(&depths[a], &depths[b], &gts[a], &gts[b], &flow, w, h, Some(&stat));
+                let (e, n) = flow_warped_error(&depths[a], &depths[b], &gts[a], &gts[b], flow, w, h, Some(&stat));
                 fl += e * n as f64;
                 fln += n;
             }
         }
     }
-    Ok(Some(GtMetrics {
+    GtMetrics {
         abs_rel: all.abs_rel,
         delta1: all.delta1,
         abs_rel_static: abs_rel_delta(&prs, &gs).abs_rel,
@@ -116,7 +140,7 @@ pub fn gt_metrics(scene: &Scene, p: &Problem, depths: &[Vec<f32>]) -> Result<Opt
         reprojection_px: rep / t as f64,
         flow_warped: fw / fwn.max(1) as f64,
         flicker: fl / fln.max(1) as f64,
-    }))
+    }
 }
 
 /// Pixel stride of the cross-view terms of the ground-truth-free metrics (every 2nd pixel:
@@ -207,11 +231,12 @@ pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, pres
         }
         pc.write(&dir.points(f))?;
     }
-    let gi = gt_metrics(scene, p, &init)?;
-    let ga = gt_metrics(scene, p, &aligned)?;
+    let gt = GroundTruth::read(scene, p)?;
+    let gi = gt.as_ref().map(|g| gt_metrics_of(p, g, &init));
+    let ga = gt.as_ref().map(|g| gt_metrics_of(p, g, &aligned));
     let ci = consistency_metrics(p, &images, &init);
     let ca = consistency_metrics(p, &images, &aligned);
-    let mg = crate::match_check::check(scene, p)?;
+    let mg = gt.as_ref().and_then(|g| crate::match_check::check(p, &g.depth));
     let m = AlignMetrics {
         preset: preset.to_string(),
         config: p.cfg.clone(),

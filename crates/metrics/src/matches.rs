@@ -18,15 +18,17 @@ const VISIBLE_REL: f64 = 0.02;
 /// there is none (no depth in a, behind b, outside b, or hidden by b's surface).
 /// `gt_a` / `gt_b` are the cameras' true z-depth maps (row-major, 0 = none).
 pub fn error_px(a: &Camera, gt_a: &[f32], uv_a: DVec2, b: &Camera, gt_b: &[f32], uv_b: DVec2) -> Option<f64> {
-    let at = |c: &Camera, g: &[f32], uv: DVec2| -> Option<f64> {
-        c.contains(uv)
-            .then(|| g[(uv.y as usize).min(c.height - 1) * c.width + (uv.x as usize).min(c.width - 1)] as f64)
-            .filter(|&z| z > 0.0)
-    };
+    let at = |c: &Camera, g: &[f32], uv: DVec2| c.contains(uv).then(|| depth_at(c, g, uv)).flatten();
     let z = at(a, gt_a, uv_a)?;
     let (t, zb) = b.project(a.unproject(uv_a, z))?;
     let g = at(b, gt_b, t)?;
     ((zb - g).abs() < VISIBLE_REL * g).then(|| (t - uv_b).length())
+}
+
+/// A true depth map's value at the pixel holding `uv` (clamped to the image), None where it
+/// has no depth.
+pub fn depth_at(c: &Camera, g: &[f32], uv: DVec2) -> Option<f64> {
+    Some(g[(uv.y as usize).min(c.height - 1) * c.width + (uv.x as usize).min(c.width - 1)] as f64).filter(|&z| z > 0.0)
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

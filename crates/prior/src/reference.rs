@@ -226,8 +226,7 @@ pub fn check_against_gt(scene: &Scene, cams: &[usize], points: &[Point]) -> Resu
         for &(k, uv) in &p.views {
             let (cam, Some(g)) = (&scene.cameras[cams[k]], gt(k)) else { return Ok(None) };
             let Some((_, z)) = cam.project(p.pos) else { continue };
-            let gz = g[(uv.y as usize).min(cam.height - 1) * cam.width + (uv.x as usize).min(cam.width - 1)] as f64;
-            if gz > 0.0 {
+            if let Some(gz) = uf_metrics::matches::depth_at(cam, g, uv) {
                 errs.push((z - gz).abs() / gz);
             }
             for &(k2, uv2) in p.views.iter().filter(|v| v.0 != k) {
