@@ -160,7 +160,7 @@ fn train_variants(sd: &Path, seed: u64, iters: usize) -> Result<Vec<TrainMetrics
     (0..uf_io::layout::VARIANTS.len()).map(|k| train_one(sd, ROWS[4].0, k, sd.join(uf_io::layout::VARIANTS[k].0), seed, iters)).collect()
 }
 
-/// Stage 2 variant `k` (default preset, black background) on the alignment in `sd/align`.
+/// Stage 2 variant `k` (default preset, black background) on the alignment in `sd/<align>`.
 fn train_one(sd: &Path, align: &str, k: usize, out: PathBuf, seed: u64, iters: usize) -> Result<TrainMetrics> {
     let mut config = uf_recon::TrainConfig::preset("default").expect("built-in preset");
     config.iterations = iters;
