@@ -138,6 +138,10 @@ impl Default for AlignConfig {
     }
 }
 
+/// The preset `align` and `demo` run when none is named: the one that measures best on the
+/// `bench quality` suite (docs/BENCHMARKS.md, session 12); `paper` keeps the paper's numbers.
+pub const DEFAULT_PRESET: &str = "fast";
+
 /// Names accepted by `--preset`.
 pub const PRESETS: [&str; 8] = ["paper", "fast", "official", "ablation-a", "ablation-b", "ablation-c", "ablation-d", "ablation-e"];
 

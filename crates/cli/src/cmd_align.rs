@@ -15,7 +15,7 @@ pub struct Args {
     out: PathBuf,
     /// fast (default: measured best on the bench quality suite, docs/BENCHMARKS.md session 12),
     /// paper (the paper's numbers), official (the public code's), ablation-a ... ablation-e.
-    #[arg(long, default_value = "fast")]
+    #[arg(long, default_value = uf_align::config::DEFAULT_PRESET)]
     preset: String,
     /// TOML file of config overrides (field names as in metrics.json "config").
     #[arg(long)]

@@ -47,6 +47,10 @@ pub struct Args {
     /// paper Table 4 does), not only row (e).
     #[arg(long)]
     score_rows: bool,
+    /// quality: run the fixed suite instead (the default preset over 3 / 4 / 6 cameras x the
+    /// prior error families, each alone, over --seeds; no Stage 2), printed as one table.
+    #[arg(long)]
+    suite: bool,
     /// quality: working directory.
     #[arg(long, default_value = "out/bench_quality")]
     dir: std::path::PathBuf,
@@ -82,6 +86,7 @@ pub fn run(a: Args) -> Result<()> {
             ranks: a.ranks,
             score_rows: a.score_rows,
             dir: a.dir,
+            suite: a.suite,
         }),
         w => bail!("unknown benchmark '{w}' (field, splat, quality)"),
     }

@@ -11,7 +11,7 @@ pub struct Args {
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
     /// Stage 1 preset.
-    #[arg(long, default_value = "fast")]
+    #[arg(long, default_value = uf_align::config::DEFAULT_PRESET)]
     align_preset: String,
     /// Stage 2 iterations per model.
     #[arg(long, default_value_t = 800)]

@@ -56,6 +56,7 @@ fn bench_quality_runs_the_rows_on_a_triangulated_reference() {
     // The init row and the five ablation rows, each with finite AbsRel and ratios.
     let rows: Vec<&str> = out.lines().filter(|l| l.starts_with("| affine init") || l.starts_with("| (")).collect();
     assert_eq!(rows.len(), 6, "{out}");
+    assert!(out.contains("| default preset (fast) |"), "{out}");
     for r in rows {
         let cells: Vec<&str> = r.split('|').map(str::trim).collect();
         for c in [2, 3] {
@@ -92,9 +93,9 @@ fn bench_quality_scores_every_row_and_the_rank_rows_by_stage2() {
             .map(|l| l.split('|').map(|c| c.trim().to_string()).collect())
             .collect()
     };
-    assert_eq!(table("| row | AbsRel").len(), 8, "{out}");
+    assert_eq!(table("| row | AbsRel").len(), 9, "{out}");
     let scored = table("| Stage 1 row, scored by Stage 2 variant (2)");
-    assert_eq!(scored.len(), 7, "{out}");
+    assert_eq!(scored.len(), 8, "{out}");
     for r in &scored {
         let psnr: f64 = r[2].parse().unwrap_or_else(|e| panic!("{r:?}: {e}"));
         assert!(psnr.is_finite() && psnr > 0.0, "{r:?}");
@@ -102,5 +103,36 @@ fn bench_quality_scores_every_row_and_the_rank_rows_by_stage2() {
     assert!(d.path().join("tiny_seed0_c3/ablation-a-stage2/metrics.json").is_file());
     assert!(!d.path().join("tiny_seed0_c3/ablation-e-stage2").exists(), "row (e) is variant (2)'s run");
     let variants = table("| Stage 2 variant");
-    assert_eq!(scored[4][2], variants[1][2], "row (e) scored = variant (2)");
+    assert_eq!(scored[5][2], variants[1][2], "row (e) scored = variant (2)");
+    // The default preset visits as many (view, frame) pairs as the two-frame paper rows.
+    let run = |row: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(d.path().join(format!("tiny_seed0_c3/{row}/metrics.json"))).unwrap()).unwrap()
+    };
+    assert_eq!(run("default-fast")["config"]["iterations"], 4);
+    assert_eq!(run("ablation-c")["config"]["iterations"], 2);
+}
+
+#[test]
+fn bench_quality_suite_prints_one_table_over_cameras_and_families() {
+    let d = tempfile::tempdir().unwrap();
+    let dir = d.path().to_str().unwrap();
+    let args = ["bench", "quality", "--suite", "--synth-preset", "tiny", "--seeds", "0", "--align-iters", "1", "--dir", dir];
+    let out = common::run_ok(&args);
+    let rows: Vec<Vec<&str>> =
+        out.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| cameras")).map(|l| l.split('|').map(str::trim).collect()).collect();
+    // 3 camera counts x (no family + each of the 4 families), then the summary row.
+    assert_eq!(rows.len(), 3 * (1 + uf_synth::prior_errors::NAMES.len()) + 1, "{out}");
+    for (k, r) in rows.iter().enumerate() {
+        for c in [3, 4, 5] {
+            let v: f64 = r[c].parse().unwrap_or_else(|e| panic!("{r:?}: {e}"));
+            assert!(v.is_finite() && v > 0.0, "{r:?}");
+        }
+        if k < rows.len() - 1 {
+            assert_eq!(r[1], ["3", "4", "6"][k / 5], "{r:?}");
+        }
+    }
+    assert_eq!(rows[1][2], "scale");
+    assert!(d.path().join("tiny_seed0_c6_dynamic/default-fast/metrics.json").is_file());
+    let e = common::bin().args(["bench", "quality", "--suite", "--prior-errors", "scale", "--dir", dir]).output().unwrap();
+    assert!(!e.status.success() && String::from_utf8_lossy(&e.stderr).contains("drop --prior-errors"));
 }

@@ -9,7 +9,9 @@
 //!   affine map per image but changes across it);
 //! - `bleed`: foreground disparity bleeding over depth edges into the background, as dense
 //!   predictors blur object boundaries outward;
-//! - `drift`: a slow scale drift over time, per view (temporal inconsistency beyond flicker);
+//! - `drift`: a scale ramp across the image whose slope drifts slowly over time, per view
+//!   (temporal inconsistency beyond flicker: a global scale per frame would be one affine map
+//!   per image, which the per-frame affine init removes exactly);
 //! - `dynamic`: moving parts (the scene's dynamic mask) at a scale of their own each frame.
 
 use rand::Rng;
@@ -46,15 +48,15 @@ pub struct ViewErrors {
     k: f64,
     /// Scale field: (cycles along u, along v, phase) of two cosines.
     scale_terms: [(f64, f64, f64); 2],
-    /// Drift: angular rate (rad/s) and phase.
-    drift: (f64, f64),
+    /// Drift: angular rate (rad/s), phase and the ramp's direction in the image (rad).
+    drift: (f64, f64, f64),
 }
 
 impl ViewErrors {
     pub fn draw(families: &[Family], bias_amp: f64, rng: &mut impl Rng) -> ViewErrors {
         let mut term = || (rng.gen_range(0.2..0.8), rng.gen_range(0.2..0.8), rng.gen_range(0.0..6.3));
         let scale_terms = [term(), term()];
-        let drift = (rng.gen_range(0.5..2.0), rng.gen_range(0.0..6.3));
+        let drift = (rng.gen_range(0.5..2.0), rng.gen_range(0.0..6.3), rng.gen_range(0.0..6.3));
         ViewErrors { families: families.to_vec(), k: bias_amp / 0.12, scale_terms, drift }
     }
 
@@ -82,8 +84,16 @@ impl ViewErrors {
                 }
                 Family::Bleed => bleed(prior, w, h, self.radius()),
                 Family::Drift => {
-                    let s = 1.0 + 0.3 * self.k * (self.drift.0 * t + self.drift.1).sin();
-                    prior.iter_mut().for_each(|p| *p *= s as f32);
+                    // Log scale +-0.3 k at the image's far sides along the ramp's direction,
+                    // zero through its centre, the slope swinging over time.
+                    let (rate, phase, dir) = self.drift;
+                    let slope = 0.3 * self.k * (rate * t + phase).sin();
+                    for y in 0..h {
+                        for x in 0..w {
+                            let (u, v) = ((x as f64 + 0.5) / w as f64 - 0.5, (y as f64 + 0.5) / h as f64 - 0.5);
+                            prior[y * w + x] *= (2.0 * slope * (u * dir.cos() + v * dir.sin())).exp() as f32;
+                        }
+                    }
                 }
                 Family::Dynamic => {
                     let n: f64 = StandardNormal.sample(rng);
@@ -158,11 +168,14 @@ mod tests {
         let (base, p, _) = with(Family::Bleed, 0.0, 2);
         assert_eq!((p[20 * w + 18], p[20 * w + 41], p[8 * w + 30]), (0.5, 0.5, 0.5));
         assert_eq!((p[20 * w + 17], p[20 * w + 42], p[5 * w + 5]), (base[20 * w + 17], base[20 * w + 42], base[5 * w + 5]));
-        // drift: one scale for the whole image, another at another time.
+        // drift: a scale ramp, 1 through the image's centre, opposite scales at opposite
+        // corners, another ramp at another time.
         let (base, p0, _) = with(Family::Drift, 0.0, 3);
         let (_, p1, _) = with(Family::Drift, 1.5, 3);
-        let r = |p: &[f32], i: usize| p[i] / base[i];
-        assert!((r(&p0, 0) - r(&p0, w * h - 1)).abs() < 1e-6 && (r(&p0, 0) - r(&p1, 0)).abs() > 0.01);
+        let lr = |p: &[f32], i: usize| (p[i] / base[i]).ln();
+        let (first, last) = (0, w * h - 1);
+        assert!((lr(&p0, first) + lr(&p0, last)).abs() < 1e-5, "ramp not odd about the centre");
+        assert!(lr(&p0, first).abs() > 0.01 && (lr(&p0, first) - lr(&p1, first)).abs() > 0.01);
         // dynamic: moving pixels rescaled, static ones untouched.
         let (base, p, dynamic) = with(Family::Dynamic, 0.0, 4);
         let moved = p.iter().zip(&base).zip(&dynamic).filter(|((a, b), _)| a != b).map(|(_, d)| *d).collect::<Vec<_>>();

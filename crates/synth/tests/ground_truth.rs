@@ -7,9 +7,14 @@ use uf_io::Scene;
 use uf_synth::{generate, SynthConfig};
 
 fn make(dir: &Path, difficulty: &str, seed: u64) -> Scene {
+    make_with(dir, difficulty, seed, &[])
+}
+
+fn make_with(dir: &Path, difficulty: &str, seed: u64, families: &[&str]) -> Scene {
     let mut cfg = SynthConfig::preset("tiny").unwrap();
     cfg.seed = seed;
     cfg.difficulty = difficulty.into();
+    cfg.prior_errors = families.iter().map(|f| f.to_string()).collect();
     generate(&cfg, dir, &|| {}).unwrap();
     Scene::open(dir).unwrap()
 }
@@ -171,6 +176,24 @@ fn prior_is_not_affine_and_error_grows_with_difficulty() {
     // Pixel noise alone is 0.3% at easy; the structured errors must dominate.
     assert!(r[0] > 0.01, "easy prior is nearly affine: {}", r[0]);
     assert!(r[0] < r[1] && r[1] < r[2], "{r:?}");
+}
+
+#[test]
+fn each_prior_error_family_is_not_affine_and_grows_with_difficulty() {
+    // Per family: the per-(view, frame) affine fit leaves more residual than the same scene
+    // without it (so the family is not removed by an affine map per image, as the init fits
+    // one), and more at each harder difficulty.
+    let residual = |dif: &str, fam: &[&str]| {
+        let d = tempfile::tempdir().unwrap();
+        affine_residual(&make_with(d.path(), dif, 11, fam))
+    };
+    let base: Vec<f64> = ["easy", "medium", "hard"].iter().map(|dif| residual(dif, &[])).collect();
+    for fam in uf_synth::prior_errors::NAMES {
+        let r: Vec<f64> = ["easy", "medium", "hard"].iter().map(|dif| residual(dif, &[fam])).collect();
+        eprintln!("{fam}: relative affine-fit residual easy/medium/hard {r:?} (without: {base:?})");
+        assert!(r.iter().zip(&base).all(|(f, b)| f > &(b * 1.02)), "{fam} leaves no more than the base prior: {r:?} vs {base:?}");
+        assert!(r[0] < r[1] && r[1] < r[2], "{fam}: {r:?}");
+    }
 }
 
 #[test]

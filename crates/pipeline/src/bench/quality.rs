@@ -1,6 +1,8 @@
-//! Stage 1 ablation rows (a)-(e) (paper Table 4) and the three Stage 2 variants over synth
-//! seeds and training-camera counts, with the simulated (oracle) reference or one triangulated
-//! from the images; prints the markdown tables that docs/BENCHMARKS.md records.
+//! Stage 1 ablation rows (a)-(e) (paper Table 4) beside the default preset, and the three
+//! Stage 2 variants, over synth seeds and training-camera counts, with the simulated (oracle)
+//! reference or one triangulated from the images; or (`suite`) the default preset over the
+//! fixed suite of prior error families x 3 / 4 / 6 cameras as one table. Prints the markdown
+//! tables that docs/BENCHMARKS.md records.
 
 use anyhow::Result;
 use std::path::{Path, PathBuf};
@@ -32,6 +34,18 @@ pub struct QualityBench {
     pub score_rows: bool,
     /// Working directory (scenes are generated once per seed and families, then reused).
     pub dir: PathBuf,
+    /// Run the fixed suite instead ([`SUITE_CAMS`] x [`suite_families`], the default preset
+    /// only, no Stage 2): one table, a row per (cameras, families), means over the seeds.
+    pub suite: bool,
+}
+
+/// The suite's training-camera counts (issue 20).
+pub const SUITE_CAMS: [usize; 3] = [3, 4, 6];
+
+/// The suite's prior error sets: the generator's own error (per-chart affine + smooth bias)
+/// alone, then with each family of `uf_synth::prior_errors` in turn.
+pub fn suite_families() -> Vec<Vec<String>> {
+    std::iter::once(Vec::new()).chain(uf_synth::prior_errors::NAMES.iter().map(|f| vec![f.to_string()])).collect()
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -65,9 +79,17 @@ struct Row {
     rank: Option<usize>,
 }
 
-/// The five ablation rows, then one row (e) per extra rank (the paper's R = 8 is row (e)).
+/// The default preset's row (what `align` runs unless told otherwise).
+fn default_row() -> Row {
+    let p = uf_align::config::DEFAULT_PRESET;
+    Row { dir: format!("default-{p}"), label: format!("default preset ({p})"), preset: p, rank: None }
+}
+
+/// The default preset, the five ablation rows, then one row (e) per extra rank (the paper's
+/// R = 8 is row (e)).
 fn rows(b: &QualityBench) -> Vec<Row> {
-    let mut v: Vec<Row> = ROWS.iter().map(|&(p, l)| Row { dir: p.to_string(), label: l.to_string(), preset: p, rank: None }).collect();
+    let mut v = vec![default_row()];
+    v.extend(ROWS.iter().map(|&(p, l)| Row { dir: p.to_string(), label: l.to_string(), preset: p, rank: None }));
     let base = AlignConfig::preset("ablation-e").expect("built-in preset").rank;
     let mut ranks = b.ranks.clone();
     ranks.sort_unstable();
@@ -90,8 +112,8 @@ struct Depth {
 /// The scene of one (seed, camera count), generated when absent (and its reference
 /// triangulated when asked): one folder per (size, seed, cameras, families, reference), so
 /// cached scenes are never reused across them.
-fn scene(b: &QualityBench, seed: u64, cams: usize) -> Result<PathBuf> {
-    let fam = if b.prior_errors.is_empty() { String::new() } else { format!("_{}", b.prior_errors.join("+")) };
+fn scene(b: &QualityBench, families: &[String], seed: u64, cams: usize) -> Result<PathBuf> {
+    let fam = if families.is_empty() { String::new() } else { format!("_{}", families.join("+")) };
     let tri = if b.reference == Reference::Triangulated { "_tri" } else { "" };
     let sd = b.dir.join(format!("{}_seed{seed}_c{cams}{fam}{tri}", b.synth_preset));
     let scene_dir = sd.join("scene");
@@ -99,7 +121,7 @@ fn scene(b: &QualityBench, seed: u64, cams: usize) -> Result<PathBuf> {
         let mut cfg = uf_synth::SynthConfig::preset(&b.synth_preset)
             .ok_or_else(|| anyhow::anyhow!("unknown synth preset '{}' (tiny, small, default)", b.synth_preset))?;
         (cfg.seed, cfg.cams) = (seed, cams);
-        cfg.prior_errors = b.prior_errors.clone();
+        cfg.prior_errors = families.to_vec();
         // Generated and prepared beside the final folder, then moved: an interrupted run
         // leaves no half-prepared scene to be reused.
         let staging = sd.join("scene.partial");
@@ -116,13 +138,15 @@ fn scene(b: &QualityBench, seed: u64, cams: usize) -> Result<PathBuf> {
     Ok(sd)
 }
 
-/// Aligns the scene with every row; returns the affine init's figures and each row's.
+/// Aligns the scene with every row; returns the affine init's figures and each row's. Every
+/// row visits the same number of (view, frame) pairs: `iters` of the paper's two-frame
+/// iterations, so a one-frame preset (`fast`) runs twice as many.
 fn align_rows(sd: &Path, seed: u64, iters: usize, rows: &[Row]) -> Result<(Depth, Vec<Depth>)> {
     let mut init = None;
     let mut out = Vec::new();
     for row in rows {
         let mut cfg = AlignConfig::preset(row.preset).expect("built-in preset");
-        cfg.iterations = iters;
+        cfg.iterations = (iters * AlignConfig::default().frames_per_iter).div_ceil(cfg.frames_per_iter);
         cfg.checkpoint_every = 0;
         if let Some(r) = row.rank {
             cfg.rank = r;
@@ -175,7 +199,7 @@ fn train_one(sd: &Path, align: &str, k: usize, out: PathBuf, seed: u64, iters: u
 /// initialisation) on each row's alignment; row (e)'s is the variant run's own.
 fn score_rows(sd: &Path, seed: u64, iters: usize, rows: &[Row], variants: &[TrainMetrics]) -> Result<Vec<TrainMetrics>> {
     rows.iter()
-        .map(|row| match (row.dir.as_str() == ROWS[4].0, variants.get(1)) {
+        .map(|row| match (row.dir == ROWS[4].0, variants.get(1)) {
             (true, Some(m)) => Ok(m.clone()),
             _ => train_one(sd, &row.dir, 1, sd.join(format!("{}-stage2", row.dir)), seed, iters),
         })
@@ -232,11 +256,15 @@ pub fn run(b: &QualityBench) -> Result<()> {
     for f in &b.prior_errors {
         uf_synth::prior_errors::Family::named(f).map_err(anyhow::Error::msg)?;
     }
+    if b.suite {
+        anyhow::ensure!(b.prior_errors.is_empty(), "the suite runs every prior error family itself; drop --prior-errors");
+        return run_suite(b);
+    }
     let rows = rows(b);
     for &cams in &b.cams {
         let (mut init, mut depth, mut stage2, mut scored) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for &seed in &b.seeds {
-            let sd = scene(b, seed, cams)?;
+            let sd = scene(b, &b.prior_errors, seed, cams)?;
             let (i, r) = align_rows(&sd, seed, b.align_iters, &rows)?;
             init.push(i);
             depth.push(r);
@@ -262,4 +290,71 @@ pub fn run(b: &QualityBench) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The fixed suite: the default preset on every (cameras, families, seed), one table with a
+/// row per (cameras, families) (means over the seeds) and the issue's bar counted per scene.
+fn run_suite(b: &QualityBench) -> Result<()> {
+    let row = default_row();
+    let mut table = Vec::new();
+    for &cams in &SUITE_CAMS {
+        for fam in suite_families() {
+            let mut per_seed = Vec::new();
+            for &seed in &b.seeds {
+                let sd = scene(b, &fam, seed, cams)?;
+                let (init, d) = align_rows(&sd, seed, b.align_iters, std::slice::from_ref(&row))?;
+                per_seed.push((init, d[0]));
+            }
+            table.push((cams, fam, per_seed));
+        }
+    }
+    print_suite_table(b, &row.label, &table);
+    Ok(())
+}
+
+/// What the suite table prints: per (cameras, families), the seeds' (init, aligned) figures.
+type SuiteRow = (usize, Vec<String>, Vec<(Depth, Depth)>);
+
+fn print_suite_table(b: &QualityBench, label: &str, table: &[SuiteRow]) {
+    let mean = |v: &mut dyn Iterator<Item = f64>| {
+        let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+        s / n.max(1) as f64
+    };
+    let (size, reference) = (&b.synth_preset, b.reference.name());
+    println!(
+        "\nSuite: {label}, seeds {:?}, {size} scenes, reference {reference}, {} Stage 1 iterations (paper-equivalent)",
+        b.seeds, b.align_iters
+    );
+    println!("\n| cameras | prior error families | AbsRel init | aligned | x init | violations init | aligned | x init | scenes at the bar | wall s |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    // The issue's bar, per scene: AbsRel <= 0.6x and order violations <= 0.5x the init.
+    let at_bar = |(i, a): &(Depth, Depth)| a.abs_rel <= 0.6 * i.abs_rel && a.violations <= 0.5 * i.violations;
+    for (cams, fam, v) in table {
+        let fam = if fam.is_empty() { "none".to_string() } else { fam.join(", ") };
+        println!(
+            "| {cams} | {fam} | {:.4} | {:.4} | {:.2} | {:.2}% | {:.2}% | {:.2} | {} of {} | {:.0} |",
+            mean(&mut v.iter().map(|(i, _)| i.abs_rel)),
+            mean(&mut v.iter().map(|(_, a)| a.abs_rel)),
+            mean(&mut v.iter().map(|(i, a)| a.abs_rel / i.abs_rel)),
+            100.0 * mean(&mut v.iter().map(|(i, _)| i.violations)),
+            100.0 * mean(&mut v.iter().map(|(_, a)| a.violations)),
+            mean(&mut v.iter().map(|(i, a)| a.violations / i.violations)),
+            v.iter().filter(|s| at_bar(s)).count(),
+            v.len(),
+            mean(&mut v.iter().map(|(_, a)| a.seconds)),
+        );
+    }
+    let all: Vec<&(Depth, Depth)> = table.iter().flat_map(|(_, _, v)| v).collect();
+    println!(
+        "| all | all | {:.4} | {:.4} | {:.2} | {:.2}% | {:.2}% | {:.2} | {} of {} | {:.0} |",
+        mean(&mut all.iter().map(|(i, _)| i.abs_rel)),
+        mean(&mut all.iter().map(|(_, a)| a.abs_rel)),
+        mean(&mut all.iter().map(|(i, a)| a.abs_rel / i.abs_rel)),
+        100.0 * mean(&mut all.iter().map(|(i, _)| i.violations)),
+        100.0 * mean(&mut all.iter().map(|(_, a)| a.violations)),
+        mean(&mut all.iter().map(|(i, a)| a.violations / i.violations)),
+        all.iter().filter(|s| at_bar(s)).count(),
+        all.len(),
+        mean(&mut all.iter().map(|(_, a)| a.seconds)),
+    );
 }
