@@ -60,6 +60,12 @@ pub struct AlignConfig {
     /// compressed; 0 expands it instead (docs/BENCHMARKS.md, "L_order with a sparse
     /// reference").
     pub order_surface_share: f64,
+    /// Violations of L_order's relative hinge above this (in (0, 1]) count at this value and
+    /// pass no gradient. 1 is the paper's loss (the hinge is below 1 wherever it applies). A
+    /// point far in front of another view's surface is mostly a depth that is itself wrong;
+    /// its full gradient pulls that surface toward its camera, which can cascade into a
+    /// collapse to zero depth (docs/BENCHMARKS.md, session 13).
+    pub order_max_violation: f64,
     pub ssi: SsiKind,
     /// Confidence regulariser alpha of L_fit (MAtCha: 0.2).
     pub fit_alpha: f64,
@@ -115,6 +121,7 @@ impl Default for AlignConfig {
             w_order: 5.0,
             w_ssi: 1.0,
             order_surface_share: 1.0,
+            order_max_violation: 1.0,
             ssi: SsiKind::MedianMad,
             fit_alpha: 0.2,
             fit_use_ref_conf: true,
@@ -167,6 +174,11 @@ impl AlignConfig {
                 // (docs/BENCHMARKS.md, session 12: aligned AbsRel 0.0581 -> 0.0546 with a
                 // triangulated reference, 0.0231 -> 0.0222 with the dense simulated one).
                 c.init_smooth = 4;
+                // L_order's hinge truncated at 0.2: with a spatially varying prior scale the
+                // full hinge collapses depth toward the cameras (3 cameras: AbsRel 0.197 ->
+                // 0.443); truncated, 0.192, and neutral where the prior has no such error
+                // (0.0948 -> 0.0955) (docs/BENCHMARKS.md, session 13).
+                c.order_max_violation = 0.2;
             }
             "official" => {
                 c.iterations = 5000;
@@ -234,6 +246,9 @@ impl AlignConfig {
         if let Some(&w) = self.hidden.iter().find(|&&w| w == 0 || w > 4096) {
             return Err(format!("hidden layer width {w} is not between 1 and 4096"));
         }
+        if !(self.order_max_violation > 0.0 && self.order_max_violation <= 1.0) {
+            return Err(format!("order_max_violation must be in (0, 1], got {}", self.order_max_violation));
+        }
         if !(self.target_extent > 0.0 && self.target_extent.is_finite()) {
             return Err(format!("target_extent must be a positive number, got {}", self.target_extent));
         }
@@ -275,5 +290,11 @@ mod tests {
         assert_eq!((c.iterations, c.w_order, c.rank), (7, 2.5, 8));
         assert!(paper.with_toml("no_such_field = 1").is_err());
         assert!(AlignConfig::preset("nope").is_none());
+        // The paper's L_order is the untruncated hinge; the cap must stay in (0, 1].
+        assert_eq!((paper.order_max_violation, paper.order_surface_share), (1.0, 1.0));
+        for bad in [0.0, -0.1, 1.5, f64::NAN] {
+            let c = AlignConfig { order_max_violation: bad, ..AlignConfig::default() };
+            assert!(c.validate().unwrap_err().contains("order_max_violation"), "{bad}");
+        }
     }
 }

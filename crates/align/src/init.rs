@@ -20,8 +20,16 @@ pub struct Affine {
     pub scale_only: bool,
 }
 
+/// A slope within this many standard errors of zero is not determined by the samples.
+const SLOPE_SIGMAS: f64 = 2.0;
+
 /// Weighted least squares of target = a + b x over the given samples; falls back to a
-/// scale-only fit (a = 0) when the system is degenerate or gives a non-positive slope.
+/// scale-only fit (a = 0) when the system is degenerate, gives a non-positive slope, or a
+/// slope within [`SLOPE_SIGMAS`] standard errors of zero. That last case is a handful of
+/// points at similar disparity (a sparse reference on one wall or floor): the full fit then
+/// flattens the prior to a near-constant depth, which discards its structure and, measured on
+/// a 3-camera triangulated suite scene, sent Stage 1 into collapse (AbsRel 0.21 -> 0.35);
+/// the scale-only fit keeps the prior's shape.
 fn wls(xs: &[f64], ys: &[f64], ws: &[f64]) -> Option<(f64, f64, bool)> {
     let (mut sw, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for ((&x, &y), &w) in xs.iter().zip(ys).zip(ws) {
@@ -38,7 +46,7 @@ fn wls(xs: &[f64], ys: &[f64], ws: &[f64]) -> Option<(f64, f64, bool)> {
     if den.abs() > 1e-12 * sw * sxx.max(1e-300) {
         let b = (sw * sxy - sx * sy) / den;
         let a = (sy - b * sx) / sw;
-        if b > 0.0 && a.is_finite() && b.is_finite() {
+        if b > 0.0 && a.is_finite() && b.is_finite() && b > SLOPE_SIGMAS * slope_se(xs, ys, ws, a, b, den / sw) {
             return Some((a, b, false));
         }
     }
@@ -49,6 +57,17 @@ fn wls(xs: &[f64], ys: &[f64], ws: &[f64]) -> Option<(f64, f64, bool)> {
         }
     }
     None
+}
+
+/// Standard error of the WLS slope: residual variance sum(w r^2) / (n - 2) over the weighted
+/// spread of x, `sxx_c` = sum(w (x - mean_w x)^2); n counts the samples of positive weight.
+fn slope_se(xs: &[f64], ys: &[f64], ws: &[f64], a: f64, b: f64, sxx_c: f64) -> f64 {
+    let n = ws.iter().filter(|&&w| w > 0.0).count();
+    if n <= 2 || sxx_c <= 0.0 {
+        return f64::INFINITY;
+    }
+    let rss: f64 = xs.iter().zip(ys).zip(ws).map(|((&x, &y), &w)| w * (y - a - b * x).powi(2)).sum();
+    (rss / (n - 2) as f64 / sxx_c).sqrt()
 }
 
 fn sanitise(mono: &[f32]) -> Option<Vec<f64>> {
@@ -196,6 +215,23 @@ mod tests {
         m2[5] = 0.0;
         let (d, _) = affine_init(&m2, MonoKind::Disparity, &z, &w, 100.0).unwrap();
         assert!(d[5].is_finite() && d[5] > d[4]);
+    }
+
+    #[test]
+    fn an_undetermined_slope_falls_back_to_scale_only() {
+        // 16 points at similar disparity (0.7-1.0) whose depths follow the prior only up to
+        // noise as large as their spread: the full fit's slope is within two standard errors
+        // of zero and would flatten the prior; the scale-only fit keeps its shape.
+        let mono: Vec<f32> = (0..16).map(|i| 0.7 + 0.02 * i as f32).collect();
+        let noise = [0.06, -0.05, 0.04, -0.06, 0.05, -0.04, 0.06, -0.05, 0.04, -0.06, 0.05, -0.04, 0.06, -0.05, 0.04, -0.06];
+        let z: Vec<f64> = mono.iter().zip(noise).map(|(&m, e)| 1.0 / (0.3 * m as f64 + e)).collect();
+        let w = vec![1.0; 16];
+        let f = fit_affine(&mono, MonoKind::Disparity, &z, &w).unwrap();
+        assert!(f.scale_only && f.a == 0.0 && (f.b - 0.3).abs() < 0.03, "{f:?}");
+        // The same points with the noise at a tenth: the slope is determined, the fit affine.
+        let z: Vec<f64> = mono.iter().zip(noise).map(|(&m, e)| 1.0 / (0.1 + 0.3 * m as f64 + 0.1 * e)).collect();
+        let f = fit_affine(&mono, MonoKind::Disparity, &z, &w).unwrap();
+        assert!(!f.scale_only && (f.b - 0.3).abs() < 0.1, "{f:?}");
     }
 
     #[test]

@@ -5,7 +5,7 @@ use crate::config::{AlignConfig, SsiKind, Temporal};
 use crate::losses::{
     fit::fit,
     matching::matching,
-    order::order,
+    order::{order, Terms},
     ssi,
     structure::{structure, StructWeights},
 };
@@ -106,7 +106,13 @@ pub fn batch_loss(p: &Problem, frames: &[usize], depths: &[Vec<f64>], thetas: &[
         let ds: Vec<&[f64]> = (0..nv).map(|v| depths[fi * nv + v].as_slice()).collect();
         let mut gs: Vec<&mut [f64]> = gds[fi * nv..(fi + 1) * nv].iter_mut().map(|g| g.as_mut_slice()).collect();
         if cfg.w_order > 0.0 {
-            parts.order += order(&views, &ds, cfg.w_order * frame_w, cfg.order_surface_share, &mut gs);
+            parts.order += order(
+                &views,
+                &ds,
+                cfg.w_order * frame_w,
+                Terms { surface_share: cfg.order_surface_share, max_violation: cfg.order_max_violation },
+                &mut gs,
+            );
         }
         if cfg.w_match > 0.0 {
             parts.matching += matching(&views, &ds, &p.matches[f], p.extent(), cfg.w_match * frame_w, &mut gs);

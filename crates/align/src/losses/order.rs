@@ -12,7 +12,7 @@ use uf_geom::sampling::Bilinear;
 /// Gradient contributions of one ordered pair: (pixel of k, dL/dD_k) and (pixel of j, dL/dD_j).
 type PairGrad = (f64, Vec<(usize, f64)>, Vec<(usize, f64)>);
 
-fn pair(k: &ViewGeom, j: &ViewGeom, dk: &[f64], dj: &[f64], surface_share: f64) -> PairGrad {
+fn pair(k: &ViewGeom, j: &ViewGeom, dk: &[f64], dj: &[f64], terms: Terms) -> PairGrad {
     let rj = j.cam.rotation().transpose();
     let a = rj * (k.cam.center() - j.cam.center());
     let (fx, fy, cx, cy) = (j.cam.fx, j.cam.fy, j.cam.cx, j.cam.cy);
@@ -37,6 +37,10 @@ fn pair(k: &ViewGeom, j: &ViewGeom, dk: &[f64], dj: &[f64], surface_share: f64) 
         if h <= 0.0 {
             continue;
         }
+        if h > terms.max_violation {
+            loss += terms.max_violation;
+            continue;
+        }
         loss += h;
         let dh_dz = -1.0 / dhat;
         let dh_dd = p.z / (dhat * dhat);
@@ -44,19 +48,33 @@ fn pair(k: &ViewGeom, j: &ViewGeom, dk: &[f64], dj: &[f64], surface_share: f64) 
         let du = fx * (b.x * p.z - p.x * b.z) / (p.z * p.z);
         let dv = fy * (b.y * p.z - p.y * b.z) / (p.z * p.z);
         gk.push((i, dh_dz * b.z + dh_dd * (gu * du + gv * dv)));
-        if surface_share != 0.0 {
+        if terms.surface_share != 0.0 {
             for q in 0..4 {
-                gj.push((t.idx[q], surface_share * dh_dd * t.w[q]));
+                gj.push((t.idx[q], terms.surface_share * dh_dd * t.w[q]));
             }
         }
     }
     (loss, gk, gj)
 }
 
+/// How L_order is applied (config `order_surface_share`, `order_max_violation`).
+#[derive(Clone, Copy, Debug)]
+pub struct Terms {
+    /// Share of the exact gradient into the sampled surface d_j (1 = the paper's).
+    pub surface_share: f64,
+    /// Hinge values above this count at this value, without gradient (1 = the paper's).
+    pub max_violation: f64,
+}
+
+impl Terms {
+    /// The paper's L_order as written.
+    pub const EXACT: Terms = Terms { surface_share: 1.0, max_violation: 1.0 };
+}
+
 /// L_order over all ordered pairs of `views` (one time step), normalised by the number of
 /// ordered pairs and pixels. Returns weight * loss; adds weight * gradients into `grads`,
-/// those into the sampled surface d_j scaled by `surface_share` (1 = the exact gradient).
-pub fn order(views: &[&ViewGeom], depths: &[&[f64]], weight: f64, surface_share: f64, grads: &mut [&mut [f64]]) -> f64 {
+/// those into the sampled surface d_j scaled by `terms.surface_share`.
+pub fn order(views: &[&ViewGeom], depths: &[&[f64]], weight: f64, terms: Terms, grads: &mut [&mut [f64]]) -> f64 {
     let nv = views.len();
     let pairs: Vec<(usize, usize)> = (0..nv).flat_map(|k| (0..nv).filter(move |&j| j != k).map(move |j| (k, j))).collect();
     if pairs.is_empty() {
@@ -64,7 +82,7 @@ pub fn order(views: &[&ViewGeom], depths: &[&[f64]], weight: f64, surface_share:
     }
     let npix: usize = views.iter().map(|v| v.len()).sum::<usize>() / nv;
     let norm = 1.0 / (pairs.len() * npix) as f64;
-    let results: Vec<PairGrad> = pairs.par_iter().map(|&(k, j)| pair(views[k], views[j], depths[k], depths[j], surface_share)).collect();
+    let results: Vec<PairGrad> = pairs.par_iter().map(|&(k, j)| pair(views[k], views[j], depths[k], depths[j], terms)).collect();
     let mut loss = 0.0;
     // Ordered reduction: the same result for any thread count.
     for (&(k, j), (l, gk, gj)) in pairs.iter().zip(results) {
@@ -98,14 +116,39 @@ pub(crate) mod tests {
         let da = fd::bumpy(14, 10, 0.4);
         // View b's surface a bit farther in places, so that some of a's points violate.
         let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
-        let f = |da: &[f64], db: &[f64]| order(&[&a, &b], &[da, db], 1.5, 1.0, &mut [&mut vec![0.0; n], &mut vec![0.0; n]]);
+        let f = |da: &[f64], db: &[f64]| order(&[&a, &b], &[da, db], 1.5, Terms::EXACT, &mut [&mut vec![0.0; n], &mut vec![0.0; n]]);
         let (mut ga, mut gb) = (vec![0.0; n], vec![0.0; n]);
-        let l = order(&[&a, &b], &[&da, &db], 1.5, 1.0, &mut [&mut ga, &mut gb]);
+        let l = order(&[&a, &b], &[&da, &db], 1.5, Terms::EXACT, &mut [&mut ga, &mut gb]);
         assert!(l > 0.0, "test needs violations");
         let idx: Vec<usize> = (0..n).collect();
         fd::check("dA", &da, &ga, &idx, |x| f(x, &db));
         fd::check("dB", &db, &gb, &idx, |x| f(&da, x));
         assert!(gb.iter().any(|&g| g != 0.0) && ga.iter().any(|&g| g != 0.0));
+    }
+
+    /// `max_violation` caps the hinge: less loss than the exact one, the capped pixels add
+    /// their cap and no gradient, and what is left is still the exact gradient of the capped
+    /// loss (finite differences).
+    #[test]
+    fn max_violation_caps_the_hinge_and_its_gradient() {
+        let (a, b) = two_views();
+        let n = a.len();
+        let da = fd::bumpy(14, 10, 0.4);
+        let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
+        let capped = Terms { max_violation: 0.3, ..Terms::EXACT };
+        let run = |t: Terms, da: &[f64], db: &[f64]| {
+            let (mut ga, mut gb) = (vec![0.0; n], vec![0.0; n]);
+            let l = order(&[&a, &b], &[da, db], 1.5, t, &mut [&mut ga, &mut gb]);
+            (l, ga, gb)
+        };
+        let (l1, ga1, _) = run(Terms::EXACT, &da, &db);
+        let (lc, gac, gbc) = run(capped, &da, &db);
+        assert!(lc > 0.0 && lc < l1, "the test needs capped and uncapped violations: {lc} vs {l1}");
+        let zeroed = (0..n).filter(|&i| ga1[i] != 0.0 && gac[i] == 0.0).count();
+        assert!(zeroed > 0, "capped pixels pass no gradient");
+        let idx: Vec<usize> = (0..n).collect();
+        fd::check("dA capped", &da, &gac, &idx, |x| run(capped, x, &db).0);
+        fd::check("dB capped", &db, &gbc, &idx, |x| run(capped, &da, x).0);
     }
 
     /// `surface_share` scales only the surface side: the gradient is linear in the share, the
@@ -118,7 +161,7 @@ pub(crate) mod tests {
         let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
         let grads = |s: f64| {
             let (mut ga, mut gb) = (vec![0.0; n], vec![0.0; n]);
-            let l = order(&[&a, &b], &[&da, &db], 1.5, s, &mut [&mut ga, &mut gb]);
+            let l = order(&[&a, &b], &[&da, &db], 1.5, Terms { surface_share: s, ..Terms::EXACT }, &mut [&mut ga, &mut gb]);
             (l, ga, gb)
         };
         let ((l0, a0, b0), (l1, a1, b1), (lq, aq, bq)) = (grads(0.0), grads(1.0), grads(0.25));
