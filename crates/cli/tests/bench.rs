@@ -57,6 +57,14 @@ fn bench_quality_runs_the_rows_on_a_triangulated_reference() {
     let rows: Vec<&str> = out.lines().filter(|l| l.starts_with("| affine init") || l.starts_with("| (")).collect();
     assert_eq!(rows.len(), 6, "{out}");
     assert!(out.contains("| default preset (fast) |"), "{out}");
+    // The init row is the paper's affine init (row (a)'s), not the default preset's smooth one.
+    let init_of = |row: &str| {
+        let m: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.path().join("small_seed0_c3_tri").join(row).join("metrics.json")).unwrap()).unwrap();
+        format!("{:.4}", m["init"]["abs_rel"].as_f64().unwrap())
+    };
+    assert_eq!(rows[0].split('|').nth(2).unwrap().trim(), init_of("ablation-a"), "{out}");
+    assert_ne!(init_of("ablation-a"), init_of("default-fast"), "the smooth init differs from the affine one");
     for r in rows {
         let cells: Vec<&str> = r.split('|').map(str::trim).collect();
         for c in [2, 3] {

@@ -138,11 +138,13 @@ fn scene(b: &QualityBench, families: &[String], seed: u64, cams: usize) -> Resul
     Ok(sd)
 }
 
-/// Aligns the scene with every row; returns the affine init's figures and each row's. Every
-/// row visits the same number of (view, frame) pairs: `iters` of the paper's two-frame
-/// iterations, so a one-frame preset (`fast`) runs twice as many.
+/// Aligns the scene with every row; returns the init's figures and each row's: the affine
+/// init (the paper's) from the first row without `init_smooth`, else the first row's own
+/// (the suite's one row, whose init carries the smooth correction). Every row visits the
+/// same number of (view, frame) pairs: `iters` of the paper's two-frame iterations, so a
+/// one-frame preset (`fast`) runs twice as many.
 fn align_rows(sd: &Path, seed: u64, iters: usize, rows: &[Row]) -> Result<(Depth, Vec<Depth>)> {
-    let mut init = None;
+    let (mut affine, mut first) = (None, None);
     let mut out = Vec::new();
     for row in rows {
         let mut cfg = AlignConfig::preset(row.preset).expect("built-in preset");
@@ -160,10 +162,15 @@ fn align_rows(sd: &Path, seed: u64, iters: usize, rows: &[Row]) -> Result<(Depth
             force: true,
             config_file: None,
         };
+        let smooth = job.config.init_smooth > 0;
         let o = crate::align::run(&job)?;
         let (gi, ga) =
             (o.metrics.gt_init.expect("synth scenes have ground truth"), o.metrics.gt_aligned.expect("synth scenes have ground truth"));
-        init.get_or_insert(Depth { abs_rel: gi.abs_rel, violations: gi.order_violation, flicker: gi.flicker, seconds: f64::NAN });
+        let i = Depth { abs_rel: gi.abs_rel, violations: gi.order_violation, flicker: gi.flicker, seconds: f64::NAN };
+        first.get_or_insert(i);
+        if !smooth {
+            affine.get_or_insert(i);
+        }
         let d = Depth { abs_rel: ga.abs_rel, violations: ga.order_violation, flicker: ga.flicker, seconds: o.seconds };
         eprintln!(
             "seed {seed} {}: AbsRel {:.4} violations {:.2}% flicker {:.4} ({:.0} s)",
@@ -175,7 +182,7 @@ fn align_rows(sd: &Path, seed: u64, iters: usize, rows: &[Row]) -> Result<(Depth
         );
         out.push(d);
     }
-    Ok((init.expect("at least one row"), out))
+    Ok((affine.or(first).expect("at least one row"), out))
 }
 
 /// The three variants of issue 16 (Def-2DGS, + aligned depth with the canonical init, +
@@ -325,6 +332,7 @@ fn print_suite_table(b: &QualityBench, label: &str, table: &[SuiteRow]) {
         "\nSuite: {label}, seeds {:?}, {size} scenes, reference {reference}, {} Stage 1 iterations (paper-equivalent)",
         b.seeds, b.align_iters
     );
+    println!("(init: the preset's own, with its smooth correction when init_smooth > 0; the paper's affine init is `align --iters 1` with init_smooth = 0)");
     println!("\n| cameras | prior error families | AbsRel init | aligned | x init | violations init | aligned | x init | scenes at the bar | wall s |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
     // The issue's bar, per scene: AbsRel <= 0.6x and order violations <= 0.5x the init.
