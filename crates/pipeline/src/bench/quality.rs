@@ -337,8 +337,8 @@ fn print_suite_table(b: &QualityBench, label: &str, table: &[SuiteRow]) {
     println!("|---|---|---|---|---|---|---|---|---|---|");
     // The bar, per scene: AbsRel <= 0.6x and order violations <= 0.5x the init.
     let at_bar = |(i, a): &(Depth, Depth)| a.abs_rel <= 0.6 * i.abs_rel && a.violations <= 0.5 * i.violations;
-    for (cams, fam, v) in table {
-        let fam = if fam.is_empty() { "none".to_string() } else { fam.join(", ") };
+    // One table line over a set of scenes: means, ratios of means per scene, the bar count.
+    let line = |cams: &str, fam: &str, v: &[&(Depth, Depth)]| {
         println!(
             "| {cams} | {fam} | {:.4} | {:.4} | {:.2} | {:.2}% | {:.2}% | {:.2} | {} of {} | {:.0} |",
             mean(&mut v.iter().map(|(i, _)| i.abs_rel)),
@@ -351,18 +351,11 @@ fn print_suite_table(b: &QualityBench, label: &str, table: &[SuiteRow]) {
             v.len(),
             mean(&mut v.iter().map(|(_, a)| a.seconds)),
         );
+    };
+    for (cams, fam, v) in table {
+        let fam = if fam.is_empty() { "none".to_string() } else { fam.join(", ") };
+        line(&cams.to_string(), &fam, &v.iter().collect::<Vec<_>>());
     }
     let all: Vec<&(Depth, Depth)> = table.iter().flat_map(|(_, _, v)| v).collect();
-    println!(
-        "| all | all | {:.4} | {:.4} | {:.2} | {:.2}% | {:.2}% | {:.2} | {} of {} | {:.0} |",
-        mean(&mut all.iter().map(|(i, _)| i.abs_rel)),
-        mean(&mut all.iter().map(|(_, a)| a.abs_rel)),
-        mean(&mut all.iter().map(|(i, a)| a.abs_rel / i.abs_rel)),
-        100.0 * mean(&mut all.iter().map(|(i, _)| i.violations)),
-        100.0 * mean(&mut all.iter().map(|(_, a)| a.violations)),
-        mean(&mut all.iter().map(|(i, a)| a.violations / i.violations)),
-        all.iter().filter(|s| at_bar(s)).count(),
-        all.len(),
-        mean(&mut all.iter().map(|(_, a)| a.seconds)),
-    );
+    line("all", "all", &all);
 }
