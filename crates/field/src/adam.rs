@@ -84,7 +84,8 @@ impl Adam {
         dense: &mut [(&mut [T], &[T], usize)],
         grad_scale: f64,
     ) {
-        let cfg = self.cfg.clone().expect("configured");
+        // Borrowed, not cloned: its learning-rate vectors would be an allocation per step.
+        let cfg = self.cfg.as_ref().expect("configured");
         if self.m.len() != sparse.len() + dense.len() {
             let lens: Vec<usize> =
                 sparse.iter().map(|t| t.param.len() / t.stride * t.width).chain(dense.iter().map(|t| t.0.len())).collect();

@@ -14,23 +14,29 @@ pub fn pixel_rays(cam: &crate::Camera) -> Vec<DVec3> {
 /// and the length of the unnormalised cross product; None on the border, where a depth of
 /// the stencil is not positive, or where the tangents are degenerate.
 pub fn depth_normals(d: &[f64], rays: &[DVec3], w: usize, h: usize) -> Vec<Option<(DVec3, f64)>> {
+    let mut out = Vec::new();
+    depth_normals_into(d, rays, w, h, &mut out);
+    out
+}
+
+/// [`depth_normals`] into `out`, reusing its allocation.
+pub fn depth_normals_into(d: &[f64], rays: &[DVec3], w: usize, h: usize, out: &mut Vec<Option<(DVec3, f64)>>) {
     let p = |i: usize| rays[i] * d[i];
-    (0..w * h)
-        .map(|i| {
-            let (x, y) = (i % w, i / w);
-            if x == 0 || y == 0 || x + 1 == w || y + 1 == h {
-                return None;
-            }
-            if [i - 1, i + 1, i - w, i + w].iter().any(|&j| d[j] <= 0.0) {
-                return None;
-            }
-            let tx = p(i + 1) - p(i - 1);
-            let ty = p(i + w) - p(i - w);
-            let c = tx.cross(ty);
-            let l = c.length();
-            (l > 1e-12).then(|| (c / l, l))
-        })
-        .collect()
+    out.clear();
+    out.extend((0..w * h).map(|i| {
+        let (x, y) = (i % w, i / w);
+        if x == 0 || y == 0 || x + 1 == w || y + 1 == h {
+            return None;
+        }
+        if [i - 1, i + 1, i - w, i + w].iter().any(|&j| d[j] <= 0.0) {
+            return None;
+        }
+        let tx = p(i + 1) - p(i - 1);
+        let ty = p(i + w) - p(i - w);
+        let c = tx.cross(ty);
+        let l = c.length();
+        (l > 1e-12).then(|| (c / l, l))
+    }));
 }
 
 /// Given dL/dn for the normals of `depth_normals`, adds weight * dL/dd into `g`.

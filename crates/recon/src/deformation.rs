@@ -92,12 +92,19 @@ impl<T: Real> Deformation<T> {
 
     /// Deformed Gaussians at `frame` plus what backward needs.
     pub fn apply(&self, g: &Gaussians, frame: usize, cache: &mut DeformCache<T>) -> Gaussians {
+        let mut d = Gaussians::default();
+        self.apply_into(g, frame, cache, &mut d);
+        d
+    }
+
+    /// [`Deformation::apply`] into `d`, reusing its allocations.
+    pub fn apply_into(&self, g: &Gaussians, frame: usize, cache: &mut DeformCache<T>, d: &mut Gaussians) {
         let n = g.len();
         self.coords(g, frame, &mut cache.coords);
         cache.feat.resize(n * self.planes.n_out(), T::ZERO);
         self.planes.forward(&cache.coords, &mut cache.feat);
         let out = self.mlp.forward(&cache.feat, n, 0, &mut cache.mlp);
-        let mut d = g.clone();
+        d.copy_from(g);
         for i in 0..n {
             let o = &out[i * DOUT..(i + 1) * DOUT];
             for k in 0..3 {
@@ -110,7 +117,6 @@ impl<T: Real> Deformation<T> {
                 d.log_scale[i][k] += o[7 + k].to_f64();
             }
         }
-        d
     }
 
     /// Turns the gradients of the deformed splats `dg` into those of the canonical splats `g`

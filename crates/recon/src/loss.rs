@@ -4,46 +4,60 @@
 
 use uf_metrics::image::{gaussian_kernel as kernel, refl};
 
-/// Separable Gaussian filter (reflect padding) and its adjoint. The image is padded once
-/// (5 pixels, half-sample symmetric) and convolved tap by tap over whole rows (loops the
-/// compiler vectorises); the adjoint convolves the transposed way and folds the padding back
-/// onto the pixels it came from.
-fn filter(src: &[f64], w: usize, h: usize, adjoint: bool) -> Vec<f64> {
+/// The filter's working rows, kept across calls.
+#[derive(Clone, Default)]
+struct FilterBuffers {
+    /// The horizontal (forward) or vertical (adjoint) pass over the padded rows.
+    t: Vec<f64>,
+    padded: Vec<f64>,
+    /// Padded column / row -> source column / row.
+    col: Vec<usize>,
+    row: Vec<usize>,
+}
+
+/// Separable Gaussian filter (reflect padding) and its adjoint, into `out`. The image is
+/// padded once (5 pixels, half-sample symmetric) and convolved tap by tap over whole rows
+/// (loops the compiler vectorises); the adjoint convolves the transposed way and folds the
+/// padding back onto the pixels it came from.
+fn filter_into(src: &[f64], w: usize, h: usize, adjoint: bool, out: &mut Vec<f64>, b: &mut FilterBuffers) {
     let k = kernel();
     let (pw, ph) = (w + 10, h + 10);
-    // Padded column / row -> source column / row.
-    let col: Vec<usize> = (0..pw).map(|x| refl(x as isize - 5, w)).collect();
-    let row: Vec<usize> = (0..ph).map(|y| refl(y as isize - 5, h)).collect();
+    b.col.clear();
+    b.col.extend((0..pw).map(|x| refl(x as isize - 5, w)));
+    b.row.clear();
+    b.row.extend((0..ph).map(|y| refl(y as isize - 5, h)));
+    let (col, row) = (&b.col, &b.row);
+    let zeroed = |v: &mut Vec<f64>, n: usize| {
+        v.clear();
+        v.resize(n, 0.0);
+    };
+    zeroed(&mut b.t, w * ph);
+    zeroed(out, w * h);
+    zeroed(&mut b.padded, pw);
+    let (t, padded) = (&mut b.t, &mut b.padded);
     if !adjoint {
         // Horizontal pass over the padded rows, then vertical.
-        let mut t = vec![0.0; w * ph];
-        let mut padded = vec![0.0; pw];
         for y in 0..ph {
             let s = &src[row[y] * w..(row[y] + 1) * w];
-            padded.iter_mut().zip(&col).for_each(|(p, &c)| *p = s[c]);
+            padded.iter_mut().zip(col).for_each(|(p, &c)| *p = s[c]);
             let tr = &mut t[y * w..(y + 1) * w];
             for (j, &kj) in k.iter().enumerate() {
                 tr.iter_mut().zip(&padded[j..j + w]).for_each(|(o, &v)| *o += kj * v);
             }
         }
-        let mut out = vec![0.0; w * h];
         for y in 0..h {
             let o = &mut out[y * w..(y + 1) * w];
             for (j, &kj) in k.iter().enumerate() {
                 o.iter_mut().zip(&t[(y + j) * w..(y + j + 1) * w]).for_each(|(o, &v)| *o += kj * v);
             }
         }
-        out
     } else {
-        let mut t = vec![0.0; w * ph];
         for y in 0..h {
             let s = &src[y * w..(y + 1) * w];
             for (j, &kj) in k.iter().enumerate() {
                 t[(y + j) * w..(y + j + 1) * w].iter_mut().zip(s).for_each(|(o, &v)| *o += kj * v);
             }
         }
-        let mut out = vec![0.0; w * h];
-        let mut padded = vec![0.0; pw];
         for y in 0..ph {
             padded.iter_mut().for_each(|p| *p = 0.0);
             let tr = &t[y * w..(y + 1) * w];
@@ -51,23 +65,54 @@ fn filter(src: &[f64], w: usize, h: usize, adjoint: bool) -> Vec<f64> {
                 padded[j..j + w].iter_mut().zip(tr).for_each(|(p, &v)| *p += kj * v);
             }
             let o = &mut out[row[y] * w..(row[y] + 1) * w];
-            padded.iter().zip(&col).for_each(|(&p, &c)| o[c] += p);
+            padded.iter().zip(col).for_each(|(&p, &c)| o[c] += p);
         }
-        out
     }
 }
 
-/// Mean SSIM of one channel pair and d(mean SSIM)/dx.
-fn ssim_channel(x: &[f64], y: &[f64], w: usize, h: usize) -> (f64, Vec<f64>) {
+#[cfg(test)]
+fn filter(src: &[f64], w: usize, h: usize, adjoint: bool) -> Vec<f64> {
+    let mut out = Vec::new();
+    filter_into(src, w, h, adjoint, &mut out, &mut FilterBuffers::default());
+    out
+}
+
+/// One channel's maps in `ssim_channel`, kept across calls.
+#[derive(Clone, Default)]
+struct ChannelBuffers {
+    /// x, y, x^2, y^2, xy; their filtered means; the three adjoint inputs and outputs.
+    maps: [Vec<f64>; 16],
+    filter: FilterBuffers,
+}
+
+/// The buffers of `photometric_into`, kept across views (one set per colour channel).
+#[derive(Clone, Default)]
+pub struct PhotoBuffers {
+    ch: [ChannelBuffers; 3],
+}
+
+/// Mean SSIM of channel c of two h x w x 3 images (x rendered, y the target); d(mean SSIM)/dx
+/// is left in `b.maps[15]`.
+fn ssim_channel(render: &[f64], target: &[f32], c: usize, w: usize, h: usize, b: &mut ChannelBuffers) -> f64 {
     let (c1, c2) = (0.01f64.powi(2), 0.03f64.powi(2));
-    let n = (w * h) as f64;
-    let xx: Vec<f64> = x.iter().map(|v| v * v).collect();
-    let yy: Vec<f64> = y.iter().map(|v| v * v).collect();
-    let xy: Vec<f64> = x.iter().zip(y).map(|(a, b)| a * b).collect();
-    let (mx, my, exx, eyy, exy) =
-        (filter(x, w, h, false), filter(y, w, h, false), filter(&xx, w, h, false), filter(&yy, w, h, false), filter(&xy, w, h, false));
-    let (mut s, mut dmx, mut dexx, mut dexy) = (0.0, vec![0.0; w * h], vec![0.0; w * h], vec![0.0; w * h]);
-    for i in 0..w * h {
+    let np = w * h;
+    let n = np as f64;
+    let [x, y, xx, yy, xy, mx, my, exx, eyy, exy, dmx, dexx, dexy, gm, gxx, g] = &mut b.maps;
+    for (v, f) in [(&mut *x, 0), (&mut *y, 1), (&mut *xx, 2), (&mut *yy, 3), (&mut *xy, 4)] {
+        v.clear();
+        v.extend((0..np).map(|i| {
+            let (a, t) = (render[3 * i + c], target[3 * i + c] as f64);
+            [a, t, a * a, t * t, a * t][f]
+        }));
+    }
+    for (src, out) in [(&*x, &mut *mx), (&*y, &mut *my), (&*xx, &mut *exx), (&*yy, &mut *eyy), (&*xy, &mut *exy)] {
+        filter_into(src, w, h, false, out, &mut b.filter);
+    }
+    for v in [&mut *dmx, &mut *dexx, &mut *dexy] {
+        v.resize(np, 0.0);
+    }
+    let mut s = 0.0;
+    for i in 0..np {
         let (a1, a2) = (2.0 * mx[i] * my[i] + c1, 2.0 * (exy[i] - mx[i] * my[i]) + c2);
         let (b1, b2) = (mx[i] * mx[i] + my[i] * my[i] + c1, (exx[i] - mx[i] * mx[i]) + (eyy[i] - my[i] * my[i]) + c2);
         let v = a1 * a2 / (b1 * b2);
@@ -76,16 +121,30 @@ fn ssim_channel(x: &[f64], y: &[f64], w: usize, h: usize) -> (f64, Vec<f64>) {
         dexx[i] = -v / b2 / n;
         dexy[i] = 2.0 * a1 / (b1 * b2) / n;
     }
-    let (gm, gxx, gxy) = (filter(&dmx, w, h, true), filter(&dexx, w, h, true), filter(&dexy, w, h, true));
-    let g = (0..w * h).map(|i| gm[i] + 2.0 * x[i] * gxx[i] + y[i] * gxy[i]).collect();
-    (s, g)
+    // gm, gxx and g (holding the xy term first) are the adjoint filters of the three.
+    filter_into(dmx, w, h, true, gm, &mut b.filter);
+    filter_into(dexx, w, h, true, gxx, &mut b.filter);
+    filter_into(dexy, w, h, true, g, &mut b.filter);
+    for i in 0..np {
+        g[i] = gm[i] + 2.0 * x[i] * gxx[i] + y[i] * g[i];
+    }
+    s
 }
 
 /// Photometric loss (1 - lambda) L1 + lambda (1 - SSIM) over h x w x 3 images; returns the
 /// loss and dL/d(render).
 pub fn photometric(render: &[f64], target: &[f32], w: usize, h: usize, lambda: f64) -> (f64, Vec<f64>) {
+    let mut g = Vec::new();
+    let l = photometric_into(render, target, w, h, lambda, &mut g, &mut PhotoBuffers::default());
+    (l, g)
+}
+
+/// [`photometric`] with its gradient written to `g` and its working maps in `b`: a training
+/// loop that keeps both allocates nothing per view.
+pub fn photometric_into(render: &[f64], target: &[f32], w: usize, h: usize, lambda: f64, g: &mut Vec<f64>, b: &mut PhotoBuffers) -> f64 {
     let n = render.len() as f64;
-    let mut g = vec![0.0; render.len()];
+    g.clear();
+    g.resize(render.len(), 0.0);
     let mut l1 = 0.0;
     for i in 0..render.len() {
         let d = render[i] - target[i] as f64;
@@ -93,29 +152,41 @@ pub fn photometric(render: &[f64], target: &[f32], w: usize, h: usize, lambda: f
         g[i] = (1.0 - lambda) * d.signum() / n;
     }
     use rayon::prelude::*;
-    let per: Vec<(f64, Vec<f64>)> = (0..3)
-        .into_par_iter()
-        .map(|c| {
-            let x: Vec<f64> = (0..w * h).map(|i| render[3 * i + c]).collect();
-            let y: Vec<f64> = (0..w * h).map(|i| target[3 * i + c] as f64).collect();
-            ssim_channel(&x, &y, w, h)
-        })
-        .collect();
+    let mut per = [0.0; 3];
+    per.par_iter_mut().zip(b.ch.par_iter_mut()).enumerate().for_each(|(c, (s, cb))| *s = ssim_channel(render, target, c, w, h, cb));
     let mut ssim = 0.0;
-    for (c, (s, gs)) in per.into_iter().enumerate() {
+    for (c, (s, cb)) in per.iter().zip(&b.ch).enumerate() {
         ssim += s / 3.0;
+        let gs = &cb.maps[15];
         for i in 0..w * h {
             g[3 * i + c] -= lambda * gs[i] / 3.0;
         }
     }
-    ((1.0 - lambda) * l1 + lambda * (1.0 - ssim), g)
+    (1.0 - lambda) * l1 + lambda * (1.0 - ssim)
 }
 
 /// Confidence-weighted L1 between expected depth (depth_sum / alpha) and a target depth
 /// (0 = none); gradients w.r.t. depth_sum and alpha.
 pub fn depth_l1(depth_sum: &[f64], alpha: &[f64], target: &[f32], conf: &[f32], weight: f64) -> (f64, Vec<f64>, Vec<f64>) {
-    let mut gd = vec![0.0; depth_sum.len()];
-    let mut ga = vec![0.0; depth_sum.len()];
+    let (mut gd, mut ga) = (Vec::new(), Vec::new());
+    let l = depth_l1_into(depth_sum, alpha, target, conf, weight, &mut gd, &mut ga);
+    (l, gd, ga)
+}
+
+/// [`depth_l1`] with its gradients written to `gd` (depth_sum) and `ga` (alpha).
+pub fn depth_l1_into(
+    depth_sum: &[f64],
+    alpha: &[f64],
+    target: &[f32],
+    conf: &[f32],
+    weight: f64,
+    gd: &mut Vec<f64>,
+    ga: &mut Vec<f64>,
+) -> f64 {
+    for v in [&mut *gd, &mut *ga] {
+        v.clear();
+        v.resize(depth_sum.len(), 0.0);
+    }
     let valid = target.iter().zip(alpha).filter(|(&t, &a)| t > 0.0 && a > 0.05).count().max(1) as f64;
     let mut l = 0.0;
     for i in 0..depth_sum.len() {
@@ -130,7 +201,7 @@ pub fn depth_l1(depth_sum: &[f64], alpha: &[f64], target: &[f32], conf: &[f32], 
         gd[i] = de / alpha[i];
         ga[i] = -de * depth_sum[i] / (alpha[i] * alpha[i]);
     }
-    (l, gd, ga)
+    l
 }
 
 #[cfg(test)]

@@ -8,7 +8,7 @@
 //!
 //! Gradients go to the rendered normal sum, depth sum and alpha.
 
-use uf_geom::depth_normals::{depth_normals, depth_normals_backward};
+use uf_geom::depth_normals::{depth_normals, depth_normals_backward, depth_normals_into};
 use uf_geom::{DMat3, DVec3};
 
 /// Weights of the three terms.
@@ -29,6 +29,7 @@ pub fn prior_normals(depth: &[f32], rot: DMat3, rays: &[DVec3], w: usize, h: usi
 }
 
 /// Gradients of `normal_terms` w.r.t. the rendered maps.
+#[derive(Clone, Default)]
 pub struct NormalGrad {
     pub normal_sum: Vec<f64>,
     pub depth_sum: Vec<f64>,
@@ -61,17 +62,44 @@ pub struct View<'a> {
 
 /// Weighted sum of the normal terms and its gradients.
 pub fn normal_terms(m: &Maps, prior: Option<Prior>, v: &View, wt: NormalWeights) -> (f64, NormalGrad) {
+    let mut g = NormalGrad::default();
+    let l = normal_terms_into(m, prior, v, wt, &mut g, &mut NormalBuffers::default());
+    (l, g)
+}
+
+/// The working maps of `normal_terms_into`, kept across views.
+#[derive(Clone, Default)]
+pub struct NormalBuffers {
+    /// Expected depth, its normals, and their gradients (world, then camera frame) and the
+    /// depth's.
+    e: Vec<f64>,
+    nd: Vec<Option<(DVec3, f64)>>,
+    g_nd: Vec<DVec3>,
+    g_cam: Vec<DVec3>,
+    ge: Vec<f64>,
+}
+
+/// [`normal_terms`] with its gradients written to `out` and its working maps in `b`.
+pub fn normal_terms_into(m: &Maps, prior: Option<Prior>, v: &View, wt: NormalWeights, out: &mut NormalGrad, b: &mut NormalBuffers) -> f64 {
     let (Maps { normal_sum, depth_sum, alpha, alpha_weight }, View { rot, rays, w, h }) = (m, v);
     let (rot, w, h) = (*rot, *w, *h);
     let np = w * h;
     let k = 1.0 / np as f64;
-    let e: Vec<f64> = (0..np).map(|i| if alpha[i] > MIN_ALPHA { depth_sum[i] / alpha[i] } else { 0.0 }).collect();
-    let nd = depth_normals(&e, rays, w, h);
+    let NormalBuffers { e, nd, g_nd, g_cam, ge } = b;
+    e.clear();
+    e.extend((0..np).map(|i| if alpha[i] > MIN_ALPHA { depth_sum[i] / alpha[i] } else { 0.0 }));
+    depth_normals_into(e, rays, w, h, nd);
     let world = |i: usize| nd[i].map(|(v, _)| -(rot * v));
     let nr = |i: usize| DVec3::new(normal_sum[3 * i], normal_sum[3 * i + 1], normal_sum[3 * i + 2]);
     let mut loss = 0.0;
-    let mut g_nr = vec![0.0; 3 * np];
-    let mut g_nd = vec![DVec3::ZERO; np];
+    let zeroed = |v: &mut Vec<f64>, n: usize| {
+        v.clear();
+        v.resize(n, 0.0);
+    };
+    let g_nr = &mut out.normal_sum;
+    zeroed(g_nr, 3 * np);
+    g_nd.clear();
+    g_nd.resize(np, DVec3::ZERO);
     for i in 0..np {
         let mut gn = DVec3::ZERO;
         let ndi = world(i);
@@ -96,18 +124,20 @@ pub fn normal_terms(m: &Maps, prior: Option<Prior>, v: &View, wt: NormalWeights)
     }
     // World, camera-facing normal = -R n_cam: back to the camera-frame cross-product normal.
     let rt = rot.transpose();
-    let g_cam: Vec<DVec3> = g_nd.iter().map(|v| -(rt * *v)).collect();
-    let mut ge = vec![0.0; np];
-    depth_normals_backward(&e, rays, w, &nd, &g_cam, 1.0, &mut ge);
-    let mut gd = vec![0.0; np];
-    let mut ga = vec![0.0; np];
+    g_cam.clear();
+    g_cam.extend(g_nd.iter().map(|v| -(rt * *v)));
+    zeroed(ge, np);
+    depth_normals_backward(e, rays, w, nd, g_cam, 1.0, ge);
+    let (gd, ga) = (&mut out.depth_sum, &mut out.alpha);
+    zeroed(gd, np);
+    zeroed(ga, np);
     for i in 0..np {
         if alpha[i] > MIN_ALPHA && ge[i] != 0.0 {
             gd[i] = ge[i] / alpha[i];
             ga[i] = -ge[i] * depth_sum[i] / (alpha[i] * alpha[i]);
         }
     }
-    (loss, NormalGrad { normal_sum: g_nr, depth_sum: gd, alpha: ga })
+    loss
 }
 
 #[cfg(test)]

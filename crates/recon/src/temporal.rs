@@ -22,8 +22,15 @@ pub fn factor(l: Lifespan, frame: f64) -> f64 {
 
 /// The splats visible at `frame` and their factors (all of them, factor 1, when every splat is static).
 pub fn active(life: &[Lifespan], frame: usize) -> (Vec<usize>, Vec<f64>) {
-    let mut idx = Vec::with_capacity(life.len());
-    let mut fac = Vec::with_capacity(life.len());
+    let (mut idx, mut fac) = (Vec::new(), Vec::new());
+    active_into(life, frame, &mut idx, &mut fac);
+    (idx, fac)
+}
+
+/// [`active`] into `idx` and `fac`, reusing their allocations.
+pub fn active_into(life: &[Lifespan], frame: usize, idx: &mut Vec<usize>, fac: &mut Vec<f64>) {
+    idx.clear();
+    fac.clear();
     for (i, &l) in life.iter().enumerate() {
         let f = factor(l, frame as f64);
         if f >= MIN_FACTOR {
@@ -31,7 +38,6 @@ pub fn active(life: &[Lifespan], frame: usize) -> (Vec<usize>, Vec<f64>) {
             fac.push(f);
         }
     }
-    (idx, fac)
 }
 
 /// The splats `idx` of `g`, in that order.

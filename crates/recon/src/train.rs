@@ -9,19 +9,18 @@ use crate::config::TrainConfig;
 use crate::deformation::{DeformCache, DeformGrad, Deformation};
 use crate::density::{self, Round, Stats};
 use crate::init;
-use crate::loss::{depth_l1, photometric};
-use crate::normals::{normal_terms, prior_normals, Maps, NormalWeights, Prior, View};
+use crate::loss::{depth_l1_into, photometric_into, PhotoBuffers};
+use crate::normals::{normal_terms_into, prior_normals, Maps, NormalBuffers, NormalGrad, NormalWeights, Prior, View};
 use crate::temporal::{self, Lifespan};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
-use std::borrow::Cow;
 use std::path::Path;
 use uf_field::{Adam, AdamConfig, RowTensor, Schedule};
 use uf_geom::{depth_normals::pixel_rays, Camera, DVec3};
 use uf_io::{Error, RgbImage, Scene};
-use uf_splat::{backward_into, params, render, Gaussians, ParamGrad, RenderGrad, Settings};
+use uf_splat::{backward_into, params, render_into, Gaussians, ParamGrad, Render, RenderGrad, Settings};
 
 /// Where the depth supervision comes from.
 pub enum DepthSource<'a> {
@@ -53,9 +52,23 @@ pub struct Trainer {
     work: StepBuffers,
 }
 
-/// What a step writes and reads back within one view, sized by the largest view so far.
+/// What a step writes and reads back within one view, sized by the largest view so far: once
+/// they have grown, a step allocates nothing that grows with the splats or the pixels
+/// (tested in tests/step_alloc.rs).
 #[derive(Clone, Default)]
 struct StepBuffers {
+    /// The splats alive at the view's frame and their lifespan factors (`temporal::active`).
+    idx: Vec<usize>,
+    fac: Vec<f64>,
+    /// Those splats when not all are (`temporal::select`), and the model as rendered when it
+    /// differs from both (deformed and / or faded).
+    sel: Gaussians,
+    shown: Gaussians,
+    render: Render,
+    grad: RenderGrad,
+    photo: PhotoBuffers,
+    normal: NormalGrad,
+    normal_buf: NormalBuffers,
     /// Per-splat gradients of the view's splats (deformed, then canonical in place).
     dg: Vec<ParamGrad>,
     /// The deformation field's gradient (zeroed each view).
@@ -372,28 +385,56 @@ impl Trainer {
     }
 
     /// Renders one view, computes the losses and their gradients, accumulates the density
-    /// statistics and takes one optimiser step; returns the loss.
+    /// statistics and takes one optimiser step; returns the loss. Every per-view buffer is
+    /// `self.work`'s, taken out for the step and put back.
     fn view_step(&mut self, scene: &Scene, data: &Data, tg: &Target, deformed: bool, dc: &mut DeformCache) -> f64 {
-        let cfg = self.cfg.clone();
+        let mut w = std::mem::take(&mut self.work);
+        let loss = self.view_step_with(scene, data, tg, deformed, dc, &mut w);
+        self.work = w;
+        loss
+    }
+
+    fn view_step_with(
+        &mut self,
+        scene: &Scene,
+        data: &Data,
+        tg: &Target,
+        deformed: bool,
+        dc: &mut DeformCache,
+        w: &mut StepBuffers,
+    ) -> f64 {
+        let cfg = &self.cfg;
         let cam = &scene.cameras[tg.cam];
         self.gauss.sh_degree = (self.iter / cfg.steps(cfg.sh_interval)).min(cfg.max_sh_degree);
         // The splats alive at this frame, deformed, their opacity scaled by their lifespan.
-        let (idx, fac) = temporal::active(&self.life, tg.frame);
+        temporal::active_into(&self.life, tg.frame, &mut w.idx, &mut w.fac);
         // Every splat alive at full opacity (a static model): render the model itself rather
         // than copies of it.
-        let all = idx.len() == self.gauss.len() && fac.iter().all(|&f| f == 1.0);
-        let sub = if all { Cow::Borrowed(&self.gauss) } else { Cow::Owned(temporal::select(&self.gauss, &idx)) };
-        let g_t = if deformed { Cow::Owned(self.deform.apply(&sub, tg.frame, dc)) } else { sub.clone() };
-        let g_t = if all { g_t } else { Cow::Owned(temporal::faded(g_t.into_owned(), &fac)) };
-        let r = render(&g_t, cam, &Settings { precision: cfg.rasteriser, absgrad: cfg.densify_absgrad, ..Settings::new(cfg.background) });
-        let (mut loss, grgb) = photometric(&r.rgb, &tg.image.data, cam.width, cam.height, cfg.lambda_dssim);
-        let mut rg = RenderGrad { rgb: grgb, ..Default::default() };
+        let all = w.idx.len() == self.gauss.len() && w.fac.iter().all(|&f| f == 1.0);
+        if !all {
+            self.gauss.gather_into(&w.idx, &mut w.sel);
+        }
+        let sub = if all { &self.gauss } else { &w.sel };
+        if deformed {
+            self.deform.apply_into(sub, tg.frame, dc, &mut w.shown);
+        } else if !all {
+            w.shown.copy_from(sub);
+        }
+        if !all {
+            temporal::fade(&mut w.shown, &w.fac);
+        }
+        let g_t = if deformed || !all { &w.shown } else { sub };
+        let settings = Settings { precision: cfg.rasteriser, absgrad: cfg.densify_absgrad, ..Settings::new(cfg.background) };
+        render_into(g_t, cam, &settings, &mut w.render);
+        let (r, rg) = (&w.render, &mut w.grad);
+        let mut loss = photometric_into(&r.rgb, &tg.image.data, cam.width, cam.height, cfg.lambda_dssim, &mut rg.rgb, &mut w.photo);
         let wgt = Schedule::Exponential { final_lr: cfg.depth_weight_final, steps: cfg.iterations }.lr(cfg.depth_weight, self.iter);
-        if let Some((d, c)) = &tg.depth {
-            let (l, gd, ga) = depth_l1(&r.depth_sum, &r.alpha, d, c, wgt / self.extent);
-            loss += l;
-            rg.depth_sum = gd;
-            rg.alpha = ga;
+        match &tg.depth {
+            Some((d, c)) => loss += depth_l1_into(&r.depth_sum, &r.alpha, d, c, wgt / self.extent, &mut rg.depth_sum, &mut rg.alpha),
+            None => {
+                rg.depth_sum.clear();
+                rg.alpha.clear();
+            }
         }
         let decay = if cfg.depth_weight > 0.0 { wgt / cfg.depth_weight } else { 1.0 };
         let consistency = if self.iter >= cfg.steps(cfg.normal_from) { cfg.normal_weight } else { 0.0 };
@@ -403,48 +444,40 @@ impl Trainer {
             rendered_prior: decay * cfg.normal_prior_weight,
             depth_prior: decay * cfg.depth_normal_prior_weight,
         };
+        rg.normal_sum.clear();
         if wt.consistency > 0.0 || (prior.is_some() && wt.rendered_prior + wt.depth_prior > 0.0) {
             let maps = Maps { normal_sum: &r.normal_sum, depth_sum: &r.depth_sum, alpha: &r.alpha, alpha_weight: &r.alpha };
             let view = View { rot: cam.rotation(), rays: &data.rays[tg.cam], w: cam.width, h: cam.height };
-            let (l, ng) = normal_terms(&maps, prior, &view, wt);
-            loss += l;
-            add_into(&mut rg.normal_sum, &ng.normal_sum);
-            add_into(&mut rg.depth_sum, &ng.depth_sum);
-            add_into(&mut rg.alpha, &ng.alpha);
+            loss += normal_terms_into(&maps, prior, &view, wt, &mut w.normal, &mut w.normal_buf);
+            add_into(&mut rg.normal_sum, &w.normal.normal_sum);
+            add_into(&mut rg.depth_sum, &w.normal.depth_sum);
+            add_into(&mut rg.alpha, &w.normal.alpha);
         }
+        rg.distortion.clear();
         if cfg.distortion_weight > 0.0 {
             let npx = r.distortion.len() as f64;
             loss += cfg.distortion_weight * r.distortion.iter().sum::<f64>() / npx;
-            rg.distortion = vec![cfg.distortion_weight / npx; r.distortion.len()];
+            rg.distortion.resize(r.distortion.len(), cfg.distortion_weight / npx);
         }
-        let mut dg = std::mem::take(&mut self.work.dg);
-        backward_into(&g_t, cam, &r, &rg, &mut dg);
+        backward_into(g_t, cam, r, rg, &mut w.dg);
         // Screen-space statistics of the splats as rendered (deformed), by canonical index.
-        self.stats.add_view(&idx, &dg, &r, cfg.densify_absgrad);
-        temporal::fade_backward(&mut dg, &sub.opacity, &fac);
-        let mut dgrad = match self.work.dgrad.take() {
-            Some(mut g) => {
-                g.zero();
-                g
-            }
-            None => self.deform.zero_grad(),
-        };
+        self.stats.add_view(&w.idx, &w.dg, r, cfg.densify_absgrad);
+        temporal::fade_backward(&mut w.dg, &sub.opacity, &w.fac);
+        let dgrad = w.dgrad.get_or_insert_with(|| self.deform.zero_grad());
+        dgrad.zero();
         if deformed {
-            self.deform.backward(&sub, &mut dg, dc, &mut dgrad);
+            self.deform.backward(sub, &mut w.dg, dc, dgrad);
         }
-        drop((g_t, sub));
-        self.step(&dg, &idx, &dgrad);
-        self.work.dg = dg;
-        self.work.dgrad = Some(dgrad);
+        self.step(&w.dg, &w.idx, dgrad, &mut w.rows);
         loss
     }
 
     /// Adam on the splats that took part in this view (`idx`, gradients `dg` in that order;
     /// selective Adam) and on the deformation field (dense; zero gradient in the coarse stage).
-    fn step(&mut self, dg: &[ParamGrad], idx: &[usize], dgrad: &DeformGrad) {
+    fn step(&mut self, dg: &[ParamGrad], idx: &[usize], dgrad: &DeformGrad, rows: &mut [Vec<f64>; 5]) {
         let table = params::table(self.cfg.max_sh_degree);
         let sh_w = table[params::index("sh")].width;
-        let [gm, gq, gs, go, gsh] = &mut self.work.rows;
+        let [gm, gq, gs, go, gsh] = rows;
         for v in [&mut *gm, &mut *gq, &mut *gs, &mut *go, &mut *gsh] {
             v.clear();
         }

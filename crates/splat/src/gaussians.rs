@@ -54,14 +54,33 @@ impl Gaussians {
     /// The splats `src` of `self`, in that order (repeats allowed): selection by lifespan,
     /// pruning and cloning are all this gather, one per parameter of `params::NAMES`.
     pub fn gather(&self, src: &[usize]) -> Gaussians {
-        Gaussians {
-            mean: src.iter().map(|&i| self.mean[i]).collect(),
-            quat: src.iter().map(|&i| self.quat[i]).collect(),
-            log_scale: src.iter().map(|&i| self.log_scale[i]).collect(),
-            opacity: src.iter().map(|&i| self.opacity[i]).collect(),
-            sh: src.iter().map(|&i| self.sh[i]).collect(),
-            sh_degree: self.sh_degree,
+        let mut out = Gaussians::default();
+        self.gather_into(src, &mut out);
+        out
+    }
+
+    /// [`Gaussians::gather`] into `out`, reusing its allocations.
+    pub fn gather_into(&self, src: &[usize], out: &mut Gaussians) {
+        fn pick<T: Copy>(v: &[T], src: &[usize], out: &mut Vec<T>) {
+            out.clear();
+            out.extend(src.iter().map(|&i| v[i]));
         }
+        pick(&self.mean, src, &mut out.mean);
+        pick(&self.quat, src, &mut out.quat);
+        pick(&self.log_scale, src, &mut out.log_scale);
+        pick(&self.opacity, src, &mut out.opacity);
+        pick(&self.sh, src, &mut out.sh);
+        out.sh_degree = self.sh_degree;
+    }
+
+    /// A copy of `src` in `self`, reusing its allocations.
+    pub fn copy_from(&mut self, src: &Gaussians) {
+        self.mean.clone_from(&src.mean);
+        self.quat.clone_from(&src.quat);
+        self.log_scale.clone_from(&src.log_scale);
+        self.opacity.clone_from(&src.opacity);
+        self.sh.clone_from(&src.sh);
+        self.sh_degree = src.sh_degree;
     }
 
     /// Unit normal (third rotation column) of splat i.

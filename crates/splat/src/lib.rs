@@ -15,4 +15,4 @@ pub mod sh;
 pub use fast::Simd;
 pub use gaussians::Gaussians;
 pub use project::ParamGrad;
-pub use raster::{backward, backward_into, render, Precision, Render, RenderGrad, Settings};
+pub use raster::{backward, backward_into, render, render_into, Precision, Render, RenderGrad, Settings};

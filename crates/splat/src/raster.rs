@@ -203,11 +203,32 @@ pub(crate) fn pixel_grads(acc: &[f64; CH], t: f64, bg: [f64; 3], dr: &RenderGrad
 
 /// Renders all splats seen by `cam` with the path `s.precision` names.
 pub fn render(g: &Gaussians, cam: &Camera, s: &Settings) -> Render {
+    let mut r = Render::default();
+    render_into(g, cam, s, &mut r);
+    r
+}
+
+/// [`render`] into `r`, reusing its buffers: a training loop that renders into one `Render`
+/// allocates nothing per view on the f32 path (the f64 reference allocates afresh).
+pub fn render_into(g: &Gaussians, cam: &Camera, s: &Settings, r: &mut Render) {
     let rc = RCam::new(cam);
-    let proj: Vec<Proj> = (0..g.len()).into_par_iter().map(|i| project(g, i, &rc)).collect();
+    let mut proj = std::mem::take(&mut r.proj);
+    (0..g.len()).into_par_iter().map(|i| project(g, i, &rc)).collect_into_vec(&mut proj);
     match s.precision {
-        Precision::F32 => crate::fast::render(proj, cam, s),
-        Precision::F64 => render_reference(proj, cam, s),
+        Precision::F32 => crate::fast::render_into(proj, cam, s, r),
+        Precision::F64 => *r = render_reference(proj, cam, s),
+    }
+}
+
+/// `r` resized for a w x h render holding `proj`, its maps left for the caller to overwrite
+/// in full.
+pub(crate) fn reuse_render(r: &mut Render, proj: Vec<Proj>, w: usize, h: usize, bg: [f64; 3]) {
+    let n = w * h;
+    (r.width, r.height, r.proj, r.bg, r.reference) = (w, h, proj, bg, None);
+    for (v, k) in
+        [(&mut r.rgb, 3), (&mut r.alpha, 1), (&mut r.depth_sum, 1), (&mut r.median, 1), (&mut r.normal_sum, 3), (&mut r.distortion, 1)]
+    {
+        v.resize(k * n, 0.0);
     }
 }
 

@@ -24,9 +24,10 @@ pub struct TileGrad {
 }
 
 impl TileGrad {
+    pub const ZERO: TileGrad = TileGrad { gc: [[[0.0; LANES]; LANES]; CH], gmed: [[0.0; LANES]; LANES], live: [[0.0; LANES]; LANES] };
+
     pub fn new() -> Box<TileGrad> {
-        let z = [[0.0; LANES]; LANES];
-        Box::new(TileGrad { gc: [z; CH], gmed: z, live: z })
+        Box::new(TileGrad::ZERO)
     }
 }
 

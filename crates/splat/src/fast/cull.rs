@@ -98,45 +98,59 @@ pub fn tiles_touched(p: &Proj, w: usize, h: usize, out: &mut Vec<u32>) {
 
 /// The per-view tile lists: `pairs[ranges[t].0..ranges[t].1]` are the splats (indices into
 /// `vis`) of tile t, front to back (ties by index, so the order never depends on threads).
-#[derive(Clone)]
+/// The other fields are `bin`'s working buffers, kept for the next view.
+#[derive(Clone, Default)]
 pub struct Bins {
     pub pairs: Vec<u32>,
     pub ranges: Vec<(usize, usize)>,
+    /// Per chunk of visible splats: the tiles each touches, flat, and how many each has.
+    chunks: Vec<(Vec<u32>, Vec<u32>)>,
+    /// (depth bits, visible slot) per pair, bucketed by tile.
+    keys: Vec<u64>,
+    fill: Vec<usize>,
 }
 
-pub fn bin(proj: &[Proj], vis: &[u32], w: usize, h: usize) -> Bins {
+/// Splats of a chunk of `bin`'s per-splat pass (a vector per splat costs an allocation each).
+const CHUNK: usize = 2048;
+
+/// Bins the visible splats `vis` of `proj` into `b`, reusing its buffers.
+pub fn bin(proj: &[Proj], vis: &[u32], w: usize, h: usize, b: &mut Bins) {
     let n_tiles = w.div_ceil(TILE) * h.div_ceil(TILE);
     // Tiles per splat in parallel, in chunks of splats that each keep one flat list and a
-    // count per splat (a vector per splat costs an allocation per splat).
-    const CHUNK: usize = 2048;
-    let chunks: Vec<(Vec<u32>, Vec<u32>)> = vis
-        .par_chunks(CHUNK)
-        .map(|c| {
-            let (mut tiles, mut counts) = (Vec::new(), Vec::with_capacity(c.len()));
-            for &i in c {
-                let before = tiles.len();
-                tiles_touched(&proj[i as usize], w, h, &mut tiles);
-                counts.push((tiles.len() - before) as u32);
-            }
-            (tiles, counts)
-        })
-        .collect();
+    // count per splat.
+    let nc = vis.len().div_ceil(CHUNK);
+    if b.chunks.len() < nc {
+        b.chunks.resize_with(nc, Default::default);
+    }
+    let chunks = &mut b.chunks[..nc];
+    vis.par_chunks(CHUNK).zip(chunks.par_iter_mut()).for_each(|(c, (tiles, counts))| {
+        tiles.clear();
+        counts.clear();
+        for &i in c {
+            let before = tiles.len();
+            tiles_touched(&proj[i as usize], w, h, tiles);
+            counts.push((tiles.len() - before) as u32);
+        }
+    });
     // Bucket the pairs by tile (a counting sort, in splat order), then sort each tile's
     // bucket by (depth, splat) in parallel: a few hundred keys per tile sort in cache, where
     // one global sort of all pairs does not.
-    let mut ranges = vec![(0usize, 0usize); n_tiles];
-    for (tiles, _) in &chunks {
+    b.ranges.clear();
+    b.ranges.resize(n_tiles, (0, 0));
+    for (tiles, _) in chunks.iter() {
         for &t in tiles {
-            ranges[t as usize].1 += 1;
+            b.ranges[t as usize].1 += 1;
         }
     }
     let mut at = 0;
-    for r in ranges.iter_mut() {
+    for r in b.ranges.iter_mut() {
         *r = (at, at + r.1);
         at = r.1;
     }
-    let mut fill: Vec<usize> = ranges.iter().map(|r| r.0).collect();
-    let mut keys = vec![0u64; at];
+    b.fill.clear();
+    b.fill.extend(b.ranges.iter().map(|r| r.0));
+    b.keys.clear();
+    b.keys.resize(at, 0);
     for (ci, (tiles, counts)) in chunks.iter().enumerate() {
         let mut tiles = tiles.iter();
         for (k, &n) in counts.iter().enumerate() {
@@ -144,18 +158,12 @@ pub fn bin(proj: &[Proj], vis: &[u32], w: usize, h: usize) -> Bins {
             // Visible splats lie beyond the near plane, so depth > 0 and its bits sort as it does.
             let d = ((proj[vis[v] as usize].depth as f32).to_bits() as u64) << 32;
             for &t in tiles.by_ref().take(n as usize) {
-                keys[fill[t as usize]] = d | v as u64;
-                fill[t as usize] += 1;
+                b.keys[b.fill[t as usize]] = d | v as u64;
+                b.fill[t as usize] += 1;
             }
         }
     }
-    let mut buckets: Vec<&mut [u64]> = Vec::with_capacity(n_tiles);
-    let mut rest: &mut [u64] = &mut keys;
-    for &(a, b) in &ranges {
-        let (mine, tail) = std::mem::take(&mut rest).split_at_mut(b - a);
-        buckets.push(mine);
-        rest = tail;
-    }
-    buckets.into_par_iter().for_each(|b| b.sort_unstable());
-    Bins { pairs: keys.into_iter().map(|k| k as u32).collect(), ranges }
+    super::ranges::par_ranges_mut(&mut b.keys, &b.ranges, |_, bucket| bucket.sort_unstable());
+    b.pairs.clear();
+    b.pairs.extend(b.keys.iter().map(|&k| k as u32));
 }

@@ -22,14 +22,17 @@ pub struct TileState {
 }
 
 impl TileState {
+    /// Before any splat: nothing accumulated, full transmittance.
+    pub const EMPTY: TileState = TileState {
+        acc: [[[0.0; LANES]; LANES]; CH],
+        t: [[1.0; LANES]; LANES],
+        last: [[0; LANES]; LANES],
+        med_idx: [[u32::MAX; LANES]; LANES],
+        med: [[0.0; LANES]; LANES],
+    };
+
     pub fn new() -> Box<TileState> {
-        Box::new(TileState {
-            acc: [[[0.0; LANES]; LANES]; CH],
-            t: [[1.0; LANES]; LANES],
-            last: [[0; LANES]; LANES],
-            med_idx: [[u32::MAX; LANES]; LANES],
-            med: [[0.0; LANES]; LANES],
-        })
+        Box::new(TileState::EMPTY)
     }
 }
 

@@ -13,20 +13,22 @@ mod forward;
 pub mod gpu;
 mod lanes;
 mod pack;
+mod ranges;
 
 pub use cull::tiles_touched;
 pub use lanes::Simd;
 
 use crate::project::{Proj, ProjGrad};
-use crate::raster::{empty_render, finish_pixel, pixel_grads, Render, RenderGrad, Settings, CH, TILE};
+use crate::raster::{finish_pixel, pixel_grads, reuse_render, Render, RenderGrad, Settings, CH, TILE};
 use backward::{backward_tile, backward_tile_abs, PairGrad, TileGrad, G};
 use forward::{forward_tile, TileRect, TileState};
 use pack::Splat32;
 use rayon::prelude::*;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, MutexGuard};
 use uf_geom::Camera;
 
-/// What the f32 forward leaves for its backward.
+/// What the f32 forward leaves for its backward. A training loop renders into the same
+/// `Render` every view, so these buffers (and the backward's) are allocated once.
 #[derive(Clone)]
 pub struct Saved {
     simd: Simd,
@@ -38,6 +40,32 @@ pub struct Saved {
     splats: Vec<Splat32>,
     bins: cull::Bins,
     tiles: Vec<Box<TileState>>,
+    /// The backward's buffers, kept for the next view.
+    scratch: Scratch,
+}
+
+/// The backward pass's per-view buffers (behind a lock because the backward reads the render
+/// by shared reference; one backward runs per render at a time).
+#[derive(Default)]
+struct Scratch(Mutex<BackBuffers>);
+
+impl Clone for Scratch {
+    /// Buffers are not state: a copy of a render starts with its own, empty.
+    fn clone(&self) -> Scratch {
+        Scratch::default()
+    }
+}
+
+#[derive(Default)]
+struct BackBuffers {
+    pair_grads: Vec<PairGrad>,
+    /// Pair indices grouped by visible splat, each group in pair (= tile) order.
+    order: Vec<u32>,
+    /// Group v is `order[start[v]..start[v + 1]]`.
+    start: Vec<u32>,
+    fill: Vec<u32>,
+    /// Visible slot of each splat (u32::MAX: not visible).
+    slot: Vec<u32>,
 }
 
 impl std::fmt::Debug for Saved {
@@ -82,35 +110,55 @@ fn tile_rect(ti: usize, w: usize, h: usize) -> TileRect {
     TileRect { ox, oy, cols: (w - ox).min(TILE), rows: (h - oy).min(TILE) }
 }
 
-pub(crate) fn render(proj: Vec<Proj>, cam: &Camera, s: &Settings) -> Render {
+/// Renders the projected splats `proj` into `r`, reusing the buffers of its last f32 render.
+pub(crate) fn render_into(proj: Vec<Proj>, cam: &Camera, s: &Settings, r: &mut Render) {
     let (w, h) = (cam.width, cam.height);
     let simd = s.simd.unwrap_or_else(Simd::detect).supported();
-    let vis: Vec<u32> = (0..proj.len() as u32).filter(|&i| proj[i as usize].visible).collect();
-    let splats: Vec<Splat32> = vis.par_iter().map(|&i| Splat32::new(&proj[i as usize])).collect();
-    let bins = cull::bin(&proj, &vis, w, h);
+    let mut sv = r.fast.take().unwrap_or_else(|| {
+        Box::new(Saved {
+            simd,
+            absgrad: false,
+            gpu: None,
+            vis: Vec::new(),
+            splats: Vec::new(),
+            bins: Default::default(),
+            tiles: Vec::new(),
+            scratch: Scratch::default(),
+        })
+    });
+    let Saved { vis, splats, bins, tiles, .. } = &mut *sv;
+    vis.clear();
+    vis.extend((0..proj.len() as u32).filter(|&i| proj[i as usize].visible));
+    vis.par_iter().map(|&i| Splat32::new(&proj[i as usize])).collect_into_vec(splats);
+    cull::bin(&proj, vis, w, h, bins);
     let on_gpu = s.gpu.as_ref().and_then(|g| {
-        let (tiles, up) = g.forward(&splats, &bins, w, h, s.background, s.absgrad).map_err(|e| gpu_failed(&e)).ok()?;
+        let (tiles, up) = g.forward(splats, bins, w, h, s.background, s.absgrad).map_err(|e| gpu_failed(&e)).ok()?;
         Some((tiles, Arc::new((g.clone(), up))))
     });
-    let (tiles, gpu) = match on_gpu {
-        Some((tiles, up)) => (tiles, Some(up)),
-        None => (cpu_forward(simd, &splats, &bins, w, h), None),
+    sv.gpu = match on_gpu {
+        Some((t, up)) => {
+            sv.tiles = t;
+            Some(up)
+        }
+        None => {
+            cpu_forward(simd, splats, bins, w, h, tiles);
+            None
+        }
     };
-    let mut r = empty_render(proj, w, h, s.background);
-    write_maps(&mut r, &tiles, s.background);
-    r.fast = Some(Box::new(Saved { simd, absgrad: s.absgrad, gpu, vis, splats, bins, tiles }));
-    r
+    sv.simd = simd;
+    sv.absgrad = s.absgrad;
+    reuse_render(r, proj, w, h, s.background);
+    write_maps(r, &sv.tiles, s.background);
+    r.fast = Some(sv);
 }
 
-/// The forward kernel over every tile on the CPU.
-fn cpu_forward(simd: Simd, splats: &[Splat32], bins: &cull::Bins, w: usize, h: usize) -> Vec<Box<TileState>> {
-    (bins.ranges.par_iter().enumerate())
-        .map(|(ti, &(a, b))| {
-            let mut st = TileState::new();
-            forward_tile(simd, splats, &bins.pairs[a..b], tile_rect(ti, w, h), &mut st);
-            st
-        })
-        .collect()
+/// The forward kernel over every tile on the CPU, into `tiles` (one per tile, reused).
+fn cpu_forward(simd: Simd, splats: &[Splat32], bins: &cull::Bins, w: usize, h: usize, tiles: &mut Vec<Box<TileState>>) {
+    tiles.resize_with(bins.ranges.len(), TileState::new);
+    tiles.par_iter_mut().zip(bins.ranges.par_iter()).enumerate().for_each(|(ti, (st, &(a, b)))| {
+        **st = TileState::EMPTY;
+        forward_tile(simd, splats, &bins.pairs[a..b], tile_rect(ti, w, h), st);
+    });
 }
 
 /// A GPU kernel that failed (a lost device, an out-of-memory buffer): said once, and the CPU
@@ -163,11 +211,11 @@ fn pixel_acc(st: &TileState, rr: usize, l: usize) -> [f64; CH] {
     std::array::from_fn(|c| st.acc[c][rr][l] as f64)
 }
 
-/// The per-pixel loss gradients of tile `ti` (`raster::pixel_grads`, stored in f32).
-fn tile_grad(ti: usize, r: &Render, st: &TileState, dr: &RenderGrad) -> Box<TileGrad> {
+/// The per-pixel loss gradients of tile `ti` (`raster::pixel_grads`, stored in f32) into `g`
+/// (pixels beyond the image edge stay as they were: zero).
+fn tile_grad(ti: usize, r: &Render, st: &TileState, dr: &RenderGrad, g: &mut TileGrad) {
     let (w, h) = (r.width, r.height);
     let rect = tile_rect(ti, w, h);
-    let mut g = TileGrad::new();
     for rr in 0..rect.rows {
         for l in 0..rect.cols {
             let i = (rect.oy + rr) * w + rect.ox + l;
@@ -179,7 +227,6 @@ fn tile_grad(ti: usize, r: &Render, st: &TileState, dr: &RenderGrad) -> Box<Tile
             g.live[rr][l] = if gc.iter().all(|&v| v == 0.0) && gmed == 0.0 { 0.0 } else { 1.0 };
         }
     }
-    g
 }
 
 /// The per-splat gradients of the projected quantities of one backward pass: the per-pair
@@ -188,26 +235,21 @@ fn tile_grad(ti: usize, r: &Render, st: &TileState, dr: &RenderGrad) -> Box<Tile
 /// `ProjGrad`s in between.
 pub(crate) struct Sums<'a> {
     sv: &'a Saved,
-    pair_grads: Vec<PairGrad>,
-    /// Pair indices grouped by visible splat, each group in pair (= tile) order.
-    order: Vec<u32>,
-    /// Group v is `order[start[v]..start[v + 1]]`.
-    start: Vec<u32>,
-    /// Visible slot of each splat (u32::MAX: not visible).
-    slot: Vec<u32>,
+    b: MutexGuard<'a, BackBuffers>,
 }
 
 impl Sums<'_> {
     /// Splat i's gradient, its pairs summed in f64 in pair order whatever the threads.
     pub fn get(&self, i: usize) -> ProjGrad {
-        let v = self.slot[i];
+        let b = &*self.b;
+        let v = b.slot[i];
         if v == u32::MAX {
             return ProjGrad::default();
         }
         let v = v as usize;
         let mut s = [0.0f64; G];
-        for &pi in &self.order[self.start[v] as usize..self.start[v + 1] as usize] {
-            for (acc, &x) in s.iter_mut().zip(&self.pair_grads[pi as usize]) {
+        for &pi in &b.order[b.start[v] as usize..b.start[v + 1] as usize] {
+            for (acc, &x) in s.iter_mut().zip(&b.pair_grads[pi as usize]) {
                 *acc += x as f64;
             }
         }
@@ -231,60 +273,66 @@ impl Sums<'_> {
     }
 }
 
-/// The backward kernel over every tile on the CPU: per-pair gradients in pair order.
-fn cpu_backward(r: &Render, sv: &Saved, dr: &RenderGrad) -> Vec<PairGrad> {
+/// The backward kernel over every tile on the CPU: per-pair gradients in pair order, into
+/// `pair_grads` (every slot is written).
+fn cpu_backward(r: &Render, sv: &Saved, dr: &RenderGrad, pair_grads: &mut Vec<PairGrad>) {
     let (w, h) = (r.width, r.height);
     let bg = [r.bg[0] as f32, r.bg[1] as f32, r.bg[2] as f32];
-    let mut pair_grads: Vec<PairGrad> = vec![[0.0; G]; sv.bins.pairs.len()];
-    // One disjoint slice of the pair list per tile.
-    let mut slices: Vec<&mut [PairGrad]> = Vec::with_capacity(sv.bins.ranges.len());
-    let mut rest: &mut [PairGrad] = &mut pair_grads;
-    for &(a, b) in &sv.bins.ranges {
-        let (mine, tail) = std::mem::take(&mut rest).split_at_mut(b - a);
-        slices.push(mine);
-        rest = tail;
-    }
-    slices.into_par_iter().enumerate().for_each(|(ti, out)| {
+    pair_grads.resize(sv.bins.pairs.len(), [0.0; G]);
+    ranges::par_ranges_mut(pair_grads, &sv.bins.ranges, |ti, out| {
         if out.is_empty() {
             return;
         }
         let (a, b) = sv.bins.ranges[ti];
         let st = &sv.tiles[ti];
-        let gr = tile_grad(ti, r, st, dr);
+        let mut gr = TileGrad::ZERO;
+        tile_grad(ti, r, st, dr, &mut gr);
         let kernel = if sv.absgrad { backward_tile_abs } else { backward_tile };
         kernel(sv.simd, &sv.splats, &sv.bins.pairs[a..b], tile_rect(ti, w, h), st, &gr, bg, out);
     });
-    pair_grads
 }
 
 /// The backward kernels over every tile, for `n` splats; per-splat sums through `Sums::get`.
 pub(crate) fn backward<'a>(n: usize, r: &Render, sv: &'a Saved, dr: &RenderGrad) -> Sums<'a> {
+    let mut guard = sv.scratch.0.lock().unwrap_or_else(|e| e.into_inner());
+    let b = &mut *guard;
     let on_gpu = sv.gpu.as_ref().and_then(|g| {
-        let grads: Vec<Box<TileGrad>> = (0..sv.bins.ranges.len()).into_par_iter().map(|ti| tile_grad(ti, r, &sv.tiles[ti], dr)).collect();
+        let grads: Vec<Box<TileGrad>> = (0..sv.bins.ranges.len())
+            .into_par_iter()
+            .map(|ti| {
+                let mut gr = TileGrad::new();
+                tile_grad(ti, r, &sv.tiles[ti], dr, &mut gr);
+                gr
+            })
+            .collect();
         g.0.backward(&g.1, &grads, sv.bins.pairs.len()).map_err(|e| gpu_failed(&e)).ok()
     });
-    let pair_grads = match on_gpu {
-        Some(p) => p,
-        None => cpu_backward(r, sv, dr),
-    };
+    match on_gpu {
+        Some(p) => b.pair_grads = p,
+        None => cpu_backward(r, sv, dr, &mut b.pair_grads),
+    }
     // Each visible splat's pairs in pair order (= tile order), by a counting sort.
     let nv = sv.vis.len();
-    let mut start = vec![0u32; nv + 1];
+    b.start.clear();
+    b.start.resize(nv + 1, 0);
     for &v in &sv.bins.pairs {
-        start[v as usize + 1] += 1;
+        b.start[v as usize + 1] += 1;
     }
     for v in 0..nv {
-        start[v + 1] += start[v];
+        b.start[v + 1] += b.start[v];
     }
-    let mut fill = start.clone();
-    let mut order = vec![0u32; sv.bins.pairs.len()];
+    b.fill.clear();
+    b.fill.extend_from_slice(&b.start);
+    b.order.clear();
+    b.order.resize(sv.bins.pairs.len(), 0);
     for (pi, &v) in sv.bins.pairs.iter().enumerate() {
-        order[fill[v as usize] as usize] = pi as u32;
-        fill[v as usize] += 1;
+        b.order[b.fill[v as usize] as usize] = pi as u32;
+        b.fill[v as usize] += 1;
     }
-    let mut slot = vec![u32::MAX; n];
+    b.slot.clear();
+    b.slot.resize(n, u32::MAX);
     for (v, &i) in sv.vis.iter().enumerate() {
-        slot[i as usize] = v as u32;
+        b.slot[i as usize] = v as u32;
     }
-    Sums { sv, pair_grads, order, start, slot }
+    Sums { sv, b: guard }
 }
