@@ -137,6 +137,11 @@ pub struct TrainConfig {
     /// for 4DGaussians' own).
     pub deform: crate::deformation::DeformSizes,
     pub background: [f64; 3],
+    /// Train on the rasteriser's unclamped colour, as 3DGS and 2DGS do (their loss reads the
+    /// CUDA rasteriser's output, which is never clamped; only saved images are). false: the
+    /// loss sees the colour clamped to [0, 1], which passes no gradient where a render
+    /// overshoots (a bright splat over a white background).
+    pub unclamped_colour: bool,
     /// Rasteriser: "f32" (the SIMD path, default) or "f64" (the scalar reference the
     /// gradient tests check; 2-4x slower, for comparisons).
     pub rasteriser: uf_splat::Precision,
@@ -195,6 +200,7 @@ impl Default for TrainConfig {
             lr_deform_final: 1.6e-5,
             deform: Default::default(),
             background: [0.0; 3],
+            unclamped_colour: false,
             rasteriser: uf_splat::Precision::F32,
             seed: 0,
             holdout_frame_stride: 0,
@@ -214,7 +220,7 @@ impl TrainConfig {
     /// of the time; -0.6 dB on the 4-camera demo). `official`: the public 2DGS / 3DGS / 4DGaussians training
     /// configuration, number for number: 30,000 iterations, threshold 0.0002 on the norm of the
     /// summed gradient, density control until 15,000, 2DGS's opacity cull 0.05, 3DGS's learning
-    /// rates unscaled, 4DGaussians' deformation field. `paper` is `official` (the paper: "we
+    /// rates unscaled, the loss on the unclamped colour, 4DGaussians' deformation field. `paper` is `official` (the paper: "we
     /// follow official training configurations of respective baselines").
     pub fn preset(name: &str) -> Option<TrainConfig> {
         match name {
@@ -234,6 +240,7 @@ impl TrainConfig {
                 prune_opacity: 0.05,
                 max_opacity_logit: None,
                 lr_short_schedule_exponent: 0.0,
+                unclamped_colour: true,
                 deform: crate::deformation::DeformSizes::four_dgaussians(),
                 ..TrainConfig::default()
             }),
@@ -417,6 +424,7 @@ mod tests {
         let off = TrainConfig::preset("official").unwrap();
         assert_eq!((off.iterations, off.densify_grad_threshold, off.prune_opacity, off.densify_absgrad), (30_000, 0.0002, 0.05, false));
         assert_eq!((off.lr_factor(), off.deform.clone()), (1.0, crate::deformation::DeformSizes::four_dgaussians()));
+        assert!(off.unclamped_colour && off.max_opacity_logit.is_none());
         assert!(off.validate().is_ok() && TrainConfig::preset("paper").is_some() && TrainConfig::preset("nope").is_none());
         let dense = TrainConfig::preset("dense").unwrap();
         assert!(dense.densify_absgrad && dense.validate().is_ok() && TrainConfig { iterations: 8_000, ..dense }.lr_factor() > 1.5);

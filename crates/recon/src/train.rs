@@ -424,7 +424,12 @@ impl Trainer {
             temporal::fade(&mut w.shown, &w.fac);
         }
         let g_t = if deformed || !all { &w.shown } else { sub };
-        let settings = Settings { precision: cfg.rasteriser, absgrad: cfg.densify_absgrad, ..Settings::new(cfg.background) };
+        let settings = Settings {
+            precision: cfg.rasteriser,
+            absgrad: cfg.densify_absgrad,
+            unclamped: cfg.unclamped_colour,
+            ..Settings::new(cfg.background)
+        };
         render_into(g_t, cam, &settings, &mut w.render);
         let (r, rg) = (&w.render, &mut w.grad);
         let mut loss = photometric_into(&r.rgb, &tg.image.data, cam.width, cam.height, cfg.lambda_dssim, &mut rg.rgb, &mut w.photo);

@@ -41,6 +41,10 @@ pub struct Settings {
     pub absgrad: bool,
     /// Run the f32 path's tile kernels on this GPU (`fast::gpu`); None: on the CPU.
     pub gpu: Option<std::sync::Arc<crate::fast::gpu::Raster>>,
+    /// Leave the colour map unclamped, so that it passes gradient everywhere (3DGS and 2DGS
+    /// train on the rasteriser's unclamped colour and clamp only images they save); false:
+    /// clamped to [0, 1], no gradient where clipped.
+    pub unclamped: bool,
 }
 
 impl Settings {
@@ -75,6 +79,8 @@ pub struct Render {
     // Saved for backward: the projections, and the per-pixel state of whichever path ran.
     pub(crate) proj: Vec<Proj>,
     pub(crate) bg: [f64; 3],
+    /// `Settings::unclamped` of the render.
+    pub(crate) unclamped: bool,
     reference: Option<Saved64>,
     pub(crate) fast: Option<Box<crate::fast::Saved>>,
 }
@@ -175,20 +181,27 @@ fn bin(proj: &[Proj], w: usize, h: usize) -> Vec<Vec<u32>> {
 
 /// A pixel's colour (background behind what is left of the transmittance `t`, clipped to
 /// [0, 1]) and 2DGS distortion W S2 - S1^2 from its accumulated channels; both paths' maps.
-pub(crate) fn finish_pixel(acc: &[f64; CH], t: f64, bg: [f64; 3]) -> ([f64; 3], f64) {
-    let rgb = [0, 1, 2].map(|c| (acc[c] + t * bg[c]).clamp(0.0, 1.0));
+pub(crate) fn finish_pixel(acc: &[f64; CH], t: f64, bg: [f64; 3], unclamped: bool) -> ([f64; 3], f64) {
+    let rgb = [0, 1, 2].map(|c| {
+        let v = acc[c] + t * bg[c];
+        if unclamped {
+            v
+        } else {
+            v.clamp(0.0, 1.0)
+        }
+    });
     (rgb, acc[3] * acc[9] - acc[8] * acc[8])
 }
 
 /// The loss gradient of pixel i with respect to its accumulated channels and its median
 /// depth, from the output gradients (colour clipped to [0, 1] passes none): what both paths'
 /// backward walks start from.
-pub(crate) fn pixel_grads(acc: &[f64; CH], t: f64, bg: [f64; 3], dr: &RenderGrad, i: usize) -> ([f64; CH], f64) {
+pub(crate) fn pixel_grads(acc: &[f64; CH], t: f64, bg: [f64; 3], unclamped: bool, dr: &RenderGrad, i: usize) -> ([f64; CH], f64) {
     let get = |v: &Vec<f64>, i: usize| if v.is_empty() { 0.0 } else { v[i] };
     let mut gc = [0.0; CH];
     for c in 0..3 {
         let v = acc[c] + t * bg[c];
-        if (0.0..=1.0).contains(&v) && !dr.rgb.is_empty() {
+        if (unclamped || (0.0..=1.0).contains(&v)) && !dr.rgb.is_empty() {
             gc[c] = dr.rgb[3 * i + c];
         }
         gc[5 + c] = get(&dr.normal_sum, 3 * i + c);
@@ -222,9 +235,9 @@ pub fn render_into(g: &Gaussians, cam: &Camera, s: &Settings, r: &mut Render) {
 
 /// `r` resized for a w x h render holding `proj`, its maps left for the caller to overwrite
 /// in full.
-pub(crate) fn reuse_render(r: &mut Render, proj: Vec<Proj>, w: usize, h: usize, bg: [f64; 3]) {
+pub(crate) fn reuse_render(r: &mut Render, proj: Vec<Proj>, w: usize, h: usize, s: &Settings) {
     let n = w * h;
-    (r.width, r.height, r.proj, r.bg, r.reference) = (w, h, proj, bg, None);
+    (r.width, r.height, r.proj, r.bg, r.unclamped, r.reference) = (w, h, proj, s.background, s.unclamped, None);
     for (v, k) in
         [(&mut r.rgb, 3), (&mut r.alpha, 1), (&mut r.depth_sum, 1), (&mut r.median, 1), (&mut r.normal_sum, 3), (&mut r.distortion, 1)]
     {
@@ -246,6 +259,7 @@ pub(crate) fn empty_render(proj: Vec<Proj>, w: usize, h: usize, bg: [f64; 3]) ->
         distortion: vec![0.0; n],
         proj,
         bg,
+        unclamped: false,
         reference: None,
         fast: None,
     }
@@ -314,10 +328,11 @@ fn render_reference(proj: Vec<Proj>, cam: &Camera, s: &Settings) -> Render {
         .collect();
     let n = w * h;
     let mut r = empty_render(proj, w, h, s.background);
+    r.unclamped = s.unclamped;
     let mut sv = Saved64 { acc: vec![[0.0; CH]; n], final_t: vec![1.0; n], last: vec![0; n], median_idx: vec![u32::MAX; n], tiles };
     for tile in per_tile {
         for (i, acc, t, last, mi, med) in tile {
-            let (rgb, distortion) = finish_pixel(&acc, t, s.background);
+            let (rgb, distortion) = finish_pixel(&acc, t, s.background, s.unclamped);
             for c in 0..3 {
                 r.rgb[3 * i + c] = rgb[c];
                 r.normal_sum[3 * i + c] = acc[5 + c];
@@ -412,7 +427,7 @@ fn backward_reference(g: &Gaussians, r: &Render, sv: &Saved64, dr: &RenderGrad) 
             let mut suffixes = vec![[0.0; CH]; np];
             for j in 0..np {
                 let i = (rect[2] + j / tile_w) * w + rect[0] + j % tile_w;
-                (gcs[j], gmeds[j]) = pixel_grads(&sv.acc[i], sv.final_t[i], r.bg, dr, i);
+                (gcs[j], gmeds[j]) = pixel_grads(&sv.acc[i], sv.final_t[i], r.bg, r.unclamped, dr, i);
                 live[j] = !(gcs[j].iter().all(|&v| v == 0.0) && gmeds[j] == 0.0);
                 ts[j] = sv.final_t[i];
                 for c in 0..3 {

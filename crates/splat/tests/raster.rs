@@ -315,3 +315,49 @@ fn low_pass_centre_follows_the_2dgs_formula() {
     }
     assert!(checked > 150);
 }
+
+#[test]
+fn unclamped_colour_overshoots_and_passes_its_gradient() {
+    // Bright splats (colour 0.5 + C0 * 1.5 ~ 0.92 plus the higher bands) over a white
+    // background: the composited colour exceeds 1 where they are semi-transparent. 3DGS trains
+    // on that unclamped colour; its gradient must match finite differences there too.
+    let c = cam(28, 20);
+    let g0 = random_scene(5, 21, 3, 0.6);
+    let mut g = g0.clone();
+    g.sh.iter_mut().for_each(|s| s[0] = [1.5; 3]);
+    for precision in [uf_splat::Precision::F64, uf_splat::Precision::F32] {
+        let s = Settings { unclamped: true, precision, ..Settings::reference([1.0; 3]) };
+        let r = render(&g, &c, &s);
+        assert!(r.rgb.iter().any(|&v| v > 1.0 + 1e-3), "{precision:?}: no overshoot to test");
+        let clamped = render(&g, &c, &Settings { unclamped: false, ..s.clone() });
+        assert!(clamped.rgb.iter().all(|&v| (0.0..=1.0).contains(&v)));
+        // L = sum of rgb: every overshooting pixel contributes.
+        let n = r.width * r.height;
+        let wg = RenderGrad { rgb: vec![1.0; 3 * n], ..Default::default() };
+        let grads = backward(&g, &c, &r, &wg);
+        let f = |g2: &Gaussians| render(g2, &c, &s).rgb.iter().sum::<f64>();
+        // f32 path: central differences of its own f32 forward need a larger step and bound.
+        let (h, tol) = if precision == uf_splat::Precision::F64 { (1e-6, 1e-4) } else { (1e-3, 2e-2) };
+        for i in 0..g.len() {
+            for (name, analytic, set) in [
+                (
+                    "opacity",
+                    grads[i].opacity,
+                    Box::new(move |g: &mut Gaussians, d: f64| g.opacity[i] += d) as Box<dyn Fn(&mut Gaussians, f64)>,
+                ),
+                ("sh dc", grads[i].sh[0][1], Box::new(move |g: &mut Gaussians, d: f64| g.sh[i][0][1] += d)),
+            ] {
+                let (mut p, mut m) = (g.clone(), g.clone());
+                set(&mut p, h);
+                set(&mut m, -h);
+                let fd = (f(&p) - f(&m)) / (2.0 * h);
+                let err = (fd - analytic).abs() / fd.abs().max(analytic.abs()).max(1e-2);
+                assert!(err < tol, "{precision:?} {name}[{i}]: analytic {analytic} vs fd {fd}");
+            }
+        }
+        // Clamped, the same sum passes less gradient to the colour: the clipped pixels pass none.
+        let gc = backward(&g, &c, &clamped, &wg);
+        let total = |gs: &[uf_splat::ParamGrad]| gs.iter().map(|p| p.sh[0][1].abs()).sum::<f64>();
+        assert!(total(&gc) < total(&grads), "{precision:?}");
+    }
+}

@@ -147,7 +147,7 @@ pub(crate) fn render_into(proj: Vec<Proj>, cam: &Camera, s: &Settings, r: &mut R
     };
     sv.simd = simd;
     sv.absgrad = s.absgrad;
-    reuse_render(r, proj, w, h, s.background);
+    reuse_render(r, proj, w, h, s);
     write_maps(r, &sv.tiles, s.background);
     r.fast = Some(sv);
 }
@@ -191,7 +191,7 @@ fn write_maps(r: &mut Render, tiles: &[Box<TileState>], bg: [f64; 3]) {
                 for l in 0..rect.cols {
                     let i = rr * w + rect.ox + l;
                     let acc = pixel_acc(st, rr, l);
-                    let (c3, distortion) = finish_pixel(&acc, st.t[rr][l] as f64, bg);
+                    let (c3, distortion) = finish_pixel(&acc, st.t[rr][l] as f64, bg, r.unclamped);
                     for c in 0..3 {
                         rgb[3 * i + c] = c3[c];
                         normal[3 * i + c] = acc[5 + c];
@@ -219,7 +219,7 @@ fn tile_grad(ti: usize, r: &Render, st: &TileState, dr: &RenderGrad, g: &mut Til
     for rr in 0..rect.rows {
         for l in 0..rect.cols {
             let i = (rect.oy + rr) * w + rect.ox + l;
-            let (gc, gmed) = pixel_grads(&pixel_acc(st, rr, l), st.t[rr][l] as f64, r.bg, dr, i);
+            let (gc, gmed) = pixel_grads(&pixel_acc(st, rr, l), st.t[rr][l] as f64, r.bg, r.unclamped, dr, i);
             for c in 0..CH {
                 g.gc[c][rr][l] = gc[c] as f32;
             }
