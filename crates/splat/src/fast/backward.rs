@@ -153,22 +153,28 @@ fn accumulate<const N: usize, const ABS: bool>(
         let inv_one_m = 1.0 / (1.0 - h.alpha);
         let tb = row.t[l] * inv_one_m;
         let w = h.alpha * tb;
+        // Sums of terms that are finite in every lane take them zeroed rather than selected
+        // (see `forward::composite`: a selected sum is a masked load and store on AVX2), so
+        // x + 0 * y = x and the results are bit-identical. The intersection's terms below can
+        // overflow in lanes far from the splat and stay selected.
+        let okf = ok as u32 as f32;
+        let wk = w * okf;
         let (f, dm) = channels(&f_const, h.z);
         let m = f[8];
         let mut dalpha = 0.0f32;
         for c in 0..CH {
             dalpha += row.gc[c][l] * (tb * f[c] - row.suffix[c][l] * inv_one_m);
-            row.suffix[c][l] += if ok { w * f[c] } else { 0.0 };
+            row.suffix[c][l] += wk * f[c];
         }
         for c in 0..3 {
-            acc[c][l] += if ok { w * row.gc[c][l] } else { 0.0 };
-            acc[3 + c][l] += if ok { w * row.gc[5 + c][l] } else { 0.0 };
+            acc[c][l] += wk * row.gc[c][l];
+            acc[3 + c][l] += wk * row.gc[5 + c][l];
         }
         let gc = |c: usize| row.gc[c][l];
         let mut dz = w * (gc(4) + gc(8) * dm + gc(9) * 2.0 * m * dm);
         dz += if row.med_idx[l] == kk { row.gmed[l] } else { 0.0 };
         let drho = if h.live { -0.5 * h.alpha * dalpha } else { 0.0 };
-        acc[6][l] += if ok && h.live { dalpha * h.g } else { 0.0 };
+        acc[6][l] += if h.live { dalpha * h.g } else { 0.0 } * okf;
         // Through the ray-splat intersection (u, v) = (q0, q1) / q2, q = hu x hv.
         let ok3 = ok && h.use3d;
         let du = 2.0 * h.u * drho + dz * s.t2[0];

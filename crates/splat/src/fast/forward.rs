@@ -102,10 +102,15 @@ fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f3
         let contrib = ok && !end;
         ended += end as u32;
         v.active[i] = if end { 0.0 } else { v.active[i] };
-        let w = a * t;
+        // The weight is zeroed rather than the sum selected: `acc += if c { x } else { 0 }`
+        // compiles to a masked load and store on AVX2, and the next splat's load of the same
+        // pixels then waits on that store (no store forwarding from a masked store); on an
+        // AMD EPYC those loads held a fifth of the forward. x + 0 * f = x for the finite
+        // f here, and no sum is ever -0, so the result is bit-identical.
+        let w = if contrib { a * t } else { 0.0 };
         let (f, _) = channels(&f_const, zi);
         for c in 0..CH {
-            v.acc[c][i] += if contrib { w * f[c] } else { 0.0 };
+            v.acc[c][i] += w * f[c];
         }
         let median = contrib && t > 0.5;
         v.med[i] = if median { zi } else { v.med[i] };
