@@ -177,24 +177,32 @@ fn accumulate<const N: usize, const ABS: bool>(
         acc[6][l] += if h.live { dalpha * h.g } else { 0.0 } * okf;
         // Through the ray-splat intersection (u, v) = (q0, q1) / q2, q = hu x hv.
         let ok3 = ok && h.use3d;
-        let du = 2.0 * h.u * drho + dz * s.t2[0];
-        let dv = 2.0 * h.v * drho + dz * s.t2[1];
+        // Where no intersection counts, its inputs can be huge or infinite (lanes far from a
+        // degenerate splat); zeroed there (selects in registers), the terms below are finite
+        // zeros in those lanes and the sums can take them without a select.
+        let keep = |x: f32| if ok3 { x } else { 0.0 };
+        let (u, v, dz3) = (keep(h.u), keep(h.v), keep(dz));
+        let (q, hu, hv3) = (h.q.map(keep), h.hu.map(keep), hv.map(keep));
+        let ok3f = ok3 as u32 as f32;
+        let du = keep(2.0 * h.u * drho + dz * s.t2[0]);
+        let dv = keep(2.0 * h.v * drho + dz * s.t2[1]);
         let inv = 1.0 / if ok3 { h.q[2] } else { 1.0 };
-        let dq = [du * inv, dv * inv, -(du * h.q[0] + dv * h.q[1]) * inv * inv];
-        let dhu = [hv[1] * dq[2] - hv[2] * dq[1], hv[2] * dq[0] - hv[0] * dq[2], hv[0] * dq[1] - hv[1] * dq[0]];
-        let dhv = [dq[1] * h.hu[2] - dq[2] * h.hu[1], dq[2] * h.hu[0] - dq[0] * h.hu[2], dq[0] * h.hu[1] - dq[1] * h.hu[0]];
-        let direct = [dz * h.u, dz * h.v, dz];
+        let dq = [du * inv, dv * inv, -(du * q[0] + dv * q[1]) * inv * inv];
+        let dhu = [hv3[1] * dq[2] - hv3[2] * dq[1], hv3[2] * dq[0] - hv3[0] * dq[2], hv3[0] * dq[1] - hv3[1] * dq[0]];
+        let dhv = [dq[1] * hu[2] - dq[2] * hu[1], dq[2] * hu[0] - dq[0] * hu[2], dq[0] * hu[1] - dq[1] * hu[0]];
+        let direct = [dz3 * u, dz3 * v, dz3];
         for c in 0..3 {
-            acc[7 + c][l] += if ok3 { -dhu[c] } else { 0.0 };
-            acc[10 + c][l] += if ok3 { -dhv[c] } else { 0.0 };
-            acc[13 + c][l] += if ok3 { direct[c] + dx * dhu[c] + dy * dhv[c] } else { 0.0 };
+            acc[7 + c][l] += -dhu[c] * ok3f;
+            acc[10 + c][l] += -dhv[c] * ok3f;
+            acc[13 + c][l] += (direct[c] + dx * dhu[c] + dy * dhv[c]) * ok3f;
         }
         // Through the low-pass disc rho = 2 |x - c|^2 at depth t22 (slot 15: t2's third).
         let ok2 = ok && !h.use3d;
+        let ok2f = ok2 as u32 as f32;
         let dc = [-4.0 * drho * dx, -4.0 * drho * dy];
-        acc[15][l] += if ok2 { dz } else { 0.0 };
-        acc[16][l] += if ok2 { dc[0] } else { 0.0 };
-        acc[17][l] += if ok2 { dc[1] } else { 0.0 };
+        acc[15][l] += dz * ok2f;
+        acc[16][l] += dc[0] * ok2f;
+        acc[17][l] += dc[1] * ok2f;
         // The pixel's own part of the centre gradient, in absolute value (one branch per pixel).
         if ABS {
             acc[18][l] += if ok3 {
@@ -212,7 +220,8 @@ fn accumulate<const N: usize, const ABS: bool>(
                 0.0
             };
         }
-        row.t[l] = if ok { tb } else { row.t[l] };
+        // t / (1 - alpha) where the splat counts, t otherwise: a product, not a selected store.
+        row.t[l] *= if ok { inv_one_m } else { 1.0 };
     }
 }
 

@@ -116,7 +116,8 @@ fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f3
         v.med[i] = if median { zi } else { v.med[i] };
         v.med_idx[i] = if median { kk } else { v.med_idx[i] };
         v.last[i] = if contrib { kk + 1 } else { v.last[i] };
-        v.t[i] = if contrib { test_t } else { t };
+        // test_t = t (1 - a) where the splat counts, t otherwise: a product, not a selected store.
+        v.t[i] = t * if contrib { 1.0 - a } else { 1.0 };
     }
     ended
 }
