@@ -153,10 +153,10 @@ fn accumulate<const N: usize, const ABS: bool>(
         let inv_one_m = 1.0 / (1.0 - h.alpha);
         let tb = row.t[l] * inv_one_m;
         let w = h.alpha * tb;
-        // Sums of terms that are finite in every lane take them zeroed rather than selected
-        // (see `forward::composite`: a selected sum is a masked load and store on AVX2), so
-        // x + 0 * y = x and the results are bit-identical. The intersection's terms below can
-        // overflow in lanes far from the splat and stay selected.
+        // Sums take their terms zeroed rather than selected (see `forward::composite`: a
+        // selected sum is a masked load and store on AVX2). Every term is finite in every lane
+        // (the intersection's inputs are zeroed below where it does not count), so
+        // x + 0 * y = x and the results are bit-identical.
         let okf = ok as u32 as f32;
         let wk = w * okf;
         let (f, dm) = channels(&f_const, h.z);
