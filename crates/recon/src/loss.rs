@@ -4,6 +4,12 @@
 
 use uf_metrics::image::{gaussian_kernel as kernel, refl};
 
+/// `v` as `n` zeros, reusing its allocation (the losses' gradient and working maps).
+pub(crate) fn zeroed(v: &mut Vec<f64>, n: usize) {
+    v.clear();
+    v.resize(n, 0.0);
+}
+
 /// The filter's working rows, kept across calls.
 #[derive(Clone, Default)]
 struct FilterBuffers {
@@ -27,10 +33,6 @@ fn filter_into(src: &[f64], w: usize, h: usize, adjoint: bool, out: &mut Vec<f64
     b.row.clear();
     b.row.extend((0..ph).map(|y| refl(y as isize - 5, h)));
     let (col, row) = (&b.col, &b.row);
-    let zeroed = |v: &mut Vec<f64>, n: usize| {
-        v.clear();
-        v.resize(n, 0.0);
-    };
     zeroed(&mut b.t, w * ph);
     zeroed(out, w * h);
     zeroed(&mut b.padded, pw);
@@ -80,8 +82,10 @@ fn filter(src: &[f64], w: usize, h: usize, adjoint: bool) -> Vec<f64> {
 /// One channel's maps in `ssim_channel`, kept across calls.
 #[derive(Clone, Default)]
 struct ChannelBuffers {
-    /// x, y, x^2, y^2, xy; their filtered means; the three adjoint inputs and outputs.
-    maps: [Vec<f64>; 16],
+    /// x, y, x^2, y^2, xy; their filtered means; the three adjoint inputs; two adjoint outputs.
+    maps: [Vec<f64>; 15],
+    /// d(mean SSIM)/dx (first the third adjoint output).
+    grad: Vec<f64>,
     filter: FilterBuffers,
 }
 
@@ -92,12 +96,13 @@ pub struct PhotoBuffers {
 }
 
 /// Mean SSIM of channel c of two h x w x 3 images (x rendered, y the target); d(mean SSIM)/dx
-/// is left in `b.maps[15]`.
+/// is left in `b.grad`.
 fn ssim_channel(render: &[f64], target: &[f32], c: usize, w: usize, h: usize, b: &mut ChannelBuffers) -> f64 {
     let (c1, c2) = (0.01f64.powi(2), 0.03f64.powi(2));
     let np = w * h;
     let n = np as f64;
-    let [x, y, xx, yy, xy, mx, my, exx, eyy, exy, dmx, dexx, dexy, gm, gxx, g] = &mut b.maps;
+    let [x, y, xx, yy, xy, mx, my, exx, eyy, exy, dmx, dexx, dexy, gm, gxx] = &mut b.maps;
+    let g = &mut b.grad;
     for (v, f) in [(&mut *x, 0), (&mut *y, 1), (&mut *xx, 2), (&mut *yy, 3), (&mut *xy, 4)] {
         v.clear();
         v.extend((0..np).map(|i| {
@@ -143,8 +148,7 @@ pub fn photometric(render: &[f64], target: &[f32], w: usize, h: usize, lambda: f
 /// loop that keeps both allocates nothing per view.
 pub fn photometric_into(render: &[f64], target: &[f32], w: usize, h: usize, lambda: f64, g: &mut Vec<f64>, b: &mut PhotoBuffers) -> f64 {
     let n = render.len() as f64;
-    g.clear();
-    g.resize(render.len(), 0.0);
+    zeroed(g, render.len());
     let mut l1 = 0.0;
     for i in 0..render.len() {
         let d = render[i] - target[i] as f64;
@@ -157,7 +161,7 @@ pub fn photometric_into(render: &[f64], target: &[f32], w: usize, h: usize, lamb
     let mut ssim = 0.0;
     for (c, (s, cb)) in per.iter().zip(&b.ch).enumerate() {
         ssim += s / 3.0;
-        let gs = &cb.maps[15];
+        let gs = &cb.grad;
         for i in 0..w * h {
             g[3 * i + c] -= lambda * gs[i] / 3.0;
         }
@@ -183,10 +187,8 @@ pub fn depth_l1_into(
     gd: &mut Vec<f64>,
     ga: &mut Vec<f64>,
 ) -> f64 {
-    for v in [&mut *gd, &mut *ga] {
-        v.clear();
-        v.resize(depth_sum.len(), 0.0);
-    }
+    zeroed(gd, depth_sum.len());
+    zeroed(ga, depth_sum.len());
     let valid = target.iter().zip(alpha).filter(|(&t, &a)| t > 0.0 && a > 0.05).count().max(1) as f64;
     let mut l = 0.0;
     for i in 0..depth_sum.len() {

@@ -8,6 +8,7 @@
 //!
 //! Gradients go to the rendered normal sum, depth sum and alpha.
 
+use crate::loss::zeroed;
 use uf_geom::depth_normals::{depth_normals, depth_normals_backward, depth_normals_into};
 use uf_geom::{DMat3, DVec3};
 
@@ -92,10 +93,6 @@ pub fn normal_terms_into(m: &Maps, prior: Option<Prior>, v: &View, wt: NormalWei
     let world = |i: usize| nd[i].map(|(v, _)| -(rot * v));
     let nr = |i: usize| DVec3::new(normal_sum[3 * i], normal_sum[3 * i + 1], normal_sum[3 * i + 2]);
     let mut loss = 0.0;
-    let zeroed = |v: &mut Vec<f64>, n: usize| {
-        v.clear();
-        v.resize(n, 0.0);
-    };
     let g_nr = &mut out.normal_sum;
     zeroed(g_nr, 3 * np);
     g_nd.clear();

@@ -60,12 +60,6 @@ pub fn fade(g: &mut Gaussians, fac: &[f64]) {
     }
 }
 
-/// `fade` by value.
-pub fn faded(mut g: Gaussians, fac: &[f64]) -> Gaussians {
-    fade(&mut g, fac);
-    g
-}
-
 /// Chains opacity gradients through `fade`: d logit(s f) / d o = (1 - s) / (1 - s f), with s =
 /// sigmoid(o) of the unfaded logits `opacity`.
 pub fn fade_backward(dg: &mut [ParamGrad], opacity: &[f64], fac: &[f64]) {
