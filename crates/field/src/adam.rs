@@ -120,6 +120,23 @@ impl Adam {
                 // arithmetic per element as below.
                 const BLOCK: usize = 1024;
                 let (stride, off) = (rt.stride, rt.offset);
+                if stride == w && off == 0 && w <= MAX_FLAT_WIDTH {
+                    // Rows packed end to end (every per-splat tensor): each row's columns in one
+                    // zipped loop over equal-length slices, which the compiler vectorises (the
+                    // strided form below stayed scalar: 13 % of a lego step, session 16).
+                    let mut lrc = [lr0; MAX_FLAT_WIDTH];
+                    lrc[at..w].fill(lr1);
+                    let lrc = &lrc[..w];
+                    (rt.param.par_chunks_mut(BLOCK * w).zip(m.par_chunks_mut(BLOCK * w)).zip(v.par_chunks_mut(BLOCK * w)))
+                        .zip(rt.grad.par_chunks(BLOCK * w))
+                        .for_each(|(((p, m), v), g)| {
+                            let k = Moments { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.eps, bc1, bc2, grad_scale };
+                            for (((p, m), v), g) in p.chunks_exact_mut(w).zip(m.chunks_exact_mut(w)).zip(v.chunks_exact_mut(w)).zip(g.chunks_exact(w)) {
+                                packed_row(p, m, v, g, lrc, k);
+                            }
+                        });
+                    return;
+                }
                 (rt.param.par_chunks_mut(BLOCK * stride).zip(m.par_chunks_mut(BLOCK * w)).zip(v.par_chunks_mut(BLOCK * w)))
                     .zip(rt.grad.par_chunks(BLOCK * w))
                     .for_each(|(((p, m), v), g)| {
@@ -133,6 +150,16 @@ impl Adam {
                             }
                         }
                     });
+                return;
+            }
+            if w <= MAX_FLAT_WIDTH {
+                let mut lrc = [lr0; MAX_FLAT_WIDTH];
+                lrc[at..w].fill(lr1);
+                let k = Moments { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.eps, bc1, bc2, grad_scale };
+                for (j, &r) in rows.iter().enumerate() {
+                    let p = &mut rt.param[r * rt.stride + rt.offset..][..w];
+                    packed_row(p, &mut m[r * w..(r + 1) * w], &mut v[r * w..(r + 1) * w], &rt.grad[j * w..(j + 1) * w], &lrc[..w], k);
+                }
                 return;
             }
             for (j, &r) in rows.iter().enumerate() {
@@ -152,6 +179,34 @@ impl Adam {
         });
     }
 }
+
+/// The constants of one Adam step (`update_rows`'s `one`, as plain values so that the row loop
+/// below holds no pointer the compiler must assume its stores may change).
+#[derive(Clone, Copy)]
+struct Moments {
+    beta1: f64,
+    beta2: f64,
+    eps: f64,
+    bc1: f64,
+    bc2: f64,
+    grad_scale: f64,
+}
+
+/// One packed row: the same arithmetic per element as `update_rows`'s `one`.
+#[inline(never)]
+fn packed_row<S: Real>(p: &mut [S], m: &mut [f64], v: &mut [f64], g: &[S], lr: &[f64], k: Moments) {
+    let n = p.len();
+    let (m, v, g, lr) = (&mut m[..n], &mut v[..n], &g[..n], &lr[..n]);
+    for i in 0..n {
+        let gi = g[i].to_f64() * k.grad_scale;
+        m[i] = k.beta1 * m[i] + (1.0 - k.beta1) * gi;
+        v[i] = k.beta2 * v[i] + (1.0 - k.beta2) * gi * gi;
+        p[i] -= S::from_f64(lr[i] * (m[i] / k.bc1) / ((v[i] / k.bc2).sqrt() + k.eps));
+    }
+}
+
+/// Widest row `update_rows` takes through its packed-rows loop (3 x 16 SH coefficients).
+const MAX_FLAT_WIDTH: usize = 48;
 
 /// Columns `offset..offset + width` of every `stride`-wide row of `param`, with compact
 /// gradients for the updated rows (`Adam::update_rows`).
