@@ -131,7 +131,9 @@ impl Adam {
                         .zip(rt.grad.par_chunks(BLOCK * w))
                         .for_each(|(((p, m), v), g)| {
                             let k = Moments { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.eps, bc1, bc2, grad_scale };
-                            for (((p, m), v), g) in p.chunks_exact_mut(w).zip(m.chunks_exact_mut(w)).zip(v.chunks_exact_mut(w)).zip(g.chunks_exact(w)) {
+                            for (((p, m), v), g) in
+                                p.chunks_exact_mut(w).zip(m.chunks_exact_mut(w)).zip(v.chunks_exact_mut(w)).zip(g.chunks_exact(w))
+                            {
                                 packed_row(p, m, v, g, lrc, k);
                             }
                         });

@@ -71,7 +71,16 @@ pub struct TrainConfig {
     /// Pixel stride of the initialisation from per-camera reference depth maps (scenes without
     /// reference points: the synth scenes' simulated references), as before this setting existed.
     pub reference_stride: usize,
+    /// Highest SH degree (3DGS: 3).
     pub max_sh_degree: usize,
+    /// Training cameras asked per SH coefficient of a colour channel (ours; 0 = off, as in the
+    /// `official` / `paper` presets): the degree stops at the highest l whose (l + 1)^2
+    /// coefficients have this many cameras each, since a view-dependent colour is fit from the
+    /// directions a surface is seen from. 2 gives degree 0 for 3-7 cameras, 1 for 8-17, 2 for
+    /// 18-31 and 3 from 32 (lego's 100 views). On the 4-camera demo scene degree 0 scores
+    /// +0.3 dB held out over degree 3, where the extra bands fit the four views' colours
+    /// (docs/BENCHMARKS.md, session 16).
+    pub sh_cameras_per_coefficient: f64,
     /// Raise the SH degree every N reference iterations (3DGS: 1000).
     pub sh_interval: usize,
     /// Adaptive density control (3DGS / 2DGS `densify_and_prune`) from 500 until 15,000
@@ -120,6 +129,12 @@ pub struct TrainConfig {
     pub lr_scaling: f64,
     pub lr_opacity: f64,
     pub lr_sh: f64,
+    /// SH coefficients above degree 0. 3DGS: the DC rate / 20 (1.25e-4, the `official` and
+    /// `paper` presets), for 30,000 iterations with degree 3 from 3,000; Adam moves a
+    /// coefficient by about its rate per step, so in a schedule of a few thousand the bands
+    /// barely leave zero. Default: the DC rate, +0.55 dB on lego at 1,500 iterations and +0.48
+    /// at 5,000 (docs/BENCHMARKS.md, session 16); the highlights of lego's side views need it.
+    pub lr_sh_rest: f64,
     /// A schedule shorter than 3DGS's 30,000 iterations multiplies the per-splat learning
     /// rates above by (30,000 / iterations)^this (never below 1): Adam moves a parameter by
     /// about lr per step, so a tenth of the steps at 3DGS's rates covers a tenth of the ground
@@ -174,6 +189,7 @@ impl Default for TrainConfig {
             random_init: 100_000,
             reference_stride: 8,
             max_sh_degree: 3,
+            sh_cameras_per_coefficient: 2.0,
             sh_interval: 1_000,
             densify_from: 500,
             densify_until: 15_000,
@@ -193,6 +209,7 @@ impl Default for TrainConfig {
             lr_scaling: 5e-3,
             lr_opacity: 5e-2,
             lr_sh: 2.5e-3,
+            lr_sh_rest: 2.5e-3,
             lr_short_schedule_exponent: 0.0,
             lr_grid: 1.6e-3,
             lr_grid_final: 1.6e-4,
@@ -241,6 +258,8 @@ impl TrainConfig {
                 max_opacity_logit: None,
                 lr_short_schedule_exponent: 0.0,
                 unclamped_colour: true,
+                lr_sh_rest: 2.5e-3 / 20.0,
+                sh_cameras_per_coefficient: 0.0,
                 deform: crate::deformation::DeformSizes::four_dgaussians(),
                 ..TrainConfig::default()
             }),
@@ -285,6 +304,18 @@ impl TrainConfig {
     /// (`lr_short_schedule_exponent`).
     pub fn lr_factor(&self) -> f64 {
         (REFERENCE_ITERATIONS as f64 / self.iterations.max(1) as f64).max(1.0).powf(self.lr_short_schedule_exponent)
+    }
+
+    /// The SH degree a scene with `cameras` training cameras trains up to
+    /// (`sh_cameras_per_coefficient`, never above `max_sh_degree`).
+    pub fn sh_degree_for(&self, cameras: usize) -> usize {
+        if self.sh_cameras_per_coefficient <= 0.0 {
+            return self.max_sh_degree;
+        }
+        (0..=self.max_sh_degree)
+            .rev()
+            .find(|&l| ((l + 1) * (l + 1)) as f64 * self.sh_cameras_per_coefficient <= cameras as f64)
+            .unwrap_or(0)
     }
 
     /// Iterations between density-control rounds with `views` training views.
@@ -360,6 +391,7 @@ impl TrainConfig {
             ("depth_normal_prior_weight", self.depth_normal_prior_weight),
             ("dynamic_depth_tol", self.dynamic_depth_tol),
             ("dynamic_colour_tol", self.dynamic_colour_tol),
+            ("sh_cameras_per_coefficient", self.sh_cameras_per_coefficient),
         ] {
             nonneg(n, v)?;
         }
@@ -371,6 +403,7 @@ impl TrainConfig {
             ("lr_scaling", self.lr_scaling),
             ("lr_opacity", self.lr_opacity),
             ("lr_sh", self.lr_sh),
+            ("lr_sh_rest", self.lr_sh_rest),
             ("lr_grid", self.lr_grid),
             ("lr_grid_final", self.lr_grid_final),
             ("lr_deform", self.lr_deform),
@@ -434,6 +467,18 @@ mod tests {
         let e = TrainConfig::from_toml_over(&off, "\n\nno_such = 1\n").unwrap_err();
         assert!(e.contains("line 3") && e.contains("no_such"), "{e}");
         assert!(TrainConfig::from_toml_over(&off, "iterations = \"many\"\n").is_err());
+    }
+
+    #[test]
+    fn sh_degree_follows_the_camera_count() {
+        // (l + 1)^2 coefficients x 2 cameras each: 1 -> 2, 4 -> 8, 9 -> 18, 16 -> 32 cameras.
+        let d = TrainConfig::default();
+        let by = |n| d.sh_degree_for(n);
+        assert_eq!([by(1), by(4), by(7), by(8), by(17), by(18), by(31), by(32), by(100)], [0, 0, 0, 1, 1, 2, 2, 3, 3]);
+        assert_eq!(TrainConfig { max_sh_degree: 1, ..Default::default() }.sh_degree_for(100), 1);
+        // Off (the official and paper presets): the maximum whatever the count.
+        let off = TrainConfig::preset("official").unwrap();
+        assert_eq!((off.sh_degree_for(4), off.lr_sh_rest), (3, 2.5e-3 / 20.0));
     }
 
     #[test]

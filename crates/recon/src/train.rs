@@ -271,7 +271,7 @@ fn optimizer(cfg: &TrainConfig, extent: f64) -> Adam {
             k * cfg.lr_scaling,
             k * cfg.lr_opacity,
             k * cfg.lr_sh,
-            k * cfg.lr_sh / 20.0,
+            k * cfg.lr_sh_rest,
             cfg.lr_grid * extent,
             cfg.lr_deform * extent,
         ],
@@ -405,7 +405,7 @@ impl Trainer {
     ) -> f64 {
         let cfg = &self.cfg;
         let cam = &scene.cameras[tg.cam];
-        self.gauss.sh_degree = (self.iter / cfg.steps(cfg.sh_interval)).min(cfg.max_sh_degree);
+        self.gauss.sh_degree = (self.iter / cfg.steps(cfg.sh_interval)).min(cfg.sh_degree_for(data.cams.len()));
         // The splats alive at this frame, deformed, their opacity scaled by their lifespan.
         temporal::active_into(&self.life, tg.frame, &mut w.idx, &mut w.fac);
         // Every splat alive at full opacity (a static model): render the model itself rather
