@@ -139,6 +139,24 @@ impl Adam {
                         });
                     return;
                 }
+                if w <= MAX_FLAT_WIDTH {
+                    // Rows with gaps (the SH row of a model below degree 3): the same loop row
+                    // by row.
+                    let mut lrc = [lr0; MAX_FLAT_WIDTH];
+                    lrc[at..w].fill(lr1);
+                    let lrc = &lrc[..w];
+                    let k = Moments { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.eps, bc1, bc2, grad_scale };
+                    (rt.param.par_chunks_mut(BLOCK * stride).zip(m.par_chunks_mut(BLOCK * w)).zip(v.par_chunks_mut(BLOCK * w)))
+                        .zip(rt.grad.par_chunks(BLOCK * w))
+                        .for_each(|(((p, m), v), g)| {
+                            for (((p, m), v), g) in
+                                p.chunks_mut(stride).zip(m.chunks_exact_mut(w)).zip(v.chunks_exact_mut(w)).zip(g.chunks_exact(w))
+                            {
+                                packed_row(&mut p[off..off + w], m, v, g, lrc, k);
+                            }
+                        });
+                    return;
+                }
                 (rt.param.par_chunks_mut(BLOCK * stride).zip(m.par_chunks_mut(BLOCK * w)).zip(v.par_chunks_mut(BLOCK * w)))
                     .zip(rt.grad.par_chunks(BLOCK * w))
                     .for_each(|(((p, m), v), g)| {

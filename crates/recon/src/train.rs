@@ -50,6 +50,10 @@ pub struct Trainer {
     /// Buffers of a step, kept across iterations (not part of a checkpoint).
     #[serde(skip)]
     work: StepBuffers,
+    /// The SH degree this scene trains up to (`TrainConfig::sh_degree_for` its training
+    /// cameras; set by `train`): the optimised SH row holds only its coefficients.
+    #[serde(skip)]
+    sh_max: usize,
 }
 
 /// What a step writes and reads back within one view, sized by the largest view so far: once
@@ -300,8 +304,10 @@ pub fn train(
 ) -> Result<Trainer, Error> {
     cfg.validate().map_err(|e| Error::new(scene.root(), format!("training config: {e}")))?;
     let data = Data::load(scene, &depth, cfg)?;
+    let sh_max = cfg.sh_degree_for(data.cams.len());
     let mut t = match resume {
-        Some(r) => {
+        Some(mut r) => {
+            r.sh_max = sh_max;
             r.check_matches(scene, data.extent)?;
             r
         }
@@ -326,9 +332,11 @@ pub fn train(
                 extent: data.extent,
                 order: Vec::new(),
                 work: StepBuffers::default(),
+                sh_max: 0,
             }
         }
     };
+    t.sh_max = sh_max;
     // A single-frame scene is static 2DGS: no deformation stage.
     let coarse = if scene.frames() == 1 { cfg.iterations } else { (cfg.coarse_fraction * cfg.iterations as f64) as usize };
     let white = cfg.background == [1.0; 3];
@@ -405,7 +413,7 @@ impl Trainer {
     ) -> f64 {
         let cfg = &self.cfg;
         let cam = &scene.cameras[tg.cam];
-        self.gauss.sh_degree = (self.iter / cfg.steps(cfg.sh_interval)).min(cfg.sh_degree_for(data.cams.len()));
+        self.gauss.sh_degree = (self.iter / cfg.steps(cfg.sh_interval)).min(self.sh_max);
         // The splats alive at this frame, deformed, their opacity scaled by their lifespan.
         temporal::active_into(&self.life, tg.frame, &mut w.idx, &mut w.fac);
         // Every splat alive at full opacity (a static model): render the model itself rather
@@ -480,7 +488,7 @@ impl Trainer {
     /// Adam on the splats that took part in this view (`idx`, gradients `dg` in that order;
     /// selective Adam) and on the deformation field (dense; zero gradient in the coarse stage).
     fn step(&mut self, dg: &[ParamGrad], idx: &[usize], dgrad: &DeformGrad, rows: &mut [Vec<f64>; 5]) {
-        let table = params::table(self.cfg.max_sh_degree);
+        let table = params::table(self.sh_max);
         let sh_w = table[params::index("sh")].width;
         let [gm, gq, gs, go, gsh] = rows;
         for v in [&mut *gm, &mut *gq, &mut *gs, &mut *go, &mut *gsh] {
@@ -530,7 +538,7 @@ impl Trainer {
     pub fn densify_and_prune(&mut self) {
         let prune_large = self.iter > self.cfg.opacity_reset_every;
         let out = density::densify_and_prune(&self.gauss, &self.stats, &self.cfg, self.extent, prune_large, &mut self.rng);
-        density::remap_adam(&mut self.adam, &out.src, &params::table(self.cfg.max_sh_degree));
+        density::remap_adam(&mut self.adam, &out.src, &params::table(self.sh_max));
         self.life = out.src.iter().map(|&(i, _)| self.life[i]).collect();
         self.gauss = out.gauss;
         self.stats = Stats::new(self.gauss.len());
@@ -547,7 +555,7 @@ impl Trainer {
     fn check_matches(&self, scene: &Scene, extent: f64) -> Result<(), Error> {
         let n = self.gauss.len();
         let sizes_ok = self.life.len() == n && self.stats.views.len() == n && self.deform.frames == scene.frames().max(1);
-        let table = params::table(self.cfg.max_sh_degree);
+        let table = params::table(self.sh_max);
         let adam_ok =
             self.adam.m.is_empty() || table.iter().enumerate().all(|(k, s)| self.adam.m.get(k).is_some_and(|m| m.len() == s.width * n));
         if !sizes_ok || !adam_ok || (extent - self.extent).abs() > 1e-9 * extent.max(1.0) {
