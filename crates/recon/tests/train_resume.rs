@@ -6,6 +6,13 @@ use uf_recon::{train, DepthSource, TrainConfig, Trainer};
 
 #[test]
 fn resumed_training_continues_the_same_loss_curve() {
+    // The tiny scene's few cameras train SH degree 0 (3 SH columns per splat through Adam);
+    // without the camera rule, degree 3 (3 + 45).
+    resume_case(2.0, 0);
+    resume_case(0.0, 3);
+}
+
+fn resume_case(sh_cameras_per_coefficient: f64, degree: usize) {
     let d = tempfile::tempdir().unwrap();
     let mut sc = uf_synth::SynthConfig::preset("tiny").unwrap();
     sc.seed = 9;
@@ -20,6 +27,7 @@ fn resumed_training_continues_the_same_loss_curve() {
         densify_every: 10,
         opacity_reset_every: 20,
         checkpoint_every: 30,
+        sh_cameras_per_coefficient,
         ..Default::default()
     };
     // The ground-truth depth stands in for an alignment (same layout: depth/<camera>/<frame>.npy),
@@ -44,8 +52,10 @@ fn resumed_training_continues_the_same_loss_curve() {
     let n = done.gauss.len();
     assert_eq!(done.adam.m[0].len(), 3 * n);
     assert_eq!(done.adam.m[3].len(), n);
-    // SH DC plus the coefficients up to degree 3 (3 + 45 per splat) in one tensor.
-    assert_eq!(done.adam.v[4].len(), 48 * n);
+    // SH DC plus the coefficients up to the scene's degree in one tensor.
+    assert_eq!(cfg.sh_degree_for(scene.train_indices().len()), degree, "{} training cameras", scene.train_indices().len());
+    assert_eq!(done.adam.v[4].len(), 3 * (degree + 1) * (degree + 1) * n);
+    assert_eq!(done.gauss.sh_degree, degree);
     assert_eq!(done.rounds.iter().map(|r| r.0).collect::<Vec<_>>(), vec![10, 20]);
     assert_eq!(done.rounds, full.rounds);
     assert_eq!(done.life.len(), n);
