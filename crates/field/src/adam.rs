@@ -98,110 +98,55 @@ impl Adam {
         let (bc1, bc2) = (1.0 - cfg.beta1.powf(t), 1.0 - cfg.beta2.powf(t));
         let step = self.step;
         let lr = |group: usize| cfg.schedule[group].lr(cfg.lr[group], step - 1);
-        // One moment update; returns the parameter step.
-        let one = |m: &mut f64, v: &mut f64, g: f64, lr: f64| {
-            let gi = g * grad_scale;
-            *m = cfg.beta1 * *m + (1.0 - cfg.beta1) * gi;
-            *v = cfg.beta2 * *v + (1.0 - cfg.beta2) * gi * gi;
-            lr * (*m / bc1) / ((*v / bc2).sqrt() + cfg.eps)
+        let k = Moments { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.eps, bc1, bc2, grad_scale };
+        // One row: columns before `at` at the first rate, the rest at the second.
+        let row = |p: &mut [S], m: &mut [f64], v: &mut [f64], g: &[S], at: usize, lr0: f64, lr1: f64| {
+            let (p0, p1) = p.split_at_mut(at);
+            let (m0, m1) = m.split_at_mut(at);
+            let (v0, v1) = v.split_at_mut(at);
+            let (g0, g1) = g.split_at(at);
+            span(p0, m0, v0, g0, lr0, k);
+            span(p1, m1, v1, g1, lr1, k);
         };
         let (ms, md) = self.m.split_at_mut(sparse.len());
         let (vs, vd) = self.v.split_at_mut(sparse.len());
-        sparse.par_iter_mut().zip(ms.par_iter_mut()).zip(vs.par_iter_mut()).enumerate().for_each(|(k, ((rt, m), v))| {
+        sparse.par_iter_mut().zip(ms.par_iter_mut()).zip(vs.par_iter_mut()).enumerate().for_each(|(t, ((rt, m), v))| {
             let (lr0, lr1) = (lr(rt.group), rt.split.map_or(0.0, |(_, g)| lr(g)));
             let at = rt.split.map_or(rt.width, |(c, _)| c);
-            let w = rt.width;
-            assert_eq!(m.len(), rt.param.len() / rt.stride * w, "optimizer state does not match tensor {k}");
-            assert_eq!(rt.grad.len(), rows.len() * w, "gradient rows do not match tensor {k}");
-            let n = rt.param.len() / rt.stride;
+            let (w, stride, off) = (rt.width, rt.stride, rt.offset);
+            assert_eq!(m.len(), rt.param.len() / stride * w, "optimizer state does not match tensor {t}");
+            assert_eq!(rt.grad.len(), rows.len() * w, "gradient rows do not match tensor {t}");
+            let n = rt.param.len() / stride;
             if rows.len() == n && rows.last().is_none_or(|&r| r + 1 == n) {
                 // Every row (a static model: every splat takes part): contiguous row blocks
-                // in parallel, each column range in one loop the compiler vectorises; the same
-                // arithmetic per element as below.
+                // in parallel.
                 const BLOCK: usize = 1024;
-                let (stride, off) = (rt.stride, rt.offset);
-                if stride == w && off == 0 && w <= MAX_FLAT_WIDTH {
-                    // Rows packed end to end (every per-splat tensor): each row's columns in one
-                    // zipped loop over equal-length slices, which the compiler vectorises (the
-                    // strided form below stayed scalar: 13 % of a lego step, session 16).
-                    let mut lrc = [lr0; MAX_FLAT_WIDTH];
-                    lrc[at..w].fill(lr1);
-                    let lrc = &lrc[..w];
-                    (rt.param.par_chunks_mut(BLOCK * w).zip(m.par_chunks_mut(BLOCK * w)).zip(v.par_chunks_mut(BLOCK * w)))
-                        .zip(rt.grad.par_chunks(BLOCK * w))
-                        .for_each(|(((p, m), v), g)| {
-                            let k = Moments { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.eps, bc1, bc2, grad_scale };
-                            for (((p, m), v), g) in
-                                p.chunks_exact_mut(w).zip(m.chunks_exact_mut(w)).zip(v.chunks_exact_mut(w)).zip(g.chunks_exact(w))
-                            {
-                                packed_row(p, m, v, g, lrc, k);
-                            }
-                        });
-                    return;
-                }
-                if w <= MAX_FLAT_WIDTH {
-                    // Rows with gaps (the SH row of a model below degree 3): the same loop row
-                    // by row.
-                    let mut lrc = [lr0; MAX_FLAT_WIDTH];
-                    lrc[at..w].fill(lr1);
-                    let lrc = &lrc[..w];
-                    let k = Moments { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.eps, bc1, bc2, grad_scale };
-                    (rt.param.par_chunks_mut(BLOCK * stride).zip(m.par_chunks_mut(BLOCK * w)).zip(v.par_chunks_mut(BLOCK * w)))
-                        .zip(rt.grad.par_chunks(BLOCK * w))
-                        .for_each(|(((p, m), v), g)| {
-                            for (((p, m), v), g) in
-                                p.chunks_mut(stride).zip(m.chunks_exact_mut(w)).zip(v.chunks_exact_mut(w)).zip(g.chunks_exact(w))
-                            {
-                                packed_row(&mut p[off..off + w], m, v, g, lrc, k);
-                            }
-                        });
-                    return;
-                }
                 (rt.param.par_chunks_mut(BLOCK * stride).zip(m.par_chunks_mut(BLOCK * w)).zip(v.par_chunks_mut(BLOCK * w)))
                     .zip(rt.grad.par_chunks(BLOCK * w))
                     .for_each(|(((p, m), v), g)| {
-                        for (((p, m), v), g) in p.chunks_mut(stride).zip(m.chunks_mut(w)).zip(v.chunks_mut(w)).zip(g.chunks(w)) {
-                            let p = &mut p[off..off + w];
-                            for c in 0..at {
-                                p[c] -= S::from_f64(one(&mut m[c], &mut v[c], g[c].to_f64(), lr0));
-                            }
-                            for c in at..w {
-                                p[c] -= S::from_f64(one(&mut m[c], &mut v[c], g[c].to_f64(), lr1));
-                            }
+                        for (((p, m), v), g) in
+                            p.chunks_mut(stride).zip(m.chunks_exact_mut(w)).zip(v.chunks_exact_mut(w)).zip(g.chunks_exact(w))
+                        {
+                            row(&mut p[off..off + w], m, v, g, at, lr0, lr1);
                         }
                     });
                 return;
             }
-            if w <= MAX_FLAT_WIDTH {
-                let mut lrc = [lr0; MAX_FLAT_WIDTH];
-                lrc[at..w].fill(lr1);
-                let k = Moments { beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.eps, bc1, bc2, grad_scale };
-                for (j, &r) in rows.iter().enumerate() {
-                    let p = &mut rt.param[r * rt.stride + rt.offset..][..w];
-                    packed_row(p, &mut m[r * w..(r + 1) * w], &mut v[r * w..(r + 1) * w], &rt.grad[j * w..(j + 1) * w], &lrc[..w], k);
-                }
-                return;
-            }
             for (j, &r) in rows.iter().enumerate() {
-                for c in 0..w {
-                    let lr = if c < at { lr0 } else { lr1 };
-                    rt.param[r * rt.stride + rt.offset + c] -=
-                        S::from_f64(one(&mut m[r * w + c], &mut v[r * w + c], rt.grad[j * w + c].to_f64(), lr));
-                }
+                let p = &mut rt.param[r * stride + off..][..w];
+                row(p, &mut m[r * w..(r + 1) * w], &mut v[r * w..(r + 1) * w], &rt.grad[j * w..(j + 1) * w], at, lr0, lr1);
             }
         });
-        dense.par_iter_mut().zip(md.par_iter_mut()).zip(vd.par_iter_mut()).enumerate().for_each(|(k, (((p, g, group), m), v))| {
-            let lr = lr(*group);
-            assert_eq!(m.len(), p.len(), "optimizer state does not match tensor {}", sparse.len() + k);
-            for i in 0..p.len() {
-                p[i] -= T::from_f64(one(&mut m[i], &mut v[i], g[i].to_f64(), lr));
-            }
+        dense.par_iter_mut().zip(md.par_iter_mut()).zip(vd.par_iter_mut()).enumerate().for_each(|(t, (((p, g, group), m), v))| {
+            assert_eq!(m.len(), p.len(), "optimizer state does not match tensor {}", sparse.len() + t);
+            span(p, m, v, g, lr(*group), k);
         });
     }
 }
 
-/// The constants of one Adam step (`update_rows`'s `one`, as plain values so that the row loop
-/// below holds no pointer the compiler must assume its stores may change).
+/// The constants of one Adam step, as plain values: the loop in `span` then holds no pointer
+/// the compiler must assume its stores may change, and vectorises (`vsqrtpd` / `vdivpd`; a
+/// closure over the configuration stayed scalar, 13 % of a lego step in session 16).
 #[derive(Clone, Copy)]
 struct Moments {
     beta1: f64,
@@ -212,21 +157,18 @@ struct Moments {
     grad_scale: f64,
 }
 
-/// One packed row: the same arithmetic per element as `update_rows`'s `one`.
+/// One Adam update of equal-length parameters, moments and gradients at one rate.
 #[inline(never)]
-fn packed_row<S: Real>(p: &mut [S], m: &mut [f64], v: &mut [f64], g: &[S], lr: &[f64], k: Moments) {
+fn span<S: Real>(p: &mut [S], m: &mut [f64], v: &mut [f64], g: &[S], lr: f64, k: Moments) {
     let n = p.len();
-    let (m, v, g, lr) = (&mut m[..n], &mut v[..n], &g[..n], &lr[..n]);
+    let (m, v, g) = (&mut m[..n], &mut v[..n], &g[..n]);
     for i in 0..n {
         let gi = g[i].to_f64() * k.grad_scale;
         m[i] = k.beta1 * m[i] + (1.0 - k.beta1) * gi;
         v[i] = k.beta2 * v[i] + (1.0 - k.beta2) * gi * gi;
-        p[i] -= S::from_f64(lr[i] * (m[i] / k.bc1) / ((v[i] / k.bc2).sqrt() + k.eps));
+        p[i] -= S::from_f64(lr * (m[i] / k.bc1) / ((v[i] / k.bc2).sqrt() + k.eps));
     }
 }
-
-/// Widest row `update_rows` takes through its packed-rows loop (3 x 16 SH coefficients).
-const MAX_FLAT_WIDTH: usize = 48;
 
 /// Columns `offset..offset + width` of every `stride`-wide row of `param`, with compact
 /// gradients for the updated rows (`Adam::update_rows`).
