@@ -106,7 +106,10 @@ impl Adam {
             let (v0, v1) = v.split_at_mut(at);
             let (g0, g1) = g.split_at(at);
             span(p0, m0, v0, g0, lr0, k);
-            span(p1, m1, v1, g1, lr1, k);
+            // Most rows have one rate: no second call (one per splat and tensor adds up).
+            if !p1.is_empty() {
+                span(p1, m1, v1, g1, lr1, k);
+            }
         };
         let (ms, md) = self.m.split_at_mut(sparse.len());
         let (vs, vd) = self.v.split_at_mut(sparse.len());
