@@ -332,11 +332,10 @@ pub fn train(
                 extent: data.extent,
                 order: Vec::new(),
                 work: StepBuffers::default(),
-                sh_max: 0,
+                sh_max,
             }
         }
     };
-    t.sh_max = sh_max;
     // A single-frame scene is static 2DGS: no deformation stage.
     let coarse = if scene.frames() == 1 { cfg.iterations } else { (cfg.coarse_fraction * cfg.iterations as f64) as usize };
     let white = cfg.background == [1.0; 3];
