@@ -51,8 +51,8 @@ pub struct Trainer {
     #[serde(skip)]
     work: StepBuffers,
     /// The SH degree this scene trains up to (`TrainConfig::sh_degree_for` its training
-    /// cameras; set by `train`): the optimised SH row holds only its coefficients.
-    #[serde(skip)]
+    /// cameras): the optimised SH row holds only its coefficients. Saved, so that a trainer
+    /// read from a checkpoint densifies with the table its Adam state was made for.
     sh_max: usize,
 }
 
@@ -306,9 +306,8 @@ pub fn train(
     let data = Data::load(scene, &depth, cfg)?;
     let sh_max = cfg.sh_degree_for(data.cams.len());
     let mut t = match resume {
-        Some(mut r) => {
-            r.sh_max = sh_max;
-            r.check_matches(scene, data.extent)?;
+        Some(r) => {
+            r.check_matches(scene, data.extent, sh_max)?;
             r
         }
         None => {
@@ -551,9 +550,10 @@ impl Trainer {
 
     /// A checkpoint of another scene is refused (its cameras and frames differ, so its state
     /// would not fit this training); `extent` is this scene's training-camera extent.
-    fn check_matches(&self, scene: &Scene, extent: f64) -> Result<(), Error> {
+    fn check_matches(&self, scene: &Scene, extent: f64, sh_max: usize) -> Result<(), Error> {
         let n = self.gauss.len();
-        let sizes_ok = self.life.len() == n && self.stats.views.len() == n && self.deform.frames == scene.frames().max(1);
+        let sizes_ok =
+            self.life.len() == n && self.stats.views.len() == n && self.deform.frames == scene.frames().max(1) && self.sh_max == sh_max;
         let table = params::table(self.sh_max);
         let adam_ok =
             self.adam.m.is_empty() || table.iter().enumerate().all(|(k, s)| self.adam.m.get(k).is_some_and(|m| m.len() == s.width * n));

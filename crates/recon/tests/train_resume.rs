@@ -45,6 +45,11 @@ fn resume_case(sh_cameras_per_coefficient: f64, degree: usize) {
     .unwrap();
     let resumed = Trainer::load_checkpoint(&ck, &cfg, scene.fingerprint()).unwrap();
     assert_eq!(resumed.iter, 30);
+    // A trainer read from a checkpoint densifies with its own SH table: the Adam state of the
+    // SH row keeps (degree + 1)^2 coefficients per splat.
+    let mut pruned = resumed.clone();
+    pruned.densify_and_prune();
+    assert_eq!(pruned.adam.v[4].len(), 3 * (degree + 1) * (degree + 1) * pruned.gauss.len());
     let done = train(&scene, DepthSource::Aligned(&gt), &cfg, Some(resumed), &mut |_, _, _| {}, &mut |_| {}).unwrap();
     assert_eq!(done.curve, full.curve, "loss curve differs after resume");
     assert_eq!(done.gauss, full.gauss);
