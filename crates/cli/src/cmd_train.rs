@@ -56,6 +56,11 @@ pub struct TrainArgs {
     /// per-frame surfels for moving parts (`dynamic_splats = false`).
     #[arg(long)]
     pub canonical_init: bool,
+    /// Score the model on the held-out cameras (and frames) at these iterations while it
+    /// trains, e.g. 1000,3000,7000 (3DGS's --test_iterations): printed as it goes and kept in
+    /// metrics.json as `test_curve`, with the training time and splat count at each.
+    #[arg(long, value_delimiter = ',')]
+    pub test_iterations: Vec<usize>,
     /// Continue from <out>/checkpoint.bin when it exists.
     #[arg(long)]
     pub resume: bool,
@@ -88,6 +93,7 @@ pub fn job(a: &TrainArgs) -> Result<TrainJob> {
         resume: a.resume,
         force: a.force,
         config_file: a.config.clone(),
+        test_iterations: a.test_iterations.clone(),
     })
 }
 

@@ -4,7 +4,7 @@
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
 use uf_io::layout::{AlignDir, ModelDir};
-use uf_recon::eval::{Protocol, TrainMetrics};
+use uf_recon::eval::{CurvePoint, Protocol, TrainMetrics};
 use uf_recon::model_io::{self, Model};
 use uf_recon::{DepthSource, TrainConfig};
 
@@ -46,6 +46,9 @@ pub struct TrainJob {
     pub force: bool,
     /// Where a config error is reported against (the `--config` file), if anywhere.
     pub config_file: Option<PathBuf>,
+    /// Iterations at which the model is scored on the held-out sets while it trains (the
+    /// curve in metrics.json; 3DGS's `--test_iterations`).
+    pub test_iterations: Vec<usize>,
 }
 
 /// The job of Stage 2 variant `k` of [`uf_io::layout::VARIANTS`] (issue 16) on `scene` into
@@ -71,6 +74,7 @@ pub fn variant_job(
         resume: false,
         force,
         config_file: None,
+        test_iterations: Vec::new(),
     }
 }
 
@@ -100,6 +104,9 @@ pub fn run(job: &TrainJob) -> Result<TrainMetrics> {
             Some(p) => bail!("{}: {e}", p.display()),
             None => bail!("{e}"),
         }
+    }
+    if let Some(&i) = job.test_iterations.iter().find(|&&i| i == 0 || i > cfg.iterations) {
+        bail!("--test-iterations: {i} is not an iteration of this run (1 to {})", cfg.iterations);
     }
     uf_io::limits::output_outside(&job.out, &job.scene, "scene directory")?;
     if let Some(d) = &job.depth {
@@ -132,15 +139,30 @@ pub fn run(job: &TrainJob) -> Result<TrainMetrics> {
     };
     let pb = crate::progress::bar(cfg.iterations as u64, "train");
     let mut ckpt_err = None;
+    let protocol = Protocol::new(&scene, &cfg);
+    let (mut test_curve, mut curve_err, mut scoring) = (Vec::new(), None, 0.0);
     let tr = uf_recon::train(
         &scene,
         src,
         &cfg,
         resume,
-        &mut |it, loss, n| {
-            pb.set_position(it as u64);
-            if it % 10 == 0 {
-                pb.set_message(format!("loss {loss:.4}, {n} splats"));
+        &mut |t, loss| {
+            pb.set_position(t.iter as u64);
+            if t.iter % 10 == 0 {
+                pb.set_message(format!("loss {loss:.4}, {} splats", t.gauss.len()));
+            }
+            if job.test_iterations.contains(&t.iter) && curve_err.is_none() {
+                let (s0, seconds) = (std::time::Instant::now(), t0.elapsed().as_secs_f64() - scoring);
+                let model = Model::from_trainer(t, scene.frames());
+                match protocol.score_held_out(&scene, &model, cfg.background, None) {
+                    Ok((novel_view, novel_time)) => {
+                        let p = CurvePoint { iteration: t.iter, seconds, splats: t.gauss.len(), novel_view, novel_time };
+                        pb.suspend(|| eprintln!("{}", curve_line(&p)));
+                        test_curve.push(p);
+                    }
+                    Err(e) => curve_err = Some(e),
+                }
+                scoring += s0.elapsed().as_secs_f64();
             }
         },
         &mut |t| {
@@ -150,17 +172,19 @@ pub fn run(job: &TrainJob) -> Result<TrainMetrics> {
         },
     )?;
     pb.finish_and_clear();
+    if let Some(e) = curve_err {
+        return Err(e.into());
+    }
     // A checkpoint that could not be written (disk full, quota) costs the ability to resume,
     // never the finished run: warn and write the outputs.
     if let Some(e) = ckpt_err {
         eprintln!("warning: {e} (no checkpoint was kept; the finished run's outputs are written)");
     }
-    let secs = t0.elapsed().as_secs_f64();
+    let secs = t0.elapsed().as_secs_f64() - scoring;
     model_io::save(&tr, scene.frames(), &job.out)?;
     let _ = std::fs::remove_file(&ckpt);
     let model = Model::load(&job.out)?;
-    let (novel_view, novel_time, train_views) =
-        Protocol::new(&scene, &cfg).score(&scene, &model, cfg.background, Some(&out.renders_test().root))?;
+    let (novel_view, novel_time, train_views) = protocol.score(&scene, &model, cfg.background, Some(&out.renders_test().root))?;
     let rep = TrainMetrics {
         seconds: secs,
         ms_per_iter: 1e3 * secs / tr.iter.max(1) as f64,
@@ -170,6 +194,7 @@ pub fn run(job: &TrainJob) -> Result<TrainMetrics> {
         novel_view,
         novel_time,
         train_views,
+        test_curve,
     };
     uf_io::atomic::write_json(&out.metrics(), &rep)?;
     if tr.capped() > 0 {
@@ -183,6 +208,15 @@ pub fn read_metrics(dir: &Path) -> Result<TrainMetrics> {
     let p = ModelDir::new(dir).metrics();
     let text = uf_io::limits::read_text(&p)?;
     serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: not a training metrics file: {e}", p.display()))
+}
+
+/// One line per curve point, as `train` prints it while it runs.
+pub fn curve_line(p: &CurvePoint) -> String {
+    let time = p.novel_time.as_ref().map(|m| format!(", held-out frames {:.2}", m.psnr)).unwrap_or_default();
+    format!(
+        "iteration {}: {} splats, {:.1} s; held-out cameras PSNR {:.2} SSIM {:.3}{time}",
+        p.iteration, p.splats, p.seconds, p.novel_view.psnr, p.novel_view.ssim
+    )
 }
 
 /// The one-line summary `train` prints.

@@ -102,6 +102,20 @@ pub struct TrainMetrics {
     pub novel_view: SplitMetrics,
     pub novel_time: Option<SplitMetrics>,
     pub train_views: SplitMetrics,
+    /// Held-out scores during training (`train --test-iterations`, 3DGS's `--test_iterations`).
+    #[serde(default)]
+    pub test_curve: Vec<CurvePoint>,
+}
+
+/// The model as it stood at one iteration of a run, scored on the held-out sets.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CurvePoint {
+    pub iteration: usize,
+    /// Training time up to this iteration (scoring excluded).
+    pub seconds: f64,
+    pub splats: usize,
+    pub novel_view: SplitMetrics,
+    pub novel_time: Option<SplitMetrics>,
 }
 
 /// The evaluation protocol's three sets of (camera, frame) pairs.
@@ -136,9 +150,21 @@ impl Protocol {
         bg: [f64; 3],
         renders: Option<&Path>,
     ) -> Result<(SplitMetrics, Option<SplitMetrics>, SplitMetrics), Error> {
-        let novel_view = render_and_score(scene, model, &self.novel_view, bg, renders)?;
-        let novel_time = if self.novel_time.is_empty() { None } else { Some(render_and_score(scene, model, &self.novel_time, bg, None)?) };
+        let (novel_view, novel_time) = self.score_held_out(scene, model, bg, renders)?;
         let train_views = render_and_score(scene, model, &self.train_views, bg, None)?;
         Ok((novel_view, novel_time, train_views))
+    }
+
+    /// Scores `model` on the held-out sets only: (novel view, novel time).
+    pub fn score_held_out(
+        &self,
+        scene: &Scene,
+        model: &Model,
+        bg: [f64; 3],
+        renders: Option<&Path>,
+    ) -> Result<(SplitMetrics, Option<SplitMetrics>), Error> {
+        let novel_view = render_and_score(scene, model, &self.novel_view, bg, renders)?;
+        let novel_time = if self.novel_time.is_empty() { None } else { Some(render_and_score(scene, model, &self.novel_time, bg, None)?) };
+        Ok((novel_view, novel_time))
     }
 }

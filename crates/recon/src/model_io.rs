@@ -91,13 +91,29 @@ impl Model {
         };
         Ok(Model { gauss, deform, life, background: info.config.background, frames: info.frames.max(1) })
     }
+
+    /// The model a trainer holds now, as `save` then `load` would give it (in f64: the PLY
+    /// stores f32), to score a run while it trains.
+    pub fn from_trainer(t: &Trainer, frames: usize) -> Model {
+        Model {
+            gauss: t.gauss.clone(),
+            deform: deformed(t).then(|| t.deform.clone()),
+            life: if t.life.iter().any(|l| l[1] > 0.0) { t.life.clone() } else { Vec::new() },
+            background: t.cfg.background,
+            frames: frames.max(1),
+        }
+    }
+}
+
+/// Whether the trainer is past its static coarse stage (its model has a deformation).
+fn deformed(t: &Trainer) -> bool {
+    t.iter > (t.cfg.coarse_fraction * t.cfg.iterations as f64) as usize
 }
 
 pub fn save(t: &Trainer, frames: usize, dir: &Path) -> Result<(), Error> {
     let layout = ModelDir::new(dir);
     t.gauss.write_ply(&layout.gaussians())?;
-    let coarse = (t.cfg.coarse_fraction * t.cfg.iterations as f64) as usize;
-    let deformed = t.iter > coarse;
+    let deformed = deformed(t);
     if deformed {
         uf_io::atomic::write_json(&layout.deformation(), &t.deform)?;
     }

@@ -293,13 +293,14 @@ fn optimizer(cfg: &TrainConfig, extent: f64) -> Adam {
 }
 
 /// Trains on `scene` (from `resume` when given, which must come from the same config); calls
-/// `progress(iter, loss, splats)` every step and `checkpoint` every `checkpoint_every` steps.
+/// `progress(trainer, loss)` after every step (the trainer as it stands, e.g. to score it) and
+/// `checkpoint` every `checkpoint_every` steps.
 pub fn train(
     scene: &Scene,
     depth: DepthSource,
     cfg: &TrainConfig,
     resume: Option<Trainer>,
-    progress: &mut dyn FnMut(usize, f64, usize),
+    progress: &mut dyn FnMut(&Trainer, f64),
     checkpoint: &mut dyn FnMut(&Trainer),
 ) -> Result<Trainer, Error> {
     cfg.validate().map_err(|e| Error::new(scene.root(), format!("training config: {e}")))?;
@@ -362,7 +363,7 @@ pub fn train(
         if cfg.reset_now(t.iter, white) {
             density::reset_opacity(&mut t.gauss, &mut t.adam, 0.01);
         }
-        progress(t.iter, loss, t.gauss.len());
+        progress(&t, loss);
         if cfg.checkpoint_every > 0 && t.iter % cfg.checkpoint_every == 0 && t.iter < cfg.iterations {
             checkpoint(&t);
         }

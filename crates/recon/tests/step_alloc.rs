@@ -53,9 +53,9 @@ fn a_training_step_allocates_nothing_that_grows_with_the_model_once_warm() {
         DepthSource::Aligned(&gt),
         &cfg,
         None,
-        &mut |it, _, _| {
+        &mut |t, _| {
             let now = (ALLOCS.load(Relaxed), BYTES.load(Relaxed));
-            per_step.push((it, now.0 - last.0, now.1 - last.1));
+            per_step.push((t.iter, now.0 - last.0, now.1 - last.1));
             last = (ALLOCS.load(Relaxed), BYTES.load(Relaxed));
         },
         &mut |_| {},

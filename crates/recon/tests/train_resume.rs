@@ -33,10 +33,10 @@ fn resume_case(sh_cameras_per_coefficient: f64, degree: usize) {
     // The ground-truth depth stands in for an alignment (same layout: depth/<camera>/<frame>.npy),
     // so the per-frame surfels of the moving actor and their lifespans are part of the state.
     let gt = d.path().join("gt");
-    let full = train(&scene, DepthSource::Aligned(&gt), &cfg, None, &mut |_, _, _| {}, &mut |_| {}).unwrap();
+    let full = train(&scene, DepthSource::Aligned(&gt), &cfg, None, &mut |_, _| {}, &mut |_| {}).unwrap();
     let mut saved: Option<Trainer> = None;
     let ck = d.path().join("ck.bin");
-    let _ = train(&scene, DepthSource::Aligned(&gt), &cfg, None, &mut |_, _, _| {}, &mut |t| {
+    let _ = train(&scene, DepthSource::Aligned(&gt), &cfg, None, &mut |_, _| {}, &mut |t| {
         if saved.is_none() {
             t.save_checkpoint(&ck, scene.fingerprint()).unwrap();
             saved = Some(t.clone());
@@ -50,7 +50,7 @@ fn resume_case(sh_cameras_per_coefficient: f64, degree: usize) {
     let mut pruned = resumed.clone();
     pruned.densify_and_prune();
     assert_eq!(pruned.adam.v[4].len(), 3 * (degree + 1) * (degree + 1) * pruned.gauss.len());
-    let done = train(&scene, DepthSource::Aligned(&gt), &cfg, Some(resumed), &mut |_, _, _| {}, &mut |_| {}).unwrap();
+    let done = train(&scene, DepthSource::Aligned(&gt), &cfg, Some(resumed), &mut |_, _| {}, &mut |_| {}).unwrap();
     assert_eq!(done.curve, full.curve, "loss curve differs after resume");
     assert_eq!(done.gauss, full.gauss);
     // Densification happened and the Adam moments follow the splat count.
@@ -79,7 +79,7 @@ fn opacity_logits_stay_under_their_cap() {
     let gt = d.path().join("gt");
     let run = |cap: Option<f64>| {
         let cfg = TrainConfig { iterations: 80, max_opacity_logit: cap, ..Default::default() };
-        let t = train(&scene, DepthSource::Aligned(&gt), &cfg, None, &mut |_, _, _| {}, &mut |_| {}).unwrap();
+        let t = train(&scene, DepthSource::Aligned(&gt), &cfg, None, &mut |_, _| {}, &mut |_| {}).unwrap();
         t.gauss.opacity.iter().copied().fold(f64::MIN, f64::max)
     };
     // Without a cap (3DGS, the `official` preset), opaque surfaces drive some logits past 1
