@@ -36,3 +36,23 @@ fn curve_points_score_the_model_as_it_stood() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success() && err.contains("--test-iterations: 121"), "{err}");
 }
+
+#[test]
+fn a_point_at_an_opacity_reset_scores_the_model_before_it() {
+    // Two runs that differ only in an opacity reset after iteration 40 (density control runs
+    // to 60 of 120 here): their first 40 iterations are the same, so the points at 40 must be.
+    let d = tempfile::tempdir().unwrap();
+    let scene = d.path().join("scene");
+    let s = scene.to_str().unwrap();
+    run_ok(&["synth", "--preset", "tiny", "--frames", "1", "--out", s]);
+    let point = |reset_every: usize| {
+        let (out, cfg) = (d.path().join(format!("m{reset_every}")), d.path().join(format!("c{reset_every}.toml")));
+        std::fs::write(&cfg, format!("opacity_reset_every = {reset_every}\n")).unwrap();
+        let (o, c) = (out.to_str().unwrap(), cfg.to_str().unwrap());
+        run_ok(&["train", "--scene", s, "--depth", "none", "--out", o, "--iters", "120", "--config", c, "--test-iterations", "40"]);
+        let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+        m["test_curve"][0]["novel_view"]["psnr"].as_f64().unwrap()
+    };
+    let (reset, none) = (point(40), point(1000));
+    assert_eq!(reset, none, "the point at the reset's iteration saw the reset");
+}

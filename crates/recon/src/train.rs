@@ -293,7 +293,8 @@ fn optimizer(cfg: &TrainConfig, extent: f64) -> Adam {
 }
 
 /// Trains on `scene` (from `resume` when given, which must come from the same config); calls
-/// `progress(trainer, loss)` after every step (the trainer as it stands, e.g. to score it) and
+/// `progress(trainer, loss)` after every step, before that iteration's density control (the
+/// trainer as it stands, e.g. to score it), and
 /// `checkpoint` every `checkpoint_every` steps.
 pub fn train(
     scene: &Scene,
@@ -357,13 +358,15 @@ pub fn train(
         if t.iter % 10 == 0 {
             t.curve.push((t.iter, loss));
         }
+        // Before density control, as 3DGS's `training_report`: a model scored at an opacity
+        // reset's iteration is scored as it was trained, not with every opacity at 0.01.
+        progress(&t, loss);
         if cfg.densify_now(t.iter, data.targets.len()) {
             t.densify_and_prune();
         }
         if cfg.reset_now(t.iter, white) {
             density::reset_opacity(&mut t.gauss, &mut t.adam, 0.01);
         }
-        progress(&t, loss);
         if cfg.checkpoint_every > 0 && t.iter % cfg.checkpoint_every == 0 && t.iter < cfg.iterations {
             checkpoint(&t);
         }
