@@ -5,12 +5,14 @@
 //! thread count), and does its matrix products through `matrixmultiply` or, for the narrow
 //! f32 products of the MLPs, an AVX-512 kernel of its own (`gemm_narrow`), and direct loops for
 //! output layers narrower than 16 (`gemm_thin`). Generic over f32 (compute) and f64
-//! (finite-difference tests) through [`Real`] (`scalar`).
+//! (finite-difference tests) through [`Real`] (`scalar`). [`gpu`] holds the 2-D grids and
+//! their Adam step resident on a wgpu device (WGSL kernels, tested against this code).
 
 pub mod adam;
 pub mod encoding;
 pub mod gemm_narrow;
 pub mod gemm_thin;
+pub mod gpu;
 pub mod grid;
 pub mod hexplane;
 pub mod mlp;

@@ -1,0 +1,103 @@
+//! The feature grid and its Adam step on a GPU against the CPU code (issue 22), on whatever
+//! adapter is present (lavapipe in CI); skipped, saying so, without one.
+//!
+//! Tolerances. The CPU places a point on a level (x = u w - 0.5) and takes its cell fractions
+//! in f64, the device in f32: two roundings of values up to the level size W, so a fraction
+//! differs by up to W eps (eps = f32 epsilon), each bilinear weight by up to 2 W eps, and a
+//! feature by up to 2 x 2 W eps x max |d| (two axes, differences of values), plus the 4-term
+//! sum's own rounding (1e-6 of max |d|). A gradient value is a sum of w dout terms: each term
+//! differs by up to 2 W eps |dout| through its weight, and the sums run in another order (1e-6
+//! of sum |terms|). Adam's update from equal gradients differs by the f32 against f64
+//! arithmetic of one step: under 1e-5 of the learning rate, plus the value's own rounding.
+
+use rand::{Rng, SeedableRng};
+use uf_field::gpu::{AdamStep, DeviceGrid, FieldKernels};
+use uf_field::{Adam, AdamConfig, MultiGrid2D, Schedule};
+
+fn kernels() -> Option<std::sync::Arc<FieldKernels>> {
+    match uf_gpu::open(uf_gpu::Choice::Gpu) {
+        Ok(Some(g)) => {
+            println!("adapter: {}", g.name);
+            Some(std::sync::Arc::new(FieldKernels::new(g).unwrap()))
+        }
+        _ => {
+            println!("skipped: no GPU adapter (install mesa-vulkan-drivers for lavapipe)");
+            None
+        }
+    }
+}
+
+#[test]
+fn grid_forward_backward_and_adam_match_the_cpu() {
+    let Some(k) = kernels() else { return };
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+    let grid = MultiGrid2D::<f32>::new(&[(16, 12), (33, 20), (64, 48)], 4, 1.0, &mut rng);
+    let n = 5_000;
+    // Inside and a little outside [0, 1] (border padding clamps), and exact cell centres.
+    let mut uv: Vec<f32> = (0..2 * n).map(|_| rng.gen_range(-0.1f32..1.1)).collect();
+    uv[0] = 0.5 / 16.0;
+    uv[1] = 0.5 / 12.0;
+    let no = grid.n_out();
+    let dev = DeviceGrid::new(k.clone(), &grid).unwrap();
+    let gpu = &k.gpu;
+    let (uv_b, out_b) = (gpu.upload("uv", &uv).unwrap(), gpu.zeros("out", n * no).unwrap());
+    dev.forward(&uv_b, n, &out_b).unwrap();
+    let got: Vec<f32> = gpu.read(&out_b, n * no).unwrap();
+    let mut want = vec![0.0f32; n * no];
+    grid.forward(&uv, &mut want);
+    let scale = grid.data.iter().fold(0.0f32, |a, v| a.max(v.abs()));
+    let w_eps = 64.0 * f32::EPSILON;
+    for (i, (a, b)) in got.iter().zip(&want).enumerate() {
+        assert!((a - b).abs() <= (4.0 * w_eps + 1e-6) * scale, "feature {i}: gpu {a} cpu {b}");
+    }
+
+    // Backward twice: the resident gradient accumulates.
+    let dout: Vec<f32> = (0..n * no).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
+    let dout_b = gpu.upload("dout", &dout).unwrap();
+    dev.backward(&uv_b, &dout_b, n).unwrap();
+    dev.backward(&uv_b, &dout_b, n).unwrap();
+    let g_gpu = dev.gradient().unwrap();
+    let mut g_cpu = vec![0.0f32; grid.data.len()];
+    grid.backward(&uv, &dout, &mut g_cpu, None);
+    // Per value, sum |dout| over the points whose taps reach it (the cells as grid_sample
+    // picks them, derived here independently) for the weights' error, and sum |w dout| (the
+    // same scatter of |dout|: weights are non-negative) for the order of the sums.
+    let mut reach = vec![0.0f32; grid.data.len()];
+    for p in 0..n {
+        for (li, l) in grid.levels.iter().enumerate() {
+            let cell = |v: f32, size: usize| {
+                let x = (v as f64 * size as f64 - 0.5).clamp(0.0, (size - 1) as f64).floor() as usize;
+                [x, (x + 1).min(size - 1)]
+            };
+            let ([x0, x1], [y0, y1]) = (cell(uv[2 * p], l.w), cell(uv[2 * p + 1], l.h));
+            for idx in [y0 * l.w + x0, y0 * l.w + x1, y1 * l.w + x0, y1 * l.w + x1] {
+                for ch in 0..grid.c {
+                    reach[l.offset + idx * grid.c + ch] += dout[p * no + li * grid.c + ch].abs();
+                }
+            }
+        }
+    }
+    let mut mag = vec![0.0f32; grid.data.len()];
+    let adout: Vec<f32> = dout.iter().map(|v| v.abs()).collect();
+    grid.backward(&uv, &adout, &mut mag, None);
+    for i in 0..g_cpu.len() {
+        let (a, b) = (g_gpu[i], 2.0 * g_cpu[i]);
+        let tol = 2.0 * (2.0 * w_eps * reach[i] + 1e-6 * mag[i]) + 1e-12;
+        assert!((a - b).abs() <= tol, "gradient {i}: gpu {a} cpu {b} (|dout| {}, |terms| {})", reach[i], mag[i]);
+    }
+    assert!(g_cpu.iter().filter(|v| **v != 0.0).count() > grid.data.len() / 2, "the points touch most cells");
+
+    // One Adam step from zero moments on both sides, on the accumulated gradient.
+    let cfg = AdamConfig { beta1: 0.9, beta2: 0.99, eps: 1e-15, lr: vec![1e-2], schedule: vec![Schedule::Constant] };
+    let mut cpu = grid.data.clone();
+    let mut adam = Adam::new(cfg.clone());
+    let gsum: Vec<f32> = g_gpu.clone();
+    adam.update::<f32>(&mut [(&mut cpu, &gsum, 0)], 0.5);
+    dev.adam(AdamStep { lr: 1e-2, beta1: cfg.beta1, beta2: cfg.beta2, eps: cfg.eps, t: 1, grad_scale: 0.5 }).unwrap();
+    let after = dev.values().unwrap();
+    for i in 0..cpu.len() {
+        assert!((after[i] - cpu[i]).abs() <= 1e-5 * 1e-2 + 1e-6 * cpu[i].abs(), "value {i}: gpu {} cpu {}", after[i], cpu[i]);
+    }
+    // The step zeroed the resident gradient for the next accumulation.
+    assert!(dev.gradient().unwrap().iter().all(|&v| v == 0.0));
+}
