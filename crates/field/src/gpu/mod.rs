@@ -1,11 +1,13 @@
-//! Stage 1's feature grids and their Adam step on a GPU (issue 22), in WGSL: a
-//! [`DeviceGrid`] keeps a `MultiGrid2D`'s values, gradient and Adam moments in device buffers
-//! across iterations; forward reads query coordinates from a device buffer and writes the
-//! features into one, backward adds into the resident gradient, and the Adam step updates the
-//! values and zeroes the gradient on the device. Only scalars cross to the host per step;
-//! `values` reads the grid back (checkpoints, tests). The arithmetic is `grid.rs`'s and
-//! `adam.rs`'s in f32 (the CPU keeps Adam's moments in f64), and the gradient's sums are
-//! device-ordered, so results agree with the CPU to rounding, not to the bit.
+//! Stage 1's field operations on a GPU (issue 22), in WGSL, with their data resident on the
+//! device across iterations: a [`DeviceGrid`] (a `MultiGrid2D`) and a [`DeviceMlp`] (an `Mlp`
+//! with ResField residuals) keep values, gradients and Adam moments in device buffers as
+//! [`Tensor`]s; forward reads its inputs from device buffers and writes its outputs into one,
+//! backward adds into the resident gradients, and the Adam step updates the values and zeroes
+//! the gradients on the device. Only sizes and scalars cross to the host per step; `values` /
+//! `read` copy back (checkpoints, tests). The arithmetic is `grid.rs`'s, `mlp.rs`'s and
+//! `adam.rs`'s in f32 (the CPU keeps Adam's moments in f64). The MLP's sums run in point order
+//! (one invocation per weight); the grid's gradient is scattered by atomic adds in device
+//! order, so it agrees with the CPU to rounding, not to the bit. Not yet wired into `align`.
 
 use crate::grid::MultiGrid2D;
 use std::sync::Arc;
@@ -14,12 +16,20 @@ use uf_gpu::{Gpu, Kernel};
 /// Invocations per workgroup of every kernel here (`@workgroup_size(64)`).
 const GROUP: usize = 64;
 
-/// The compiled grid and Adam kernels of one device.
+mod mlp;
+pub use mlp::DeviceMlp;
+
+/// The compiled grid, MLP and Adam kernels of one device.
 pub struct FieldKernels {
     pub gpu: Arc<Gpu>,
     forward: Kernel,
     backward: Kernel,
     adam: Kernel,
+    effective: Kernel,
+    dense: Kernel,
+    input_grad: Kernel,
+    weight_grad: Kernel,
+    res_grad: Kernel,
 }
 
 impl FieldKernels {
@@ -28,7 +38,71 @@ impl FieldKernels {
         let forward = gpu.kernel("grid forward", &format!("{common}\n{}", include_str!("grid_forward.wgsl")), "main")?;
         let backward = gpu.kernel("grid backward", &format!("{common}\n{}", include_str!("grid_backward.wgsl")), "main")?;
         let adam = gpu.kernel("adam", include_str!("adam.wgsl"), "main")?;
-        Ok(FieldKernels { gpu, forward, backward, adam })
+        let effective = gpu.kernel("mlp effective weights", include_str!("mlp_effective.wgsl"), "effective")?;
+        let dense = gpu.kernel("mlp dense", include_str!("mlp_dense.wgsl"), "main")?;
+        let input_grad = gpu.kernel("mlp input gradient", include_str!("mlp_input_grad.wgsl"), "main")?;
+        let weight_grad = gpu.kernel("mlp weight gradient", include_str!("mlp_weight_grad.wgsl"), "main")?;
+        let res_grad = gpu.kernel("mlp resfield gradient", include_str!("mlp_res_grad.wgsl"), "main")?;
+        Ok(FieldKernels { gpu, forward, backward, adam, effective, dense, input_grad, weight_grad, res_grad })
+    }
+
+    /// Workgroups for `items` invocations, refused beyond 32-bit ids.
+    fn groups(items: usize) -> Result<u32, String> {
+        if items > u32::MAX as usize - GROUP {
+            return Err(format!("{items} work items are beyond the device kernels' 32-bit indices"));
+        }
+        Ok(items.div_ceil(GROUP) as u32)
+    }
+
+    /// A small buffer of sizes for one dispatch.
+    fn sizes(&self, q: &[usize]) -> Result<wgpu::Buffer, String> {
+        let q: Vec<u32> =
+            q.iter().map(|&v| u32::try_from(v).map_err(|_| format!("size {v} is beyond 32 bits"))).collect::<Result<_, _>>()?;
+        self.gpu.upload("sizes", &q)
+    }
+}
+
+/// A parameter tensor on the device with its gradient accumulator and Adam moments.
+pub struct Tensor {
+    pub value: wgpu::Buffer,
+    pub grad: wgpu::Buffer,
+    m: wgpu::Buffer,
+    v: wgpu::Buffer,
+    pub len: usize,
+}
+
+impl Tensor {
+    pub fn new(gpu: &Gpu, label: &str, value: &[f32]) -> Result<Tensor, String> {
+        let len = value.len();
+        if len > u32::MAX as usize {
+            return Err(format!("{label} of {len} values is beyond the device kernels' 32-bit indices"));
+        }
+        Ok(Tensor {
+            value: gpu.upload(label, value)?,
+            grad: gpu.zeros(label, len)?,
+            m: gpu.zeros(label, len)?,
+            v: gpu.zeros(label, len)?,
+            len,
+        })
+    }
+
+    /// One Adam step of the values from the accumulated gradient, which it then zeroes.
+    pub fn adam(&self, k: &FieldKernels, s: AdamStep) -> Result<(), String> {
+        let t = s.t.max(1) as f64;
+        let f = |v: f64| (v as f32).to_bits();
+        let kv: [u32; 8] = [
+            f(s.lr),
+            f(s.beta1),
+            f(s.beta2),
+            f(s.eps),
+            f(1.0 - s.beta1.powf(t)),
+            f(1.0 - s.beta2.powf(t)),
+            f(s.grad_scale),
+            self.len as u32,
+        ];
+        let kb = k.gpu.upload("adam constants", &kv)?;
+        k.gpu.dispatch(&k.adam, &[&kb, &self.grad, &self.m, &self.v, &self.value], FieldKernels::groups(self.len)?);
+        Ok(())
     }
 }
 
@@ -52,10 +126,7 @@ pub struct DeviceGrid {
     len: usize,
     /// [levels, c, points, 0] then (w, h, offset, 0) per level; `points` is rewritten per call.
     shape: Vec<u32>,
-    pub data: wgpu::Buffer,
-    pub grad: wgpu::Buffer,
-    m: wgpu::Buffer,
-    v: wgpu::Buffer,
+    pub data: Tensor,
 }
 
 impl DeviceGrid {
@@ -65,19 +136,11 @@ impl DeviceGrid {
         for l in &grid.levels {
             shape.extend([l.w as u32, l.h as u32, l.offset as u32, 0]);
         }
-        let gpu = &k.gpu;
-        let len = grid.data.len();
-        if len > u32::MAX as usize {
-            return Err(format!("grid of {len} values is beyond the device kernels' 32-bit indices"));
-        }
         Ok(DeviceGrid {
             levels: grid.levels.len(),
             c: grid.c,
-            len,
-            data: gpu.upload("grid", &grid.data)?,
-            grad: gpu.zeros("grid gradient", len)?,
-            m: gpu.zeros("grid m", len)?,
-            v: gpu.zeros("grid v", len)?,
+            len: grid.data.len(),
+            data: Tensor::new(&k.gpu, "grid", &grid.data)?,
             shape,
             k,
         })
@@ -88,18 +151,17 @@ impl DeviceGrid {
     }
 
     fn shape_for(&self, points: usize) -> Result<(wgpu::Buffer, u32), String> {
-        let items = points.checked_mul(self.levels).filter(|&n| n <= u32::MAX as usize - GROUP);
-        let items = items.ok_or_else(|| format!("{points} points x {} levels are beyond 32-bit indices", self.levels))?;
+        let groups = FieldKernels::groups(points.saturating_mul(self.levels))?;
         let mut s = self.shape.clone();
         s[2] = points as u32;
-        Ok((self.k.gpu.upload("grid shape", &s)?, items.div_ceil(GROUP) as u32))
+        Ok((self.k.gpu.upload("grid shape", &s)?, groups))
     }
 
     /// Features of the `points` coordinates in `uv` (points x 2, in [0, 1]) into `out`
     /// (points x n_out), on the device.
     pub fn forward(&self, uv: &wgpu::Buffer, points: usize, out: &wgpu::Buffer) -> Result<(), String> {
         let (shape, groups) = self.shape_for(points)?;
-        self.k.gpu.dispatch(&self.k.forward, &[&shape, &self.data, uv, out], groups);
+        self.k.gpu.dispatch(&self.k.forward, &[&shape, &self.data.value, uv, out], groups);
         Ok(())
     }
 
@@ -107,36 +169,22 @@ impl DeviceGrid {
     /// gradient.
     pub fn backward(&self, uv: &wgpu::Buffer, dout: &wgpu::Buffer, points: usize) -> Result<(), String> {
         let (shape, groups) = self.shape_for(points)?;
-        self.k.gpu.dispatch(&self.k.backward, &[&shape, uv, dout, &self.grad], groups);
+        self.k.gpu.dispatch(&self.k.backward, &[&shape, uv, dout, &self.data.grad], groups);
         Ok(())
     }
 
     /// One Adam step of the values from the accumulated gradient, which it then zeroes.
     pub fn adam(&self, s: AdamStep) -> Result<(), String> {
-        let t = s.t.max(1) as f64;
-        let f = |v: f64| (v as f32).to_bits();
-        let kv: [u32; 8] = [
-            f(s.lr),
-            f(s.beta1),
-            f(s.beta2),
-            f(s.eps),
-            f(1.0 - s.beta1.powf(t)),
-            f(1.0 - s.beta2.powf(t)),
-            f(s.grad_scale),
-            self.len as u32,
-        ];
-        let kb = self.k.gpu.upload("adam constants", &kv)?;
-        self.k.gpu.dispatch(&self.k.adam, &[&kb, &self.grad, &self.m, &self.v, &self.data], self.len.div_ceil(GROUP) as u32);
-        Ok(())
+        self.data.adam(&self.k, s)
     }
 
     /// The grid's values, read back.
     pub fn values(&self) -> Result<Vec<f32>, String> {
-        self.k.gpu.read(&self.data, self.len)
+        self.k.gpu.read(&self.data.value, self.len)
     }
 
     /// The accumulated gradient, read back.
     pub fn gradient(&self) -> Result<Vec<f32>, String> {
-        self.k.gpu.read(&self.grad, self.len)
+        self.k.gpu.read(&self.data.grad, self.len)
     }
 }

@@ -1,4 +1,4 @@
-//! The feature grid and its Adam step on a GPU against the CPU code (issue 22), on whatever
+//! The feature grid, the MLP and their Adam step on a GPU against the CPU code (issue 22), on whatever
 //! adapter is present (lavapipe in CI); skipped, saying so, without one.
 //!
 //! Tolerances. The CPU places a point on a level (x = u w - 0.5) and takes its cell fractions
@@ -11,8 +11,8 @@
 //! arithmetic of one step: under 1e-5 of the learning rate, plus the value's own rounding.
 
 use rand::{Rng, SeedableRng};
-use uf_field::gpu::{AdamStep, DeviceGrid, FieldKernels};
-use uf_field::{Adam, AdamConfig, MultiGrid2D, Schedule};
+use uf_field::gpu::{AdamStep, DeviceGrid, DeviceMlp, FieldKernels};
+use uf_field::{Adam, AdamConfig, Mlp, MlpCache, MultiGrid2D, ResFieldConfig, Schedule};
 
 fn kernels() -> Option<std::sync::Arc<FieldKernels>> {
     match uf_gpu::open(uf_gpu::Choice::Gpu) {
@@ -100,4 +100,77 @@ fn grid_forward_backward_and_adam_match_the_cpu() {
     }
     // The step zeroed the resident gradient for the next accumulation.
     assert!(dev.gradient().unwrap().iter().all(|&v| v == 0.0));
+}
+
+/// |a - b| <= tol x max |b| over a tensor, with the index of the first miss.
+fn close(what: &str, a: &[f32], b: &[f32], tol: f32) {
+    assert_eq!(a.len(), b.len(), "{what}: lengths");
+    let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-30);
+    if let Some(i) = (0..a.len()).find(|&i| (a[i] - b[i]).abs() > tol * scale) {
+        panic!("{what}[{i}]: gpu {} cpu {} (largest {scale})", a[i], b[i]);
+    }
+}
+
+#[test]
+fn mlp_with_resfield_forward_backward_and_adam_match_the_cpu() {
+    // Tolerance: every value is at most three f32 dot products deep (forward: 3 layers of
+    // <= 32 terms; weight gradients: sums over the 700 points); a dot product of K terms
+    // rounds by at most K eps of the sum of its |terms| (700 x 6e-8 = 4e-5), and for these
+    // inputs (unit-scale, Xavier weights) the sum of |terms| stays within a few times the
+    // tensor's largest value: 2e-4 of it.
+    let Some(k) = kernels() else { return };
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
+    let res = ResFieldConfig { rank: 4, frames: 5, layers: vec![1, 2] };
+    let mut mlp = Mlp::<f32>::new(&[8, 32, 32, 3], Some(&res), &mut rng);
+    // Non-zero biases, so that the bias path is tested.
+    for b in mlp.b.iter_mut() {
+        b.iter_mut().for_each(|v| *v = rng.gen_range(-0.2f32..0.2));
+    }
+    let (n, frame) = (700, 2);
+    let x: Vec<f32> = (0..n * 8).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
+    let dy: Vec<f32> = (0..n * 3).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
+    let mut cache = MlpCache::default();
+    let y = mlp.forward(&x, n, frame, &mut cache).to_vec();
+    let mut grad = mlp.zero_grad();
+    let mut dx = vec![0.0f32; n * 8];
+    mlp.backward(&x, &dy, &mut cache, &mut grad, Some(&mut dx));
+
+    let gpu = &k.gpu;
+    let mut dev = DeviceMlp::new(k.clone(), &mlp).unwrap();
+    let (xb, dyb, dxb) = (gpu.upload("x", &x).unwrap(), gpu.upload("dy", &dy).unwrap(), gpu.zeros("dx", n * 8).unwrap());
+    let yb = dev.forward(&xb, n, frame).unwrap();
+    let y_gpu: Vec<f32> = gpu.read(yb, n * 3).unwrap();
+    close("output", &y_gpu, &y, 2e-4);
+    dev.backward(&xb, &dyb, Some(&dxb)).unwrap();
+    close("dx", &gpu.read::<f32>(&dxb, n * 8).unwrap(), &dx, 2e-4);
+    let [gw, gb, gc, gm] = dev.read(true).unwrap();
+    for l in 0..3 {
+        close(&format!("dW{l}"), &gw[l], &grad.w[l], 2e-4);
+        close(&format!("db{l}"), &gb[l], &grad.b[l], 2e-4);
+        close(&format!("dc{l}"), &gc[l], &grad.c[l], 2e-4);
+        close(&format!("dM{l}"), &gm[l], &grad.m[l], 2e-4);
+    }
+    assert!(grad.c[1][frame * 4..(frame + 1) * 4].iter().all(|v| *v != 0.0) && grad.c[1][..frame * 4].iter().all(|v| *v == 0.0));
+
+    // One Adam step of every tensor from the gradients the device holds.
+    let s = AdamStep { lr: 1e-3, beta1: 0.9, beta2: 0.99, eps: 1e-15, t: 1, grad_scale: 1.0 };
+    dev.adam(s, 2e-3).unwrap();
+    let [w1, b1, c1, m1] = dev.read(false).unwrap();
+    let [zw, ..] = dev.read(true).unwrap();
+    assert!(zw.iter().flatten().all(|v| *v == 0.0), "the step zeroes the gradients");
+    for l in 0..3 {
+        // A first Adam step moves each value by lr x sign(gradient) (to f32 rounding).
+        let step = |before: &[f32], after: &[f32], g: &[f32], lr: f32, what: &str| {
+            for i in 0..before.len() {
+                let want = before[i] - if g[i] == 0.0 { 0.0 } else { lr * g[i].signum() };
+                assert!((after[i] - want).abs() <= 1e-6 * lr + 1e-6 * want.abs(), "{what}{l}[{i}]: {} against {want}", after[i]);
+            }
+        };
+        step(&mlp.w[l], &w1[l], &gw[l], 1e-3, "W");
+        step(&mlp.b[l], &b1[l], &gb[l], 1e-3, "b");
+        if let Some(r) = &mlp.res[l] {
+            step(&r.c, &c1[l], &gc[l], 2e-3, "c");
+            step(&r.m, &m1[l], &gm[l], 2e-3, "M");
+        }
+    }
 }
