@@ -11,7 +11,7 @@
 //! arithmetic of one step: under 1e-5 of the learning rate, plus the value's own rounding.
 
 use rand::{Rng, SeedableRng};
-use uf_field::gpu::{AdamStep, DeviceGrid, DeviceMlp, FieldKernels};
+use uf_field::gpu::{AdamStep, DeviceField, DeviceGrid, DeviceMlp, FieldKernels};
 use uf_field::{Adam, AdamConfig, Mlp, MlpCache, MultiGrid2D, ResFieldConfig, Schedule};
 
 fn kernels() -> Option<std::sync::Arc<FieldKernels>> {
@@ -173,4 +173,73 @@ fn mlp_with_resfield_forward_backward_and_adam_match_the_cpu() {
             step(&r.m, &m1[l], &gm[l], 2e-3, "M");
         }
     }
+}
+
+#[test]
+fn a_whole_field_step_on_the_device_trains_as_the_cpu_does() {
+    // The composition: features = grid(uv) + zgrid(u), the MLP per frame, the L2 gradient
+    // 2 (y - t) / n, its way back into both grids, Adam. Gradients against the CPU step with
+    // the tolerances of the tests above (2e-4 of each tensor's largest value), then 30 steps
+    // of both: the losses stay within 2 % of each other, and both fall.
+    let Some(k) = kernels() else { return };
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(8);
+    let mut grid = MultiGrid2D::<f32>::new(&[(8, 6), (16, 12)], 4, 0.1, &mut rng);
+    let mut zgrid = uf_field::Grid1D::<f32>::new(10, 8, 0.1, &mut rng);
+    let res = ResFieldConfig { rank: 2, frames: 2, layers: vec![1] };
+    let mut mlp = Mlp::<f32>::new(&[8, 16, 16, 1], Some(&res), &mut rng);
+    let n = 400;
+    let uv: Vec<f32> = (0..2 * n).map(|_| rng.gen()).collect();
+    let u: Vec<f32> = (0..n).map(|_| rng.gen()).collect();
+    let target: Vec<f32> = (0..n).map(|i| (uv[2 * i] * 6.0).sin() * 0.3 + u[i] * 0.2).collect();
+    let half = n / 2;
+    let mut dev = DeviceField::new(k.clone(), &grid, &zgrid, &mlp).unwrap();
+    let batches: Vec<_> = (0..2)
+        .map(|f| {
+            let r = f * half..(f + 1) * half;
+            dev.batch(f, &uv[2 * r.start..2 * r.end], &u[r.clone()], &target[r]).unwrap()
+        })
+        .collect();
+    let (lr_mlp, lr_enc) = (1e-2, 3e-2);
+    let cfg = AdamConfig { beta1: 0.9, beta2: 0.99, eps: 1e-15, lr: vec![lr_mlp, lr_enc], schedule: vec![Schedule::Constant; 2] };
+    let mut adam = Adam::new(cfg);
+    let (mut cache, mut scratch) = (MlpCache::default(), uf_field::encoding::EncodingScratch::default());
+    let mut feat = vec![0.0f32; n * 8];
+    let mut dfeat = vec![0.0f32; n * 8];
+    let (mut cpu_loss, mut gpu_loss) = (Vec::new(), Vec::new());
+    for it in 0..30 {
+        let y_gpu: Vec<f32> = batches.iter().flat_map(|b| dev.predict(b).unwrap()).collect();
+        gpu_loss.push(y_gpu.iter().zip(&target).map(|(y, t)| (y - t).powi(2)).sum::<f32>() / n as f32);
+        // The CPU step.
+        uf_field::encoding::forward(&grid, &zgrid, &uv, &u, &mut feat);
+        let mut g = mlp.zero_grad();
+        let mut loss = 0.0;
+        for f in 0..2 {
+            let r = f * half..(f + 1) * half;
+            let x = &feat[r.start * 8..r.end * 8];
+            let y = mlp.forward(x, half, f, &mut cache).to_vec();
+            loss += y.iter().zip(&target[r.clone()]).map(|(y, t)| (y - t).powi(2)).sum::<f32>() / n as f32;
+            let dy: Vec<f32> = y.iter().zip(&target[r.clone()]).map(|(y, t)| 2.0 * (y - t) / n as f32).collect();
+            mlp.backward(x, &dy, &mut cache, &mut g, Some(&mut dfeat[r.start * 8..r.end * 8]));
+        }
+        cpu_loss.push(loss);
+        let (mut gg, mut gz) = (vec![0.0f32; grid.data.len()], vec![0.0f32; zgrid.data.len()]);
+        uf_field::encoding::backward(&grid, &zgrid, &uv, &u, &dfeat, &mut gg, &mut gz, &mut scratch);
+        dev.accumulate(&batches).unwrap();
+        if it == 0 {
+            close("grid gradient", &dev.grid.gradient().unwrap(), &gg, 2e-4);
+            close("depth grid gradient", &k.gpu.read::<f32>(&dev.zgrid.data.grad, gz.len()).unwrap(), &gz, 2e-4);
+            let [gw, _, gc, _] = dev.mlp.read(true).unwrap();
+            close("dW0", &gw[0], &g.w[0], 2e-4);
+            close("dc1", &gc[1], &g.c[1], 2e-4);
+        }
+        dev.adam(lr_mlp, lr_enc, (0.9, 0.99), 1e-15).unwrap();
+        let mut ts = mlp.tensors(&g);
+        ts.push((&mut grid.data, &gg, 1));
+        ts.push((&mut zgrid.data, &gz, 1));
+        adam.update(&mut ts, 1.0);
+    }
+    for (i, (c, g)) in cpu_loss.iter().zip(&gpu_loss).enumerate() {
+        assert!((c - g).abs() <= 0.02 * c, "step {i}: cpu loss {c}, gpu loss {g}");
+    }
+    assert!(gpu_loss[29] < 0.5 * gpu_loss[0], "the device step does not train: {gpu_loss:?}");
 }

@@ -168,6 +168,11 @@ impl Gpu {
         self.queue.submit([enc.finish()]);
     }
 
+    /// Waits until every submitted dispatch has finished (for timing).
+    pub fn wait(&self) -> Result<(), String> {
+        self.device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| format!("GPU {}: {e}", self.name))
+    }
+
     /// The first `len` elements of `buf`, copied back to the host.
     pub fn read<T: bytemuck::Pod>(&self, buf: &wgpu::Buffer, len: usize) -> Result<Vec<T>, String> {
         let bytes = len * std::mem::size_of::<T>();

@@ -1,20 +1,5 @@
 @group(0) @binding(1) var<storage, read> uv: array<f32>;
 @group(0) @binding(2) var<storage, read> dout: array<f32>;
-@group(0) @binding(3) var<storage, read_write> grad: array<atomic<u32>>;
-
-// f32 addition into a word by compare-and-swap (WGSL has no float atomics); the order of
-// the additions is the device's, so sums agree with the CPU's to rounding, not to the bit.
-fn add(i: u32, v: f32) {
-    var old = atomicLoad(&grad[i]);
-    loop {
-        let r = atomicCompareExchangeWeak(&grad[i], old, bitcast<u32>(bitcast<f32>(old) + v));
-        if r.exchanged {
-            break;
-        }
-        old = r.old_value;
-    }
-}
-
 // grad[idx_k + ch] += w_k dout[p, l * c + ch] (`MultiGrid2D::scatter_points`).
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {

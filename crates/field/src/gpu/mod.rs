@@ -9,7 +9,7 @@
 //! (one invocation per weight); the grid's gradient is scattered by atomic adds in device
 //! order, so it agrees with the CPU to rounding, not to the bit. Not yet wired into `align`.
 
-use crate::grid::MultiGrid2D;
+use crate::grid::{Grid1D, MultiGrid2D};
 use std::sync::Arc;
 use uf_gpu::{Gpu, Kernel};
 
@@ -19,11 +19,16 @@ const GROUP: usize = 64;
 mod mlp;
 pub use mlp::DeviceMlp;
 
+mod step;
+pub use step::DeviceField;
+
 /// The compiled grid, MLP and Adam kernels of one device.
 pub struct FieldKernels {
     pub gpu: Arc<Gpu>,
     forward: Kernel,
     backward: Kernel,
+    zforward: Kernel,
+    zbackward: Kernel,
     adam: Kernel,
     effective: Kernel,
     dense: Kernel,
@@ -36,14 +41,18 @@ impl FieldKernels {
     pub fn new(gpu: Arc<Gpu>) -> Result<FieldKernels, String> {
         let common = include_str!("grid.wgsl");
         let forward = gpu.kernel("grid forward", &format!("{common}\n{}", include_str!("grid_forward.wgsl")), "main")?;
-        let backward = gpu.kernel("grid backward", &format!("{common}\n{}", include_str!("grid_backward.wgsl")), "main")?;
+        let atomic = include_str!("atomic_add.wgsl");
+        let backward = gpu.kernel("grid backward", &format!("{common}\n{atomic}\n{}", include_str!("grid_backward.wgsl")), "main")?;
+        let z = include_str!("zgrid.wgsl");
+        let zforward = gpu.kernel("depth grid forward", &format!("{z}\n{}", include_str!("zgrid_forward.wgsl")), "main")?;
+        let zbackward = gpu.kernel("depth grid backward", &format!("{z}\n{atomic}\n{}", include_str!("zgrid_backward.wgsl")), "main")?;
         let adam = gpu.kernel("adam", include_str!("adam.wgsl"), "main")?;
         let effective = gpu.kernel("mlp effective weights", include_str!("mlp_effective.wgsl"), "effective")?;
         let dense = gpu.kernel("mlp dense", include_str!("mlp_dense.wgsl"), "main")?;
         let input_grad = gpu.kernel("mlp input gradient", include_str!("mlp_input_grad.wgsl"), "main")?;
         let weight_grad = gpu.kernel("mlp weight gradient", include_str!("mlp_weight_grad.wgsl"), "main")?;
         let res_grad = gpu.kernel("mlp resfield gradient", include_str!("mlp_res_grad.wgsl"), "main")?;
-        Ok(FieldKernels { gpu, forward, backward, adam, effective, dense, input_grad, weight_grad, res_grad })
+        Ok(FieldKernels { gpu, forward, backward, zforward, zbackward, adam, effective, dense, input_grad, weight_grad, res_grad })
     }
 
     /// Workgroups for `items` invocations, refused beyond 32-bit ids.
@@ -186,5 +195,37 @@ impl DeviceGrid {
     /// The accumulated gradient, read back.
     pub fn gradient(&self) -> Result<Vec<f32>, String> {
         self.k.gpu.read(&self.data.grad, self.len)
+    }
+}
+
+/// A `Grid1D<f32>` (the depth grid of the view encoding, paper eq. 3) resident on a device.
+pub struct DeviceZGrid {
+    k: Arc<FieldKernels>,
+    n: usize,
+    c: usize,
+    pub data: Tensor,
+}
+
+impl DeviceZGrid {
+    pub fn new(k: Arc<FieldKernels>, g: &Grid1D<f32>) -> Result<DeviceZGrid, String> {
+        Ok(DeviceZGrid { n: g.n, c: g.c, data: Tensor::new(&k.gpu, "depth grid", &g.data)?, k })
+    }
+
+    fn shape_for(&self, points: usize) -> Result<(wgpu::Buffer, u32), String> {
+        Ok((self.k.sizes(&[self.n, self.c, points])?, FieldKernels::groups(points)?))
+    }
+
+    /// Adds the features at `u` (points values in [0, 1]) into `out` (points x c).
+    pub fn forward_add(&self, u: &wgpu::Buffer, points: usize, out: &wgpu::Buffer) -> Result<(), String> {
+        let (q, groups) = self.shape_for(points)?;
+        self.k.gpu.dispatch(&self.k.zforward, &[&q, &self.data.value, u, out], groups);
+        Ok(())
+    }
+
+    /// Adds dL/d(values) for `dout` (points x c) into the resident gradient.
+    pub fn backward(&self, u: &wgpu::Buffer, dout: &wgpu::Buffer, points: usize) -> Result<(), String> {
+        let (q, groups) = self.shape_for(points)?;
+        self.k.gpu.dispatch(&self.k.zbackward, &[&q, u, dout, &self.data.grad], groups);
+        Ok(())
     }
 }
