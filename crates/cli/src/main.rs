@@ -46,7 +46,8 @@ struct Cli {
     /// demo): cpu; auto = a hardware GPU adapter when one is present, else the CPU; gpu = any
     /// adapter, lavapipe included. The default stays cpu until the GPU path keeps its data
     /// on the device (today each view is uploaded and read back) and has been measured on a
-    /// GPU. Stage 1 (align) runs on the CPU.
+    /// GPU. Stage 1 (align) runs on the CPU; `bench field` also times its field step resident
+    /// on the device (uf_field::gpu), beside the CPU.
     #[arg(long, global = true, default_value = "cpu")]
     device: uf_gpu::Choice,
 }

@@ -63,3 +63,17 @@ fn train_and_render_on_the_gpu_agree_with_the_cpu() {
         assert!((x - y).abs() < 0.01, "{split}: PSNR {x} on the CPU, {y} on the GPU");
     }
 }
+
+#[test]
+fn bench_field_times_the_device_step_beside_the_cpu() {
+    if let Err(e) = uf_gpu::open(uf_gpu::Choice::Gpu) {
+        println!("skipped: {e} (install mesa-vulkan-drivers for lavapipe)");
+        return;
+    }
+    let out = run_ok(&["--device", "gpu", "bench", "field", "--points", "1024", "--steps", "1", "--no-peer"]);
+    let cpu = out.lines().find(|l| l.starts_with("field points=1024") && !l.contains("device=")).expect("the CPU line");
+    let dev = out.lines().find(|l| l.starts_with("field points=1024") && l.contains("device=")).expect("the device line");
+    let ms = |l: &str| l.split_whitespace().find_map(|t| t.strip_prefix("ms_per_step=")).unwrap().parse::<f64>().unwrap();
+    assert!(ms(cpu) > 0.0 && ms(dev) > 0.0, "{out}");
+    assert!(dev.contains("cpu_over_device="), "{out}");
+}

@@ -1,6 +1,6 @@
 //! One Stage 1 field training step (encodings, MLP with ResField residuals, Adam) at the paper
 //! preset's sizes, timed per point count, beside the PyTorch peer (bench/field_torch.py) run in
-//! the same session.
+//! the same session, and resident on the `--device` GPU when one is open (issue 22).
 
 use super::{gemm_peak, gemm_shapes, median};
 use anyhow::Result;
@@ -118,6 +118,41 @@ fn time_steps(f: &mut Field, n: usize, steps: usize, rng: &mut impl Rng) -> Step
     StepTimes { total: median(totals), mlp: median(mlps), encodings: median(encs), adam: median(adams) }
 }
 
+/// The same step resident on the device (`uf_field::gpu::DeviceField`): median seconds over
+/// `steps` timed steps after 2 warm-up steps, each waited for.
+fn time_device_steps(
+    f: &Field,
+    k: &std::sync::Arc<uf_field::gpu::FieldKernels>,
+    n: usize,
+    steps: usize,
+    rng: &mut impl Rng,
+) -> Result<f64> {
+    let e = anyhow::Error::msg;
+    let mut dev = uf_field::gpu::DeviceField::new(k.clone(), &f.grid, &f.zgrid, &f.mlp).map_err(e)?;
+    let per = n / FRAMES;
+    let batches = (0..FRAMES)
+        .map(|fr| {
+            let m = if fr + 1 == FRAMES { n - fr * per } else { per };
+            let uv: Vec<f32> = (0..2 * m).map(|_| rng.gen()).collect();
+            let u: Vec<f32> = (0..m).map(|_| rng.gen()).collect();
+            let t: Vec<f32> = (0..m).map(|_| rng.gen::<f32>() - 0.5).collect();
+            dev.batch(fr, &uv, &u, &t)
+        })
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(e)?;
+    let lr = (f.adam.lr[0], f.adam.lr[1]);
+    let mut times = Vec::new();
+    for it in 0..steps + 2 {
+        let t0 = Instant::now();
+        dev.step(&batches, lr.0, lr.1, (f.adam.beta1, f.adam.beta2), f.adam.eps).map_err(e)?;
+        k.gpu.wait().map_err(e)?;
+        if it >= 2 {
+            times.push(t0.elapsed().as_secs_f64());
+        }
+    }
+    Ok(median(times))
+}
+
 /// Runs bench/field_torch.py (the PyTorch CPU peer, 2 threads) for the same sizes; returns
 /// ms_per_step by point count, or None when python3 / torch / the script are not available.
 fn torch_peer(points: &[usize]) -> Option<Vec<(usize, f64)>> {
@@ -139,9 +174,11 @@ fn torch_peer(points: &[usize]) -> Option<Vec<(usize, f64)>> {
 
 /// Prints the GEMM peak and shapes, then one line per point count, then the peer's ratio.
 pub fn run(b: &FieldBench) -> Result<()> {
-    if uf_splat::fast::gpu::current().is_some() {
-        println!("bench field: the Stage 1 field has no GPU kernels yet; these are CPU figures");
-    }
+    let gpu = uf_splat::fast::gpu::current().map(|r| r.gpu.clone());
+    let kernels = match &gpu {
+        Some(g) => Some(std::sync::Arc::new(uf_field::gpu::FieldKernels::new(g.clone()).map_err(anyhow::Error::msg)?)),
+        None => None,
+    };
     let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
     let mut field = Field::paper(&mut rng);
     let peak = gemm_peak();
@@ -160,6 +197,10 @@ pub fn run(b: &FieldBench) -> Result<()> {
             100.0 * gflops / peak
         );
         ours.push((n, ms));
+        if let Some(k) = &kernels {
+            let dev = 1e3 * time_device_steps(&field, k, n, b.steps, &mut rng)?;
+            println!("field points={n} frames={FRAMES} device={} ms_per_step={dev:.2} cpu_over_device={:.2}x", k.gpu.name, ms / dev);
+        }
     }
     if !b.peer {
         return Ok(());
