@@ -1,8 +1,10 @@
 // Multi-resolution 2-D grid on the device (`grid.rs`, issue 22): bilinear, border padding,
 // pixel-centre convention (grid_sample, align_corners = False); levels concatenated.
-// `shape` holds [levels, c, points, 0] and then (w, h, offset, 0) per level.
+// `shape` holds [levels, c, points, 0] and then (w, h, offset, 0) per level; `uv` the points
+// (x 2) in [0, 1].
 
 @group(0) @binding(0) var<storage, read> shape: array<u32>;
+@group(0) @binding(1) var<storage, read> uv: array<f32>;
 
 struct Taps {
     idx: vec4<u32>,
@@ -34,6 +36,26 @@ fn taps(uv: vec2<f32>, l: u32) -> Taps {
 }
 
 // One invocation per (point, level); ids wrap into y past 65,535 workgroups of 64.
-fn item(gid: vec3<u32>) -> u32 {
-    return gid.x + gid.y * 65535u * 64u;
+struct At {
+    ok: bool,
+    c: u32,
+    // The (point, level)'s first feature in the n x (levels c) features.
+    o: u32,
+    t: Taps,
+}
+
+fn locate(gid: vec3<u32>) -> At {
+    var a: At;
+    let levels = shape[0];
+    a.c = shape[1];
+    let i = gid.x + gid.y * 65535u * 64u;
+    a.ok = i < shape[2] * levels;
+    if !a.ok {
+        return a;
+    }
+    let p = i / levels;
+    let l = i % levels;
+    a.t = taps(vec2<f32>(uv[2u * p], uv[2u * p + 1u]), l);
+    a.o = p * levels * a.c + l * a.c;
+    return a;
 }

@@ -170,7 +170,7 @@ impl DeviceGrid {
     /// (points x n_out), on the device.
     pub fn forward(&self, uv: &wgpu::Buffer, points: usize, out: &wgpu::Buffer) -> Result<(), String> {
         let (shape, groups) = self.shape_for(points)?;
-        self.k.gpu.dispatch(&self.k.forward, &[&shape, &self.data.value, uv, out], groups);
+        self.k.gpu.dispatch(&self.k.forward, &[&shape, uv, &self.data.value, out], groups);
         Ok(())
     }
 
@@ -218,7 +218,7 @@ impl DeviceZGrid {
     /// Adds the features at `u` (points values in [0, 1]) into `out` (points x c).
     pub fn forward_add(&self, u: &wgpu::Buffer, points: usize, out: &wgpu::Buffer) -> Result<(), String> {
         let (q, groups) = self.shape_for(points)?;
-        self.k.gpu.dispatch(&self.k.zforward, &[&q, &self.data.value, u, out], groups);
+        self.k.gpu.dispatch(&self.k.zforward, &[&q, u, &self.data.value, out], groups);
         Ok(())
     }
 

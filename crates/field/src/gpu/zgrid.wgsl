@@ -1,7 +1,8 @@
 // The 1-D depth grid on the device (`Grid1D`, issue 22): n cells x c channels, u in [0, 1]
-// at cell u (n - 1), clamped, linear. `zshape` = [n, c, points].
+// at cell u (n - 1), clamped, linear. `zshape` = [n, c, points]; `u` the points' values.
 
 @group(0) @binding(0) var<storage, read> zshape: array<u32>;
+@group(0) @binding(1) var<storage, read> u: array<f32>;
 
 struct Tap {
     i0: u32,
@@ -21,4 +22,23 @@ fn ztap(u: f32) -> Tap {
     }
     let i = u32(floor(x));
     return Tap(i, i + 1u, x - floor(x));
+}
+
+struct ZAt {
+    ok: bool,
+    c: u32,
+    p: u32,
+    t: Tap,
+}
+
+// One invocation per point; ids wrap into y past 65,535 workgroups of 64.
+fn zlocate(gid: vec3<u32>) -> ZAt {
+    var a: ZAt;
+    a.p = gid.x + gid.y * 65535u * 64u;
+    a.c = zshape[1];
+    a.ok = a.p < zshape[2];
+    if a.ok {
+        a.t = ztap(u[a.p]);
+    }
+    return a;
 }
