@@ -6,6 +6,7 @@
 //! confidence, fused point clouds and metrics.
 
 pub mod config;
+pub mod device;
 pub mod init;
 pub mod init_smooth;
 pub mod losses;

@@ -33,7 +33,7 @@ impl LossParts {
     pub fn total(&self) -> f64 {
         self.fit + self.structure + self.matching + self.order + self.ssi + self.reg
     }
-    fn add(&mut self, o: &LossParts) {
+    pub(crate) fn add(&mut self, o: &LossParts) {
         self.fit += o.fit;
         self.structure += o.structure;
         self.matching += o.matching;
@@ -272,15 +272,20 @@ impl State {
                     self.iter, lp.fit, lp.structure, lp.matching, lp.order, lp.ssi, lp.reg
                 ));
             }
-            if self.iter.is_multiple_of(p.cfg.log_every.max(1)) || self.iter == 1 {
-                self.curve.push(LogRow { iter: self.iter, total: lp.total(), parts: lp });
-            }
+            self.log(&lp, p);
             on_step(self, &lp);
             if p.cfg.checkpoint_every > 0 && self.iter.is_multiple_of(p.cfg.checkpoint_every) && self.iter < p.cfg.iterations {
                 on_checkpoint(self);
             }
         }
         Ok(())
+    }
+
+    /// Records a step's losses in the curve every `log_every` iterations (and the first).
+    pub fn log(&mut self, lp: &LossParts, p: &Problem) {
+        if self.iter.is_multiple_of(p.cfg.log_every.max(1)) || self.iter == 1 {
+            self.curve.push(LogRow { iter: self.iter, total: lp.total(), parts: *lp });
+        }
     }
 
     /// Final aligned depth (normalised units) and confidence in [0, 1] for every chart.

@@ -46,8 +46,9 @@ struct Cli {
     /// demo): cpu; auto = a hardware GPU adapter when one is present, else the CPU; gpu = any
     /// adapter, lavapipe included. The default stays cpu until the GPU path keeps its data
     /// on the device (today each view is uploaded and read back) and has been measured on a
-    /// GPU. Stage 1 (align) runs on the CPU; `bench field` also times its field step resident
-    /// on the device (uf_field::gpu), beside the CPU.
+    /// GPU. `align` keeps its fields and their optimiser on the device and evaluates the
+    /// losses on the CPU (uf_align::device); `bench field` times that field step beside the
+    /// CPU's.
     #[arg(long, global = true, default_value = "cpu")]
     device: uf_gpu::Choice,
 }
@@ -85,10 +86,7 @@ enum Cmd {
 
 /// Opens the `--device` for the commands that render, and says which it is.
 fn open_device(cmd: &Cmd, choice: uf_gpu::Choice) -> anyhow::Result<()> {
-    if !matches!(cmd, Cmd::Train(_) | Cmd::Render(_) | Cmd::Eval(_) | Cmd::Export(_) | Cmd::Bench(_) | Cmd::Demo(_)) {
-        if matches!(cmd, Cmd::Align(_)) && choice != uf_gpu::Choice::Cpu {
-            eprintln!("device: cpu (Stage 1 has no GPU kernels yet)");
-        }
+    if !matches!(cmd, Cmd::Train(_) | Cmd::Render(_) | Cmd::Eval(_) | Cmd::Export(_) | Cmd::Bench(_) | Cmd::Demo(_) | Cmd::Align(_)) {
         return Ok(());
     }
     let gpu = uf_gpu::open(choice).map_err(anyhow::Error::msg)?;
@@ -97,7 +95,7 @@ fn open_device(cmd: &Cmd, choice: uf_gpu::Choice) -> anyhow::Result<()> {
         None => None,
     };
     match &raster {
-        Some(r) => eprintln!("device: {} (rasteriser tile kernels)", r.gpu.name),
+        Some(r) => eprintln!("device: {} (rasteriser tile kernels, Stage 1 fields)", r.gpu.name),
         None if choice == uf_gpu::Choice::Auto => eprintln!("device: cpu (no hardware GPU adapter; --device gpu takes a software one)"),
         None => {}
     }

@@ -77,3 +77,65 @@ fn bench_field_times_the_device_step_beside_the_cpu() {
     assert!(ms(cpu) > 0.0 && ms(dev) > 0.0, "{out}");
     assert!(dev.contains("cpu_over_device="), "{out}");
 }
+
+#[test]
+fn align_on_the_gpu_agrees_with_the_cpu() {
+    if let Err(e) = uf_gpu::open(uf_gpu::Choice::Gpu) {
+        println!("skipped: {e} (install mesa-vulkan-drivers for lavapipe)");
+        return;
+    }
+    // The same Stage 1 run with the fields on the device (f32 Adam moments, device-ordered
+    // gradient sums) and on the CPU (f64 moments): the trajectories differ only by rounding,
+    // which over 60 iterations of this scene moved AbsRel by 0.03 % and the loss by 0.08 %
+    // (docs/BENCHMARKS.md); 1 % bounds them here. Few iterations: lavapipe is slow.
+    let d = tempfile::tempdir().unwrap();
+    let scene = d.path().join("scene");
+    let s = scene.to_str().unwrap();
+    run_ok(&["synth", "--preset", "tiny", "--out", s]);
+    // Every step logged, so that the final loss is the sixth step's; a checkpoint every 2.
+    let cfg = d.path().join("log.toml");
+    std::fs::write(&cfg, "log_every = 1\ncheckpoint_every = 2\n").unwrap();
+    let mut m = Vec::new();
+    for dev in ["cpu", "gpu"] {
+        let out = d.path().join(dev);
+        let (o, c) = (out.to_str().unwrap(), cfg.to_str().unwrap());
+        run_ok(&["--device", dev, "align", "--scene", s, "--out", o, "--preset", "fast", "--iters", "6", "--config", c]);
+        m.push(metrics(&out));
+    }
+    let get = |m: &serde_json::Value, path: &[&str]| path.iter().fold(m, |v, k| &v[*k]).as_f64().unwrap();
+    let (a0, a1) = (get(&m[0], &["aligned", "abs_rel"]), get(&m[1], &["aligned", "abs_rel"]));
+    let (l0, l1) = (get(&m[0], &["final_loss", "total"]), get(&m[1], &["final_loss", "total"]));
+    assert!((a0 - a1).abs() <= 0.01 * a0, "AbsRel cpu {a0} gpu {a1}");
+    assert!((l0 - l1).abs() <= 0.01 * l0, "loss cpu {l0} gpu {l1}");
+    assert_eq!(m[1]["iterations"], 6);
+    assert_eq!(m[1]["final_loss"]["iter"], 6);
+    // Killed after a checkpoint and resumed on the device: the checkpoint holds the device's
+    // values and Adam moments (downloaded), so the run ends where the uninterrupted one does,
+    // up to the same rounding (device gradient sums are not ordered).
+    let out = d.path().join("killed");
+    let args = |resume: bool| {
+        let mut c = common::bin();
+        c.args(["--device", "gpu", "align", "--preset", "fast", "--iters", "6", "--scene", s, "--config"]).arg(&cfg).arg("--out").arg(&out);
+        if resume {
+            c.arg("--resume");
+        }
+        c
+    };
+    let mut child = args(false).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let t0 = std::time::Instant::now();
+    while !out.join("checkpoint.bin").exists() {
+        assert!(t0.elapsed().as_secs() < 300, "no checkpoint appeared");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    child.kill().unwrap();
+    assert!(!child.wait().unwrap().success(), "the run finished before it could be killed");
+    let r = args(true).output().unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success() && err.contains("resuming from"), "{err}");
+    let m2 = metrics(&out);
+    let (a2, l2) = (get(&m2, &["aligned", "abs_rel"]), get(&m2, &["final_loss", "total"]));
+    assert!((a2 - a1).abs() <= 0.01 * a1, "AbsRel uninterrupted {a1} resumed {a2}");
+    assert!((l2 - l1).abs() <= 0.01 * l1, "loss uninterrupted {l1} resumed {l2}");
+    assert_eq!(m2["final_loss"]["iter"], 6);
+}

@@ -60,20 +60,27 @@ pub fn run(job: &AlignJob) -> Result<AlignOutcome> {
     };
     let mut ckpt_err = None;
     let pb = crate::progress::bar(cfg.iterations as u64, "align");
-    let run = state.run(
-        &problem,
-        &mut |s, lp| {
-            pb.set_position(s.iter as u64);
-            if s.iter % 10 == 0 {
-                pb.set_message(format!("loss {:.4} (fit {:.3} order {:.4})", lp.total(), lp.fit, lp.order));
-            }
-        },
-        &mut |s| {
-            if let Err(e) = s.save(&ckpt, fingerprint) {
-                ckpt_err.get_or_insert(e);
-            }
-        },
-    );
+    let mut on_step = |s: &State, lp: &uf_align::LossParts| {
+        pb.set_position(s.iter as u64);
+        if s.iter.is_multiple_of(10) {
+            pb.set_message(format!("loss {:.4} (fit {:.3} order {:.4})", lp.total(), lp.fit, lp.order));
+        }
+    };
+    let mut on_checkpoint = |s: &State| {
+        if let Err(e) = s.save(&ckpt, fingerprint) {
+            ckpt_err.get_or_insert(e);
+        }
+    };
+    // `--device`: the fields resident on the GPU the CLI opened (uf_align::device).
+    let run = match uf_splat::fast::gpu::current() {
+        Some(r) => {
+            pb.suspend(|| eprintln!("align: fields on {}", r.gpu.name));
+            let k = std::sync::Arc::new(uf_field::gpu::FieldKernels::new(r.gpu.clone()).map_err(anyhow::Error::msg)?);
+            uf_align::device::DeviceRun::new(k, &problem, &state)
+                .and_then(|mut d| d.run(&mut state, &problem, &mut on_step, &mut on_checkpoint))
+        }
+        None => state.run(&problem, &mut on_step, &mut on_checkpoint),
+    };
     pb.finish_and_clear();
     run.map_err(|e| uf_io::Error::new(scene.root(), e))?;
     // A checkpoint that could not be written (disk full, quota) costs the ability to resume,

@@ -19,16 +19,22 @@ struct Layer {
     dwt: wgpu::Buffer,
 }
 
+/// What a forward keeps for its backward (`MlpCache`): the points, the frame, and per layer
+/// its output (post-ReLU below the last); and two n x max-width buffers the backward's
+/// deltas alternate between. One per batch of points in flight.
+pub struct Activations {
+    n: usize,
+    frame: usize,
+    acts: Vec<wgpu::Buffer>,
+    delta: [wgpu::Buffer; 2],
+}
+
 pub struct DeviceMlp {
     k: Arc<FieldKernels>,
     dims: Vec<usize>,
     layers: Vec<Layer>,
-    /// acts[l]: output of layer l (post-ReLU below the last), for the last forward's points.
-    acts: Vec<wgpu::Buffer>,
-    /// Two n x max-width buffers the backward's deltas alternate between.
-    delta: [wgpu::Buffer; 2],
-    n: usize,
-    frame: usize,
+    /// The activations of `forward` (callers with several batches in flight keep their own).
+    own: Option<Activations>,
 }
 
 impl DeviceMlp {
@@ -52,24 +58,40 @@ impl DeviceMlp {
                 dwt: gpu.zeros("mlp dw", fi * fo)?,
             });
         }
-        let empty = || gpu.zeros("mlp activations", 1);
-        Ok(DeviceMlp { dims: mlp.dims.clone(), layers, acts: Vec::new(), delta: [empty()?, empty()?], n: 0, frame: 0, k })
+        Ok(DeviceMlp { dims: mlp.dims.clone(), layers, own: None, k })
+    }
+
+    /// Buffers for a forward of `n` points.
+    pub fn activations(&self, n: usize) -> Result<Activations, String> {
+        let gpu = &self.k.gpu;
+        let acts = self.dims[1..].iter().map(|&d| gpu.zeros("mlp activations", n * d)).collect::<Result<_, _>>()?;
+        let maxw = *self.dims.iter().max().unwrap_or(&1);
+        Ok(Activations { n, frame: 0, acts, delta: [gpu.zeros("mlp delta", n * maxw)?, gpu.zeros("mlp delta", n * maxw)?] })
     }
 
     /// Forward of `n` points (`x`: n x in on the device) at `frame`; the output (n x out) stays
     /// on the device until the next forward.
     pub fn forward(&mut self, x: &wgpu::Buffer, n: usize, frame: usize) -> Result<&wgpu::Buffer, String> {
-        let k = &self.k;
-        let gpu = &k.gpu;
-        if self.n != n || self.acts.is_empty() {
-            self.acts = self.dims[1..].iter().map(|&d| gpu.zeros("mlp activations", n * d)).collect::<Result<_, _>>()?;
-            let maxw = *self.dims.iter().max().unwrap_or(&1);
-            self.delta = [gpu.zeros("mlp delta", n * maxw)?, gpu.zeros("mlp delta", n * maxw)?];
-        }
-        self.n = n;
-        self.frame = frame;
-        let nl = self.layers.len();
-        for (l, ly) in self.layers.iter().enumerate() {
+        let mut a = match self.own.take() {
+            Some(a) if a.n == n => a,
+            _ => self.activations(n)?,
+        };
+        self.forward_with(x, frame, &mut a)?;
+        Ok(&self.own.insert(a).acts[self.layers.len() - 1])
+    }
+
+    /// Backward of the last `forward` (see `backward_with`).
+    pub fn backward(&mut self, x: &wgpu::Buffer, dy: &wgpu::Buffer, dx: Option<&wgpu::Buffer>) -> Result<(), String> {
+        let a = self.own.take().ok_or("backward before any forward")?;
+        let r = self.backward_with(&a, x, dy, dx);
+        self.own = Some(a);
+        r
+    }
+
+    /// The frame's effective weights into every layer's `wt`.
+    fn effective(&self, frame: usize) -> Result<(), String> {
+        let (k, gpu) = (&self.k, &self.k.gpu);
+        for ly in &self.layers {
             let sz = ly.fi * ly.fo;
             match &ly.res {
                 Some((rank, c, m)) => {
@@ -84,35 +106,49 @@ impl DeviceMlp {
                     gpu.dispatch(&k.effective, &[&q, &ly.w.value, &ly.w.value, &ly.w.value, &ly.wt], FieldKernels::groups(sz)?);
                 }
             }
-            let q = k.sizes(&[n, ly.fi, ly.fo, (l + 1 < nl) as usize])?;
-            let inp = if l == 0 { x } else { &self.acts[l - 1] };
-            gpu.dispatch(&k.dense, &[&q, inp, &ly.wt, &ly.b.value, &self.acts[l]], FieldKernels::groups(n * ly.fo)?);
         }
-        Ok(&self.acts[nl - 1])
+        Ok(())
     }
 
-    /// Backward of the last forward (`x` its input, `dy` dL/d(output), n x out): adds into
-    /// the resident gradients; writes dL/dx into `dx` (n x in) when given.
-    pub fn backward(&mut self, x: &wgpu::Buffer, dy: &wgpu::Buffer, dx: Option<&wgpu::Buffer>) -> Result<(), String> {
-        let (k, n) = (&self.k, self.n);
+    /// Forward of the `a.n` points in `x` (n x in) at `frame` into `a`; returns the output
+    /// buffer (n x out, inside `a`).
+    pub fn forward_with<'a>(&self, x: &wgpu::Buffer, frame: usize, a: &'a mut Activations) -> Result<&'a wgpu::Buffer, String> {
+        let (k, gpu, n) = (&self.k, &self.k.gpu, a.n);
+        a.frame = frame;
+        self.effective(frame)?;
+        let nl = self.layers.len();
+        for (l, ly) in self.layers.iter().enumerate() {
+            let q = k.sizes(&[n, ly.fi, ly.fo, (l + 1 < nl) as usize])?;
+            let inp = if l == 0 { x } else { &a.acts[l - 1] };
+            gpu.dispatch(&k.dense, &[&q, inp, &ly.wt, &ly.b.value, &a.acts[l]], FieldKernels::groups(n * ly.fo)?);
+        }
+        Ok(&a.acts[nl - 1])
+    }
+
+    /// Backward of the forward that filled `a` (`x` its input, `dy` dL/d(output), n x out):
+    /// adds into the resident gradients; writes dL/dx into `dx` (n x in) when given.
+    pub fn backward_with(&self, a: &Activations, x: &wgpu::Buffer, dy: &wgpu::Buffer, dx: Option<&wgpu::Buffer>) -> Result<(), String> {
+        let (k, n) = (&self.k, a.n);
         let gpu = &k.gpu;
         let nl = self.layers.len();
+        // Another batch's forward may have left another frame's weights.
+        self.effective(a.frame)?;
         for l in (0..nl).rev() {
             let ly = &self.layers[l];
             // The delta of layer l: dy for the last, else the buffer the layer above wrote.
-            let d = if l + 1 == nl { dy } else { &self.delta[(nl - 2 - l) % 2] };
-            let inp = if l == 0 { x } else { &self.acts[l - 1] };
+            let d = if l + 1 == nl { dy } else { &a.delta[(nl - 2 - l) % 2] };
+            let inp = if l == 0 { x } else { &a.acts[l - 1] };
             let q = k.sizes(&[n, ly.fi, ly.fo])?;
             gpu.dispatch(&k.weight_grad, &[&q, d, inp, &ly.dwt, &ly.w.grad, &ly.b.grad], FieldKernels::groups(ly.fo * (ly.fi + 1))?);
             if let Some((rank, c, m)) = &ly.res {
                 let sz = ly.fi * ly.fo;
-                let q = k.sizes(&[sz, *rank, self.frame])?;
+                let q = k.sizes(&[sz, *rank, a.frame])?;
                 gpu.dispatch(&k.res_grad, &[&q, &ly.dwt, &c.value, &m.value, &c.grad, &m.grad], FieldKernels::groups(sz + rank)?);
             }
             let out = match (l, dx) {
                 (0, None) => break,
                 (0, Some(dx)) => dx,
-                _ => &self.delta[(nl - 1 - l) % 2],
+                _ => &a.delta[(nl - 1 - l) % 2],
             };
             // Below the first layer the input is a ReLU output: the gradient passes where it
             // was positive.
@@ -134,6 +170,19 @@ impl DeviceMlp {
             }
         }
         Ok(())
+    }
+
+    /// The parameter tensors in `Mlp::tensors`' order (w per layer, b per layer, then c, m per
+    /// layer with a residual), with its group tags (0 weights and biases, 1 ResField).
+    pub fn tensors(&self) -> Vec<(&Tensor, usize)> {
+        let mut out: Vec<(&Tensor, usize)> = self.layers.iter().map(|l| (&l.w, 0)).collect();
+        out.extend(self.layers.iter().map(|l| (&l.b, 0)));
+        for l in &self.layers {
+            if let Some((_, c, m)) = &l.res {
+                out.extend([(c, 1), (m, 1)]);
+            }
+        }
+        out
     }
 
     /// The parameters and gradients read back, in `Mlp`'s shapes: (w, b, c, m) per layer

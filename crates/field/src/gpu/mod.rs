@@ -17,7 +17,7 @@ use uf_gpu::{Gpu, Kernel};
 const GROUP: usize = 64;
 
 mod mlp;
-pub use mlp::DeviceMlp;
+pub use mlp::{Activations, DeviceMlp};
 
 mod step;
 pub use step::DeviceField;
@@ -35,6 +35,7 @@ pub struct FieldKernels {
     input_grad: Kernel,
     weight_grad: Kernel,
     res_grad: Kernel,
+    axpy: Kernel,
 }
 
 impl FieldKernels {
@@ -52,7 +53,8 @@ impl FieldKernels {
         let input_grad = gpu.kernel("mlp input gradient", include_str!("mlp_input_grad.wgsl"), "main")?;
         let weight_grad = gpu.kernel("mlp weight gradient", include_str!("mlp_weight_grad.wgsl"), "main")?;
         let res_grad = gpu.kernel("mlp resfield gradient", include_str!("mlp_res_grad.wgsl"), "main")?;
-        Ok(FieldKernels { gpu, forward, backward, zforward, zbackward, adam, effective, dense, input_grad, weight_grad, res_grad })
+        let axpy = gpu.kernel("axpy", include_str!("axpy.wgsl"), "main")?;
+        Ok(FieldKernels { gpu, forward, backward, zforward, zbackward, adam, effective, dense, input_grad, weight_grad, res_grad, axpy })
     }
 
     /// Workgroups for `items` invocations, refused beyond 32-bit ids.
@@ -61,6 +63,14 @@ impl FieldKernels {
             return Err(format!("{items} work items are beyond the device kernels' 32-bit indices"));
         }
         Ok(items.div_ceil(GROUP) as u32)
+    }
+
+    /// y += a x over `x`'s values (uploaded; e.g. a gradient term computed on the host).
+    pub fn add_host(&self, a: f32, x: &[f32], y: &wgpu::Buffer) -> Result<(), String> {
+        let xb = self.gpu.upload("host term", x)?;
+        let q = self.gpu.upload("axpy sizes", &[x.len() as u32, a.to_bits()])?;
+        self.gpu.dispatch(&self.axpy, &[&q, &xb, y], FieldKernels::groups(x.len())?);
+        Ok(())
     }
 
     /// A small buffer of sizes for one dispatch.
@@ -93,6 +103,22 @@ impl Tensor {
             v: gpu.zeros(label, len)?,
             len,
         })
+    }
+
+    /// Value and Adam moments, read back (checkpoints).
+    pub fn state(&self, gpu: &Gpu) -> Result<[Vec<f32>; 3], String> {
+        Ok([gpu.read(&self.value, self.len)?, gpu.read(&self.m, self.len)?, gpu.read(&self.v, self.len)?])
+    }
+
+    /// Sets the Adam moments (a resumed run's), as f32.
+    pub fn set_moments(&self, gpu: &Gpu, m: &[f64], v: &[f64]) -> Result<(), String> {
+        if m.len() != self.len || v.len() != self.len {
+            return Err(format!("moments of {} / {} values for a tensor of {}", m.len(), v.len(), self.len));
+        }
+        let f = |x: &[f64]| x.iter().map(|&a| a as f32).collect::<Vec<f32>>();
+        gpu.queue.write_buffer(&self.m, 0, bytemuck::cast_slice(&f(m)));
+        gpu.queue.write_buffer(&self.v, 0, bytemuck::cast_slice(&f(v)));
+        Ok(())
     }
 
     /// One Adam step of the values from the accumulated gradient, which it then zeroes.
