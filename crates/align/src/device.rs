@@ -5,10 +5,10 @@
 //! gradients. The step follows `State::step` operation for operation (same frame draws, same
 //! loss, same Adam groups and schedule), in f32 on the device; the host `State` is brought up
 //! to date at checkpoints and at the end, so outputs, checkpoints and resume are the CPU's.
-//! Not yet resident: the losses and the regulariser (the grids are read back for it).
+//! The regulariser runs on the device too (`FieldKernels::reg_l2` / `reg_tv`); not yet
+//! resident: the losses.
 
 use crate::config::Temporal;
-use crate::model::FieldGrad;
 use crate::optimize::{batch_loss, field_of, LossParts, State};
 use crate::problem::Problem;
 use rand::seq::SliceRandom;
@@ -171,17 +171,16 @@ impl DeviceRun {
             }
         }
         let inv = 1.0 / cfg.accumulation as f64;
-        // L_reg from the grids' current values (read back), its gradient added on the device.
+        // L_reg on the device: its gradients into the resident ones, its values (two per field)
+        // back as f32 scalars; weighted as `State::step` weights them.
+        let acc = cfg.accumulation as f64;
+        let reg = self.k.reg_loss(2 * self.fields.len())?;
         for (fi, fld) in self.fields.iter().enumerate() {
-            let host = &mut st.fields[fi];
-            host.grid.data = fld.grid.values()?;
-            host.zgrid.data = gpu.read(&fld.zgrid.data.value, fld.zgrid.data.len)?;
-            let mut g =
-                FieldGrad { mlp: host.mlp.zero_grad(), grid: vec![0.0; host.grid.data.len()], zgrid: vec![0.0; host.zgrid.data.len()] };
-            parts.reg += host.regularise(cfg.w_enc_l2 * cfg.accumulation as f64, cfg.w_depth_tv * cfg.accumulation as f64, &mut g);
-            self.k.add_host(1.0, &g.grid, &fld.grid.data.grad)?;
-            self.k.add_host(1.0, &g.zgrid, &fld.zgrid.data.grad)?;
+            let z = &st.fields[fi].zgrid;
+            self.k.reg_l2(&fld.grid.data, cfg.w_enc_l2 * acc, &reg, 2 * fi)?;
+            self.k.reg_tv(&fld.zgrid.data, z.n, z.c, cfg.w_depth_tv * acc, &reg, 2 * fi + 1)?;
         }
+        parts.reg += reg.values(&self.k)?.iter().map(|&x| x as f64).sum::<f64>();
         // Adam as `Adam::update_rows`: step t, each group's rate at t - 1, gradients x inv.
         let ac = st.adam.cfg.clone().ok_or("the optimiser has no configuration")?;
         st.adam.step += 1;

@@ -7,7 +7,8 @@
 //! `read` copy back (checkpoints, tests). The arithmetic is `grid.rs`'s, `mlp.rs`'s and
 //! `adam.rs`'s in f32 (the CPU keeps Adam's moments in f64). The MLP's sums run in point order
 //! (one invocation per weight); the grid's gradient is scattered by atomic adds in device
-//! order, so it agrees with the CPU to rounding, not to the bit. Not yet wired into `align`.
+//! order, so it agrees with the CPU to rounding, not to the bit. `uf_align::device` runs Stage 1
+//! with them; the regulariser's terms are here too (`regularise`).
 
 use crate::grid::{Grid1D, MultiGrid2D};
 use std::sync::Arc;
@@ -21,6 +22,9 @@ pub use mlp::{Activations, DeviceMlp};
 
 mod step;
 pub use step::DeviceField;
+
+mod regularise;
+pub use regularise::RegLoss;
 
 /// The compiled grid, MLP and Adam kernels of one device.
 pub struct FieldKernels {
@@ -36,6 +40,8 @@ pub struct FieldKernels {
     weight_grad: Kernel,
     res_grad: Kernel,
     axpy: Kernel,
+    reg_l2: Kernel,
+    reg_tv: Kernel,
 }
 
 impl FieldKernels {
@@ -54,7 +60,25 @@ impl FieldKernels {
         let weight_grad = gpu.kernel("mlp weight gradient", include_str!("mlp_weight_grad.wgsl"), "main")?;
         let res_grad = gpu.kernel("mlp resfield gradient", include_str!("mlp_res_grad.wgsl"), "main")?;
         let axpy = gpu.kernel("axpy", include_str!("axpy.wgsl"), "main")?;
-        Ok(FieldKernels { gpu, forward, backward, zforward, zbackward, adam, effective, dense, input_grad, weight_grad, res_grad, axpy })
+        let reg = format!("{}\n{atomic}", include_str!("regularise.wgsl"));
+        let reg_l2 = gpu.kernel("regulariser l2", &reg, "l2")?;
+        let reg_tv = gpu.kernel("regulariser tv", &reg, "tv")?;
+        Ok(FieldKernels {
+            gpu,
+            forward,
+            backward,
+            zforward,
+            zbackward,
+            adam,
+            effective,
+            dense,
+            input_grad,
+            weight_grad,
+            res_grad,
+            axpy,
+            reg_l2,
+            reg_tv,
+        })
     }
 
     /// Workgroups for `items` invocations, refused beyond 32-bit ids.
