@@ -126,19 +126,31 @@ impl DeviceRun {
         for _ in 0..cfg.accumulation {
             let frames: Vec<usize> = all.choose_multiple(&mut st.rng, cfg.frames_per_iter.min(p.frames)).copied().collect();
             let nb = frames.len() * nv;
-            let (mut depths, mut thetas) = (Vec::with_capacity(nb), Vec::with_capacity(nb));
+            // Every chart's field forward, then their outputs and confidences in one read-back.
+            let mut charts = Vec::with_capacity(nb);
             for b in 0..nb {
                 let (f, v) = (frames[b / nv], b % nv);
                 let (fi, ff) = field_of(cfg, p.frames, v, f);
                 let ci = v * p.frames + f;
-                let c = &p.charts[ci];
-                let n = c.zq.len();
+                let n = p.charts[ci].zq.len();
                 let width = self.fields[fi].grid.n_out();
                 ensure_slot(&mut self.slots, &gpu, b, n, width, &self.fields[fi].mlp)?;
                 let (fld, s) = (&self.fields[fi], &mut self.slots[b]);
                 fld.grid.forward(&self.uv[v], n, &s.feat)?;
                 fld.zgrid.forward_add(&self.zq[ci], n, &s.feat)?;
-                let out: Vec<f32> = gpu.read(fld.mlp.forward_with(&s.feat, ff, &mut s.acts)?, n)?;
+                fld.mlp.forward_with(&s.feat, ff, &mut s.acts)?;
+                charts.push((v, ci, n));
+            }
+            let mut reads: Vec<(&wgpu::Buffer, usize)> = Vec::with_capacity(2 * nb);
+            for (b, &(_, ci, n)) in charts.iter().enumerate() {
+                reads.push((self.slots[b].acts.output(), n));
+                reads.push((&self.theta[ci].value, n));
+            }
+            let mut back = gpu.read_many::<f32>(&reads)?.into_iter();
+            let (mut depths, mut thetas) = (Vec::with_capacity(nb), Vec::with_capacity(nb));
+            for &(v, ci, _) in &charts {
+                let (out, theta) = (back.next().unwrap_or_default(), back.next().unwrap_or_default());
+                let c = &p.charts[ci];
                 // D = D0 + E out / |r|, clamped below at 1e-3 (`State::depth`).
                 depths.push(
                     c.d0.iter()
@@ -147,7 +159,7 @@ impl DeviceRun {
                         .map(|((&d0, &o), &ir)| (d0 + e * o as f64 * ir).max(1e-3))
                         .collect::<Vec<f64>>(),
                 );
-                thetas.push(gpu.read::<f32>(&self.theta[ci].value, n)?.into_iter().map(|x| x as f64).collect::<Vec<f64>>());
+                thetas.push(theta.into_iter().map(|x| x as f64).collect::<Vec<f64>>());
             }
             let (lp, gds, gts) = batch_loss(p, &frames, &depths, &thetas);
             parts.add(&lp);

@@ -173,6 +173,48 @@ impl Gpu {
         self.device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| format!("GPU {}: {e}", self.name))
     }
 
+    /// The first `len` elements of each buffer, copied back together: one staging buffer,
+    /// one submission and one wait, where `read` per buffer waits once each (a host-device
+    /// round trip per call on a real GPU).
+    pub fn read_many<T: bytemuck::Pod>(&self, bufs: &[(&wgpu::Buffer, usize)]) -> Result<Vec<Vec<T>>, String> {
+        let sizes: Vec<u64> = bufs.iter().map(|&(_, len)| (len * std::mem::size_of::<T>()).next_multiple_of(4) as u64).collect();
+        let total: u64 = sizes.iter().sum::<u64>().max(4);
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("read-back"),
+            size: total,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        let mut at = 0;
+        for (&(buf, _), &size) in bufs.iter().zip(&sizes) {
+            if size > 0 {
+                enc.copy_buffer_to_buffer(buf, 0, &staging, at, size);
+            }
+            at += size;
+        }
+        self.queue.submit([enc.finish()]);
+        let slice = staging.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        let gpu_err = |e: &dyn std::fmt::Display| format!("GPU {}: {e}", self.name);
+        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| gpu_err(&e))?;
+        rx.recv().map_err(|e| gpu_err(&e))?.map_err(|e| gpu_err(&e))?;
+        let data = slice.get_mapped_range().map_err(|e| gpu_err(&e))?;
+        let mut out = Vec::with_capacity(bufs.len());
+        let mut at = 0;
+        for (&(_, len), &size) in bufs.iter().zip(&sizes) {
+            let bytes = len * std::mem::size_of::<T>();
+            out.push(bytemuck::cast_slice::<u8, T>(&data[at..at + bytes]).to_vec());
+            at += size as usize;
+        }
+        drop(data);
+        staging.unmap();
+        Ok(out)
+    }
+
     /// The first `len` elements of `buf`, copied back to the host.
     pub fn read<T: bytemuck::Pod>(&self, buf: &wgpu::Buffer, len: usize) -> Result<Vec<T>, String> {
         let bytes = len * std::mem::size_of::<T>();
@@ -230,5 +272,8 @@ mod tests {
         gpu.dispatch(&k, &[&bx, &by], 1000u32.div_ceil(64));
         let y: Vec<f32> = gpu.read(&by, 1000).unwrap();
         assert!(y.iter().enumerate().all(|(i, &v)| v == 2.0 * i as f32 + 1.0));
+        // Several buffers (parts and wholes, an empty one) in one read-back, as one `read` each.
+        let many: Vec<Vec<f32>> = gpu.read_many(&[(&by, 1000), (&bx, 3), (&bx, 0), (&by, 17)]).unwrap();
+        assert_eq!(many, vec![y.clone(), x[..3].to_vec(), vec![], y[..17].to_vec()]);
     }
 }

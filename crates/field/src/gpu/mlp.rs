@@ -29,6 +29,13 @@ pub struct Activations {
     delta: [wgpu::Buffer; 2],
 }
 
+impl Activations {
+    /// The last forward's output (n x out).
+    pub fn output(&self) -> &wgpu::Buffer {
+        &self.acts[self.acts.len() - 1]
+    }
+}
+
 pub struct DeviceMlp {
     k: Arc<FieldKernels>,
     dims: Vec<usize>,
