@@ -202,14 +202,7 @@ impl DeviceRun {
             tensor.adam(&self.k, AdamStep { lr, beta1: ac.beta1, beta2: ac.beta2, eps: ac.eps, t, grad_scale: inv })?;
         }
         st.iter += 1;
-        Ok(LossParts {
-            fit: parts.fit * inv,
-            structure: parts.structure * inv,
-            matching: parts.matching * inv,
-            order: parts.order * inv,
-            ssi: parts.ssi * inv,
-            reg: parts.reg * inv,
-        })
+        Ok(parts.scaled(inv))
     }
 
     /// Brings `st` up to date: every field's values, the confidences and the Adam moments.

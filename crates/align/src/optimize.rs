@@ -33,6 +33,17 @@ impl LossParts {
     pub fn total(&self) -> f64 {
         self.fit + self.structure + self.matching + self.order + self.ssi + self.reg
     }
+    /// Every term times `k` (the mean over accumulated batches).
+    pub(crate) fn scaled(&self, k: f64) -> LossParts {
+        LossParts {
+            fit: self.fit * k,
+            structure: self.structure * k,
+            matching: self.matching * k,
+            order: self.order * k,
+            ssi: self.ssi * k,
+            reg: self.reg * k,
+        }
+    }
     pub(crate) fn add(&mut self, o: &LossParts) {
         self.fit += o.fit;
         self.structure += o.structure;
@@ -244,14 +255,7 @@ impl State {
             self.adam.update(&mut tensors, inv);
         }
         self.iter += 1;
-        LossParts {
-            fit: parts.fit * inv,
-            structure: parts.structure * inv,
-            matching: parts.matching * inv,
-            order: parts.order * inv,
-            ssi: parts.ssi * inv,
-            reg: parts.reg * inv,
-        }
+        parts.scaled(inv)
     }
 
     /// Runs until `cfg.iterations`, calling `on_step` after each step; `on_checkpoint` every

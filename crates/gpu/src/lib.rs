@@ -217,30 +217,7 @@ impl Gpu {
 
     /// The first `len` elements of `buf`, copied back to the host.
     pub fn read<T: bytemuck::Pod>(&self, buf: &wgpu::Buffer, len: usize) -> Result<Vec<T>, String> {
-        let bytes = len * std::mem::size_of::<T>();
-        let size = (bytes.max(4).next_multiple_of(4)) as u64;
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("read-back"),
-            size,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        enc.copy_buffer_to_buffer(buf, 0, &staging, 0, size);
-        self.queue.submit([enc.finish()]);
-        let slice = staging.slice(..);
-        let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        let gpu_err = |e: &dyn std::fmt::Display| format!("GPU {}: {e}", self.name);
-        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| gpu_err(&e))?;
-        rx.recv().map_err(|e| gpu_err(&e))?.map_err(|e| gpu_err(&e))?;
-        let data = slice.get_mapped_range().map_err(|e| gpu_err(&e))?;
-        let out = bytemuck::cast_slice::<u8, T>(&data[..bytes]).to_vec();
-        drop(data);
-        staging.unmap();
-        Ok(out)
+        Ok(self.read_many(&[(buf, len)])?.pop().unwrap_or_default())
     }
 }
 
