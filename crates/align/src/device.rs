@@ -1,19 +1,21 @@
 //! Stage 1 with its fields on a GPU (`align --device`, issue 22): every view's encodings and
 //! MLP, the confidence logits and all their Adam moments stay resident on the device
-//! (`uf_field::gpu`); per step the host reads each chart's field output and confidence back,
-//! evaluates the losses (`optimize::batch_loss`, shared with the CPU path) and uploads their
-//! gradients. The step follows `State::step` operation for operation (same frame draws, same
-//! loss, same Adam groups and schedule), in f32 on the device; the host `State` is brought up
-//! to date at checkpoints and at the end, so outputs, checkpoints and resume are the CPU's.
-//! The regulariser runs on the device too (`FieldKernels::reg_l2` / `reg_tv`); not yet
-//! resident: the losses.
+//! (`uf_field::gpu`). Per step the host reads every chart's field output back in one
+//! read-back, evaluates the structure, SSI, order and matching losses (`optimize`'s
+//! `batch_loss_terms`, shared with the CPU path) and uploads their output gradients; L_fit
+//! with its confidences (`fit.wgsl`) and the regulariser (`FieldKernels::reg_l2` / `reg_tv`)
+//! run on the device, whose loss values come back as a few f32 scalars. The step follows
+//! `State::step` operation for operation (same frame draws, same losses, same Adam groups and
+//! schedule), in f32 on the device; the host `State` is brought up to date at checkpoints and
+//! at the end, so outputs, checkpoints and resume are the CPU's. Not yet resident: the
+//! losses between pixels and views (structure, SSI, order, matching).
 
 use crate::config::Temporal;
-use crate::optimize::{batch_loss, field_of, LossParts, State};
+use crate::optimize::{batch_loss_terms, field_of, fit_weights, LossParts, State};
 use crate::problem::Problem;
 use rand::seq::SliceRandom;
 use std::sync::Arc;
-use uf_field::gpu::{Activations, AdamStep, DeviceGrid, DeviceMlp, DeviceZGrid, FieldKernels, Tensor};
+use uf_field::gpu::{Activations, AdamStep, DeviceGrid, DeviceMlp, DeviceZGrid, FieldKernels, Tensor, LOSS_SUM_WGSL};
 
 struct Field {
     grid: DeviceGrid,
@@ -48,6 +50,9 @@ pub struct DeviceRun {
     /// Per view the pixel coordinates, per chart the depth-encoding coordinates.
     uv: Vec<wgpu::Buffer>,
     zq: Vec<wgpu::Buffer>,
+    /// Per chart what L_fit reads per pixel: (D0, 1 / |r|, D_ref, w_ref / sum w_ref).
+    geo: Vec<wgpu::Buffer>,
+    fit: uf_gpu::Kernel,
     slots: Vec<Slot>,
 }
 
@@ -72,7 +77,26 @@ impl DeviceRun {
         let theta = st.theta.iter().map(|t| Tensor::new(&gpu, "confidence", t)).collect::<Result<Vec<_>, _>>()?;
         let uv = p.uv.iter().map(|u| gpu.upload("uv", u)).collect::<Result<Vec<_>, _>>()?;
         let zq = p.charts.iter().map(|c| gpu.upload("zq", &c.zq)).collect::<Result<Vec<_>, _>>()?;
-        let run = DeviceRun { k, fields, theta, uv, zq, slots: Vec::new() };
+        let geo = p
+            .charts
+            .iter()
+            .enumerate()
+            .map(|(ci, c)| {
+                let w = fit_weights(&p.cfg, c);
+                // `losses::fit`'s normaliser and pixel set: reference depth and weight > 0.
+                let wsum: f64 = c.dref.iter().zip(w.iter()).filter(|(&r, _)| r > 0.0).map(|(_, &w)| w).sum();
+                let ir = &p.inv_rnorm[ci / p.frames];
+                let g: Vec<f32> = (0..c.d0.len())
+                    .flat_map(|i| {
+                        let k = if wsum > 0.0 && c.dref[i] > 0.0 && w[i] > 0.0 { w[i] / wsum } else { 0.0 };
+                        [c.d0[i] as f32, ir[i] as f32, c.dref[i] as f32, k as f32]
+                    })
+                    .collect();
+                gpu.upload("fit geometry", &g)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let fit = gpu.kernel("fit loss", &format!("{}\n{LOSS_SUM_WGSL}", include_str!("fit.wgsl")), "main")?;
+        let run = DeviceRun { k, fields, theta, uv, zq, geo, fit, slots: Vec::new() };
         if !st.adam.m.is_empty() {
             let all = run.tensors();
             if all.len() != st.adam.m.len() {
@@ -123,10 +147,12 @@ impl DeviceRun {
         let e = p.extent();
         let mut parts = LossParts::default();
         let all: Vec<usize> = (0..p.frames).collect();
+        // Loss values summed on the device: L_fit (slot 0), then L_reg's two terms per field.
+        let sums = self.k.loss_slots(1 + 2 * self.fields.len())?;
         for _ in 0..cfg.accumulation {
             let frames: Vec<usize> = all.choose_multiple(&mut st.rng, cfg.frames_per_iter.min(p.frames)).copied().collect();
             let nb = frames.len() * nv;
-            // Every chart's field forward, then their outputs and confidences in one read-back.
+            // Every chart's field forward, then their outputs in one read-back.
             let mut charts = Vec::with_capacity(nb);
             for b in 0..nb {
                 let (f, v) = (frames[b / nv], b % nv);
@@ -141,15 +167,11 @@ impl DeviceRun {
                 fld.mlp.forward_with(&s.feat, ff, &mut s.acts)?;
                 charts.push((v, ci, n));
             }
-            let mut reads: Vec<(&wgpu::Buffer, usize)> = Vec::with_capacity(2 * nb);
-            for (b, &(_, ci, n)) in charts.iter().enumerate() {
-                reads.push((self.slots[b].acts.output(), n));
-                reads.push((&self.theta[ci].value, n));
-            }
-            let mut back = gpu.read_many::<f32>(&reads)?.into_iter();
-            let (mut depths, mut thetas) = (Vec::with_capacity(nb), Vec::with_capacity(nb));
-            for &(v, ci, _) in &charts {
-                let (out, theta) = (back.next().unwrap_or_default(), back.next().unwrap_or_default());
+            let reads: Vec<(&wgpu::Buffer, usize)> =
+                charts.iter().enumerate().map(|(b, &(_, _, n))| (self.slots[b].acts.output(), n)).collect();
+            let outs = gpu.read_many::<f32>(&reads)?;
+            let mut depths = Vec::with_capacity(nb);
+            for (&(v, ci, _), out) in charts.iter().zip(outs) {
                 let c = &p.charts[ci];
                 // D = D0 + E out / |r|, clamped below at 1e-3 (`State::depth`).
                 depths.push(
@@ -159,9 +181,9 @@ impl DeviceRun {
                         .map(|((&d0, &o), &ir)| (d0 + e * o as f64 * ir).max(1e-3))
                         .collect::<Vec<f64>>(),
                 );
-                thetas.push(theta.into_iter().map(|x| x as f64).collect::<Vec<f64>>());
             }
-            let (lp, gds, gts) = batch_loss(p, &frames, &depths, &thetas);
+            // The other losses on the host; L_fit on the device below.
+            let (lp, gds, _) = batch_loss_terms(p, &frames, &depths, None);
             parts.add(&lp);
             for b in 0..nb {
                 let (f, v) = (frames[b / nv], b % nv);
@@ -175,24 +197,32 @@ impl DeviceRun {
                     .collect();
                 let (fld, s) = (&self.fields[fi], &self.slots[b]);
                 gpu.queue.write_buffer(&s.dout, 0, bytemuck::cast_slice(&dout));
+                // L_fit's chart weight is batch_loss's (1 / charts in the batch).
+                let f32b = |x: f64| (x as f32).to_bits();
+                let q = gpu.upload("fit sizes", &[s.n as u32, 0, f32b(e), f32b(cfg.fit_alpha), f32b(1.0 / nb as f64)])?;
+                let th = &self.theta[ci];
+                gpu.dispatch(
+                    &self.fit,
+                    &[&q, s.acts.output(), &self.geo[ci], sums.buffer(), &th.value, &th.grad, &s.dout],
+                    FieldKernels::groups(s.n)?,
+                );
                 fld.mlp.backward_with(&s.acts, &s.feat, &s.dout, Some(&s.dfeat))?;
                 fld.grid.backward(&self.uv[v], &s.dfeat, s.n)?;
                 fld.zgrid.backward(&self.zq[ci], &s.dfeat, s.n)?;
-                let gt: Vec<f32> = gts[b].iter().map(|&g| g as f32).collect();
-                self.k.add_host(1.0, &gt, &self.theta[ci].grad)?;
             }
         }
         let inv = 1.0 / cfg.accumulation as f64;
         // L_reg on the device: its gradients into the resident ones, its values (two per field)
         // back as f32 scalars; weighted as `State::step` weights them.
         let acc = cfg.accumulation as f64;
-        let reg = self.k.reg_loss(2 * self.fields.len())?;
         for (fi, fld) in self.fields.iter().enumerate() {
             let z = &st.fields[fi].zgrid;
-            self.k.reg_l2(&fld.grid.data, cfg.w_enc_l2 * acc, &reg, 2 * fi)?;
-            self.k.reg_tv(&fld.zgrid.data, z.n, z.c, cfg.w_depth_tv * acc, &reg, 2 * fi + 1)?;
+            self.k.reg_l2(&fld.grid.data, cfg.w_enc_l2 * acc, &sums, 1 + 2 * fi)?;
+            self.k.reg_tv(&fld.zgrid.data, z.n, z.c, cfg.w_depth_tv * acc, &sums, 2 + 2 * fi)?;
         }
-        parts.reg += reg.values(&self.k)?.iter().map(|&x| x as f64).sum::<f64>();
+        let values = sums.values(&self.k)?;
+        parts.fit += values[0] as f64;
+        parts.reg += values[1..].iter().map(|&x| x as f64).sum::<f64>();
         // Adam as `Adam::update_rows`: step t, each group's rate at t - 1, gradients x inv.
         let ac = st.adam.cfg.clone().ok_or("the optimiser has no configuration")?;
         st.adam.step += 1;
@@ -258,5 +288,80 @@ impl DeviceRun {
             }
         }
         self.download(st)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// `fit.wgsl` against `losses::fit` on random charts. Tolerances: the depth is formed in
+    /// f32 (D0 + E out / |r|, a few eps of D), and c, |r| and the products carry a few f32
+    /// roundings each, so every gradient term agrees to ~1e-5 of its size scale (the largest
+    /// term); the loss is an f32 sum of n terms: a few eps per term (D's rounding inside |r|)
+    /// and (6 + n / 64) eps of the sum for the summation, so (16 + n / 64) eps of the terms'
+    /// sizes bounds it.
+    #[test]
+    fn device_fit_agrees_with_the_cpu() {
+        let Some(gpu) = uf_gpu::open(uf_gpu::Choice::Gpu).ok().flatten() else {
+            println!("skipped: no GPU adapter (install mesa-vulkan-drivers for lavapipe)");
+            return;
+        };
+        let k = FieldKernels::new(gpu.clone()).unwrap();
+        let kernel = gpu.kernel("fit loss", &format!("{}\n{LOSS_SUM_WGSL}", include_str!("fit.wgsl")), "main").unwrap();
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(4);
+        let n = 300;
+        let (e, alpha, weight) = (0.8, 0.2, 0.25);
+        let d0: Vec<f64> = (0..n).map(|_| rng.gen_range(1.0..4.0)).collect();
+        let ir: Vec<f64> = (0..n).map(|_| rng.gen_range(0.7..1.0)).collect();
+        let out: Vec<f32> = (0..n).map(|i| if i == 7 { -100.0 } else { rng.gen_range(-0.5..0.5) }).collect();
+        let dref: Vec<f64> = (0..n).map(|i| if i % 3 == 0 { 0.0 } else { rng.gen_range(1.0..4.0) }).collect();
+        let wref: Vec<f64> = (0..n).map(|i| if i % 5 == 0 { 0.0 } else { rng.gen_range(0.1..1.0) }).collect();
+        let theta: Vec<f32> = (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        // The host's depth (State::depth) and fit, dL/dout through the clamp.
+        let d: Vec<f64> = (0..n).map(|i| (d0[i] + e * out[i] as f64 * ir[i]).max(1e-3)).collect();
+        let th: Vec<f64> = theta.iter().map(|&t| t as f64).collect();
+        let (mut gd, mut gt) = (vec![0.0; n], vec![0.0; n]);
+        let cpu = crate::losses::fit::fit(&d, &dref, &wref, &th, alpha, weight, &mut gd, &mut gt);
+        let gout: Vec<f64> = (0..n).map(|i| if d[i] > 1e-3 { gd[i] * e * ir[i] } else { 0.0 }).collect();
+        assert!(gout[7] == 0.0 && gd.iter().any(|&g| g != 0.0));
+
+        let wsum: f64 = (0..n).filter(|&i| dref[i] > 0.0).map(|i| wref[i]).sum();
+        let geo: Vec<f32> = (0..n)
+            .flat_map(|i| {
+                let kk = if dref[i] > 0.0 && wref[i] > 0.0 { wref[i] / wsum } else { 0.0 };
+                [d0[i] as f32, ir[i] as f32, dref[i] as f32, kk as f32]
+            })
+            .collect();
+        let f32b = |x: f64| (x as f32).to_bits();
+        let q = gpu.upload("q", &[n as u32, 1, f32b(e), f32b(alpha), f32b(weight)]).unwrap();
+        let sums = k.loss_slots(2).unwrap();
+        let (tv, tg) = (gpu.upload("theta", &theta).unwrap(), gpu.zeros("theta grad", n).unwrap());
+        // The output gradient holds the host's other terms; the kernel adds its own.
+        let other: Vec<f32> = (0..n).map(|i| 0.01 * i as f32).collect();
+        let dout = gpu.upload("dout", &other).unwrap();
+        let bo = gpu.upload("out", &out).unwrap();
+        let bg = gpu.upload("geo", &geo).unwrap();
+        gpu.dispatch(&kernel, &[&q, &bo, &bg, sums.buffer(), &tv, &tg, &dout], FieldKernels::groups(n).unwrap());
+        let [dev_gt, dev_dout] = [&tg, &dout].map(|b| gpu.read::<f32>(b, n).unwrap());
+        let loss = sums.values(&k).unwrap();
+        let eps = f32::EPSILON as f64;
+        assert_eq!(loss[0], 0.0, "slot 0 untouched");
+        // Each term's size, with the depth's own f32 rounding (eps D) inside |r|.
+        let size: f64 = (0..n)
+            .map(|i| {
+                let c = 1.0 + th[i].exp();
+                weight * geo[4 * i + 3] as f64 * (c * ((d[i] - dref[i]).abs() + d[i]) + alpha * c.ln())
+            })
+            .sum();
+        assert!((loss[1] as f64 - cpu).abs() <= (16.0 + n as f64 / 64.0) * eps * size, "loss {} cpu {cpu}", loss[1]);
+        let scale = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let (sg, so) = (scale(&gt), scale(&gout));
+        for i in 0..n {
+            assert!((dev_gt[i] as f64 - gt[i]).abs() <= 1e-5 * sg, "dtheta {i}: {} vs {}", dev_gt[i], gt[i]);
+            let want = other[i] as f64 + gout[i];
+            assert!((dev_dout[i] as f64 - want).abs() <= 1e-5 * so + 4.0 * eps * want.abs(), "dout {i}: {} vs {want}", dev_dout[i]);
+        }
     }
 }

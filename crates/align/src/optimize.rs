@@ -64,6 +64,17 @@ pub struct LogRow {
 /// Losses of a batch of charts (all views of `frames`, in frame-major order) given their
 /// depths and confidence logits. Returns the parts and dL/dD, dL/dtheta per batch chart.
 pub fn batch_loss(p: &Problem, frames: &[usize], depths: &[Vec<f64>], thetas: &[Vec<f64>]) -> (LossParts, Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    batch_loss_terms(p, frames, depths, Some(thetas))
+}
+
+/// `batch_loss`, with L_fit left out where `thetas` is None (the device evaluates it,
+/// `crate::device`); the confidence gradients are then empty.
+pub(crate) fn batch_loss_terms(
+    p: &Problem,
+    frames: &[usize],
+    depths: &[Vec<f64>],
+    thetas: Option<&[Vec<f64>]>,
+) -> (LossParts, Vec<Vec<f64>>, Vec<Vec<f64>>) {
     let cfg = &p.cfg;
     let nv = p.views.len();
     let nb = frames.len() * nv;
@@ -77,18 +88,11 @@ pub fn batch_loss(p: &Problem, frames: &[usize], depths: &[Vec<f64>], thetas: &[
             let c = p.chart(v, f);
             let g = &p.views[v];
             let n = g.len();
-            let (mut gd, mut gt) = (vec![0.0; n], vec![0.0; n]);
-            let ones;
-            let wref: &[f64] = if cfg.fit_use_ref_conf {
-                &c.wref
-            } else {
-                ones = c.dref.iter().map(|&d| if d > 0.0 { 1.0 } else { 0.0 }).collect::<Vec<f64>>();
-                &ones
-            };
-            let mut lp = LossParts {
-                fit: fit(&depths[b], &c.dref, wref, &thetas[b], cfg.fit_alpha, chart_w, &mut gd, &mut gt),
-                ..Default::default()
-            };
+            let (mut gd, mut gt) = (vec![0.0; n], vec![0.0; if thetas.is_some() { n } else { 0 }]);
+            let mut lp = LossParts::default();
+            if let Some(th) = thetas {
+                lp.fit = fit(&depths[b], &c.dref, &fit_weights(cfg, c), &th[b], cfg.fit_alpha, chart_w, &mut gd, &mut gt);
+            }
             if cfg.w_struct > 0.0 {
                 lp.structure = structure(&depths[b], &c.d0, &g.rays, g.cam.width, g.cam.height, sw, cfg.w_struct * chart_w, &mut gd);
             }
@@ -130,6 +134,16 @@ pub fn batch_loss(p: &Problem, frames: &[usize], depths: &[Vec<f64>], thetas: &[
         }
     }
     (parts, gds, gts)
+}
+
+/// L_fit's per-pixel reference weights of a chart: the reference confidence, or 1 wherever
+/// there is a reference depth (`fit_use_ref_conf = false`).
+pub(crate) fn fit_weights<'a>(cfg: &AlignConfig, c: &'a crate::problem::Chart) -> std::borrow::Cow<'a, [f64]> {
+    if cfg.fit_use_ref_conf {
+        std::borrow::Cow::Borrowed(&c.wref)
+    } else {
+        c.dref.iter().map(|&d| if d > 0.0 { 1.0 } else { 0.0 }).collect()
+    }
 }
 
 /// Everything that changes during optimisation (what a checkpoint holds).

@@ -41,7 +41,7 @@ fn device_regulariser_agrees_with_the_cpu() {
 
     let grid = DeviceGrid::new(k.clone(), &f.grid).unwrap();
     let zgrid = DeviceZGrid::new(k.clone(), &f.zgrid).unwrap();
-    let reg = k.reg_loss(2).unwrap();
+    let reg = k.loss_slots(2).unwrap();
     k.reg_l2(&grid.data, w_l2, &reg, 0).unwrap();
     k.reg_tv(&zgrid.data, f.zgrid.n, f.zgrid.c, w_tv, &reg, 1).unwrap();
     let dev = reg.values(&k).unwrap();

@@ -24,7 +24,11 @@ mod step;
 pub use step::DeviceField;
 
 mod regularise;
-pub use regularise::RegLoss;
+pub use regularise::LossSlots;
+
+/// WGSL of a loss value summed on the device into word `slot` of binding 3
+/// (`reduce_into(lid, x, slot)`), for kernels elsewhere that report a loss (uf_align's L_fit).
+pub const LOSS_SUM_WGSL: &str = concat!(include_str!("atomic_add.wgsl"), "\n", include_str!("reduce.wgsl"));
 
 /// The compiled grid, MLP and Adam kernels of one device.
 pub struct FieldKernels {
@@ -60,7 +64,7 @@ impl FieldKernels {
         let weight_grad = gpu.kernel("mlp weight gradient", include_str!("mlp_weight_grad.wgsl"), "main")?;
         let res_grad = gpu.kernel("mlp resfield gradient", include_str!("mlp_res_grad.wgsl"), "main")?;
         let axpy = gpu.kernel("axpy", include_str!("axpy.wgsl"), "main")?;
-        let reg = format!("{}\n{atomic}", include_str!("regularise.wgsl"));
+        let reg = format!("{}\n{LOSS_SUM_WGSL}", include_str!("regularise.wgsl"));
         let reg_l2 = gpu.kernel("regulariser l2", &reg, "l2")?;
         let reg_tv = gpu.kernel("regulariser tv", &reg, "tv")?;
         Ok(FieldKernels {
@@ -82,7 +86,7 @@ impl FieldKernels {
     }
 
     /// Workgroups for `items` invocations, refused beyond 32-bit ids.
-    fn groups(items: usize) -> Result<u32, String> {
+    pub fn groups(items: usize) -> Result<u32, String> {
         if items > u32::MAX as usize - GROUP {
             return Err(format!("{items} work items are beyond the device kernels' 32-bit indices"));
         }

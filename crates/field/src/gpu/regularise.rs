@@ -4,27 +4,28 @@
 
 use super::{FieldKernels, Tensor};
 
-/// A step's L_reg terms: `l2` / `tv` add their gradients and sum their values into
-/// `slots` f32 words on the device, read back together by `values`.
-pub struct RegLoss {
+/// Loss values summed on the device (L_reg's terms here, L_fit in uf_align): `slots` f32
+/// words, bound as binding 3 of the kernels that add into them, read back together by
+/// `values`.
+pub struct LossSlots {
     buf: wgpu::Buffer,
     slots: usize,
 }
 
 impl FieldKernels {
     /// A loss accumulator of `slots` words (all zero).
-    pub fn reg_loss(&self, slots: usize) -> Result<RegLoss, String> {
-        Ok(RegLoss { buf: self.gpu.zeros("regulariser loss", slots.max(1))?, slots })
+    pub fn loss_slots(&self, slots: usize) -> Result<LossSlots, String> {
+        Ok(LossSlots { buf: self.gpu.zeros("regulariser loss", slots.max(1))?, slots })
     }
 
     /// w_l2 / n sum v^2 over `t`'s values: gradient into `t.grad`, value into `slot`.
-    pub fn reg_l2(&self, t: &Tensor, w_l2: f64, loss: &RegLoss, slot: usize) -> Result<(), String> {
+    pub fn reg_l2(&self, t: &Tensor, w_l2: f64, loss: &LossSlots, slot: usize) -> Result<(), String> {
         let w = w_l2 / t.len.max(1) as f64;
         self.reg_dispatch(&self.reg_l2, t, [t.len, 1, 1], w, loss, slot)
     }
 
     /// w_tv / ((bins - 1) c) sum (v[b + 1] - v[b])^2 over a depth grid of `bins` x `c`.
-    pub fn reg_tv(&self, t: &Tensor, bins: usize, c: usize, w_tv: f64, loss: &RegLoss, slot: usize) -> Result<(), String> {
+    pub fn reg_tv(&self, t: &Tensor, bins: usize, c: usize, w_tv: f64, loss: &LossSlots, slot: usize) -> Result<(), String> {
         if bins * c != t.len || bins < 2 || c == 0 {
             return Err(format!("a depth grid of {bins} x {c} does not fit a tensor of {}", t.len));
         }
@@ -32,7 +33,7 @@ impl FieldKernels {
         self.reg_dispatch(&self.reg_tv, t, [t.len, c, bins], w, loss, slot)
     }
 
-    fn reg_dispatch(&self, k: &uf_gpu::Kernel, t: &Tensor, shape: [usize; 3], w: f64, loss: &RegLoss, slot: usize) -> Result<(), String> {
+    fn reg_dispatch(&self, k: &uf_gpu::Kernel, t: &Tensor, shape: [usize; 3], w: f64, loss: &LossSlots, slot: usize) -> Result<(), String> {
         if slot >= loss.slots {
             return Err(format!("loss slot {slot} of {}", loss.slots));
         }
@@ -45,7 +46,15 @@ impl FieldKernels {
     }
 }
 
-impl RegLoss {
+impl LossSlots {
+    pub fn buffer(&self) -> &wgpu::Buffer {
+        &self.buf
+    }
+
+    pub fn slots(&self) -> usize {
+        self.slots
+    }
+
     /// The summed values (in the order of the slots), read back.
     pub fn values(&self, k: &FieldKernels) -> Result<Vec<f32>, String> {
         k.gpu.read(&self.buf, self.slots)
