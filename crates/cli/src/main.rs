@@ -46,9 +46,9 @@ struct Cli {
     /// demo): cpu; auto = a hardware GPU adapter when one is present, else the CPU; gpu = any
     /// adapter, lavapipe included. The default stays cpu until the GPU path keeps its data
     /// on the device (today each view is uploaded and read back) and has been measured on a
-    /// GPU. `align` keeps its fields and their optimiser on the device and evaluates the
-    /// losses on the CPU (uf_align::device); `bench field` times that field step beside the
-    /// CPU's.
+    /// GPU. `align` keeps its fields, confidences and optimiser on the device, with L_fit and
+    /// the regulariser, and evaluates the other losses on the CPU (uf_align::device); `bench
+    /// field` times that field step beside the CPU's.
     #[arg(long, global = true, default_value = "cpu")]
     device: uf_gpu::Choice,
 }
