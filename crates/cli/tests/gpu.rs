@@ -86,8 +86,8 @@ fn align_on_the_gpu_agrees_with_the_cpu() {
     }
     // The same Stage 1 run with the fields on the device (f32 Adam moments, device-ordered
     // gradient sums) and on the CPU (f64 moments): the trajectories differ only by rounding,
-    // which over 60 iterations of this scene moved AbsRel by 0.03 % and the loss by 0.08 %
-    // (docs/BENCHMARKS.md); 1 % bounds them here. Few iterations: lavapipe is slow.
+    // which over 60 iterations of this scene moved AbsRel by up to 0.03 % and the loss by up
+    // to 0.3 % (docs/BENCHMARKS.md); 1 % bounds them here. Few iterations: lavapipe is slow.
     let d = tempfile::tempdir().unwrap();
     let scene = d.path().join("scene");
     let s = scene.to_str().unwrap();
