@@ -138,4 +138,17 @@ fn align_on_the_gpu_agrees_with_the_cpu() {
     assert!((a2 - a1).abs() <= 0.01 * a1, "AbsRel uninterrupted {a1} resumed {a2}");
     assert!((l2 - l1).abs() <= 0.01 * l1, "loss uninterrupted {l1} resumed {l2}");
     assert_eq!(m2["final_loss"]["iter"], 6);
+    // The time-embedding ablation (b) has no device kernels: refused on one line, not run.
+    let te = d.path().join("te.toml");
+    std::fs::write(&te, "temporal = \"time-embedding\"\n").unwrap();
+    let r = common::bin()
+        .args(["--device", "gpu", "align", "--preset", "fast", "--iters", "2", "--scene", s, "--config"])
+        .arg(&te)
+        .arg("--out")
+        .arg(d.path().join("te"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    let line = err.lines().find(|l| l.starts_with("error:") && !l.contains("XDG_RUNTIME_DIR")).unwrap_or("");
+    assert!(!r.status.success() && line.contains("time-embedding") && line.contains("--device cpu"), "{err}");
 }
