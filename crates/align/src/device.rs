@@ -116,25 +116,24 @@ impl DeviceRun {
     }
 }
 
-/// Makes `slots[b]` hold buffers for `n` points of `width` features through `mlp`.
+/// Makes `slots[b]` hold buffers for `n` points of `width` features through `mlp` (every
+/// view's MLP has the same layer sizes, so a slot serves whichever field its chart uses).
 fn ensure_slot(slots: &mut Vec<Slot>, gpu: &uf_gpu::Gpu, b: usize, n: usize, width: usize, mlp: &DeviceMlp) -> Result<(), String> {
-    {
-        if slots.get(b).is_none_or(|s| s.n != n) {
-            let s = Slot {
-                n,
-                feat: gpu.zeros("features", n * width)?,
-                dfeat: gpu.zeros("feature gradient", n * width)?,
-                dout: gpu.zeros("output gradient", n)?,
-                acts: mlp.activations(n)?,
-            };
-            if b < slots.len() {
-                slots[b] = s;
-            } else {
-                slots.push(s);
-            }
+    if slots.get(b).is_none_or(|s| s.n != n) {
+        let s = Slot {
+            n,
+            feat: gpu.zeros("features", n * width)?,
+            dfeat: gpu.zeros("feature gradient", n * width)?,
+            dout: gpu.zeros("output gradient", n)?,
+            acts: mlp.activations(n)?,
+        };
+        if b < slots.len() {
+            slots[b] = s;
+        } else {
+            slots.push(s);
         }
-        Ok(())
     }
+    Ok(())
 }
 
 impl DeviceRun {
