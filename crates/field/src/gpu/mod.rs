@@ -43,7 +43,6 @@ pub struct FieldKernels {
     input_grad: Kernel,
     weight_grad: Kernel,
     res_grad: Kernel,
-    axpy: Kernel,
     reg_l2: Kernel,
     reg_tv: Kernel,
 }
@@ -63,7 +62,6 @@ impl FieldKernels {
         let input_grad = gpu.kernel("mlp input gradient", include_str!("mlp_input_grad.wgsl"), "main")?;
         let weight_grad = gpu.kernel("mlp weight gradient", include_str!("mlp_weight_grad.wgsl"), "main")?;
         let res_grad = gpu.kernel("mlp resfield gradient", include_str!("mlp_res_grad.wgsl"), "main")?;
-        let axpy = gpu.kernel("axpy", include_str!("axpy.wgsl"), "main")?;
         let reg = format!("{}\n{LOSS_SUM_WGSL}", include_str!("regularise.wgsl"));
         let reg_l2 = gpu.kernel("regulariser l2", &reg, "l2")?;
         let reg_tv = gpu.kernel("regulariser tv", &reg, "tv")?;
@@ -79,7 +77,6 @@ impl FieldKernels {
             input_grad,
             weight_grad,
             res_grad,
-            axpy,
             reg_l2,
             reg_tv,
         })
@@ -91,14 +88,6 @@ impl FieldKernels {
             return Err(format!("{items} work items are beyond the device kernels' 32-bit indices"));
         }
         Ok(items.div_ceil(GROUP) as u32)
-    }
-
-    /// y += a x over `x`'s values (uploaded; e.g. a gradient term computed on the host).
-    pub fn add_host(&self, a: f32, x: &[f32], y: &wgpu::Buffer) -> Result<(), String> {
-        let xb = self.gpu.upload("host term", x)?;
-        let q = self.gpu.upload("axpy sizes", &[x.len() as u32, a.to_bits()])?;
-        self.gpu.dispatch(&self.axpy, &[&q, &xb, y], FieldKernels::groups(x.len())?);
-        Ok(())
     }
 
     /// A small buffer of sizes for one dispatch.
