@@ -11,7 +11,7 @@
 //! losses between pixels and views (structure, SSI, order, matching).
 
 use crate::config::Temporal;
-use crate::optimize::{batch_loss_terms, field_of, fit_weights, LossParts, State};
+use crate::optimize::{batch_loss_terms, depth_of, field_of, fit_weights, output_grad, LossParts, State};
 use crate::problem::Problem;
 use rand::seq::SliceRandom;
 use std::sync::Arc;
@@ -164,36 +164,16 @@ impl DeviceRun {
                 fld.grid.forward(&self.uv[v], n, &s.feat)?;
                 fld.zgrid.forward_add(&self.zq[ci], n, &s.feat)?;
                 fld.mlp.forward_with(&s.feat, ff, &mut s.acts)?;
-                charts.push((v, ci, n));
+                charts.push((v, fi, ci));
             }
-            let reads: Vec<(&wgpu::Buffer, usize)> =
-                charts.iter().enumerate().map(|(b, &(_, _, n))| (self.slots[b].acts.output(), n)).collect();
+            let reads: Vec<(&wgpu::Buffer, usize)> = self.slots[..nb].iter().map(|s| (s.acts.output(), s.n)).collect();
             let outs = gpu.read_many::<f32>(&reads)?;
-            let mut depths = Vec::with_capacity(nb);
-            for (&(v, ci, _), out) in charts.iter().zip(outs) {
-                let c = &p.charts[ci];
-                // D = D0 + E out / |r|, clamped below at 1e-3 (`State::depth`).
-                depths.push(
-                    c.d0.iter()
-                        .zip(&out)
-                        .zip(&p.inv_rnorm[v])
-                        .map(|((&d0, &o), &ir)| (d0 + e * o as f64 * ir).max(1e-3))
-                        .collect::<Vec<f64>>(),
-                );
-            }
+            let depths: Vec<Vec<f64>> = charts.iter().zip(&outs).map(|(&(v, _, ci), out)| depth_of(p, v, &p.charts[ci], out)).collect();
             // The other losses on the host; L_fit on the device below.
             let (lp, gds, _) = batch_loss_terms(p, &frames, &depths, None);
             parts.add(&lp);
-            for b in 0..nb {
-                let (f, v) = (frames[b / nv], b % nv);
-                let (fi, _) = field_of(cfg, p.frames, v, f);
-                let ci = v * p.frames + f;
-                let dout: Vec<f32> = gds[b]
-                    .iter()
-                    .zip(&p.inv_rnorm[v])
-                    .zip(&depths[b])
-                    .map(|((&g, &ir), &d)| if d > 1e-3 { (g * e * ir) as f32 } else { 0.0 })
-                    .collect();
+            for (b, &(v, fi, ci)) in charts.iter().enumerate() {
+                let dout: Vec<f32> = output_grad(p, v, &gds[b], &depths[b]).collect();
                 let (fld, s) = (&self.fields[fi], &self.slots[b]);
                 gpu.queue.write_buffer(&s.dout, 0, bytemuck::cast_slice(&dout));
                 // L_fit's chart weight is batch_loss's (1 / charts in the batch).

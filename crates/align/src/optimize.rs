@@ -136,6 +136,18 @@ pub(crate) fn batch_loss_terms(
     (parts, gds, gts)
 }
 
+/// A chart's depth from its field output: D = D0 + E out / |r|, clamped below at 1e-3.
+pub(crate) fn depth_of(p: &Problem, view: usize, c: &crate::problem::Chart, out: &[f32]) -> Vec<f64> {
+    let e = p.extent();
+    c.d0.iter().zip(out).zip(&p.inv_rnorm[view]).map(|((&d0, &o), &ir)| (d0 + e * o as f64 * ir).max(1e-3)).collect()
+}
+
+/// dL/d(field output) from dL/dD through `depth_of` (nothing where the clamp held).
+pub(crate) fn output_grad<'a>(p: &'a Problem, view: usize, gd: &'a [f64], d: &'a [f64]) -> impl Iterator<Item = f32> + 'a {
+    let e = p.extent();
+    gd.iter().zip(&p.inv_rnorm[view]).zip(d).map(move |((&g, &ir), &d)| if d > 1e-3 { (g * e * ir) as f32 } else { 0.0 })
+}
+
 /// L_fit's per-pixel reference weights of a chart: the reference confidence, or 1 wherever
 /// there is a reference depth (`fit_use_ref_conf = false`).
 pub(crate) fn fit_weights<'a>(cfg: &AlignConfig, c: &'a crate::problem::Chart) -> std::borrow::Cow<'a, [f64]> {
@@ -199,8 +211,7 @@ impl State {
         let c = p.chart(view, frame);
         let t = if p.frames > 1 { frame as f64 / (p.frames - 1) as f64 } else { 0.0 };
         self.fields[fi].forward(&p.uv[view], &c.zq, ff, t, ws);
-        let e = p.extent();
-        c.d0.iter().zip(&ws.out).zip(&p.inv_rnorm[view]).map(|((&d0, &o), &ir)| (d0 + e * o as f64 * ir).max(1e-3)).collect()
+        depth_of(p, view, c, &ws.out)
     }
 
     /// One optimisation step (with gradient accumulation); returns the mean loss parts.
@@ -224,19 +235,11 @@ impl State {
             }
             let (lp, gds, gts) = batch_loss(p, &frames, &depths, &thetas);
             parts.add(&lp);
-            let e = p.extent();
             for b in 0..nb {
                 let (f, v) = (frames[b / nv], b % nv);
                 let ws = &mut wss[b];
                 ws.dout.clear();
-                // D = D0 + E out / |r|, and D was clamped below at 1e-3.
-                ws.dout.extend(
-                    gds[b]
-                        .iter()
-                        .zip(&p.inv_rnorm[v])
-                        .zip(&depths[b])
-                        .map(|((&g, &ir), &d)| if d > 1e-3 { (g * e * ir) as f32 } else { 0.0 }),
-                );
+                ws.dout.extend(output_grad(p, v, &gds[b], &depths[b]));
                 let (fi, _) = field_of(cfg, p.frames, v, f);
                 self.fields[fi].backward(&p.uv[v], &p.chart(v, f).zq, ws, &mut grads[fi]);
                 let ci = v * p.frames + f;
