@@ -75,6 +75,21 @@ pub fn read_mask(path: &Path, size: Option<(usize, usize)>) -> Result<Vec<bool>>
     Ok(g.into_raw().into_iter().map(|v| v > 127).collect())
 }
 
+/// Reads an 8-bit grey PNG as values in [0, 1] (an alpha map).
+pub fn read_grey(path: &Path, size: Option<(usize, usize)>) -> Result<Vec<f32>> {
+    let g = decode(path, size, "alpha map")?.to_luma8();
+    Ok(g.into_raw().into_iter().map(|v| v as f32 / 255.0).collect())
+}
+
+/// Writes values in [0, 1] as an 8-bit grey PNG atomically.
+pub fn write_grey(path: &Path, width: usize, height: usize, v: &[f32]) -> Result<()> {
+    let bytes8: Vec<u8> = v.iter().map(|x| (x.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+    let buf = image::GrayImage::from_raw(width as u32, height as u32, bytes8).expect("buffer size");
+    let mut bytes = Vec::new();
+    buf.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| Error::new(path, e.to_string()))?;
+    atomic::write_bytes(path, &bytes)
+}
+
 /// Writes a boolean mask as an 8-bit grey PNG (255 = true).
 pub fn write_mask(path: &Path, width: usize, height: usize, mask: &[bool]) -> Result<()> {
     let buf = image::GrayImage::from_raw(width as u32, height as u32, mask.iter().map(|&m| if m { 255 } else { 0 }).collect())

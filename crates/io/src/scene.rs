@@ -131,6 +131,10 @@ impl Layout {
     pub fn reference_summary(&self) -> PathBuf {
         self.reference_dir().join("prepare.json")
     }
+    /// The alpha (coverage) of an image imported from an RGBA source, 255 = opaque.
+    pub fn alpha(&self, cam: &str, f: usize) -> PathBuf {
+        self.root.join("alpha").join(cam).join(format!("{}.png", frame_name(f)))
+    }
     pub fn gt_mask(&self, cam: &str, f: usize) -> PathBuf {
         self.root.join("gt/mask").join(cam).join(format!("{}.png", frame_name(f)))
     }
@@ -461,6 +465,21 @@ impl Scene {
         let pts = keep.iter().map(|&i| [x[i] as f64, y[i] as f64, z[i] as f64]).collect();
         let rgb = t.rgb.as_ref().map(|c| keep.iter().map(|&i| c[i]).collect());
         Ok(Some((pts, rgb)))
+    }
+
+    /// The alpha of an image whose source had one (`alpha/`), with the colour scene.json's
+    /// `"background"` says the image was flattened onto; None without an alpha file.
+    pub fn alpha(&self, cam: usize, f: usize) -> Result<Option<(Vec<f32>, [f32; 3])>> {
+        let c = &self.cameras[cam];
+        let p = self.layout.alpha(&c.name, f);
+        if !p.exists() {
+            return Ok(None);
+        }
+        let bad = || Error::new(self.layout.scene_json(), "\"background\" must be three numbers in [0, 1] when alpha/ exists");
+        let bg = self.json.extra.get("background").and_then(|v| v.as_array()).ok_or_else(bad)?;
+        let bg: Vec<f32> = bg.iter().filter_map(|v| v.as_f64()).filter(|v| (0.0..=1.0).contains(v)).map(|v| v as f32).collect();
+        let bg: [f32; 3] = bg.try_into().map_err(|_| bad())?;
+        Ok(Some((images::read_grey(&p, Some((c.width, c.height)))?, bg)))
     }
 
     pub fn gt_depth(&self, cam: usize, f: usize) -> Result<Option<Array2<f32>>> {

@@ -98,6 +98,17 @@ fn lego_transforms_train_and_test() {
     // RGBA flattened onto white: the corner is background.
     let im = scene.image(0, 0).unwrap();
     assert!(im.get(0, 0).iter().all(|&v| v > 0.99));
+    // The alpha is kept beside it (for training over other backgrounds), equal to the
+    // source's to 8-bit rounding, with the colour it was flattened onto.
+    let (alpha, bg) = scene.alpha(0, 0).unwrap().expect("an RGBA source keeps its alpha");
+    assert_eq!(bg, [1.0; 3]);
+    let src = image::open(lego.join("train/r_0.png")).unwrap().to_rgba8();
+    let mut covered = 0;
+    for (i, p) in src.pixels().enumerate() {
+        assert!((alpha[i] - p[3] as f32 / 255.0).abs() <= 0.5 / 255.0 + 1e-6, "pixel {i}");
+        covered += (p[3] == 255) as usize;
+    }
+    assert!(covered > 2000 && covered < 30000, "{covered} opaque pixels");
     // --downscale 2: 100x100, intrinsics halved, pixels the 2x2 means (area filter).
     let d2 = tempfile::tempdir().unwrap();
     import::import_nerfstudio(&lego.join("transforms_train.json"), d2.path(), Background::White, 2).unwrap();

@@ -157,6 +157,18 @@ pub struct TrainConfig {
     /// loss sees the colour clamped to [0, 1], which passes no gradient where a render
     /// overshoots (a bright splat over a white background).
     pub unclamped_colour: bool,
+    /// Where a training image has an alpha map (scenes imported from RGBA sources, `alpha/`),
+    /// render each step over a uniform random background colour and composite the target onto
+    /// the same colour (nerfstudio splatfacto's `background_color = "random"`, gsplat's
+    /// `random_bkgd`): a splat that paints the background is then seen against a colour it
+    /// cannot match and fades, instead of filling the empty space with background-coloured
+    /// surfels that veil the object from other views, and the model's alpha follows the
+    /// photographs' (2.2x closer on lego at 50x50, crates/cli/tests/random_background.rs), so
+    /// that it composites onto any background in a viewer. Off by default: on lego it scores
+    /// 0.56 dB (1,500 iterations) and 0.35 dB (5,000) lower on the white test views, and
+    /// 3DGS / 2DGS train NeRF-synthetic on the fixed `background` (`--white_background`; the
+    /// `official` / `paper` presets) (docs/BENCHMARKS.md, session 20).
+    pub random_background: bool,
     /// Rasteriser: "f32" (the SIMD path, default) or "f64" (the scalar reference the
     /// gradient tests check; 2-4x slower, for comparisons).
     pub rasteriser: uf_splat::Precision,
@@ -218,6 +230,7 @@ impl Default for TrainConfig {
             deform: Default::default(),
             background: [0.0; 3],
             unclamped_colour: false,
+            random_background: false,
             rasteriser: uf_splat::Precision::F32,
             seed: 0,
             holdout_frame_stride: 0,
@@ -258,6 +271,7 @@ impl TrainConfig {
                 max_opacity_logit: None,
                 lr_short_schedule_exponent: 0.0,
                 unclamped_colour: true,
+                random_background: false,
                 lr_sh_rest: 2.5e-3 / 20.0,
                 sh_cameras_per_coefficient: 0.0,
                 deform: crate::deformation::DeformSizes::four_dgaussians(),

@@ -9,11 +9,11 @@ use crate::config::TrainConfig;
 use crate::deformation::{DeformCache, DeformGrad, Deformation};
 use crate::density::{self, Round, Stats};
 use crate::init;
-use crate::loss::{depth_l1_into, photometric_into, PhotoBuffers};
+use crate::loss::{depth_l1_into, photometric_into, recomposite, PhotoBuffers};
 use crate::normals::{normal_terms_into, prior_normals, Maps, NormalBuffers, NormalGrad, NormalWeights, Prior, View};
 use crate::temporal::{self, Lifespan};
 use rand::seq::SliceRandom;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -79,6 +79,8 @@ struct StepBuffers {
     dgrad: Option<DeformGrad>,
     /// Gradients packed as the optimiser's rows: mean, quat, log-scale, opacity, SH.
     rows: [Vec<f64>; 5],
+    /// The target image re-composited onto this step's random background.
+    target: Vec<f32>,
 }
 
 /// Training frames: all frames but the held-out ones.
@@ -91,6 +93,8 @@ struct Target {
     cam: usize,
     frame: usize,
     image: RgbImage,
+    /// The image's alpha and the colour it was flattened onto (`Scene::alpha`).
+    alpha: Option<(Vec<f32>, [f32; 3])>,
     depth: Option<(Vec<f32>, Vec<f32>)>,
     /// World-space normals of the aligned depth (camera-facing).
     normals: Option<Vec<Option<DVec3>>>,
@@ -136,7 +140,8 @@ impl Data {
                     DepthSource::None => None,
                 };
                 let normals = d.as_ref().map(|(d, _)| prior_normals(d, cam.rotation(), &rays[c], cam.width, cam.height));
-                targets.push(Target { cam: c, frame: f, image: scene.image(c, f)?, depth: d, normals });
+                let alpha = if cfg.random_background { scene.alpha(c, f)? } else { None };
+                targets.push(Target { cam: c, frame: f, image: scene.image(c, f)?, alpha, depth: d, normals });
             }
         }
         Ok(Data { targets, rays, cams, frames, extent, center })
@@ -434,15 +439,24 @@ impl Trainer {
             temporal::fade(&mut w.shown, &w.fac);
         }
         let g_t = if deformed || !all { &w.shown } else { sub };
+        let background = match &tg.alpha {
+            Some((alpha, from)) => {
+                let to: [f64; 3] = [self.rng.gen(), self.rng.gen(), self.rng.gen()];
+                recomposite(&tg.image.data, alpha, *from, to, &mut w.target);
+                to
+            }
+            None => cfg.background,
+        };
+        let target = if tg.alpha.is_some() { &w.target } else { &tg.image.data };
         let settings = Settings {
             precision: cfg.rasteriser,
             absgrad: cfg.densify_absgrad,
             unclamped: cfg.unclamped_colour,
-            ..Settings::new(cfg.background)
+            ..Settings::new(background)
         };
         render_into(g_t, cam, &settings, &mut w.render);
         let (r, rg) = (&w.render, &mut w.grad);
-        let mut loss = photometric_into(&r.rgb, &tg.image.data, cam.width, cam.height, cfg.lambda_dssim, &mut rg.rgb, &mut w.photo);
+        let mut loss = photometric_into(&r.rgb, target, cam.width, cam.height, cfg.lambda_dssim, &mut rg.rgb, &mut w.photo);
         let wgt = Schedule::Exponential { final_lr: cfg.depth_weight_final, steps: cfg.iterations }.lr(cfg.depth_weight, self.iter);
         match &tg.depth {
             Some((d, c)) => loss += depth_l1_into(&r.depth_sum, &r.alpha, d, c, wgt / self.extent, &mut rg.depth_sum, &mut rg.alpha),

@@ -23,17 +23,41 @@ pub enum Background {
     Black,
 }
 
+impl Background {
+    /// The colour, as scene.json's `"background"` records it.
+    pub fn rgb(self) -> [f32; 3] {
+        if self == Background::White {
+            [1.0; 3]
+        } else {
+            [0.0; 3]
+        }
+    }
+}
+
 /// Reads an image, compositing alpha onto `bg`.
 pub fn read_flattened(path: &Path, bg: Background) -> Result<RgbImage> {
+    Ok(read_with_alpha(path, bg)?.0)
+}
+
+/// Reads an image, compositing alpha onto `bg`, and its alpha when it has a channel that is not
+/// opaque everywhere (replicated into the three channels, so that it is resampled as the
+/// image is).
+fn read_with_alpha(path: &Path, bg: Background) -> Result<(RgbImage, Option<RgbImage>)> {
     let img = image::open(path).map_err(|e| Error::new(path, format!("cannot read image: {e}")))?;
+    let has_alpha = img.color().has_alpha();
     let rgba = img.to_rgba32f();
-    let b = if bg == Background::White { 1.0 } else { 0.0 };
+    let b = bg.rgb()[0];
     let (w, h) = (rgba.width() as usize, rgba.height() as usize);
     let data = rgba.pixels().flat_map(|p| {
         let a = p[3];
         [p[0] * a + b * (1.0 - a), p[1] * a + b * (1.0 - a), p[2] * a + b * (1.0 - a)]
     });
-    Ok(RgbImage { width: w, height: h, data: data.collect() })
+    let alpha = (has_alpha && rgba.pixels().any(|p| p[3] < 1.0)).then(|| RgbImage {
+        width: w,
+        height: h,
+        data: rgba.pixels().flat_map(|p| [p[3]; 3]).collect(),
+    });
+    Ok((RgbImage { width: w, height: h, data: data.collect() }, alpha))
 }
 
 /// One imported view: its (pinhole) camera, source image path and frame index, and the
@@ -46,7 +70,9 @@ pub struct ImportedView {
 }
 
 /// Writes a scene directory from imported views (`frames` frames per camera, camera list in
-/// first-seen order) with the given extra scene.json keys.
+/// first-seen order) with the given extra scene.json keys. Sources with a (not fully opaque)
+/// alpha channel are flattened onto `bg`, their alpha goes to `alpha/` and scene.json records
+/// `bg` as `"background"`, so that training can re-composite them onto another colour.
 /// `base`, or `base_2`, `base_3`, ... when an earlier view took it: distinct images never share
 /// a camera name (write_scene merges views of one name as frames of one camera).
 pub(crate) fn unique_name(seen: &mut std::collections::HashSet<String>, base: String) -> String {
@@ -90,12 +116,13 @@ pub fn write_scene(
     check_downscale(out, downscale)?;
     let layout = Layout { root: out.to_path_buf() };
     let mut cams: Vec<CameraJson> = Vec::new();
+    let mut extra = extra;
     for v in views {
         let cam = downscaled(&v.camera, downscale);
         if !cams.iter().any(|c| c.name == cam.name) {
             cams.push(CameraJson::from_camera(&cam));
         }
-        let mut img = read_flattened(&v.image, bg)?;
+        let (mut img, mut alpha) = read_with_alpha(&v.image, bg)?;
         if let Some(u) = &v.undistort {
             if (img.width, img.height) != u.src_size {
                 return Err(Error::new(
@@ -104,6 +131,7 @@ pub fn write_scene(
                 ));
             }
             img = u.image(&img);
+            alpha = alpha.map(|a| u.image(&a));
         }
         if (img.width, img.height) != (v.camera.width, v.camera.height) {
             return Err(Error::new(
@@ -112,6 +140,12 @@ pub fn write_scene(
             ));
         }
         shrink(img, cam.width, cam.height).write(&layout.image(&cam.name, v.frame))?;
+        if let Some(a) = alpha {
+            let a = shrink(a, cam.width, cam.height);
+            let cover: Vec<f32> = a.data.chunks_exact(3).map(|p| p[0]).collect();
+            crate::images::write_grey(&layout.alpha(&cam.name, v.frame), cam.width, cam.height, &cover)?;
+            extra.insert("background".into(), serde_json::json!(bg.rgb()));
+        }
     }
     let json = SceneJson { version: 1, frames, fps, mono_kind: MonoKind::Disparity, cameras: cams, extra };
     write_scene_json(out, &json)?;

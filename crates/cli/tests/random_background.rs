@@ -1,0 +1,67 @@
+//! Training over random backgrounds (`random_background`) on a scene imported from RGBA images
+//! (NeRF-synthetic lego in ../shared/data/real, 50x50): the model's coverage must follow the
+//! photographs' alpha. Over a fixed white background a pixel's alpha is free wherever the
+//! object is white-ish or absent (white over white costs nothing), so the model's alpha is
+//! only loosely tied to the photographs'; over random backgrounds every pixel's alpha is seen.
+
+mod common;
+
+use common::run_ok;
+use std::path::{Path, PathBuf};
+
+fn shared() -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real/nerf_synthetic_lego_200");
+    if p.is_dir() {
+        return Some(p);
+    }
+    assert!(std::env::var("UNIFUSION_SKIP_SHARED").is_ok(), "../shared/data/real not found (set UNIFUSION_SKIP_SHARED=1 to skip)");
+    None
+}
+
+/// Mean |rendered alpha - photograph alpha| over every fifth training view, the rendered alpha
+/// from renders over white and over black: alpha = 1 - (white - black).
+fn alpha_error(d: &Path, scene: &Path, model: &Path) -> f64 {
+    let sc = uf_io::Scene::open(scene).unwrap();
+    let render = |bg: &str| {
+        let out = d.join(format!("{}_{bg}", model.file_name().unwrap().to_str().unwrap()));
+        let (m, s, o) = (model.to_str().unwrap(), scene.to_str().unwrap(), out.to_str().unwrap());
+        run_ok(&["render", "--model", m, "--scene", s, "--split", "train", "--background", bg, "--out", o]);
+        out
+    };
+    let (white, black) = (render("white"), render("black"));
+    let (mut sum, mut n) = (0.0, 0usize);
+    for &c in sc.train_indices().iter().step_by(5) {
+        let cam = &sc.cameras[c];
+        let (alpha, _) = sc.alpha(c, 0).unwrap().expect("lego keeps its alpha");
+        let read = |dir: &Path| uf_io::RgbImage::read(&dir.join(&cam.name).join("00000.png"), Some((cam.width, cam.height))).unwrap();
+        let (w, b) = (read(&white), read(&black));
+        for (i, &a) in alpha.iter().enumerate() {
+            let rendered = (0..3).map(|k| 1.0 - (w.data[3 * i + k] - b.data[3 * i + k]) as f64).sum::<f64>() / 3.0;
+            sum += (rendered - a as f64).abs();
+            n += 1;
+        }
+    }
+    sum / n as f64
+}
+
+#[test]
+fn random_backgrounds_tie_the_models_alpha_to_the_photographs() {
+    let Some(lego) = shared() else { return };
+    let d = tempfile::tempdir().unwrap();
+    let scene = d.path().join("scene");
+    let s = scene.to_str().unwrap();
+    run_ok(&["import", "--nerfstudio", lego.join("transforms_train.json").to_str().unwrap(), "--downscale", "4", "--out", s]);
+    let random_cfg = d.path().join("random.toml");
+    std::fs::write(&random_cfg, "random_background = true\n").unwrap();
+    let train = |name: &str, extra: &[&str]| {
+        let out = d.path().join(name);
+        let args = ["train", "--scene", s, "--depth", "none", "--background", "white", "--iters", "400", "--out", out.to_str().unwrap()];
+        run_ok(&[&args[..], extra].concat());
+        out
+    };
+    let random = train("random", &["--config", random_cfg.to_str().unwrap()]);
+    let fixed = train("fixed", &[]);
+    let (er, ef) = (alpha_error(d.path(), &scene, &random), alpha_error(d.path(), &scene, &fixed));
+    eprintln!("mean |rendered - photograph alpha|: random backgrounds {er:.4}, fixed white {ef:.4}");
+    assert!(er < 0.7 * ef, "random backgrounds {er:.4}, fixed white {ef:.4}");
+}
