@@ -379,6 +379,21 @@ fn bad_training_configs_give_one_line_errors() {
         let out = train_with(&base.path().join("bad.toml"), text, &scene, "2", &base.path().join("t"));
         assert_one_line_error(&out, "bad.toml", word, text.trim());
     }
+    // Random backgrounds read the scene's alpha maps: one of the wrong size, or one without
+    // the colour the image was flattened onto, is refused naming the file.
+    let sj: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(scene.join("scene.json")).unwrap()).unwrap();
+    let cam = sj["cameras"].as_array().unwrap().iter().find(|c| c["split"] == "train").unwrap();
+    let (name, w, h) = (cam["name"].as_str().unwrap(), cam["width"].as_u64().unwrap() as u32, cam["height"].as_u64().unwrap() as u32);
+    let alpha = scene.join("alpha").join(name).join("00000.png");
+    std::fs::create_dir_all(alpha.parent().unwrap()).unwrap();
+    image::GrayImage::new(w + 1, h).save(&alpha).unwrap();
+    let random = "random_background = true\n";
+    let out = train_with(&base.path().join("rb.toml"), random, &scene, "2", &base.path().join("t"));
+    assert_one_line_error(&out, "alpha/", "alpha map", "an alpha map of the wrong size");
+    image::GrayImage::new(w, h).save(&alpha).unwrap();
+    let out = train_with(&base.path().join("rb.toml"), random, &scene, "2", &base.path().join("t"));
+    assert_one_line_error(&out, "scene.json", "background", "alpha maps without a background colour");
+    std::fs::remove_dir_all(scene.join("alpha")).unwrap();
     // Valid but divergent: colours leave the floating-point range within a few steps, and
     // training stops naming the cause rather than writing a NaN model.
     let out = train_with(&base.path().join("diverge.toml"), "lr_sh = 1e300\n", &scene, "20", &base.path().join("d"));

@@ -475,11 +475,12 @@ impl Scene {
         if !p.exists() {
             return Ok(None);
         }
+        let alpha = images::read_grey(&p, Some((c.width, c.height)))?;
         let bad = || Error::new(self.layout.scene_json(), "\"background\" must be three numbers in [0, 1] when alpha/ exists");
         let bg = self.json.extra.get("background").and_then(|v| v.as_array()).ok_or_else(bad)?;
         let bg: Vec<f32> = bg.iter().filter_map(|v| v.as_f64()).filter(|v| (0.0..=1.0).contains(v)).map(|v| v as f32).collect();
         let bg: [f32; 3] = bg.try_into().map_err(|_| bad())?;
-        Ok(Some((images::read_grey(&p, Some((c.width, c.height)))?, bg)))
+        Ok(Some((alpha, bg)))
     }
 
     pub fn gt_depth(&self, cam: usize, f: usize) -> Result<Option<Array2<f32>>> {
