@@ -6,17 +6,8 @@
 
 mod common;
 
-use common::run_ok;
-use std::path::{Path, PathBuf};
-
-fn shared() -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real/nerf_synthetic_lego_200");
-    if p.is_dir() {
-        return Some(p);
-    }
-    assert!(std::env::var("UNIFUSION_SKIP_SHARED").is_ok(), "../shared/data/real not found (set UNIFUSION_SKIP_SHARED=1 to skip)");
-    None
-}
+use common::{run_ok, shared_real};
+use std::path::Path;
 
 /// Mean |rendered alpha - photograph alpha| over every fifth training view, the rendered alpha
 /// from renders over white and over black: alpha = 1 - (white - black).
@@ -46,7 +37,7 @@ fn alpha_error(d: &Path, scene: &Path, model: &Path) -> f64 {
 
 #[test]
 fn random_backgrounds_tie_the_models_alpha_to_the_photographs() {
-    let Some(lego) = shared() else { return };
+    let Some(lego) = shared_real("nerf_synthetic_lego_200") else { return };
     let d = tempfile::tempdir().unwrap();
     let scene = d.path().join("scene");
     let s = scene.to_str().unwrap();

@@ -6,18 +6,7 @@
 
 mod common;
 
-use common::run_ok;
-
-use std::path::PathBuf;
-
-fn shared() -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real/panoptic_basketball");
-    if p.is_dir() {
-        return Some(p);
-    }
-    assert!(std::env::var("UNIFUSION_SKIP_SHARED").is_ok(), "../shared/data/real not found (set UNIFUSION_SKIP_SHARED=1 to skip)");
-    None
-}
+use common::{run_ok, shared_real};
 
 /// PSNR of an image against its own mean colour: what a flat render would score.
 fn flat_psnr(img: &[f32]) -> f64 {
@@ -29,7 +18,7 @@ fn flat_psnr(img: &[f32]) -> f64 {
 
 #[test]
 fn def_2dgs_on_a_real_capture_does_not_collapse() {
-    let Some(src) = shared() else { return };
+    let Some(src) = shared_real("panoptic_basketball") else { return };
     let d = tempfile::tempdir().unwrap();
     let scene = d.path().join("scene");
     let s = scene.to_str().unwrap();

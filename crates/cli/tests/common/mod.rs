@@ -6,6 +6,17 @@ pub mod hostile;
 use std::path::Path;
 use std::process::Command;
 
+/// A capture in ../shared/data/real by folder name; None (the caller skips) only when
+/// `UNIFUSION_SKIP_SHARED` is set, since CI must not pass by silently skipping.
+pub fn shared_real(name: &str) -> Option<std::path::PathBuf> {
+    let p = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real").join(name);
+    if p.is_dir() {
+        return Some(p);
+    }
+    assert!(std::env::var("UNIFUSION_SKIP_SHARED").is_ok(), "../shared/data/real not found (set UNIFUSION_SKIP_SHARED=1 to skip)");
+    None
+}
+
 pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_unifusion"))
 }
