@@ -152,6 +152,16 @@ pub fn write_scene(
     Ok(json)
 }
 
+/// What an import that kept its sources' alpha says about it.
+fn alpha_note(json: &SceneJson) -> Vec<String> {
+    match json.extra.get("background") {
+        Some(bg) => vec![format!(
+            "the images' alpha is kept in alpha/ (images/ holds them flattened onto {bg}); `train` uses it with random_background = true"
+        )],
+        None => vec![],
+    }
+}
+
 /// `--downscale` must lie in 1..=64.
 pub(crate) fn check_downscale(p: &Path, downscale: usize) -> Result<()> {
     if downscale == 0 || downscale > 64 {
@@ -195,7 +205,7 @@ pub fn import_nerfstudio(transforms: &Path, out: &Path, bg: Background, downscal
     let mut extra = serde_json::Map::new();
     extra.insert("source".into(), format!("nerfstudio:{}", transforms.display()).into());
     let json = write_scene(out, &views, frames, 30.0, bg, extra, downscale)?;
-    Ok(ImportReport { cameras: json.cameras.len(), frames, points: 0, notes: vec![] })
+    Ok(ImportReport { cameras: json.cameras.len(), frames, points: 0, notes: alpha_note(&json) })
 }
 
 /// Reads an RGB image and shrinks it by an integer factor (area-weighted, `Triangle` filter).
@@ -351,5 +361,6 @@ pub fn import_colmap(
         extra.insert("reference_points".into(), crate::scene::Layout::REFERENCE_POINTS.into());
     }
     let json = write_scene(out, &views, 1, 1.0, Background::White, extra, downscale)?;
+    let notes = notes.into_iter().chain(alpha_note(&json)).collect();
     Ok(ImportReport { cameras: json.cameras.len(), frames: 1, points: model.points.len(), notes })
 }
