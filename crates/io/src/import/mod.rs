@@ -69,10 +69,6 @@ pub struct ImportedView {
     pub undistort: Option<std::sync::Arc<undistort::Undistort>>,
 }
 
-/// Writes a scene directory from imported views (`frames` frames per camera, camera list in
-/// first-seen order) with the given extra scene.json keys. Sources with a (not fully opaque)
-/// alpha channel are flattened onto `bg`, their alpha goes to `alpha/` and scene.json records
-/// `bg` as `"background"`, so that training can re-composite them onto another colour.
 /// `base`, or `base_2`, `base_3`, ... when an earlier view took it: distinct images never share
 /// a camera name (write_scene merges views of one name as frames of one camera).
 pub(crate) fn unique_name(seen: &mut std::collections::HashSet<String>, base: String) -> String {
@@ -104,6 +100,10 @@ fn name_from_relative(p: &Path, rel: &str) -> Result<String> {
     Ok(parts.join("_"))
 }
 
+/// Writes a scene directory from imported views (`frames` frames per camera, camera list in
+/// first-seen order) with the given extra scene.json keys. Sources with a (not fully opaque)
+/// alpha channel are flattened onto `bg`, their alpha goes to `alpha/` and scene.json records
+/// `bg` as `"background"`, so that training can re-composite them onto another colour.
 pub fn write_scene(
     out: &Path,
     views: &[ImportedView],
