@@ -42,16 +42,19 @@ fn random_backgrounds_tie_the_models_alpha_to_the_photographs() {
     let scene = d.path().join("scene");
     let s = scene.to_str().unwrap();
     run_ok(&["import", "--nerfstudio", lego.join("transforms_train.json").to_str().unwrap(), "--downscale", "4", "--out", s]);
-    let random_cfg = d.path().join("random.toml");
-    std::fs::write(&random_cfg, "random_background = true\n").unwrap();
+    // 20,000 random surfels to start rather than 3DGS's 100,000: at 50x50 they fill the views
+    // as well, and the runs take a fifth of the time.
+    let (random_cfg, fixed_cfg) = (d.path().join("random.toml"), d.path().join("fixed.toml"));
+    std::fs::write(&random_cfg, "random_init = 20000\nrandom_background = true\n").unwrap();
+    std::fs::write(&fixed_cfg, "random_init = 20000\n").unwrap();
     let train = |name: &str, extra: &[&str]| {
         let out = d.path().join(name);
-        let args = ["train", "--scene", s, "--depth", "none", "--background", "white", "--iters", "400", "--out", out.to_str().unwrap()];
+        let args = ["train", "--scene", s, "--depth", "none", "--background", "white", "--iters", "600", "--out", out.to_str().unwrap()];
         run_ok(&[&args[..], extra].concat());
         out
     };
     let random = train("random", &["--config", random_cfg.to_str().unwrap()]);
-    let fixed = train("fixed", &[]);
+    let fixed = train("fixed", &["--config", fixed_cfg.to_str().unwrap()]);
     let (er, ef) = (alpha_error(d.path(), &scene, &random), alpha_error(d.path(), &scene, &fixed));
     eprintln!("mean |rendered - photograph alpha|: random backgrounds {er:.4}, fixed white {ef:.4}");
     assert!(er < 0.7 * ef, "random backgrounds {er:.4}, fixed white {ef:.4}");

@@ -163,7 +163,7 @@ pub struct TrainConfig {
     /// `random_bkgd`): a splat that paints the background is then seen against a colour it
     /// cannot match and fades, instead of filling the empty space with background-coloured
     /// surfels that veil the object from other views, and the model's alpha follows the
-    /// photographs' (2.2x closer on lego at 50x50, crates/cli/tests/random_background.rs), so
+    /// photographs' (2.1x closer on lego at 50x50, crates/cli/tests/random_background.rs), so
     /// that it composites onto any background in a viewer. Off by default: on lego it scores
     /// 0.56 dB (1,500 iterations) and 0.35 dB (5,000) lower on the white test views, and
     /// 3DGS / 2DGS train NeRF-synthetic on the fixed `background` (`--white_background`; the
