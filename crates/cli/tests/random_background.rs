@@ -3,6 +3,8 @@
 //! photographs' alpha. Over a fixed white background a pixel's alpha is free wherever the
 //! object is white-ish or absent (white over white costs nothing), so the model's alpha is
 //! only loosely tied to the photographs'; over random backgrounds every pixel's alpha is seen.
+//! And whatever `--background` training uses, the targets and the held-out images are the
+//! photographs over that colour, not over the one `import` flattened them onto.
 
 mod common;
 
@@ -58,4 +60,42 @@ fn random_backgrounds_tie_the_models_alpha_to_the_photographs() {
     let (er, ef) = (alpha_error(d.path(), &scene, &random), alpha_error(d.path(), &scene, &fixed));
     eprintln!("mean |rendered - photograph alpha|: random backgrounds {er:.4}, fixed white {ef:.4}");
     assert!(er < 0.7 * ef, "random backgrounds {er:.4}, fixed white {ef:.4}");
+}
+
+#[test]
+fn an_rgba_scene_trains_and_scores_over_the_background_asked_for() {
+    // lego is flattened onto white at import; `train` defaults to black. Before the targets
+    // and held-out images were re-composited, the black run fitted white-flattened images
+    // over black (15.2 dB held out, against 27.7 for white, in session 20).
+    let Some(lego) = shared_real("nerf_synthetic_lego_200") else { return };
+    let d = tempfile::tempdir().unwrap();
+    let scene = d.path().join("scene");
+    let s = scene.to_str().unwrap();
+    run_ok(&["import", "--nerfstudio", lego.join("transforms_train.json").to_str().unwrap(), "--downscale", "4", "--out", s]);
+    let cfg = d.path().join("c.toml");
+    std::fs::write(&cfg, "random_init = 20000\n").unwrap();
+    let held_out = |bg: &str| {
+        let out = d.path().join(bg);
+        let c = cfg.to_str().unwrap();
+        run_ok(&[
+            "train",
+            "--scene",
+            s,
+            "--depth",
+            "none",
+            "--background",
+            bg,
+            "--iters",
+            "600",
+            "--config",
+            c,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+        m["novel_view"]["psnr"].as_f64().unwrap()
+    };
+    let (black, white) = (held_out("black"), held_out("white"));
+    eprintln!("held-out PSNR over black {black:.2} dB, over white {white:.2} dB");
+    assert!(black > 25.0 && white > 25.0 && (black - white).abs() < 2.0, "black {black:.2}, white {white:.2}");
 }

@@ -90,6 +90,17 @@ pub fn write_grey(path: &Path, width: usize, height: usize, v: &[f32]) -> Result
     atomic::write_bytes(path, &bytes)
 }
 
+/// `image` (RGB rows), flattened onto `from` where its alpha is `alpha`, re-composited onto
+/// `to`: c + (1 - a) (to - from), since c = a rgb + (1 - a) from (clamped to [0, 1] against
+/// the 8-bit rounding of c and a).
+pub fn recomposite(image: &[f32], alpha: &[f32], from: [f32; 3], to: [f32; 3], out: &mut Vec<f32>) {
+    out.clear();
+    out.extend(image.chunks_exact(3).zip(alpha).flat_map(|(c, &a)| {
+        let t = 1.0 - a;
+        [0, 1, 2].map(|k| (c[k] + t * (to[k] - from[k])).clamp(0.0, 1.0))
+    }));
+}
+
 /// Writes a boolean mask as an 8-bit grey PNG (255 = true).
 pub fn write_mask(path: &Path, width: usize, height: usize, mask: &[bool]) -> Result<()> {
     let buf = image::GrayImage::from_raw(width as u32, height as u32, mask.iter().map(|&m| if m { 255 } else { 0 }).collect())
@@ -102,6 +113,24 @@ pub fn write_mask(path: &Path, width: usize, height: usize, mask: &[bool]) -> Re
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn recomposite_moves_an_image_onto_another_background() {
+        // Colours and coverages flattened onto `from` become the same colours over `to`.
+        let (from, to) = ([1.0f32, 1.0, 1.0], [0.2f32, 0.7, 0.05]);
+        let px = [([0.9f32, 0.1, 0.4], 1.0f32), ([0.3, 0.6, 0.2], 0.25), ([0.5, 0.5, 0.5], 0.0)];
+        let flat: Vec<f32> = px.iter().flat_map(|(c, a)| [0, 1, 2].map(|k| a * c[k] + (1.0 - a) * from[k])).collect();
+        let alpha: Vec<f32> = px.iter().map(|p| p.1).collect();
+        let mut out = vec![9.0; 2];
+        recomposite(&flat, &alpha, from, to, &mut out);
+        assert_eq!(out.len(), 9);
+        for (i, (c, a)) in px.iter().enumerate() {
+            for k in 0..3 {
+                let want = a * c[k] + (1.0 - a) * to[k];
+                assert!((out[3 * i + k] - want).abs() < 1e-6, "pixel {i} channel {k}: {} against {want}", out[3 * i + k]);
+            }
+        }
+    }
 
     #[test]
     fn png_round_trip_quantises_to_8_bit() {

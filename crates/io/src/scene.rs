@@ -483,6 +483,20 @@ impl Scene {
         Ok(Some((alpha, bg)))
     }
 
+    /// The image as it would look over `bg`: re-composited from its alpha when it has one
+    /// (`alpha/`) and was flattened onto another colour, else `image` as stored.
+    pub fn image_over(&self, cam: usize, f: usize, bg: [f32; 3]) -> Result<RgbImage> {
+        let img = self.image(cam, f)?;
+        match self.alpha(cam, f)? {
+            Some((alpha, from)) if from != bg => {
+                let mut data = Vec::new();
+                images::recomposite(&img.data, &alpha, from, bg, &mut data);
+                Ok(RgbImage { data, ..img })
+            }
+            _ => Ok(img),
+        }
+    }
+
     pub fn gt_depth(&self, cam: usize, f: usize) -> Result<Option<Array2<f32>>> {
         let c = &self.cameras[cam];
         let p = self.layout.gt_depth(&c.name, f);

@@ -10,16 +10,6 @@ pub(crate) fn zeroed(v: &mut Vec<f64>, n: usize) {
     v.resize(n, 0.0);
 }
 
-/// `image`, flattened onto `from` where its alpha is `alpha`, re-composited onto `to`:
-/// c + (1 - a) (to - from), since c = a rgb + (1 - a) from.
-pub(crate) fn recomposite(image: &[f32], alpha: &[f32], from: [f32; 3], to: [f64; 3], out: &mut Vec<f32>) {
-    out.clear();
-    out.extend(image.chunks_exact(3).zip(alpha).flat_map(|(c, &a)| {
-        let t = 1.0 - a;
-        [0, 1, 2].map(|k| c[k] + t * (to[k] as f32 - from[k]))
-    }));
-}
-
 /// The filter's working rows, kept across calls.
 #[derive(Clone, Default)]
 struct FilterBuffers {
@@ -219,24 +209,6 @@ pub fn depth_l1_into(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn recomposite_moves_an_image_onto_another_background() {
-        // Colours and coverages flattened onto `from` become the same colours over `to`.
-        let (from, to) = ([1.0f32, 1.0, 1.0], [0.2f64, 0.7, 0.05]);
-        let px = [([0.9f32, 0.1, 0.4], 1.0f32), ([0.3, 0.6, 0.2], 0.25), ([0.5, 0.5, 0.5], 0.0)];
-        let flat: Vec<f32> = px.iter().flat_map(|(c, a)| [0, 1, 2].map(|k| a * c[k] + (1.0 - a) * from[k])).collect();
-        let alpha: Vec<f32> = px.iter().map(|p| p.1).collect();
-        let mut out = vec![9.0; 2];
-        recomposite(&flat, &alpha, from, to, &mut out);
-        assert_eq!(out.len(), 9);
-        for (i, (c, a)) in px.iter().enumerate() {
-            for k in 0..3 {
-                let want = a * c[k] + (1.0 - a) * to[k] as f32;
-                assert!((out[3 * i + k] - want).abs() < 1e-6, "pixel {i} channel {k}: {} against {want}", out[3 * i + k]);
-            }
-        }
-    }
 
     #[test]
     fn filter_adjoint_is_the_transpose() {

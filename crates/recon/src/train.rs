@@ -9,7 +9,7 @@ use crate::config::TrainConfig;
 use crate::deformation::{DeformCache, DeformGrad, Deformation};
 use crate::density::{self, Round, Stats};
 use crate::init;
-use crate::loss::{depth_l1_into, photometric_into, recomposite, PhotoBuffers};
+use crate::loss::{depth_l1_into, photometric_into, PhotoBuffers};
 use crate::normals::{normal_terms_into, prior_normals, Maps, NormalBuffers, NormalGrad, NormalWeights, Prior, View};
 use crate::temporal::{self, Lifespan};
 use rand::seq::SliceRandom;
@@ -93,7 +93,8 @@ struct Target {
     cam: usize,
     frame: usize,
     image: RgbImage,
-    /// The image's alpha and the colour it was flattened onto (`Scene::alpha`).
+    /// The image's alpha and the colour `image` is flattened onto (the training background),
+    /// for random backgrounds.
     alpha: Option<(Vec<f32>, [f32; 3])>,
     depth: Option<(Vec<f32>, Vec<f32>)>,
     /// World-space normals of the aligned depth (camera-facing).
@@ -140,8 +141,11 @@ impl Data {
                     DepthSource::None => None,
                 };
                 let normals = d.as_ref().map(|(d, _)| prior_normals(d, cam.rotation(), &rays[c], cam.width, cam.height));
-                let alpha = if cfg.random_background { scene.alpha(c, f)? } else { None };
-                targets.push(Target { cam: c, frame: f, image: scene.image(c, f)?, alpha, depth: d, normals });
+                // The image over the training background (re-composited when it has alpha and
+                // was flattened onto another colour), and its alpha for random backgrounds.
+                let bg = cfg.background.map(|v| v as f32);
+                let alpha = if cfg.random_background { scene.alpha(c, f)?.map(|(a, _)| (a, bg)) } else { None };
+                targets.push(Target { cam: c, frame: f, image: scene.image_over(c, f, bg)?, alpha, depth: d, normals });
             }
         }
         Ok(Data { targets, rays, cams, frames, extent, center })
@@ -441,9 +445,9 @@ impl Trainer {
         let g_t = if deformed || !all { &w.shown } else { sub };
         let background = match &tg.alpha {
             Some((alpha, from)) => {
-                let to: [f64; 3] = [self.rng.gen(), self.rng.gen(), self.rng.gen()];
-                recomposite(&tg.image.data, alpha, *from, to, &mut w.target);
-                to
+                let to: [f32; 3] = [self.rng.gen(), self.rng.gen(), self.rng.gen()];
+                uf_io::images::recomposite(&tg.image.data, alpha, *from, to, &mut w.target);
+                to.map(f64::from)
             }
             None => cfg.background,
         };
