@@ -9,7 +9,7 @@
 mod common;
 
 use common::{run_ok, shared_real};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Mean |rendered alpha - photograph alpha| over every fifth training view, the rendered alpha
 /// from renders over white and over black: alpha = 1 - (white - black).
@@ -37,13 +37,27 @@ fn alpha_error(d: &Path, scene: &Path, model: &Path) -> f64 {
     sum / n as f64
 }
 
-#[test]
-fn random_backgrounds_tie_the_models_alpha_to_the_photographs() {
-    let Some(lego) = shared_real("nerf_synthetic_lego_200") else { return };
+/// lego imported at 50x50 into a new temporary directory: (the directory, the scene in it).
+fn lego_50() -> Option<(tempfile::TempDir, PathBuf)> {
+    let lego = shared_real("nerf_synthetic_lego_200")?;
     let d = tempfile::tempdir().unwrap();
     let scene = d.path().join("scene");
+    run_ok(&[
+        "import",
+        "--nerfstudio",
+        lego.join("transforms_train.json").to_str().unwrap(),
+        "--downscale",
+        "4",
+        "--out",
+        scene.to_str().unwrap(),
+    ]);
+    Some((d, scene))
+}
+
+#[test]
+fn random_backgrounds_tie_the_models_alpha_to_the_photographs() {
+    let Some((d, scene)) = lego_50() else { return };
     let s = scene.to_str().unwrap();
-    run_ok(&["import", "--nerfstudio", lego.join("transforms_train.json").to_str().unwrap(), "--downscale", "4", "--out", s]);
     // 20,000 random surfels to start rather than 3DGS's 100,000: at 50x50 they fill the views
     // as well, and the runs take a fifth of the time.
     let (random_cfg, fixed_cfg) = (d.path().join("random.toml"), d.path().join("fixed.toml"));
@@ -67,11 +81,8 @@ fn an_rgba_scene_trains_and_scores_over_the_background_asked_for() {
     // lego is flattened onto white at import; `train` defaults to black. Before the targets
     // and held-out images were re-composited, the black run fitted white-flattened images
     // over black (15.2 dB held out, against 27.7 for white, in session 20).
-    let Some(lego) = shared_real("nerf_synthetic_lego_200") else { return };
-    let d = tempfile::tempdir().unwrap();
-    let scene = d.path().join("scene");
+    let Some((d, scene)) = lego_50() else { return };
     let s = scene.to_str().unwrap();
-    run_ok(&["import", "--nerfstudio", lego.join("transforms_train.json").to_str().unwrap(), "--downscale", "4", "--out", s]);
     let cfg = d.path().join("c.toml");
     std::fs::write(&cfg, "random_init = 20000\n").unwrap();
     let held_out = |bg: &str| {
