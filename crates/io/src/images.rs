@@ -42,9 +42,7 @@ impl RgbImage {
     /// Writes an 8-bit RGB PNG atomically.
     pub fn write(&self, path: &Path) -> Result<()> {
         let buf = image::RgbImage::from_raw(self.width as u32, self.height as u32, self.to_u8()).expect("buffer size");
-        let mut bytes = Vec::new();
-        buf.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| Error::new(path, e.to_string()))?;
-        atomic::write_bytes(path, &bytes)
+        write_png(path, buf.into())
     }
 }
 
@@ -84,9 +82,13 @@ pub fn read_grey(path: &Path, size: Option<(usize, usize)>) -> Result<Vec<f32>> 
 /// Writes values in [0, 1] as an 8-bit grey PNG atomically.
 pub fn write_grey(path: &Path, width: usize, height: usize, v: &[f32]) -> Result<()> {
     let bytes8: Vec<u8> = v.iter().map(|x| (x.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
-    let buf = image::GrayImage::from_raw(width as u32, height as u32, bytes8).expect("buffer size");
+    write_png(path, image::GrayImage::from_raw(width as u32, height as u32, bytes8).expect("buffer size").into())
+}
+
+/// Encodes an image as PNG and writes it atomically.
+fn write_png(path: &Path, img: image::DynamicImage) -> Result<()> {
     let mut bytes = Vec::new();
-    buf.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| Error::new(path, e.to_string()))?;
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| Error::new(path, e.to_string()))?;
     atomic::write_bytes(path, &bytes)
 }
 
@@ -105,9 +107,7 @@ pub fn recomposite(image: &[f32], alpha: &[f32], from: [f32; 3], to: [f32; 3], o
 pub fn write_mask(path: &Path, width: usize, height: usize, mask: &[bool]) -> Result<()> {
     let buf = image::GrayImage::from_raw(width as u32, height as u32, mask.iter().map(|&m| if m { 255 } else { 0 }).collect())
         .expect("buffer size");
-    let mut bytes = Vec::new();
-    buf.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| Error::new(path, e.to_string()))?;
-    atomic::write_bytes(path, &bytes)
+    write_png(path, buf.into())
 }
 
 #[cfg(test)]

@@ -484,17 +484,19 @@ impl Scene {
     }
 
     /// The image as it would look over `bg`: re-composited from its alpha when it has one
-    /// (`alpha/`) and was flattened onto another colour, else `image` as stored.
-    pub fn image_over(&self, cam: usize, f: usize, bg: [f32; 3]) -> Result<RgbImage> {
+    /// (`alpha/`) and was flattened onto another colour, else `image` as stored; with that
+    /// alpha, so that a caller that needs it too reads it once.
+    pub fn image_over(&self, cam: usize, f: usize, bg: [f32; 3]) -> Result<(RgbImage, Option<Vec<f32>>)> {
         let img = self.image(cam, f)?;
-        match self.alpha(cam, f)? {
+        Ok(match self.alpha(cam, f)? {
             Some((alpha, from)) if from != bg => {
                 let mut data = Vec::new();
                 images::recomposite(&img.data, &alpha, from, bg, &mut data);
-                Ok(RgbImage { data, ..img })
+                (RgbImage { data, ..img }, Some(alpha))
             }
-            _ => Ok(img),
-        }
+            Some((alpha, _)) => (img, Some(alpha)),
+            None => (img, None),
+        })
     }
 
     pub fn gt_depth(&self, cam: usize, f: usize) -> Result<Option<Array2<f32>>> {

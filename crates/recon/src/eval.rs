@@ -56,7 +56,7 @@ pub fn render_and_score(
             arrays::write_f32_2d(&dir.depth(&cam.name, f), &arrays::from_vec(cam.height, cam.width, depth.clone()))?;
         }
         // Scored over the background it was rendered on (RGBA sources re-composited).
-        let gt = scene.image_over(c, f, bg.map(|v| v as f32))?;
+        let (gt, _) = scene.image_over(c, f, bg.map(|v| v as f32))?;
         ps += psnr(&img.data, &gt.data);
         ss += ssim(&img.data, &gt.data, cam.width, cam.height, 3);
         if let Some(l) = &lp {

@@ -93,9 +93,9 @@ struct Target {
     cam: usize,
     frame: usize,
     image: RgbImage,
-    /// The image's alpha and the colour `image` is flattened onto (the training background),
-    /// for random backgrounds.
-    alpha: Option<(Vec<f32>, [f32; 3])>,
+    /// The image's alpha, for random backgrounds (`image` is flattened onto the training
+    /// background).
+    alpha: Option<Vec<f32>>,
     depth: Option<(Vec<f32>, Vec<f32>)>,
     /// World-space normals of the aligned depth (camera-facing).
     normals: Option<Vec<Option<DVec3>>>,
@@ -143,9 +143,9 @@ impl Data {
                 let normals = d.as_ref().map(|(d, _)| prior_normals(d, cam.rotation(), &rays[c], cam.width, cam.height));
                 // The image over the training background (re-composited when it has alpha and
                 // was flattened onto another colour), and its alpha for random backgrounds.
-                let bg = cfg.background.map(|v| v as f32);
-                let alpha = if cfg.random_background { scene.alpha(c, f)?.map(|(a, _)| (a, bg)) } else { None };
-                targets.push(Target { cam: c, frame: f, image: scene.image_over(c, f, bg)?, alpha, depth: d, normals });
+                let (image, alpha) = scene.image_over(c, f, cfg.background.map(|v| v as f32))?;
+                let alpha = alpha.filter(|_| cfg.random_background);
+                targets.push(Target { cam: c, frame: f, image, alpha, depth: d, normals });
             }
         }
         Ok(Data { targets, rays, cams, frames, extent, center })
@@ -444,9 +444,9 @@ impl Trainer {
         }
         let g_t = if deformed || !all { &w.shown } else { sub };
         let background = match &tg.alpha {
-            Some((alpha, from)) => {
+            Some(alpha) => {
                 let to: [f32; 3] = [self.rng.gen(), self.rng.gen(), self.rng.gen()];
-                uf_io::images::recomposite(&tg.image.data, alpha, *from, to, &mut w.target);
+                uf_io::images::recomposite(&tg.image.data, alpha, cfg.background.map(|v| v as f32), to, &mut w.target);
                 to.map(f64::from)
             }
             None => cfg.background,
