@@ -58,18 +58,22 @@ pub fn run(a: &SplatBench) -> Result<()> {
         }
         for (name, settings) in paths {
             // Medians over the timed steps: this machine is shared, and single steps vary by 30 %.
+            // One render and one gradient buffer reused across steps, as `train` reuses them
+            // (a fresh render per step adds ~25 ms of page faults at 100,000 splats).
             let mut r = uf_splat::render(&g, &cam, &settings);
+            let mut grads = Vec::new();
             let (mut fwd, mut fb) = (Vec::new(), Vec::new());
             for _ in 0..steps {
                 let t0 = Instant::now();
-                r = uf_splat::render(&g, &cam, &settings);
+                uf_splat::render_into(&g, &cam, &settings, &mut r);
                 fwd.push(1e3 * t0.elapsed().as_secs_f64());
             }
             let dr = uf_splat::RenderGrad { rgb: vec![1e-3; r.rgb.len()], depth_sum: vec![1e-3; r.alpha.len()], ..Default::default() };
             for _ in 0..steps {
                 let t1 = Instant::now();
-                let r = uf_splat::render(&g, &cam, &settings);
-                std::hint::black_box(uf_splat::backward(&g, &cam, &r, &dr));
+                uf_splat::render_into(&g, &cam, &settings, &mut r);
+                uf_splat::backward_into(&g, &cam, &r, &dr, &mut grads);
+                std::hint::black_box(&grads);
                 fb.push(1e3 * t1.elapsed().as_secs_f64());
             }
             let (fwd, fb) = (median(fwd), median(fb));

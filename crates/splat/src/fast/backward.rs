@@ -5,7 +5,7 @@
 //! so the result never depends on which thread ran which tile.
 
 use super::forward::{pass, Pass, TileRect, TileState};
-use super::lanes::{channels, constant_channels, hit, multiversion, row_span, Hits, Rows, ALPHA_MIN, LANES};
+use super::lanes::{channels, constant_channels, hit, multiversion, row_span, Hits, RowHit, Rows, ALPHA_MIN, LANES};
 use super::pack::Splat32;
 use crate::raster::CH;
 
@@ -71,7 +71,7 @@ fn backward_body<const ABS: bool>(
             }
             touched = true;
             let dy = oy + r as f32 - s.c[1];
-            let hv = [dy * s.t2[0] - s.t1[0], dy * s.t2[1] - s.t1[1], dy * s.t2[2] - s.t1[2]];
+            let rh = RowHit::new(s, dy);
             let mut row = BackRow {
                 t: &mut t[r],
                 suffix: suffix.each_mut().map(|a| &mut a[r]),
@@ -83,8 +83,8 @@ fn backward_body<const ABS: bool>(
             };
             match p {
                 Pass::Skip => {}
-                Pass::Half(off) => accumulate::<{ LANES / 2 }, ABS>(s, kk, base, off, dy, hv, &mut row, &mut acc),
-                Pass::Row => accumulate::<LANES, ABS>(s, kk, base, 0, dy, hv, &mut row, &mut acc),
+                Pass::Half(off) => accumulate::<{ LANES / 2 }, ABS>(s, kk, base, off, &rh, &mut row, &mut acc),
+                Pass::Row => accumulate::<LANES, ABS>(s, kk, base, 0, &rh, &mut row, &mut acc),
             }
         }
         out[k] = if touched { lane_sums(&acc) } else { [0.0; G] };
@@ -126,8 +126,7 @@ fn accumulate<const N: usize, const ABS: bool>(
     kk: u32,
     base: f32,
     off: usize,
-    dy: f32,
-    hv: [f32; 3],
+    rh: &RowHit,
     row: &mut BackRow,
     acc: &mut [[f32; LANES]; G],
 ) {
@@ -137,7 +136,7 @@ fn accumulate<const N: usize, const ABS: bool>(
     let mut any = false;
     for i in 0..N {
         let l = off + i;
-        let h = hit(s, base + l as f32, dy, hv);
+        let h = hit(s, base + l as f32, rh);
         hits.set(i, &h);
         any |= row.live[l] > 0.0 && kk < row.last[l] && h.alpha >= ALPHA_MIN;
     }
@@ -148,6 +147,8 @@ fn accumulate<const N: usize, const ABS: bool>(
         let l = off + i;
         let dx = base + l as f32;
         let h = hits.get(i);
+        let (dy, hv) = (rh.dy, rh.hv);
+        let hu = [dx * s.t2[0] - s.t0[0], dx * s.t2[1] - s.t0[1], dx * s.t2[2] - s.t0[2]];
         let ok = row.live[l] > 0.0 && kk < row.last[l] && h.alpha >= ALPHA_MIN;
         // One division for the transmittance and the ten suffix terms.
         let inv_one_m = 1.0 / (1.0 - h.alpha);
@@ -182,7 +183,7 @@ fn accumulate<const N: usize, const ABS: bool>(
         // zeros in those lanes and the sums can take them without a select.
         let keep = |x: f32| if ok3 { x } else { 0.0 };
         let (u, v, dz3) = (keep(h.u), keep(h.v), keep(dz));
-        let (q, hu, hv3) = (h.q.map(keep), h.hu.map(keep), hv.map(keep));
+        let (q, hu, hv3) = (h.q.map(keep), hu.map(keep), hv.map(keep));
         let ok3f = ok3 as u32 as f32;
         let du = keep(2.0 * h.u * drho + dz * s.t2[0]);
         let dv = keep(2.0 * h.v * drho + dz * s.t2[1]);

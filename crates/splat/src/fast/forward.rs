@@ -2,7 +2,7 @@
 //! its box covers, the 16 pixels of a row in SIMD lanes; the tile stops once every pixel has
 //! saturated. Per pixel it keeps what the backward needs (`TileState`).
 
-use super::lanes::{channels, clip_span, constant_channels, hit, multiversion, row_span, Rows, ALPHA_MIN, LANES, T_MIN};
+use super::lanes::{channels, clip_span, constant_channels, hit, multiversion, row_span, RowHit, Rows, ALPHA_MIN, LANES, T_MIN};
 use super::pack::Splat32;
 use crate::raster::CH;
 
@@ -77,14 +77,14 @@ impl<'a, const N: usize> View<'a, N> {
 #[inline(always)]
 fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f32, v: &mut View<N>) -> u32 {
     let f_const = constant_channels(s);
-    let hv = [dy * s.t2[0] - s.t1[0], dy * s.t2[1] - s.t1[1], dy * s.t2[2] - s.t1[2]];
+    let rh = RowHit::new(s, dy);
     // First the lanes' alpha and depth, then - only when some active lane reaches the alpha
     // threshold (a fifth of the rows a splat's tiles give it reach none) - the compositing.
     let (mut alpha, mut z) = ([0.0f32; N], [0.0f32; N]);
     let mut any = false;
     for i in 0..N {
         // dx as the backward computes it, so that both take the same threshold decisions.
-        let h = hit(s, base + (off + i) as f32, dy, hv);
+        let h = hit(s, base + (off + i) as f32, &rh);
         alpha[i] = h.alpha;
         z[i] = h.z;
         any |= v.active[i] > 0.0 && h.alpha >= ALPHA_MIN;

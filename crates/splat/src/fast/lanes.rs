@@ -170,7 +170,6 @@ pub struct Hit {
     pub v: f32,
     pub z: f32,
     pub q: [f32; 3],
-    pub hu: [f32; 3],
 }
 
 /// The `Hit`s of N lanes, field by field (an array of `Hit`s, with its bools, does not
@@ -184,13 +183,12 @@ pub struct Hits<const N: usize> {
     v: [f32; N],
     z: [f32; N],
     q: [[f32; N]; 3],
-    hu: [[f32; N]; 3],
 }
 
 impl<const N: usize> Default for Hits<N> {
     fn default() -> Self {
         let z = [0.0; N];
-        Hits { alpha: z, g: z, live: [false; N], use3d: [false; N], u: z, v: z, z, q: [z; 3], hu: [z; 3] }
+        Hits { alpha: z, g: z, live: [false; N], use3d: [false; N], u: z, v: z, z, q: [z; 3] }
     }
 }
 
@@ -206,7 +204,6 @@ impl<const N: usize> Hits<N> {
         self.z[i] = h.z;
         for c in 0..3 {
             self.q[c][i] = h.q[c];
-            self.hu[c][i] = h.hu[c];
         }
     }
 
@@ -221,7 +218,6 @@ impl<const N: usize> Hits<N> {
             v: self.v[i],
             z: self.z[i],
             q: [self.q[0][i], self.q[1][i], self.q[2][i]],
-            hu: [self.hu[0][i], self.hu[1][i], self.hu[2][i]],
         }
     }
 }
@@ -229,10 +225,35 @@ impl<const N: usize> Hits<N> {
 /// `project::NEAR` in f32.
 pub const NEAR32: f32 = crate::project::NEAR as f32;
 
+/// What a splat's hits share along one tile row (dy fixed): hv = dy t2 - t1' and the two
+/// cross products that make q = hu x hv linear in dx. With hu = dx t2 - t0',
+/// q = dx (t2 x hv) - t0' x hv: three fused multiply-adds per pixel instead of hu and a cross
+/// product (fifteen operations).
+#[derive(Clone, Copy)]
+pub struct RowHit {
+    pub dy: f32,
+    pub hv: [f32; 3],
+    a: [f32; 3],
+    b: [f32; 3],
+}
+
 #[inline(always)]
-pub fn hit(s: &Splat32, dx: f32, dy: f32, hv: [f32; 3]) -> Hit {
-    let hu = [dx * s.t2[0] - s.t0[0], dx * s.t2[1] - s.t0[1], dx * s.t2[2] - s.t0[2]];
-    let q = [hu[1] * hv[2] - hu[2] * hv[1], hu[2] * hv[0] - hu[0] * hv[2], hu[0] * hv[1] - hu[1] * hv[0]];
+fn cross(x: [f32; 3], y: [f32; 3]) -> [f32; 3] {
+    [x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2], x[0] * y[1] - x[1] * y[0]]
+}
+
+impl RowHit {
+    #[inline(always)]
+    pub fn new(s: &Splat32, dy: f32) -> RowHit {
+        let hv = [dy * s.t2[0] - s.t1[0], dy * s.t2[1] - s.t1[1], dy * s.t2[2] - s.t1[2]];
+        RowHit { dy, hv, a: cross(s.t2, hv), b: cross(s.t0, hv) }
+    }
+}
+
+#[inline(always)]
+pub fn hit(s: &Splat32, dx: f32, row: &RowHit) -> Hit {
+    let dy = row.dy;
+    let q = [dx.mul_add(row.a[0], -row.b[0]), dx.mul_add(row.a[1], -row.b[1]), dx.mul_add(row.a[2], -row.b[2])];
     let ok3 = q[2].abs() > 1e-12;
     let inv = 1.0 / if ok3 { q[2] } else { 1.0 };
     let (u, v) = (q[0] * inv, q[1] * inv);
@@ -246,7 +267,7 @@ pub fn hit(s: &Splat32, dx: f32, dy: f32, hv: [f32; 3]) -> Hit {
     let g = exp_neg(-0.5 * rho);
     let a = s.alpha0 * g;
     let z = if use3d { z3 } else { s.t2[2] };
-    Hit { alpha: a.min(0.99), g, live: a < 0.99, use3d, u, v, z, q, hu }
+    Hit { alpha: a.min(0.99), g, live: a < 0.99, use3d, u, v, z, q }
 }
 
 /// The part [a, b) of a box's pixel range [lo, hi) inside a tile's range [o, o + n), relative
