@@ -104,9 +104,30 @@ fn an_rgba_scene_trains_and_scores_over_the_background_asked_for() {
             out.to_str().unwrap(),
         ]);
         let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
-        m["novel_view"]["psnr"].as_f64().unwrap()
+        (m["novel_view"]["psnr"].as_f64().unwrap(), out)
     };
-    let (black, white) = (held_out("black"), held_out("white"));
+    let ((black, black_dir), (white, _)) = (held_out("black"), held_out("white"));
     eprintln!("held-out PSNR over black {black:.2} dB, over white {white:.2} dB");
     assert!(black > 25.0 && white > 25.0 && (black - white).abs() < 2.0, "black {black:.2}, white {white:.2}");
+
+    // `eval --renders` on the saved renders over black scores what training reported: the
+    // images composited onto the background their render.json records (the renders are 8-bit
+    // PNGs, training scored the floats: 0.1 dB covers that rounding). Without the record it
+    // can only compare with the stored white-flattened images, and says so; `--background`
+    // names the colour instead.
+    let renders = black_dir.join("renders").join("test");
+    let eval = |extra: &[&str]| {
+        let j = d.path().join("eval.json");
+        let args = ["eval", "--scene", s, "--renders", renders.to_str().unwrap(), "--out", j.to_str().unwrap()];
+        run_ok(&[&args[..], extra].concat());
+        let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+        m["psnr"].as_f64().unwrap()
+    };
+    let recorded = eval(&[]);
+    assert!((recorded - black).abs() < 0.1, "eval --renders {recorded:.3} dB, training reported {black:.3}");
+    std::fs::remove_file(renders.join("render.json")).unwrap();
+    let unrecorded = eval(&[]);
+    assert!(unrecorded < black - 5.0, "black renders against white-flattened images: {unrecorded:.2} dB");
+    let named = eval(&["--background", "black"]);
+    assert!((named - recorded).abs() < 1e-9, "--background black {named} vs render.json {recorded}");
 }

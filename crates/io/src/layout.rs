@@ -117,6 +117,18 @@ impl RenderDir {
     pub fn depth(&self, cam: &str, f: usize) -> PathBuf {
         self.root.join(cam).join(format!("{}.depth.npy", frame_name(f)))
     }
+    /// `render.json`: what the renders were drawn over (`RenderInfo`), so that `eval
+    /// --renders` scores them against a scene's RGBA images composited onto the same colour.
+    pub fn info(&self) -> PathBuf {
+        self.root.join("render.json")
+    }
+}
+
+/// A render folder's `render.json`.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct RenderInfo {
+    /// The background colour the splats were composited over (linear [0, 1] RGB).
+    pub background: [f64; 3],
 }
 
 /// The three Stage 2 variants a run compares (issue 16), as (folder, label).

@@ -72,13 +72,40 @@ pub struct RenderScores {
     pub psnr: f64,
     pub ssim: f64,
     pub images: usize,
+    /// The colour a scene's RGBA images were composited onto for the comparison (None: the
+    /// scene has no alpha, or neither the renders nor the caller named a background, and the
+    /// stored images were used as they are).
+    pub background: Option<[f64; 3]>,
 }
 
 /// Mean PSNR and SSIM of the renders in `renders` (`<camera>/<frame>.png`, any subset of the
-/// scene's cameras and frames) against the scene's images.
-pub fn renders(scene_dir: &Path, renders: &Path) -> Result<RenderScores> {
+/// scene's cameras and frames) against the scene's images. Where the scene keeps its images'
+/// alpha (`alpha/`), the images are composited onto the renders' background: `background` when
+/// given, else the one their `render.json` records (`render` and `train` write it).
+pub fn renders(scene_dir: &Path, renders: &Path, background: Option<[f64; 3]>) -> Result<RenderScores> {
     let scene = Scene::open(scene_dir)?;
     let dir = RenderDir::new(renders);
+    let info = dir.info();
+    let recorded = if info.exists() {
+        let text = uf_io::limits::read_text(&info)?;
+        let ri: uf_io::layout::RenderInfo =
+            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: invalid render.json: {e}", info.display()))?;
+        if !ri.background.iter().all(|v| (0.0..=1.0).contains(v)) {
+            bail!("{}: background must lie in [0, 1], got {:?}", info.display(), ri.background);
+        }
+        Some(ri.background)
+    } else {
+        None
+    };
+    let bg = background.or(recorded);
+    let has_alpha = !scene.cameras.is_empty() && scene.alpha(0, 0)?.is_some();
+    if has_alpha && bg.is_none() {
+        eprintln!(
+            "note: {} keeps its images' alpha but {} records no background (no render.json); scoring against the stored images (give --background)",
+            scene_dir.display(),
+            renders.display()
+        );
+    }
     let (mut ps, mut ss, mut n) = (0.0, 0.0, 0);
     for (c, cam) in scene.cameras.iter().enumerate() {
         for f in 0..scene.frames() {
@@ -87,7 +114,10 @@ pub fn renders(scene_dir: &Path, renders: &Path) -> Result<RenderScores> {
                 continue;
             }
             let x = RgbImage::read(&p, Some((cam.width, cam.height)))?;
-            let y = scene.image(c, f)?;
+            let y = match bg {
+                Some(b) => scene.image_over(c, f, b.map(|v| v as f32))?.0,
+                None => scene.image(c, f)?,
+            };
             ps += uf_metrics::psnr(&x.data, &y.data);
             ss += uf_metrics::ssim(&x.data, &y.data, cam.width, cam.height, 3);
             n += 1;
@@ -96,5 +126,6 @@ pub fn renders(scene_dir: &Path, renders: &Path) -> Result<RenderScores> {
     if n == 0 {
         bail!("{}: no renders named <camera>/<frame>.png for this scene", renders.display());
     }
-    Ok(RenderScores { psnr: ps / n as f64, ssim: ss / n as f64, images: n })
+    let background = if has_alpha { bg } else { None };
+    Ok(RenderScores { psnr: ps / n as f64, ssim: ss / n as f64, images: n, background })
 }

@@ -41,6 +41,10 @@ pub fn render_and_score(
     let (mut dp, mut dss, mut dnum) = (0.0, 0.0, 0usize);
     let mut last_frame = usize::MAX;
     let mut g = model.gauss.clone();
+    if let Some(dir) = out {
+        let info = uf_io::layout::RenderDir::new(dir).info();
+        uf_io::atomic::write_json(&info, &uf_io::layout::RenderInfo { background: bg })?;
+    }
     for &(c, f) in pairs {
         if f != last_frame {
             g = model.at(f);
