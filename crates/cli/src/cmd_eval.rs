@@ -68,7 +68,11 @@ fn parse_background(s: &str) -> Result<[f64; 3]> {
         "black" => return Ok([0.0; 3]),
         _ => {}
     }
-    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| anyhow::anyhow!("--background {s}: give white, black or r,g,b"))?;
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("--background {s}: give white, black or r,g,b"))?;
     match v[..] {
         [r, g, b] if [r, g, b].iter().all(|x| (0.0..=1.0).contains(x)) => Ok([r, g, b]),
         _ => bail!("--background {s}: give white, black or three values in [0, 1] as r,g,b"),

@@ -57,6 +57,7 @@ fn backward_body<const ABS: bool>(
     for r in 0..rect.rows {
         row_end[r] = (0..LANES).map(|l| if gr.live[r][l] > 0.0 { st.last[r][l] } else { 0 }).max().unwrap_or(0);
     }
+    let one = std::hint::black_box(1.0f32);
     for k in (0..list.len()).rev() {
         let s = &splats[list[k] as usize];
         let (r0, r1) = row_span(s, rect.oy, rect.rows);
@@ -83,8 +84,8 @@ fn backward_body<const ABS: bool>(
             };
             match p {
                 Pass::Skip => {}
-                Pass::Half(off) => accumulate::<{ LANES / 2 }, ABS>(s, kk, base, off, &rh, &mut row, &mut acc),
-                Pass::Row => accumulate::<LANES, ABS>(s, kk, base, 0, &rh, &mut row, &mut acc),
+                Pass::Half(off) => accumulate::<{ LANES / 2 }, ABS>(s, kk, base, off, &rh, &mut row, &mut acc, one),
+                Pass::Row => accumulate::<LANES, ABS>(s, kk, base, 0, &rh, &mut row, &mut acc, one),
             }
         }
         out[k] = if touched { lane_sums(&acc) } else { [0.0; G] };
@@ -129,6 +130,7 @@ fn accumulate<const N: usize, const ABS: bool>(
     rh: &RowHit,
     row: &mut BackRow,
     acc: &mut [[f32; LANES]; G],
+    one: f32,
 ) {
     let f_const = constant_channels(s);
     // The lanes' hits first; the rest only when some lane composited this splat.
@@ -138,7 +140,7 @@ fn accumulate<const N: usize, const ABS: bool>(
         let l = off + i;
         let h = hit(s, base + l as f32, rh);
         hits.set(i, &h);
-        any |= row.live[l] > 0.0 && kk < row.last[l] && h.alpha >= ALPHA_MIN;
+        any |= (row.live[l] > 0.0) & (kk < row.last[l]) & (h.alpha >= ALPHA_MIN);
     }
     if !any {
         return;
@@ -149,7 +151,9 @@ fn accumulate<const N: usize, const ABS: bool>(
         let h = hits.get(i);
         let (dy, hv) = (rh.dy, rh.hv);
         let hu = [dx * s.t2[0] - s.t0[0], dx * s.t2[1] - s.t0[1], dx * s.t2[2] - s.t0[2]];
-        let ok = row.live[l] > 0.0 && kk < row.last[l] && h.alpha >= ALPHA_MIN;
+        // `&`, not `&&`, and an opaque 1 in the transmittance update: as in
+        // `forward::composite`, either would turn the full stores below into masked ones.
+        let ok = (row.live[l] > 0.0) & (kk < row.last[l]) & (h.alpha >= ALPHA_MIN);
         // One division for the transmittance and the ten suffix terms.
         let inv_one_m = 1.0 / (1.0 - h.alpha);
         let tb = row.t[l] * inv_one_m;
@@ -177,7 +181,7 @@ fn accumulate<const N: usize, const ABS: bool>(
         let drho = if h.live { -0.5 * h.alpha * dalpha } else { 0.0 };
         acc[6][l] += if h.live { dalpha * h.g } else { 0.0 } * okf;
         // Through the ray-splat intersection (u, v) = (q0, q1) / q2, q = hu x hv.
-        let ok3 = ok && h.use3d;
+        let ok3 = ok & h.use3d;
         // Where no intersection counts, its inputs can be huge or infinite (lanes far from a
         // degenerate splat); zeroed there (selects in registers), the terms below are finite
         // zeros in those lanes and the sums can take them without a select.
@@ -198,7 +202,7 @@ fn accumulate<const N: usize, const ABS: bool>(
             acc[13 + c][l] += (direct[c] + dx * dhu[c] + dy * dhv[c]) * ok3f;
         }
         // Through the low-pass disc rho = 2 |x - c|^2 at depth t22 (slot 15: t2's third).
-        let ok2 = ok && !h.use3d;
+        let ok2 = ok & !h.use3d;
         let ok2f = ok2 as u32 as f32;
         let dc = [-4.0 * drho * dx, -4.0 * drho * dy];
         acc[15][l] += dz * ok2f;
@@ -222,7 +226,7 @@ fn accumulate<const N: usize, const ABS: bool>(
             };
         }
         // t / (1 - alpha) where the splat counts, t otherwise: a product, not a selected store.
-        row.t[l] *= if ok { inv_one_m } else { 1.0 };
+        row.t[l] *= if ok { inv_one_m } else { one };
     }
 }
 

@@ -49,7 +49,6 @@ pub struct TileRect {
 struct View<'a, const N: usize> {
     active: &'a mut [f32; N],
     t: &'a mut [f32; N],
-    med: &'a mut [f32; N],
     med_idx: &'a mut [u32; N],
     last: &'a mut [u32; N],
     acc: [&'a mut [f32; N]; CH],
@@ -64,7 +63,6 @@ impl<'a, const N: usize> View<'a, N> {
         View {
             active: lanes_of(active, start),
             t: lanes_of(&mut st.t, start),
-            med: lanes_of(&mut st.med, start),
             med_idx: lanes_of(&mut st.med_idx, start),
             last: lanes_of(&mut st.last, start),
             acc: st.acc.each_mut().map(|a| lanes_of(a, start)),
@@ -72,10 +70,17 @@ impl<'a, const N: usize> View<'a, N> {
     }
 }
 
+/// 1 and 0 that the compiler cannot see through (`composite`'s state updates).
+#[derive(Clone, Copy)]
+struct Opaque {
+    one: f32,
+    zero: u32,
+}
+
 /// Composites splat `s` (list position kk) over the N lanes of `v`, lane i at offset
 /// (base + off + i, dy) from the splat's centre; returns how many lanes saturated.
 #[inline(always)]
-fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f32, v: &mut View<N>) -> u32 {
+fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f32, v: &mut View<N>, id: Opaque) -> u32 {
     let f_const = constant_channels(s);
     let rh = RowHit::new(s, dy);
     // First the lanes' alpha and depth, then - only when some active lane reaches the alpha
@@ -87,7 +92,7 @@ fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f3
         let h = hit(s, base + (off + i) as f32, &rh);
         alpha[i] = h.alpha;
         z[i] = h.z;
-        any |= v.active[i] > 0.0 && h.alpha >= ALPHA_MIN;
+        any |= (v.active[i] > 0.0) & (h.alpha >= ALPHA_MIN);
     }
     if !any {
         return 0;
@@ -96,12 +101,19 @@ fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f3
     for i in 0..N {
         let (a, zi) = (alpha[i], z[i]);
         let t = v.t[i];
-        let ok = v.active[i] > 0.0 && a >= ALPHA_MIN;
+        // `&` rather than `&&`: a short circuit is a branch in the compiler's view, and the
+        // stores after it become masked stores (below).
+        let ok = (v.active[i] > 0.0) & (a >= ALPHA_MIN);
         let test_t = t * (1.0 - a);
-        let end = ok && test_t < T_MIN;
-        let contrib = ok && !end;
+        let end = ok & (test_t < T_MIN);
+        let contrib = ok & !end;
         ended += end as u32;
-        v.active[i] = if end { 0.0 } else { v.active[i] };
+        // Per-pixel state is updated by full stores only (products, max): `x = if c { y } else
+        // { x }` compiles to a masked store on AVX2, which the next splat's loads of the same
+        // pixels wait on, like the masked sums below. The identities (1, 0) come from
+        // `Opaque`: with literal ones LLVM folds x * 1 and max(x, 0) and is back at the
+        // masked store. active is 0 or 1, so the product is exact.
+        v.active[i] *= if end { 0.0 } else { id.one };
         // The weight is zeroed rather than the sum selected: `acc += if c { x } else { 0 }`
         // compiles to a masked load and store on AVX2, and the next splat's load of the same
         // pixels then waits on that store (no store forwarding from a masked store); on an
@@ -112,10 +124,13 @@ fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f3
         for c in 0..CH {
             v.acc[c][i] += w * f[c];
         }
-        let median = contrib && t > 0.5;
-        v.med[i] = if median { zi } else { v.med[i] };
-        v.med_idx[i] = if median { kk } else { v.med_idx[i] };
-        v.last[i] = if contrib { kk + 1 } else { v.last[i] };
+        // The median-depth contributor is the last with t > 0.5 (its depth is read back at
+        // the end of the tile, `median_depths`). List positions only grow, so both indices
+        // update by a max: `last` holds one past a position, `med_idx` u32::MAX for none,
+        // which the wrapping + 1 maps to 0.
+        let median = contrib & (t > 0.5);
+        v.med_idx[i] = v.med_idx[i].wrapping_add(1).max(if median { kk + 1 } else { id.zero }).wrapping_sub(1);
+        v.last[i] = v.last[i].max(if contrib { kk + 1 } else { id.zero });
         // test_t = t (1 - a) where the splat counts, t otherwise: a product, not a selected store.
         v.t[i] = t * if contrib { 1.0 - a } else { 1.0 };
     }
@@ -159,6 +174,7 @@ fn forward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &mut TileS
     row_live[..rect.rows].fill(rect.cols as u32);
     let mut remaining = (rect.rows * rect.cols) as u32;
     let (ox, oy) = (rect.ox as f32 + 0.5, rect.oy as f32 + 0.5);
+    let id = Opaque { one: std::hint::black_box(1.0), zero: std::hint::black_box(0) };
     for (k, &si) in list.iter().enumerate() {
         let s = &splats[si as usize];
         let (r0, r1) = row_span(s, rect.oy, rect.rows);
@@ -173,14 +189,33 @@ fn forward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &mut TileS
             let at = r * LANES;
             let ended = match p {
                 Pass::Skip => 0,
-                Pass::Half(off) => composite::<{ LANES / 2 }>(s, kk, base, off, dy, &mut View::new(&mut active, st, at + off)),
-                Pass::Row => composite::<LANES>(s, kk, base, 0, dy, &mut View::new(&mut active, st, at)),
+                Pass::Half(off) => composite::<{ LANES / 2 }>(s, kk, base, off, dy, &mut View::new(&mut active, st, at + off), id),
+                Pass::Row => composite::<LANES>(s, kk, base, 0, dy, &mut View::new(&mut active, st, at), id),
             };
             row_live[r] -= ended;
             remaining -= ended;
         }
         if remaining == 0 {
             break;
+        }
+    }
+    median_depths(splats, list, rect, st);
+}
+
+/// Each pixel's median depth: the depth at which its median-depth contributor (`med_idx`) was
+/// hit, evaluated again with the same operations as in `composite`, so the same bits.
+#[inline(always)]
+fn median_depths(splats: &[Splat32], list: &[u32], rect: TileRect, st: &mut TileState) {
+    let (ox, oy) = (rect.ox as f32 + 0.5, rect.oy as f32 + 0.5);
+    for r in 0..rect.rows {
+        for l in 0..rect.cols {
+            let k = st.med_idx[r][l];
+            if k == u32::MAX {
+                continue;
+            }
+            let s = &splats[list[k as usize] as usize];
+            let rh = RowHit::new(s, oy + r as f32 - s.c[1]);
+            st.med[r][l] = hit(s, (ox - s.c[0]) + l as f32, &rh).z;
         }
     }
 }
