@@ -1,9 +1,11 @@
 //! What the f32 kernels share: the instruction-set choice made at run time (as the GEMM
 //! kernels choose theirs), a branch-free exp the compiler vectorises, and the per-pixel
 //! ray-splat evaluation of one tile row. Kernels are written as loops over the 16 pixels of a
-//! tile row with selects instead of branches, and sums in memory take zeroed terms rather than
-//! selected ones (`acc += if c { x } else { 0 }` becomes a masked load and store on AVX2, which
-//! stalls the next splat's loads); each is compiled three times (AVX-512, AVX2 +
+//! tile row with selects instead of branches (`&`, not `&&`), and every store to per-pixel
+//! state is a full store: sums take zeroed terms rather than selected ones, other state updates
+//! are products and maxima (`acc += if c { x } else { 0 }` or `x = if c { y } else { x }`
+//! becomes a masked store on AVX2, which stalls the next splat's loads of the same pixels);
+//! each is compiled three times (AVX-512, AVX2 +
 //! FMA, baseline) and the same operations in the same order run on every level, so the three
 //! give bit-identical results (Rust never contracts a * b + c into an FMA on its own, and an
 //! explicit `mul_add` is exactly rounded everywhere).
