@@ -5,7 +5,7 @@
 //! so the result never depends on which thread ran which tile.
 
 use super::forward::{pass, Pass, TileRect, TileState};
-use super::lanes::{channels, constant_channels, hit, multiversion, row_span, Hits, RowHit, Rows, ALPHA_MIN, LANES};
+use super::lanes::{channels, constant_channels, hit, multiversion, prefetch, row_span, Hits, RowHit, Rows, ALPHA_MIN, LANES, PREFETCH_AHEAD};
 use super::pack::Splat32;
 use crate::raster::CH;
 
@@ -59,6 +59,7 @@ fn backward_body<const ABS: bool>(
     }
     let one = std::hint::black_box(1.0f32);
     for k in (0..list.len()).rev() {
+        prefetch(splats, k.checked_sub(PREFETCH_AHEAD).and_then(|j| list.get(j)));
         let s = &splats[list[k] as usize];
         let (r0, r1) = row_span(s, rect.oy, rect.rows);
         let kk = k as u32;

@@ -2,7 +2,7 @@
 //! its box covers, the 16 pixels of a row in SIMD lanes; the tile stops once every pixel has
 //! saturated. Per pixel it keeps what the backward needs (`TileState`).
 
-use super::lanes::{channels, clip_span, constant_channels, hit, multiversion, row_span, RowHit, Rows, ALPHA_MIN, LANES, T_MIN};
+use super::lanes::{channels, clip_span, constant_channels, hit, multiversion, prefetch, row_span, RowHit, Rows, ALPHA_MIN, LANES, PREFETCH_AHEAD, T_MIN};
 use super::pack::Splat32;
 use crate::raster::CH;
 
@@ -176,6 +176,7 @@ fn forward_body(splats: &[Splat32], list: &[u32], rect: TileRect, st: &mut TileS
     let (ox, oy) = (rect.ox as f32 + 0.5, rect.oy as f32 + 0.5);
     let id = Opaque { one: std::hint::black_box(1.0), zero: std::hint::black_box(0) };
     for (k, &si) in list.iter().enumerate() {
+        prefetch(splats, list.get(k + PREFETCH_AHEAD));
         let s = &splats[si as usize];
         let (r0, r1) = row_span(s, rect.oy, rect.rows);
         let kk = k as u32;

@@ -224,6 +224,30 @@ impl<const N: usize> Hits<N> {
     }
 }
 
+/// How many list positions ahead the kernels ask for a splat's record: a tile's list
+/// visits splats in depth order, scattered over the view's records (100,000 splats: 9.6 MB),
+/// so without a hint each record's load misses the cache (a tenth of both kernels' time on
+/// an AMD EPYC); one splat's rows take long enough that a few ahead hide the miss.
+pub const PREFETCH_AHEAD: usize = 4;
+
+/// Asks the cache for record `i` (both of its lines). A hint only: results do not change.
+#[inline(always)]
+pub fn prefetch(splats: &[Splat32], i: Option<&u32>) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(s) = i.and_then(|&i| splats.get(i as usize)) {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        let p = (s as *const Splat32).cast::<i8>();
+        // Safety: SSE is part of x86_64, and a prefetch of any address has no effect beyond
+        // the cache; both addresses lie inside the record (96 bytes, 32-aligned).
+        unsafe {
+            _mm_prefetch::<_MM_HINT_T0>(p);
+            _mm_prefetch::<_MM_HINT_T0>(p.add(64));
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (splats, i);
+}
+
 /// `project::NEAR` in f32.
 pub const NEAR32: f32 = crate::project::NEAR as f32;
 
