@@ -98,12 +98,17 @@ fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f3
         return 0;
     }
     let mut ended = 0u32;
+    // The state is updated in local copies, written back once: through the state's own
+    // references the compiler cannot rule out that they overlap, and it left the 8-lane
+    // (half-row) loop scalar on AVX2.
+    let (mut active, mut ts, mut med_idx, mut last) = (*v.active, *v.t, *v.med_idx, *v.last);
+    let mut acc: [[f32; N]; CH] = std::array::from_fn(|c| *v.acc[c]);
     for i in 0..N {
         let (a, zi) = (alpha[i], z[i]);
-        let t = v.t[i];
+        let t = ts[i];
         // `&` rather than `&&`: a short circuit is a branch in the compiler's view, and the
         // stores after it become masked stores (below).
-        let ok = (v.active[i] > 0.0) & (a >= ALPHA_MIN);
+        let ok = (active[i] > 0.0) & (a >= ALPHA_MIN);
         let test_t = t * (1.0 - a);
         let end = ok & (test_t < T_MIN);
         let contrib = ok & !end;
@@ -113,7 +118,7 @@ fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f3
         // pixels wait on, like the masked sums below. The identities (1, 0) come from
         // `Opaque`: with literal ones LLVM folds x * 1 and max(x, 0) and is back at the
         // masked store. active is 0 or 1, so the product is exact.
-        v.active[i] *= if end { 0.0 } else { id.one };
+        active[i] *= if end { 0.0 } else { id.one };
         // The weight is zeroed rather than the sum selected: `acc += if c { x } else { 0 }`
         // compiles to a masked load and store on AVX2, and the next splat's load of the same
         // pixels then waits on that store (no store forwarding from a masked store); on an
@@ -122,17 +127,21 @@ fn composite<const N: usize>(s: &Splat32, kk: u32, base: f32, off: usize, dy: f3
         let w = if contrib { a * t } else { 0.0 };
         let (f, _) = channels(&f_const, zi);
         for c in 0..CH {
-            v.acc[c][i] += w * f[c];
+            acc[c][i] += w * f[c];
         }
         // The median-depth contributor is the last with t > 0.5 (its depth is read back at
         // the end of the tile, `median_depths`). List positions only grow, so both indices
         // update by a max: `last` holds one past a position, `med_idx` u32::MAX for none,
         // which the wrapping + 1 maps to 0.
         let median = contrib & (t > 0.5);
-        v.med_idx[i] = v.med_idx[i].wrapping_add(1).max(if median { kk + 1 } else { id.zero }).wrapping_sub(1);
-        v.last[i] = v.last[i].max(if contrib { kk + 1 } else { id.zero });
+        med_idx[i] = med_idx[i].wrapping_add(1).max(if median { kk + 1 } else { id.zero }).wrapping_sub(1);
+        last[i] = last[i].max(if contrib { kk + 1 } else { id.zero });
         // test_t = t (1 - a) where the splat counts, t otherwise: a product, not a selected store.
-        v.t[i] = t * if contrib { 1.0 - a } else { 1.0 };
+        ts[i] = t * if contrib { 1.0 - a } else { 1.0 };
+    }
+    (*v.active, *v.t, *v.med_idx, *v.last) = (active, ts, med_idx, last);
+    for (to, from) in v.acc.iter_mut().zip(&acc) {
+        **to = *from;
     }
     ended
 }
