@@ -123,6 +123,7 @@ struct BackRow<'a> {
 
 /// Splat `s`'s gradient terms at lanes [off, off + N) of a row, added to `acc`'s lanes.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn accumulate<const N: usize, const ABS: bool>(
     s: &Splat32,
     kk: u32,
@@ -133,20 +134,47 @@ fn accumulate<const N: usize, const ABS: bool>(
     acc: &mut [[f32; LANES]; G],
     one: f32,
 ) {
-    let f_const = constant_channels(s);
-    // The lanes' hits first; the rest only when some lane composited this splat.
+    // The lanes' hits first; the rest only for the lanes where this splat was composited.
     let mut hits = Hits::<N>::default();
-    let mut any = false;
+    let mut ok = [false; N];
     for i in 0..N {
         let l = off + i;
         let h = hit(s, base + l as f32, rh);
         hits.set(i, &h);
-        any |= (row.live[l] > 0.0) & (kk < row.last[l]) & (h.alpha >= ALPHA_MIN);
+        ok[i] = (row.live[l] > 0.0) & (kk < row.last[l]) & (h.alpha >= ALPHA_MIN);
     }
-    if !any {
-        return;
+    let any = |lanes: &[bool]| lanes.iter().fold(false, |a, &b| a | b);
+    // A whole row whose composited lanes all lie in one half runs the gradient terms on that
+    // half only: a lane where the splat was not composited adds zeros and leaves its state as
+    // it was, so skipping it changes no bit. (An ellipse's top and bottom rows are narrower
+    // than its box, and saturated pixels drop out.)
+    let (lo, hi) = (any(&ok[..N / 2]), any(&ok[N / 2..]));
+    match (lo, hi) {
+        (false, false) => {}
+        (true, false) if N == LANES => terms::<{ LANES / 2 }, N, ABS>(s, kk, base, off, 0, rh, row, acc, one, &hits),
+        (false, true) if N == LANES => terms::<{ LANES / 2 }, N, ABS>(s, kk, base, off, N / 2, rh, row, acc, one, &hits),
+        _ => terms::<N, N, ABS>(s, kk, base, off, 0, rh, row, acc, one, &hits),
     }
-    for i in 0..N {
+}
+
+/// The gradient terms of lanes [off + h0, off + h0 + M) of a row, from their hits
+/// (`hits` holds lanes [off, off + N)).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn terms<const M: usize, const N: usize, const ABS: bool>(
+    s: &Splat32,
+    kk: u32,
+    base: f32,
+    off: usize,
+    h0: usize,
+    rh: &RowHit,
+    row: &mut BackRow,
+    acc: &mut [[f32; LANES]; G],
+    one: f32,
+    hits: &Hits<N>,
+) {
+    let f_const = constant_channels(s);
+    for i in h0..h0 + M {
         let l = off + i;
         let dx = base + l as f32;
         let h = hits.get(i);
