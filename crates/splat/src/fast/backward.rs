@@ -239,20 +239,12 @@ fn terms<const M: usize, const N: usize, const ABS: bool>(
         acc[17][l] += dc[1] * ok2f;
         // The pixel's own part of the centre gradient, in absolute value (one branch per pixel).
         if ABS {
-            acc[18][l] += if ok3 {
-                dhu[2].abs()
-            } else if ok2 {
-                (s.share * dc[0]).abs()
-            } else {
-                0.0
-            };
-            acc[19][l] += if ok3 {
-                dhv[2].abs()
-            } else if ok2 {
-                (s.share * dc[1]).abs()
-            } else {
-                0.0
-            };
+            // ok3 and ok2 exclude each other, so one term is a zero. Written as |x| times the
+            // condition (every term is finite here): as an if-else chain or selects the loop
+            // stayed scalar on AVX2.
+            let pick = |c: bool, x: f32| x.abs() * c as u32 as f32;
+            acc[18][l] += pick(ok3, dhu[2]) + pick(ok2, s.share * dc[0]);
+            acc[19][l] += pick(ok3, dhv[2]) + pick(ok2, s.share * dc[1]);
         }
         // t / (1 - alpha) where the splat counts, t otherwise: a product, not a selected store.
         row.t[l] *= if ok { inv_one_m } else { one };
