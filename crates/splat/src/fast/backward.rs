@@ -5,7 +5,9 @@
 //! so the result never depends on which thread ran which tile.
 
 use super::forward::{pass, Pass, TileRect, TileState};
-use super::lanes::{channels, constant_channels, hit, multiversion, prefetch, row_span, Hits, RowHit, Rows, ALPHA_MIN, LANES, PREFETCH_AHEAD};
+use super::lanes::{
+    channels, constant_channels, hit, multiversion, prefetch, row_span, Hits, RowHit, Rows, ALPHA_MIN, LANES, PREFETCH_AHEAD,
+};
 use super::pack::Splat32;
 use crate::raster::CH;
 

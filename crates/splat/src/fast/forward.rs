@@ -2,7 +2,9 @@
 //! its box covers, the 16 pixels of a row in SIMD lanes; the tile stops once every pixel has
 //! saturated. Per pixel it keeps what the backward needs (`TileState`).
 
-use super::lanes::{channels, clip_span, constant_channels, hit, multiversion, prefetch, row_span, RowHit, Rows, ALPHA_MIN, LANES, PREFETCH_AHEAD, T_MIN};
+use super::lanes::{
+    channels, clip_span, constant_channels, hit, multiversion, prefetch, row_span, RowHit, Rows, ALPHA_MIN, LANES, PREFETCH_AHEAD, T_MIN,
+};
 use super::pack::Splat32;
 use crate::raster::CH;
 
