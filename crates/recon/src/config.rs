@@ -246,8 +246,9 @@ impl TrainConfig {
     /// A named configuration. `default`: the defaults above, chosen by measurement on this CPU
     /// on the sparse-camera scenes the tool is for (docs/BENCHMARKS.md). `dense`: for captures
     /// with many views of one object (NeRF-synthetic): AbsGS densification at 0.0008 until 3/4
-    /// of the schedule and learning rates raised for short schedules (+0.2 dB on lego in 73 %
-    /// of the time; -0.6 dB on the 4-camera demo). `official`: the public 2DGS / 3DGS / 4DGaussians training
+    /// of the schedule and learning rates raised for short schedules (lego: +1.3 dB at 1,500
+    /// iterations; at 15 minutes the same 30.2 dB as the defaults with 2.3x the splats; -0.6 dB
+    /// on the 4-camera demo). `official`: the public 2DGS / 3DGS / 4DGaussians training
     /// configuration, number for number: 30,000 iterations, threshold 0.0002 on the norm of the
     /// summed gradient, density control until 15,000, 2DGS's opacity cull 0.05, 3DGS's learning
     /// rates unscaled, the loss on the unclamped colour, 4DGaussians' deformation field. `paper` is `official` (the paper: "we
