@@ -239,7 +239,7 @@ fn terms<const M: usize, const N: usize, const ABS: bool>(
         acc[15][l] += dz * ok2f;
         acc[16][l] += dc[0] * ok2f;
         acc[17][l] += dc[1] * ok2f;
-        // The pixel's own part of the centre gradient, in absolute value (one branch per pixel).
+        // The pixel's own part of the centre gradient, in absolute value.
         if ABS {
             // ok3 and ok2 exclude each other, so one term is a zero. Written as |x| times the
             // condition (every term is finite here): as an if-else chain or selects the loop
