@@ -6,7 +6,7 @@
 
 use super::forward::{pass, Pass, TileRect, TileState};
 use super::lanes::{
-    channels, constant_channels, hit, multiversion, prefetch, row_span, Hits, RowHit, Rows, ALPHA_MIN, LANES, PREFETCH_AHEAD,
+    channels, constant_channels, cross, hit, multiversion, prefetch, row_span, Hits, RowHit, Rows, ALPHA_MIN, LANES, PREFETCH_AHEAD,
 };
 use super::pack::Splat32;
 use crate::raster::CH;
@@ -125,7 +125,6 @@ struct BackRow<'a> {
 
 /// Splat `s`'s gradient terms at lanes [off, off + N) of a row, added to `acc`'s lanes.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn accumulate<const N: usize, const ABS: bool>(
     s: &Splat32,
     kk: u32,
@@ -162,7 +161,6 @@ fn accumulate<const N: usize, const ABS: bool>(
 /// The gradient terms of lanes [off + h0, off + h0 + M) of a row, from their hits
 /// (`hits` holds lanes [off, off + N)).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn terms<const M: usize, const N: usize, const ABS: bool>(
     s: &Splat32,
     kk: u32,
@@ -224,8 +222,7 @@ fn terms<const M: usize, const N: usize, const ABS: bool>(
         let dv = keep(2.0 * h.v * drho + dz * s.t2[1]);
         let inv = 1.0 / if ok3 { h.q[2] } else { 1.0 };
         let dq = [du * inv, dv * inv, -(du * q[0] + dv * q[1]) * inv * inv];
-        let dhu = [hv3[1] * dq[2] - hv3[2] * dq[1], hv3[2] * dq[0] - hv3[0] * dq[2], hv3[0] * dq[1] - hv3[1] * dq[0]];
-        let dhv = [dq[1] * hu[2] - dq[2] * hu[1], dq[2] * hu[0] - dq[0] * hu[2], dq[0] * hu[1] - dq[1] * hu[0]];
+        let (dhu, dhv) = (cross(hv3, dq), cross(dq, hu));
         let direct = [dz3 * u, dz3 * v, dz3];
         for c in 0..3 {
             acc[7 + c][l] += -dhu[c] * ok3f;

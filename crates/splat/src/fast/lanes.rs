@@ -263,8 +263,9 @@ pub struct RowHit {
     b: [f32; 3],
 }
 
+/// x × y: `RowHit`'s and the backward's cross products.
 #[inline(always)]
-fn cross(x: [f32; 3], y: [f32; 3]) -> [f32; 3] {
+pub fn cross(x: [f32; 3], y: [f32; 3]) -> [f32; 3] {
     [x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2], x[0] * y[1] - x[1] * y[0]]
 }
 
