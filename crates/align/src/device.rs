@@ -1,17 +1,17 @@
-//! Stage 1 with its fields on a GPU (`align --device`, issue 22): every view's encodings and
-//! MLP, the confidence logits and all their Adam moments stay resident on the device
-//! (`uf_field::gpu`). Per step the host reads every chart's field output back in one
-//! read-back, evaluates the structure, SSI, order and matching losses (`optimize`'s
-//! `batch_loss_terms`, shared with the CPU path) and uploads their output gradients; L_fit
-//! with its confidences (`fit.wgsl`) and the regulariser (`FieldKernels::reg_l2` / `reg_tv`)
-//! run on the device, whose loss values come back as a few f32 scalars. The step follows
-//! `State::step` operation for operation (same frame draws, same losses, same Adam groups and
-//! schedule), in f32 on the device; the host `State` is brought up to date at checkpoints and
-//! at the end, so outputs, checkpoints and resume are the CPU's. Not yet resident: the
-//! losses between pixels and views (structure, SSI, order, matching).
+//! Stage 1 on a GPU (`align --device`, issue 22): every view's encodings and MLP, the
+//! confidence logits and all their Adam moments stay resident on the device
+//! (`uf_field::gpu`), and so does every step's work: each chart's depth is formed from its
+//! field output on the device, the structure, SSI, order and matching losses run there
+//! (`device_losses`), then L_fit with its confidences (`fit.wgsl`), the backward passes, the
+//! regulariser (`FieldKernels::reg_l2` / `reg_tv`) and Adam. Only the loss values come back,
+//! as a few f32 scalars per step. The step follows `State::step` operation for operation
+//! (same frame draws, same losses, same Adam groups and schedule), in f32 on the device; the
+//! host `State` is brought up to date at checkpoints and at the end, so outputs, checkpoints
+//! and resume are the CPU's.
 
 use crate::config::Temporal;
-use crate::optimize::{batch_loss_terms, depth_of, field_of, fit_weights, output_grad, LossParts, State};
+use crate::device_losses::{ssi_prior, ChartBuffers, DeviceLosses, Weights};
+use crate::optimize::{field_of, fit_weights, LossParts, State};
 use crate::problem::Problem;
 use rand::seq::SliceRandom;
 use std::sync::Arc;
@@ -40,6 +40,8 @@ struct Slot {
     dfeat: wgpu::Buffer,
     dout: wgpu::Buffer,
     acts: Activations,
+    /// Its depth, depth gradient and the losses' per-chart buffers.
+    chart: ChartBuffers,
 }
 
 pub struct DeviceRun {
@@ -53,6 +55,9 @@ pub struct DeviceRun {
     /// Per chart what L_fit reads per pixel: (D0, 1 / |r|, D_ref, w_ref / sum w_ref).
     geo: Vec<wgpu::Buffer>,
     fit: uf_gpu::Kernel,
+    losses: DeviceLosses,
+    /// Per chart SSI's constants of its prior (`ssi_prior`).
+    prior: Vec<[f64; 2]>,
     slots: Vec<Slot>,
 }
 
@@ -96,7 +101,9 @@ impl DeviceRun {
             })
             .collect::<Result<Vec<_>, _>>()?;
         let fit = gpu.kernel("fit loss", &format!("{}\n{LOSS_SUM_WGSL}", include_str!("fit.wgsl")), "main")?;
-        let run = DeviceRun { k, fields, theta, uv, zq, geo, fit, slots: Vec::new() };
+        let losses = DeviceLosses::new(gpu.clone(), &p.views, &p.matches)?;
+        let prior = p.charts.iter().map(|c| ssi_prior(p.cfg.ssi, &c.d0)).collect();
+        let run = DeviceRun { k, fields, theta, uv, zq, geo, fit, losses, prior, slots: Vec::new() };
         if !st.adam.m.is_empty() {
             let all = run.tensors();
             if all.len() != st.adam.m.len() {
@@ -118,7 +125,15 @@ impl DeviceRun {
 
 /// Makes `slots[b]` hold buffers for `n` points of `width` features through `mlp` (every
 /// view's MLP has the same layer sizes, so a slot serves whichever field its chart uses).
-fn ensure_slot(slots: &mut Vec<Slot>, gpu: &uf_gpu::Gpu, b: usize, n: usize, width: usize, mlp: &DeviceMlp) -> Result<(), String> {
+fn ensure_slot(
+    slots: &mut Vec<Slot>,
+    gpu: &uf_gpu::Gpu,
+    losses: &DeviceLosses,
+    b: usize,
+    n: usize,
+    width: usize,
+    mlp: &DeviceMlp,
+) -> Result<(), String> {
     if slots.get(b).is_none_or(|s| s.n != n) {
         let s = Slot {
             n,
@@ -126,6 +141,7 @@ fn ensure_slot(slots: &mut Vec<Slot>, gpu: &uf_gpu::Gpu, b: usize, n: usize, wid
             dfeat: gpu.zeros("feature gradient", n * width)?,
             dout: gpu.zeros("output gradient", n)?,
             acts: mlp.activations(n)?,
+            chart: losses.chart(n)?,
         };
         if b < slots.len() {
             slots[b] = s;
@@ -144,14 +160,24 @@ impl DeviceRun {
         let nv = p.views.len();
         let gpu = self.k.gpu.clone();
         let e = p.extent();
-        let mut parts = LossParts::default();
         let all: Vec<usize> = (0..p.frames).collect();
-        // Loss values summed on the device: L_fit (slot 0), then L_reg's two terms per field.
-        let sums = self.k.loss_slots(1 + 2 * self.fields.len())?;
+        // Loss values summed on the device: L_fit (slot 0), L_reg's two terms per field, then
+        // L_struct, SSI, L_order and L_match.
+        let base = 1 + 2 * self.fields.len();
+        let sums = self.k.loss_slots(base + 4)?;
+        let w = Weights {
+            normal: cfg.w_normal,
+            curvature: cfg.w_curvature,
+            depth_grad: cfg.w_depth_grad,
+            surface_share: cfg.order_surface_share,
+            max_violation: cfg.order_max_violation,
+        };
         for _ in 0..cfg.accumulation {
             let frames: Vec<usize> = all.choose_multiple(&mut st.rng, cfg.frames_per_iter.min(p.frames)).copied().collect();
             let nb = frames.len() * nv;
-            // Every chart's field forward, then their outputs in one read-back.
+            // `batch_loss_terms`'s weights: per chart 1 / charts, per time 1 / times.
+            let (chart_w, frame_w) = (1.0 / nb as f64, 1.0 / frames.len() as f64);
+            // Every chart's field forward and depth, then its own losses.
             let mut charts = Vec::with_capacity(nb);
             for b in 0..nb {
                 let (f, v) = (frames[b / nv], b % nv);
@@ -159,26 +185,37 @@ impl DeviceRun {
                 let ci = v * p.frames + f;
                 let n = p.charts[ci].zq.len();
                 let width = self.fields[fi].grid.n_out();
-                ensure_slot(&mut self.slots, &gpu, b, n, width, &self.fields[fi].mlp)?;
+                ensure_slot(&mut self.slots, &gpu, &self.losses, b, n, width, &self.fields[fi].mlp)?;
                 let (fld, s) = (&self.fields[fi], &mut self.slots[b]);
                 fld.grid.forward(&self.uv[v], n, &s.feat)?;
                 fld.zgrid.forward_add(&self.zq[ci], n, &s.feat)?;
                 fld.mlp.forward_with(&s.feat, ff, &mut s.acts)?;
+                let (c, geo) = (&s.chart, &self.geo[ci]);
+                self.losses.depth(c, s.acts.output(), geo, e)?;
+                if cfg.w_struct > 0.0 {
+                    self.losses.structure(v, c, geo, &w, cfg.w_struct * chart_w, &sums, base)?;
+                }
+                if cfg.w_ssi > 0.0 {
+                    self.losses.ssi(cfg.ssi, self.prior[ci], c, geo, cfg.w_ssi * chart_w, &sums, base + 1)?;
+                }
                 charts.push((v, fi, ci));
             }
-            let reads: Vec<(&wgpu::Buffer, usize)> = self.slots[..nb].iter().map(|s| (s.acts.output(), s.n)).collect();
-            let outs = gpu.read_many::<f32>(&reads)?;
-            let depths: Vec<Vec<f64>> = charts.iter().zip(&outs).map(|(&(v, _, ci), out)| depth_of(p, v, &p.charts[ci], out)).collect();
-            // The other losses on the host; L_fit on the device below.
-            let (lp, gds, _) = batch_loss_terms(p, &frames, &depths, None);
-            parts.add(&lp);
+            // The losses between the views of each time.
+            for (t, &f) in frames.iter().enumerate() {
+                let cs: Vec<&ChartBuffers> = self.slots[t * nv..(t + 1) * nv].iter().map(|s| &s.chart).collect();
+                if cfg.w_order > 0.0 {
+                    self.losses.order(&p.views, &cs, &w, cfg.w_order * frame_w, &sums, base + 2)?;
+                }
+                if cfg.w_match > 0.0 {
+                    self.losses.matching(f, &cs, e, cfg.w_match * frame_w, &sums, base + 3)?;
+                }
+            }
             for (b, &(v, fi, ci)) in charts.iter().enumerate() {
-                let dout: Vec<f32> = output_grad(p, v, &gds[b], &depths[b]).collect();
                 let (fld, s) = (&self.fields[fi], &self.slots[b]);
-                gpu.queue.write_buffer(&s.dout, 0, bytemuck::cast_slice(&dout));
+                self.losses.to_output(&s.chart, &self.geo[ci], &s.dout, e)?;
                 // L_fit's chart weight is batch_loss's (1 / charts in the batch).
                 let f32b = |x: f64| (x as f32).to_bits();
-                let q = gpu.upload("fit sizes", &[s.n as u32, 0, f32b(e), f32b(cfg.fit_alpha), f32b(1.0 / nb as f64)])?;
+                let q = gpu.upload("fit sizes", &[s.n as u32, 0, f32b(e), f32b(cfg.fit_alpha), f32b(chart_w)])?;
                 let th = &self.theta[ci];
                 gpu.dispatch(
                     &self.fit,
@@ -199,9 +236,15 @@ impl DeviceRun {
             self.k.reg_l2(&fld.grid.data, cfg.w_enc_l2 * acc, &sums, 1 + 2 * fi)?;
             self.k.reg_tv(&fld.zgrid.data, z.n, z.c, cfg.w_depth_tv * acc, &sums, 2 + 2 * fi)?;
         }
-        let values = sums.values(&self.k)?;
-        parts.fit += values[0] as f64;
-        parts.reg += values[1..].iter().map(|&x| x as f64).sum::<f64>();
+        let values: Vec<f64> = sums.values(&self.k)?.into_iter().map(f64::from).collect();
+        let parts = LossParts {
+            fit: values[0],
+            reg: values[1..base].iter().sum(),
+            structure: values[base],
+            ssi: values[base + 1],
+            order: values[base + 2],
+            matching: values[base + 3],
+        };
         // Adam as `Adam::update_rows`: step t, each group's rate at t - 1, gradients x inv.
         let ac = st.adam.cfg.clone().ok_or("the optimiser has no configuration")?;
         st.adam.step += 1;

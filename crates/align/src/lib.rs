@@ -7,6 +7,7 @@
 
 pub mod config;
 pub mod device;
+mod device_losses;
 pub mod init;
 pub mod init_smooth;
 pub mod losses;

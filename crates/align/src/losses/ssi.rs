@@ -11,9 +11,15 @@ fn median(v: &[f64]) -> (f64, usize) {
     (v[idx[k]], idx[k])
 }
 
-fn normalise(v: &[f64]) -> (Vec<f64>, f64, usize, f64) {
+/// The median and the mean absolute deviation from it (at least 1e-12) that normalise a map.
+pub(crate) fn median_mad(v: &[f64]) -> (f64, usize, f64) {
     let (m, mi) = median(v);
     let s = (v.iter().map(|x| (x - m).abs()).sum::<f64>() / v.len() as f64).max(1e-12);
+    (m, mi, s)
+}
+
+fn normalise(v: &[f64]) -> (Vec<f64>, f64, usize, f64) {
+    let (m, mi, s) = median_mad(v);
     (v.iter().map(|x| (x - m) / s).collect(), m, mi, s)
 }
 
