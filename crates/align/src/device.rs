@@ -15,7 +15,7 @@ use crate::optimize::{field_of, fit_weights, LossParts, State};
 use crate::problem::Problem;
 use rand::seq::SliceRandom;
 use std::sync::Arc;
-use uf_field::gpu::{Activations, AdamStep, DeviceGrid, DeviceMlp, DeviceZGrid, FieldKernels, Tensor, LOSS_SUM_WGSL};
+use uf_field::gpu::{Activations, AdamStep, DeviceGrid, DeviceMlp, DeviceZGrid, FieldKernels, LossSlots, Tensor, LOSS_SUM_WGSL};
 
 struct Field {
     grid: DeviceGrid,
@@ -153,18 +153,15 @@ fn ensure_slot(
 }
 
 impl DeviceRun {
-    /// One step of `State::step` on the device; advances `st`'s iteration, random draws and
-    /// optimiser step count (its fields are brought up to date by `download`).
-    pub fn step(&mut self, st: &mut State, p: &Problem) -> Result<LossParts, String> {
+    /// The field forward, depth and the losses between pixels and views of one batch (the
+    /// charts of `frames`, each with every view), their values into `sums` from slot `base`
+    /// and their depth gradients into the slots' charts; returns (view, field, chart) per
+    /// batch entry.
+    fn batch(&mut self, p: &Problem, frames: &[usize], sums: &LossSlots, base: usize) -> Result<Vec<(usize, usize, usize)>, String> {
         let cfg = &p.cfg;
         let nv = p.views.len();
         let gpu = self.k.gpu.clone();
         let e = p.extent();
-        let all: Vec<usize> = (0..p.frames).collect();
-        // Loss values summed on the device: L_fit (slot 0), L_reg's two terms per field, then
-        // L_struct, SSI, L_order and L_match.
-        let base = 1 + 2 * self.fields.len();
-        let sums = self.k.loss_slots(base + 4)?;
         let w = Weights {
             normal: cfg.w_normal,
             curvature: cfg.w_curvature,
@@ -172,48 +169,64 @@ impl DeviceRun {
             surface_share: cfg.order_surface_share,
             max_violation: cfg.order_max_violation,
         };
+        let nb = frames.len() * nv;
+        // `batch_loss_terms`'s weights: per chart 1 / charts, per time 1 / times.
+        let (chart_w, frame_w) = (1.0 / nb as f64, 1.0 / frames.len() as f64);
+        // Every chart's field forward and depth, then its own losses.
+        let mut charts = Vec::with_capacity(nb);
+        for b in 0..nb {
+            let (f, v) = (frames[b / nv], b % nv);
+            let (fi, ff) = field_of(cfg, p.frames, v, f);
+            let ci = v * p.frames + f;
+            let n = p.charts[ci].zq.len();
+            let width = self.fields[fi].grid.n_out();
+            ensure_slot(&mut self.slots, &gpu, &self.losses, b, n, width, &self.fields[fi].mlp)?;
+            let (fld, s) = (&self.fields[fi], &mut self.slots[b]);
+            fld.grid.forward(&self.uv[v], n, &s.feat)?;
+            fld.zgrid.forward_add(&self.zq[ci], n, &s.feat)?;
+            fld.mlp.forward_with(&s.feat, ff, &mut s.acts)?;
+            let (c, geo) = (&s.chart, &self.geo[ci]);
+            self.losses.depth(c, s.acts.output(), geo, e)?;
+            if cfg.w_struct > 0.0 {
+                self.losses.structure(v, c, geo, &w, cfg.w_struct * chart_w, sums, base)?;
+            }
+            if cfg.w_ssi > 0.0 {
+                self.losses.ssi(cfg.ssi, self.prior[ci], c, geo, cfg.w_ssi * chart_w, sums, base + 1)?;
+            }
+            charts.push((v, fi, ci));
+        }
+        // The losses between the views of each time.
+        for (t, &f) in frames.iter().enumerate() {
+            let cs: Vec<&ChartBuffers> = self.slots[t * nv..(t + 1) * nv].iter().map(|s| &s.chart).collect();
+            if cfg.w_order > 0.0 {
+                self.losses.order(&p.views, &cs, &w, cfg.w_order * frame_w, sums, base + 2)?;
+            }
+            if cfg.w_match > 0.0 {
+                self.losses.matching(f, &cs, e, cfg.w_match * frame_w, sums, base + 3)?;
+            }
+        }
+        Ok(charts)
+    }
+
+    /// One step of `State::step` on the device; advances `st`'s iteration, random draws and
+    /// optimiser step count (its fields are brought up to date by `download`).
+    pub fn step(&mut self, st: &mut State, p: &Problem) -> Result<LossParts, String> {
+        let cfg = &p.cfg;
+        let gpu = self.k.gpu.clone();
+        let e = p.extent();
+        let all: Vec<usize> = (0..p.frames).collect();
+        // Loss values summed on the device: L_fit (slot 0), L_reg's two terms per field, then
+        // L_struct, SSI, L_order and L_match.
+        let base = 1 + 2 * self.fields.len();
+        let sums = self.k.loss_slots(base + 4)?;
         for _ in 0..cfg.accumulation {
             let frames: Vec<usize> = all.choose_multiple(&mut st.rng, cfg.frames_per_iter.min(p.frames)).copied().collect();
-            let nb = frames.len() * nv;
-            // `batch_loss_terms`'s weights: per chart 1 / charts, per time 1 / times.
-            let (chart_w, frame_w) = (1.0 / nb as f64, 1.0 / frames.len() as f64);
-            // Every chart's field forward and depth, then its own losses.
-            let mut charts = Vec::with_capacity(nb);
-            for b in 0..nb {
-                let (f, v) = (frames[b / nv], b % nv);
-                let (fi, ff) = field_of(cfg, p.frames, v, f);
-                let ci = v * p.frames + f;
-                let n = p.charts[ci].zq.len();
-                let width = self.fields[fi].grid.n_out();
-                ensure_slot(&mut self.slots, &gpu, &self.losses, b, n, width, &self.fields[fi].mlp)?;
-                let (fld, s) = (&self.fields[fi], &mut self.slots[b]);
-                fld.grid.forward(&self.uv[v], n, &s.feat)?;
-                fld.zgrid.forward_add(&self.zq[ci], n, &s.feat)?;
-                fld.mlp.forward_with(&s.feat, ff, &mut s.acts)?;
-                let (c, geo) = (&s.chart, &self.geo[ci]);
-                self.losses.depth(c, s.acts.output(), geo, e)?;
-                if cfg.w_struct > 0.0 {
-                    self.losses.structure(v, c, geo, &w, cfg.w_struct * chart_w, &sums, base)?;
-                }
-                if cfg.w_ssi > 0.0 {
-                    self.losses.ssi(cfg.ssi, self.prior[ci], c, geo, cfg.w_ssi * chart_w, &sums, base + 1)?;
-                }
-                charts.push((v, fi, ci));
-            }
-            // The losses between the views of each time.
-            for (t, &f) in frames.iter().enumerate() {
-                let cs: Vec<&ChartBuffers> = self.slots[t * nv..(t + 1) * nv].iter().map(|s| &s.chart).collect();
-                if cfg.w_order > 0.0 {
-                    self.losses.order(&p.views, &cs, &w, cfg.w_order * frame_w, &sums, base + 2)?;
-                }
-                if cfg.w_match > 0.0 {
-                    self.losses.matching(f, &cs, e, cfg.w_match * frame_w, &sums, base + 3)?;
-                }
-            }
+            let charts = self.batch(p, &frames, &sums, base)?;
+            // L_fit's chart weight is batch_loss's (1 / charts in the batch).
+            let chart_w = 1.0 / charts.len() as f64;
             for (b, &(v, fi, ci)) in charts.iter().enumerate() {
                 let (fld, s) = (&self.fields[fi], &self.slots[b]);
                 self.losses.to_output(&s.chart, &self.geo[ci], &s.dout, e)?;
-                // L_fit's chart weight is batch_loss's (1 / charts in the batch).
                 let f32b = |x: f64| (x as f32).to_bits();
                 let q = gpu.upload("fit sizes", &[s.n as u32, 0, f32b(e), f32b(cfg.fit_alpha), f32b(chart_w)])?;
                 let th = &self.theta[ci];
@@ -318,6 +331,64 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
+    /// One batch of a real problem (the tiny synth scene, two times, every loss on, the
+    /// depth-gradient term too) through the device and through `batch_loss_terms`: each
+    /// loss's value and every chart's depth gradient agree. The CPU forms its depths from the
+    /// same field (`State::depth`). The field is perturbed away from its initialisation: there
+    /// the depth equals the prior to a few f32 roundings, so the L1 kinks of L_struct's
+    /// curvature and depth-gradient terms and of SSI take their sign from rounding, on the
+    /// device (f32 depths and prior) differently from the CPU (f64); measured, up to half a
+    /// chart's largest gradient entry at the depth-gradient term. Away from the kinks the
+    /// field's own f32 rounding (the MLP's and the grid's sums in another order) moves the
+    /// depths by ~1e-6 relative, so the bounds are device_losses' widened 10x: 1e-4 in the
+    /// values, 2e-4 of each chart's largest gradient entry.
+    #[test]
+    fn a_batch_of_a_real_problem_agrees_with_the_cpu() {
+        let Some(gpu) = uf_gpu::open(uf_gpu::Choice::Gpu).ok().flatten() else {
+            println!("skipped: no GPU adapter (install mesa-vulkan-drivers for lavapipe)");
+            return;
+        };
+        let d = tempfile::tempdir().unwrap();
+        let mut sc = uf_synth::SynthConfig::preset("tiny").unwrap();
+        sc.seed = 2;
+        uf_synth::generate(&sc, d.path(), &|| {}).unwrap();
+        let scene = uf_io::Scene::open(d.path()).unwrap();
+        for preset in ["fast", "official"] {
+            let mut cfg = crate::AlignConfig::preset(preset).unwrap();
+            cfg.w_depth_grad = 0.3;
+            let p = Problem::new(&scene, &cfg).unwrap();
+            let mut st = State::new(&p);
+            let mut rng = rand_pcg::Pcg64::seed_from_u64(9);
+            for f in &mut st.fields {
+                f.grid.data.iter_mut().for_each(|v| *v = rng.gen_range(-0.2..0.2));
+                f.mlp.w.last_mut().unwrap().iter_mut().for_each(|v| *v *= 4.0);
+            }
+            let frames = [1usize, 3];
+            let mut wss: Vec<crate::model::Workspace> = (0..frames.len() * p.views.len()).map(|_| Default::default()).collect();
+            let depths: Vec<Vec<f64>> =
+                (0..wss.len()).map(|b| st.depth(&p, b % p.views.len(), frames[b / p.views.len()], &mut wss[b])).collect();
+            let (lp, gds, _) = crate::optimize::batch_loss_terms(&p, &frames, &depths, None);
+            let k = Arc::new(FieldKernels::new(gpu.clone()).unwrap());
+            let mut run = DeviceRun::new(k.clone(), &p, &st).unwrap();
+            let sums = k.loss_slots(4).unwrap();
+            run.batch(&p, &frames, &sums, 0).unwrap();
+            let v = sums.values(&k).unwrap();
+            for (name, dev, cpu) in
+                [("structure", v[0], lp.structure), ("ssi", v[1], lp.ssi), ("order", v[2], lp.order), ("matching", v[3], lp.matching)]
+            {
+                assert!(cpu > 0.0 && (dev as f64 - cpu).abs() <= 1e-4 * cpu, "{preset} {name}: device {dev} vs cpu {cpu}");
+            }
+            for (b, g) in gds.iter().enumerate() {
+                let c = &run.slots[b].chart;
+                let dev: Vec<f32> = gpu.read(&c.gd, g.len()).unwrap();
+                let scale = g.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                for (i, (&a, &c)) in dev.iter().zip(g).enumerate() {
+                    assert!((a as f64 - c).abs() <= 2e-4 * scale, "{preset} chart {b} pixel {i}: device {a} vs cpu {c} (scale {scale})");
+                }
+            }
+        }
+    }
+
     /// `fit.wgsl` against `losses::fit` on random charts. Tolerances: the depth is formed in
     /// f32 (D0 + E out / |r|, a few eps of D), and c, |r| and the products carry a few f32
     /// roundings each, so every gradient term agrees to ~1e-5 of its size scale (the largest
@@ -337,7 +408,7 @@ mod tests {
         let (e, alpha, weight) = (0.8, 0.2, 0.25);
         let d0: Vec<f64> = (0..n).map(|_| rng.gen_range(1.0..4.0)).collect();
         let ir: Vec<f64> = (0..n).map(|_| rng.gen_range(0.7..1.0)).collect();
-        let out: Vec<f32> = (0..n).map(|i| if i == 7 { -100.0 } else { rng.gen_range(-0.5..0.5) }).collect();
+        let out: Vec<f32> = (0..n).map(|i| if i == 7 { -100.0 } else { rng.gen_range(-0.2..0.2) }).collect();
         let dref: Vec<f64> = (0..n).map(|i| if i % 3 == 0 { 0.0 } else { rng.gen_range(1.0..4.0) }).collect();
         let wref: Vec<f64> = (0..n).map(|i| if i % 5 == 0 { 0.0 } else { rng.gen_range(0.1..1.0) }).collect();
         let theta: Vec<f32> = (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect();

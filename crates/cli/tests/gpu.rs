@@ -84,10 +84,11 @@ fn align_on_the_gpu_agrees_with_the_cpu() {
         println!("skipped: {e} (install mesa-vulkan-drivers for lavapipe)");
         return;
     }
-    // The same Stage 1 run with the fields on the device (f32 Adam moments, device-ordered
-    // gradient sums) and on the CPU (f64 moments): the trajectories differ only by rounding,
-    // which over 60 iterations of this scene moved AbsRel by up to 0.03 % and the loss by up
-    // to 0.3 % (docs/BENCHMARKS.md); 1 % bounds them here. Few iterations: lavapipe is slow.
+    // The same Stage 1 run on the device (f32 losses and Adam moments, device-ordered
+    // gradient sums) and on the CPU (f64 losses and moments): the trajectories differ only by
+    // rounding, which over the first 8 iterations of this scene moved the loss by up to 0.4 %
+    // and AbsRel by 0.4 % (docs/BENCHMARKS.md, session 23); 1 % bounds them here. Few
+    // iterations: lavapipe is slow.
     let d = tempfile::tempdir().unwrap();
     let scene = d.path().join("scene");
     let s = scene.to_str().unwrap();
