@@ -108,7 +108,7 @@ pub(crate) struct ViewBuffers {
 pub(crate) struct ChartBuffers {
     n: usize,
     /// Its depth map (f32).
-    pub dep: wgpu::Buffer,
+    dep: wgpu::Buffer,
     /// dL/dD, summed by the losses (f32 bits).
     pub gd: wgpu::Buffer,
     scr: wgpu::Buffer,
@@ -140,7 +140,7 @@ struct FrameMatches {
 pub(crate) struct DeviceLosses {
     gpu: Arc<Gpu>,
     k: LossKernels,
-    pub views: Vec<ViewBuffers>,
+    views: Vec<ViewBuffers>,
     matches: Vec<FrameMatches>,
 }
 

@@ -174,20 +174,7 @@ fn matching_agrees_with_the_cpu() {
     let Some(gpu) = gpu() else { return };
     let (a, b) = order::tests::two_views();
     let n = a.len();
-    let plane = |v: &ViewGeom| -> Vec<f64> {
-        (0..v.len())
-            .map(|i| {
-                let (o, d) = (v.cam.center(), v.rays_world[i]);
-                let t = -o.y / d.y;
-                if t > 0.0 {
-                    t
-                } else {
-                    0.0
-                }
-            })
-            .collect()
-    };
-    let (pa, pb) = (plane(&a), plane(&b));
+    let (pa, pb) = (matching::tests::plane(&a), matching::tests::plane(&b));
     let sets = vec![
         Matches { i: 0, j: 1, pix: matching::build(&a, &b, &pa, &pb, 0.05, 1000) },
         Matches { i: 1, j: 0, pix: matching::build(&b, &a, &pb, &pa, 0.05, 1000) },

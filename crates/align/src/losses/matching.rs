@@ -85,29 +85,31 @@ pub fn matching(views: &[&ViewGeom], depths: &[&[f64]], sets: &[Matches], extent
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::losses::fd;
     use crate::losses::order::tests::two_views;
+
+    /// The z-depth of the plane y = 0 in view `v` (0 where the plane is behind it).
+    pub fn plane(v: &ViewGeom) -> Vec<f64> {
+        (0..v.len())
+            .map(|i| {
+                let (o, d) = (v.cam.center(), v.rays_world[i]);
+                let t = -o.y / d.y;
+                if t > 0.0 {
+                    t
+                } else {
+                    0.0
+                }
+            })
+            .collect()
+    }
 
     #[test]
     fn matching_gradients_and_zero_at_consistency() {
         let (a, b) = two_views();
         let n = a.len();
         // A consistent pair: both views see the plane y = 0.
-        let plane = |v: &ViewGeom| -> Vec<f64> {
-            (0..v.len())
-                .map(|i| {
-                    let (o, d) = (v.cam.center(), v.rays_world[i]);
-                    let t = -o.y / d.y;
-                    if t > 0.0 {
-                        t
-                    } else {
-                        0.0
-                    }
-                })
-                .collect()
-        };
         let (pa, pb) = (plane(&a), plane(&b));
         let m = build(&a, &b, &pa, &pb, 0.05, 1000);
         assert!(m.len() > 20);
