@@ -48,7 +48,7 @@ pub fn run(a: Args) -> Result<()> {
         println!("abs_rel={:.5} delta1={:.4} over {} pixels", m.abs_rel, m.delta1, m.pixels);
         serde_json::to_value(m)?
     } else if let (Some(sd), Some(rd)) = (&a.scene, &a.renders) {
-        let bg = a.background.as_deref().map(parse_background).transpose()?;
+        let bg = a.background.as_deref().map(crate::parse_background).transpose()?;
         let m = uf_pipeline::eval::renders(sd, rd, bg)?;
         println!("psnr={:.4} ssim={:.4} over {} images", m.psnr, m.ssim, m.images);
         serde_json::to_value(m)?
@@ -59,22 +59,4 @@ pub fn run(a: Args) -> Result<()> {
         uf_io::atomic::write_json(o, &value)?;
     }
     Ok(())
-}
-
-/// `white`, `black` or `r,g,b` with each in [0, 1].
-fn parse_background(s: &str) -> Result<[f64; 3]> {
-    match s {
-        "white" => return Ok([1.0; 3]),
-        "black" => return Ok([0.0; 3]),
-        _ => {}
-    }
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| anyhow::anyhow!("--background {s}: give white, black or r,g,b"))?;
-    match v[..] {
-        [r, g, b] if [r, g, b].iter().all(|x| (0.0..=1.0).contains(x)) => Ok([r, g, b]),
-        _ => bail!("--background {s}: give white, black or three values in [0, 1] as r,g,b"),
-    }
 }

@@ -25,9 +25,9 @@ pub struct RenderArgs {
     frames: Option<Vec<usize>>,
     #[arg(long)]
     out: PathBuf,
-    /// Background colour; `trained` (the default) is the one the model was trained with
-    /// (black for --ply).
-    #[arg(long, default_value = "trained", value_parser = ["trained", "white", "black"])]
+    /// Background colour: `trained` (the default) is the one the model was trained with
+    /// (black for --ply); else white, black or r,g,b in [0, 1].
+    #[arg(long, default_value = "trained")]
     background: String,
     /// Render a camera path around the scene instead (N views; PNG frames + orbit.gif, and
     /// orbit.mp4 when ffmpeg is installed), time
@@ -123,9 +123,8 @@ pub(crate) fn protect_model_files(out: &Path, model: &Path) -> Result<()> {
 
 pub fn run_render(a: RenderArgs) -> Result<()> {
     let fixed = match a.background.as_str() {
-        "white" => Some([1.0; 3]),
-        "black" => Some([0.0; 3]),
-        _ => None,
+        "trained" => None,
+        other => Some(crate::parse_background(other)?),
     };
     for input in [&a.scene, &a.ply, &a.camera].into_iter().flatten() {
         uf_io::limits::output_outside(&a.out, input, "input")?;

@@ -132,3 +132,21 @@ fn dispatch(cmd: Cmd) -> anyhow::Result<()> {
         Cmd::Report(a) => cmd_report::run(a),
     }
 }
+
+/// `--background` of `eval` and `render`: `white`, `black` or `r,g,b` with each in [0, 1].
+pub(crate) fn parse_background(s: &str) -> anyhow::Result<[f64; 3]> {
+    match s {
+        "white" => return Ok([1.0; 3]),
+        "black" => return Ok([0.0; 3]),
+        _ => {}
+    }
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("--background {s}: give white, black or r,g,b"))?;
+    match v[..] {
+        [r, g, b] if [r, g, b].iter().all(|x| (0.0..=1.0).contains(x)) => Ok([r, g, b]),
+        _ => anyhow::bail!("--background {s}: give white, black or three values in [0, 1] as r,g,b"),
+    }
+}

@@ -48,6 +48,18 @@ fn ply_sequence_renders_as_the_model_and_meshes_match_the_geometry() {
     std::fs::write(&cj, serde_json::to_string(&uf_io::scene::CameraJson::from_camera(&cam0)).unwrap()).unwrap();
     let renders = d.path().join("renders");
     run_ok(&["render", "--model", m, "--scene", s, "--split", "train", "--out", renders.to_str().unwrap()]);
+    // `--background` takes r,g,b as `eval` does; render.json records it; a bad colour is one line.
+    let tinted = d.path().join("tinted");
+    run_ok(&["render", "--model", m, "--scene", s, "--split", "train", "--background", "0.25,0.5,0.75", "--out", tinted.to_str().unwrap()]);
+    let info: uf_io::layout::RenderInfo = serde_json::from_str(&std::fs::read_to_string(tinted.join("render.json")).unwrap()).unwrap();
+    assert_eq!(info.background, [0.25, 0.5, 0.75]);
+    let bad = common::bin()
+        .args(["render", "--model", m, "--scene", s, "--background", "pink", "--out"])
+        .arg(d.path().join("pink"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("--background pink") && err.trim().lines().count() == 1, "{err}");
     let extent = uf_geom::scene_extent(&sc.cameras).0;
     for f in 0..3 {
         // The frame's PLY, read back by the project's reader, rendered from a training camera.
