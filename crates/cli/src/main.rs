@@ -44,11 +44,11 @@ struct Cli {
     cmd: Cmd,
     /// Where the rasteriser's tile kernels run (train, render, eval, export --mesh, bench,
     /// demo): cpu; auto = a hardware GPU adapter when one is present, else the CPU; gpu = any
-    /// adapter, lavapipe included. The default stays cpu until the GPU path keeps its data
-    /// on the device (today each view is uploaded and read back) and has been measured on a
-    /// GPU. `align` keeps its fields, confidences and optimiser on the device, with L_fit and
-    /// the regulariser, and evaluates the other losses on the CPU (uf_align::device); `bench
-    /// field` times that field step beside the CPU's.
+    /// adapter, lavapipe included. The default stays cpu until Stage 2 keeps its data on the
+    /// device (today each view is uploaded and read back) and the GPU path has been measured
+    /// on a GPU. `align` runs Stage 1 on the device: fields, confidences, every loss and the
+    /// optimiser, with only loss values coming back per step (uf_align::device); `bench
+    /// field` times the field step beside the CPU's.
     #[arg(long, global = true, default_value = "cpu")]
     device: uf_gpu::Choice,
 }
