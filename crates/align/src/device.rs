@@ -10,8 +10,8 @@
 //! and resume are the CPU's.
 
 use crate::config::Temporal;
-use crate::device_losses::{ssi_prior, ChartBuffers, DeviceLosses, Weights};
-use crate::optimize::{field_of, fit_weights, LossParts, State};
+use crate::device_losses::{ssi_prior, ChartBuffers, DeviceLosses};
+use crate::optimize::{field_of, fit_weights, order_terms, struct_weights, LossParts, State};
 use crate::problem::Problem;
 use rand::seq::SliceRandom;
 use std::sync::Arc;
@@ -162,13 +162,7 @@ impl DeviceRun {
         let nv = p.views.len();
         let gpu = self.k.gpu.clone();
         let e = p.extent();
-        let w = Weights {
-            normal: cfg.w_normal,
-            curvature: cfg.w_curvature,
-            depth_grad: cfg.w_depth_grad,
-            surface_share: cfg.order_surface_share,
-            max_violation: cfg.order_max_violation,
-        };
+        let (sw, terms) = (struct_weights(cfg), order_terms(cfg));
         let nb = frames.len() * nv;
         // `batch_loss_terms`'s weights: per chart 1 / charts, per time 1 / times.
         let (chart_w, frame_w) = (1.0 / nb as f64, 1.0 / frames.len() as f64);
@@ -188,7 +182,7 @@ impl DeviceRun {
             let (c, geo) = (&s.chart, &self.geo[ci]);
             self.losses.depth(c, s.acts.output(), geo, e)?;
             if cfg.w_struct > 0.0 {
-                self.losses.structure(v, c, geo, &w, cfg.w_struct * chart_w, sums, base)?;
+                self.losses.structure(v, c, geo, &sw, cfg.w_struct * chart_w, sums, base)?;
             }
             if cfg.w_ssi > 0.0 {
                 self.losses.ssi(cfg.ssi, self.prior[ci], c, geo, cfg.w_ssi * chart_w, sums, base + 1)?;
@@ -199,7 +193,7 @@ impl DeviceRun {
         for (t, &f) in frames.iter().enumerate() {
             let cs: Vec<&ChartBuffers> = self.slots[t * nv..(t + 1) * nv].iter().map(|s| &s.chart).collect();
             if cfg.w_order > 0.0 {
-                self.losses.order(&p.views, &cs, &w, cfg.w_order * frame_w, sums, base + 2)?;
+                self.losses.order(&p.views, &cs, &terms, cfg.w_order * frame_w, sums, base + 2)?;
             }
             if cfg.w_match > 0.0 {
                 self.losses.matching(f, &cs, e, cfg.w_match * frame_w, sums, base + 3)?;

@@ -79,7 +79,7 @@ pub(crate) fn batch_loss_terms(
     let nv = p.views.len();
     let nb = frames.len() * nv;
     let chart_w = 1.0 / nb as f64;
-    let sw = StructWeights { normal: cfg.w_normal, curvature: cfg.w_curvature, depth_grad: cfg.w_depth_grad };
+    let sw = struct_weights(cfg);
     // Per-chart terms in parallel.
     let per: Vec<(LossParts, Vec<f64>, Vec<f64>)> = (0..nb)
         .into_par_iter()
@@ -121,19 +121,23 @@ pub(crate) fn batch_loss_terms(
         let ds: Vec<&[f64]> = (0..nv).map(|v| depths[fi * nv + v].as_slice()).collect();
         let mut gs: Vec<&mut [f64]> = gds[fi * nv..(fi + 1) * nv].iter_mut().map(|g| g.as_mut_slice()).collect();
         if cfg.w_order > 0.0 {
-            parts.order += order(
-                &views,
-                &ds,
-                cfg.w_order * frame_w,
-                Terms { surface_share: cfg.order_surface_share, max_violation: cfg.order_max_violation },
-                &mut gs,
-            );
+            parts.order += order(&views, &ds, cfg.w_order * frame_w, order_terms(cfg), &mut gs);
         }
         if cfg.w_match > 0.0 {
             parts.matching += matching(&views, &ds, &p.matches[f], p.extent(), cfg.w_match * frame_w, &mut gs);
         }
     }
     (parts, gds, gts)
+}
+
+/// L_struct's inner weights as the config sets them (the CPU and the device step).
+pub(crate) fn struct_weights(cfg: &AlignConfig) -> StructWeights {
+    StructWeights { normal: cfg.w_normal, curvature: cfg.w_curvature, depth_grad: cfg.w_depth_grad }
+}
+
+/// How L_order is applied, as the config sets it (the CPU and the device step).
+pub(crate) fn order_terms(cfg: &AlignConfig) -> Terms {
+    Terms { surface_share: cfg.order_surface_share, max_violation: cfg.order_max_violation }
 }
 
 /// A chart's depth from its field output: D = D0 + E out / |r|, clamped below at 1e-3.

@@ -7,6 +7,8 @@
 //! step's `LossSlots`. Sums run in device order, so values agree with the CPU to rounding.
 
 use crate::losses::matching::Matches;
+use crate::losses::order::Terms;
+use crate::losses::structure::StructWeights;
 use crate::losses::ViewGeom;
 use glam::{DVec2, DVec3};
 use std::sync::Arc;
@@ -144,16 +146,6 @@ pub(crate) struct DeviceLosses {
     matches: Vec<FrameMatches>,
 }
 
-/// How the step weights and configures the losses (`batch_loss_terms`'s arguments).
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Weights {
-    pub normal: f64,
-    pub curvature: f64,
-    pub depth_grad: f64,
-    pub surface_share: f64,
-    pub max_violation: f64,
-}
-
 /// SSI's constants of a chart's prior D0: (median, MAD) for the paper's variant, (mean, 0)
 /// for the least-squares one.
 pub(crate) fn ssi_prior(kind: crate::config::SsiKind, d0: &[f64]) -> [f64; 2] {
@@ -235,7 +227,7 @@ impl DeviceLosses {
         v: usize,
         c: &ChartBuffers,
         geo: &wgpu::Buffer,
-        w: &Weights,
+        w: &StructWeights,
         weight: f64,
         sums: &LossSlots,
         slot: usize,
@@ -307,7 +299,7 @@ impl DeviceLosses {
         &self,
         cams: &[ViewGeom],
         charts: &[&ChartBuffers],
-        w: &Weights,
+        w: &Terms,
         weight: f64,
         sums: &LossSlots,
         slot: usize,

@@ -100,9 +100,8 @@ fn structure_agrees_with_the_cpu() {
         assert!((dep[i] as f64 - d[i]).abs() <= 2.0 * f32::EPSILON as f64 * d[i], "depth {i}: {} vs {}", dep[i], d[i]);
     }
     let sw = structure::StructWeights { normal: 1.0, curvature: 0.8, depth_grad: 0.5 };
-    let ws = Weights { normal: sw.normal, curvature: sw.curvature, depth_grad: sw.depth_grad, surface_share: 1.0, max_violation: 1.0 };
     let sums = dev.fk.loss_slots(2).unwrap();
-    dev.dl.structure(0, &c, &gb, &ws, 1.7, &sums, 1).unwrap();
+    dev.dl.structure(0, &c, &gb, &sw, 1.7, &sums, 1).unwrap();
     let mut gcpu = vec![0.0; w * h];
     let cpu = structure::structure(&d, &d0, &g.rays, w, h, sw, 1.7, &mut gcpu);
     let v = sums.values(&dev.fk).unwrap();
@@ -156,9 +155,8 @@ fn order_agrees_with_the_cpu() {
     let (ca, _) = dev.chart(&oa, &ga);
     let (cb, _) = dev.chart(&ob, &gbv);
     let terms = order::Terms { surface_share: 0.5, max_violation: 0.2 };
-    let ws = Weights { normal: 0.0, curvature: 0.0, depth_grad: 0.0, surface_share: 0.5, max_violation: 0.2 };
     let sums = dev.fk.loss_slots(1).unwrap();
-    dev.dl.order(&[a.clone(), b.clone()], &[&ca, &cb], &ws, 1.5, &sums, 0).unwrap();
+    dev.dl.order(&[a.clone(), b.clone()], &[&ca, &cb], &terms, 1.5, &sums, 0).unwrap();
     let (mut g1, mut g2) = (vec![0.0; n], vec![0.0; n]);
     let cpu = order::order(&[&a, &b], &[&ha, &hb], 1.5, terms, &mut [&mut g1, &mut g2]);
     let capped = order::order(&[&a, &b], &[&ha, &hb], 1.5, order::Terms::EXACT, &mut [&mut vec![0.0; n], &mut vec![0.0; n]]);
