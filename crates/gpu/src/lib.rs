@@ -1,10 +1,14 @@
 //! The GPU device of the domain operations that have a WGSL kernel (issue 22): one wgpu
 //! adapter chosen at start (`--device auto|cpu|gpu`), storage buffers, compute dispatches and
 //! read-back. The kernels themselves live with the CPU code they mirror (`uf_splat::gpu`);
-//! this crate only knows devices and buffers. Any Vulkan, Metal or DX12 adapter serves,
+//! this crate only knows devices, buffers and two generic primitives (`sort`: prefix sums
+//! and a stable radix sort). Any Vulkan, Metal or DX12 adapter serves,
 //! including lavapipe (Mesa's Vulkan on the CPU), which the tests use where no GPU is present.
 
 use std::sync::Arc;
+
+pub mod sort;
+pub use sort::Sorter;
 
 /// Which device a command runs on (`--device`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
