@@ -296,3 +296,91 @@ fn gpu_kernels_match_the_cpu_f32_path() {
     }
     assert_eq!(uf_splat::fast::gpu::FAILURES.load(std::sync::atomic::Ordering::Relaxed), 0, "a GPU pass fell back to the CPU");
 }
+
+#[test]
+fn resident_set_up_and_forward_match_the_cpu() {
+    // The device projects in f32 what the CPU projects in f64, so the records differ by f32
+    // rounding of the homography (relative ~1e-6 of each row; its centre-shifted form keeps
+    // whole pixel coordinates out of the products), and a tile test or an alpha threshold
+    // can fall the other way only for a pixel within rounding of its threshold. The tile
+    // lists must agree except for such pairs (bounded at 0.5 %), and the maps as in
+    // `gpu_kernels_match_the_cpu_f32_path`, to 1e-4.
+    use uf_splat::fast::gpu::resident::{DeviceModel, Setup};
+    let Some(gpu) = uf_gpu::open(uf_gpu::Choice::Gpu).ok().flatten() else {
+        println!("skipped: no GPU adapter (install mesa-vulkan-drivers for lavapipe)");
+        return;
+    };
+    println!("adapter: {}", gpu.name);
+    let raster = uf_splat::fast::gpu::Raster::new(gpu.clone()).unwrap();
+    let setup = Setup::new(&gpu).unwrap();
+    let bg = [0.2, 0.4, 0.9];
+    for (seed, w, h) in [(40u64, 97usize, 61usize), (41, 160, 33)] {
+        let g = hard_scene(seed, 500);
+        let c = cam(w, h);
+        let rc = RCam::new(&c);
+        let proj: Vec<_> = (0..g.len()).map(|i| project(&g, i, &rc)).collect();
+        let model = DeviceModel::upload(&gpu, &g).unwrap();
+        let v = setup.view(&gpu, &model, &c).unwrap();
+        // Tile lists: the CPU's, sorted by (f32 depth, index) as `cull::bin` sorts them.
+        let tiles = w.div_ceil(TILE) * h.div_ceil(TILE);
+        let mut want: Vec<Vec<u32>> = vec![Vec::new(); tiles];
+        let mut touched = Vec::new();
+        for (i, p) in proj.iter().enumerate() {
+            touched.clear();
+            tiles_touched(p, w, h, &mut touched);
+            touched.iter().for_each(|&t| want[t as usize].push(i as u32));
+        }
+        want.iter_mut().for_each(|l| l.sort_by_key(|&i| ((proj[i as usize].depth as f32).to_bits(), i)));
+        let pairs: Vec<u32> = gpu.read(&v.pair_splats, v.pairs).unwrap();
+        let ranges: Vec<u32> = gpu.read(&v.ranges, 2 * tiles).unwrap();
+        let total: usize = want.iter().map(|l| l.len()).sum();
+        let mut differ = 0;
+        for (t, l) in want.iter().enumerate() {
+            let got = &pairs[ranges[2 * t] as usize..ranges[2 * t + 1] as usize];
+            if got != l.as_slice() {
+                differ += got.len().abs_diff(l.len()).max(1);
+            }
+        }
+        println!("seed {seed}: {} pairs on the device, {total} on the CPU, {differ} in tiles whose lists differ", v.pairs);
+        assert!(total > 1000 && (differ as f64) <= 5e-3 * total as f64, "seed {seed}: {differ} of {total} pairs differ");
+        // Records of the visible splats.
+        let rec: Vec<f32> = gpu.read(&v.rec, g.len() * 24).unwrap();
+        let mut worst = [0.0f64; 4];
+        for (i, p) in proj.iter().enumerate().filter(|(_, p)| p.visible) {
+            let r = &rec[i * 24..i * 24 + 24];
+            let (cx, cy) = (p.c2d[0], p.c2d[1]);
+            let rows = [
+                [p.t[0][0] - cx * p.t[2][0], p.t[0][1] - cx * p.t[2][1], p.t[0][2] - cx * p.t[2][2]],
+                [p.t[1][0] - cy * p.t[2][0], p.t[1][1] - cy * p.t[2][1], p.t[1][2] - cy * p.t[2][2]],
+                p.t[2],
+            ];
+            for (k, row) in rows.iter().enumerate() {
+                let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
+                let err = (0..3).map(|j| (r[3 * k + j] as f64 - row[j]).powi(2)).sum::<f64>().sqrt();
+                worst[0] = worst[0].max(err / norm);
+            }
+            worst[1] = worst[1].max((r[9] as f64 - cx).abs().max((r[10] as f64 - cy).abs()));
+            worst[2] = worst[2].max((r[11] as f64 - p.alpha0).abs());
+            let colour_err = (0..3).map(|k| (r[12 + k] as f64 - p.color[k]).abs()).fold(0.0, f64::max);
+            let normal_err = (0..3).map(|k| (r[15 + k] as f64 - p.normal[k]).abs()).fold(0.0, f64::max);
+            worst[3] = worst[3].max(colour_err.max(normal_err));
+        }
+        println!(
+            "seed {seed}: record errors: rows {:.1e} (relative), centre {:.1e} px, alpha {:.1e}, colour/normal {:.1e}",
+            worst[0], worst[1], worst[2], worst[3]
+        );
+        assert!(worst[0] < 1e-4 && worst[1] < 1e-3 && worst[2] < 1e-6 && worst[3] < 1e-5, "seed {seed}: {worst:?}");
+        // The forward over the resident view against the CPU's render.
+        let state = raster.forward_view(&v, bg, false).unwrap();
+        let cpu = Settings::new(bg);
+        let a = render(&g, &c, &Settings { gpu: None, ..cpu.clone() });
+        let b = uf_splat::fast::resident_maps(&raster, &state, &c, &cpu).unwrap();
+        for ((name, x), (_, y)) in maps(&a).into_iter().zip(maps(&b)) {
+            let scale = if matches!(name, "depth" | "median") { 5.0 } else { 1.0 };
+            let big = x.iter().zip(y).map(|(p, q)| (p - q).abs() / scale).fold(0.0, f64::max);
+            let off = x.iter().zip(y).filter(|(p, q)| (*p - *q).abs() / scale > 1e-4).count();
+            println!("seed {seed} {name}: largest difference {big:.1e}, {off} values beyond 1e-4");
+            assert!((off as f64) < 2e-3 * x.len() as f64, "seed {seed} {name}: {off} of {} values differ by > 1e-4", x.len());
+        }
+    }
+}

@@ -5,7 +5,8 @@
 //! comes back as the CPU path's `TileState`s, so maps, loss gradients and the per-splat
 //! reduction are shared code; each splat's per-tile gradient is summed over the tile's pixels
 //! by a fixed tree, so results do not depend on scheduling.
-//! Not yet resident: each view uploads its splats and reads its state back.
+//! `resident` keeps the model on the device and sets each view up there (projection,
+//! binning, sort); the training step still uploads each view's splats and reads its state back.
 
 use super::backward::{PairGrad, TileGrad, G};
 use super::forward::TileState;
@@ -14,6 +15,8 @@ use super::pack::Splat32;
 use crate::raster::CH;
 use std::sync::Arc;
 use uf_gpu::{Gpu, Kernel};
+
+pub mod resident;
 
 /// The process's GPU rasteriser (`--device`): what `Settings::new` uses.
 static CURRENT: std::sync::RwLock<Option<Arc<Raster>>> = std::sync::RwLock::new(None);
@@ -35,7 +38,7 @@ pub static FAILURES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicU
 /// Words per packed splat record (`common.wgsl`'s REC).
 const REC: usize = 24;
 /// Words of one tile's `TileState` and `TileGrad` blocks.
-const STATE: usize = (CH + 4) * LANES * LANES;
+pub(crate) const STATE: usize = (CH + 4) * LANES * LANES;
 const GRADS: usize = (CH + 2) * LANES * LANES;
 
 /// The GPU rasteriser: a device and its two compiled kernels.
@@ -162,7 +165,7 @@ impl Raster {
 }
 
 /// A tile's state from its block of words (layout of `forward.wgsl`).
-fn tile_state(block: &[u32]) -> Box<TileState> {
+pub(crate) fn tile_state(block: &[u32]) -> Box<TileState> {
     let mut st = TileState::new();
     let plane = |i: usize| &block[i * LANES * LANES..(i + 1) * LANES * LANES];
     let floats = |dst: &mut Rows, src: &[u32]| dst.as_flattened_mut().iter_mut().zip(src).for_each(|(d, &v)| *d = f32::from_bits(v));

@@ -1,0 +1,172 @@
+//! The model resident on the device and each view's set-up there (issue 22): projection,
+//! binning and the sort of a view run as kernels over the packed model, so that a render
+//! needs no upload of splats. Per view: `project` writes each splat's record, depth key and
+//! tile count; a stable radix sort orders the splats by depth; their counts, scanned in that
+//! order, place each splat's pairs; `emit` writes them; a stable sort by tile leaves each
+//! tile's splats front to back with ties by index (`cull::bin`'s order), and `tile_ranges`
+//! cuts the list into tiles. The one read-back is the pair count, a scalar the pair buffers
+//! are sized by.
+
+use super::Raster;
+use crate::gaussians::Gaussians;
+use crate::project::NEAR;
+use crate::raster::TILE;
+use uf_geom::Camera;
+use uf_gpu::{Gpu, Kernel, Sorter};
+
+/// Words per splat of the packed model (`setup_common.wgsl`'s STRIDE): mean 3, quat 4,
+/// log-scale 2, opacity 1, SH 16 x 3 ([coefficient][channel]).
+pub const STRIDE: usize = 58;
+/// Words per splat of a view's aux block: rho_cut, screen radius, normal flip, clamped bits.
+pub const AUX: usize = 4;
+const REC: usize = 24;
+
+/// Packs `g` into the device layout (f32).
+pub fn pack(g: &Gaussians) -> Vec<f32> {
+    let mut out = Vec::with_capacity(g.len() * STRIDE);
+    for i in 0..g.len() {
+        let row = g.mean[i].iter().chain(&g.quat[i]).chain(&g.log_scale[i]).chain([&g.opacity[i]]).chain(g.sh[i].as_flattened());
+        out.extend(row.map(|&v| v as f32));
+    }
+    out
+}
+
+/// The Gaussians a packed buffer holds (the inverse of `pack`, in f64).
+pub fn unpack(words: &[f32], sh_degree: usize) -> Gaussians {
+    let mut g = Gaussians { sh_degree, ..Default::default() };
+    for r in words.chunks_exact(STRIDE) {
+        let f = |k: usize| r[k] as f64;
+        g.mean.push([f(0), f(1), f(2)]);
+        g.quat.push([f(3), f(4), f(5), f(6)]);
+        g.log_scale.push([f(7), f(8)]);
+        g.opacity.push(f(9));
+        g.sh.push(std::array::from_fn(|k| std::array::from_fn(|c| f(10 + 3 * k + c))));
+    }
+    g
+}
+
+/// A model on the device: `n` splats in the packed layout.
+pub struct DeviceModel {
+    pub n: usize,
+    pub sh_degree: usize,
+    pub buf: wgpu::Buffer,
+}
+
+impl DeviceModel {
+    pub fn upload(gpu: &Gpu, g: &Gaussians) -> Result<DeviceModel, String> {
+        Ok(DeviceModel { n: g.len(), sh_degree: g.sh_degree.min(3), buf: gpu.upload("model", &pack(g))? })
+    }
+
+    pub fn download(&self, gpu: &Gpu) -> Result<Gaussians, String> {
+        Ok(unpack(&gpu.read::<f32>(&self.buf, self.n * STRIDE)?, self.sh_degree))
+    }
+}
+
+/// One view set up on the device: what the tile kernels read, and what the backward needs.
+pub struct DeviceView {
+    pub w: usize,
+    pub h: usize,
+    pub tiles: usize,
+    /// Splats of the model (records and aux are indexed by splat).
+    pub n: usize,
+    pub pairs: usize,
+    /// The set-up kernels' parameters (`setup_common.wgsl`).
+    pub params: wgpu::Buffer,
+    /// REC words per splat (`Splat32` layout; only visible splats' are meaningful).
+    pub rec: wgpu::Buffer,
+    pub aux: wgpu::Buffer,
+    /// Per pair the splat index, tile by tile, front to back.
+    pub pair_splats: wgpu::Buffer,
+    /// Per tile [start, end) into `pair_splats`.
+    pub ranges: wgpu::Buffer,
+}
+
+/// The set-up kernels of one device.
+pub struct Setup {
+    project: Kernel,
+    sorted_counts: Kernel,
+    emit: Kernel,
+    ranges: Kernel,
+    sorter: Sorter,
+}
+
+fn word(n: usize) -> Result<u32, String> {
+    u32::try_from(n).map_err(|_| format!("size {n} is beyond the device kernels' 32-bit indices"))
+}
+
+/// Workgroups of 64 invocations for `n` items.
+fn groups(n: usize) -> Result<u32, String> {
+    word(n.div_ceil(64))
+}
+
+impl Setup {
+    pub fn new(gpu: &Gpu) -> Result<Setup, String> {
+        let common = include_str!("setup_common.wgsl");
+        let constants = |src: &str| {
+            let f = |v: f32| format!("{v:?}");
+            format!(
+                "{common}\nconst NEAR: f32 = {};\nconst ALPHA_MIN: f32 = {};\n{src}",
+                f(NEAR as f32),
+                f(crate::project::ALPHA_MIN as f32)
+            )
+        };
+        Ok(Setup {
+            project: gpu.kernel("splat projection", &constants(include_str!("project.wgsl")), "main")?,
+            sorted_counts: gpu.kernel("splat counts in depth order", &constants(include_str!("sorted_counts.wgsl")), "main")?,
+            emit: gpu.kernel("splat-tile pairs", &constants(include_str!("emit.wgsl")), "main")?,
+            ranges: gpu.kernel("tile ranges", include_str!("tile_ranges.wgsl"), "main")?,
+            sorter: Sorter::new(gpu)?,
+        })
+    }
+
+    /// Projects, bins and sorts `model` for camera `cam` on the device.
+    pub fn view(&self, gpu: &Gpu, model: &DeviceModel, cam: &Camera) -> Result<DeviceView, String> {
+        let (w, h, n) = (cam.width, cam.height, model.n);
+        let tw = w.div_ceil(TILE);
+        let tiles = tw * h.div_ceil(TILE);
+        let rc = crate::project::RCam::new(cam);
+        let mut p: Vec<u32> = vec![word(n)?, word(w)?, word(h)?, word(tw)?, model.sh_degree.min(3) as u32, 0, 0, 0];
+        let floats = [cam.fx, cam.fy, cam.cx, cam.cy].into_iter().chain(rc.r_wc.into_iter().flatten()).chain(rc.t_wc).chain(rc.center);
+        p.extend(floats.map(|v| (v as f32).to_bits()));
+        let params = gpu.upload("view params", &p)?;
+        let rec = gpu.zeros("records", n * REC)?;
+        let aux = gpu.zeros("aux", n * AUX)?;
+        let (keys, vals, counts) = (gpu.zeros("depth keys", n)?, gpu.zeros("splat order", n)?, gpu.zeros("tile counts", n)?);
+        if n > 0 {
+            gpu.dispatch(&self.project, &[&params, &model.buf, &rec, &keys, &vals, &counts, &aux], groups(n)?);
+        }
+        let (_, order) = self.sorter.sort(gpu, keys, vals, n, 32)?;
+        let offsets = gpu.zeros("pair offsets", n + 1)?;
+        gpu.dispatch(&self.sorted_counts, &[&params, &order, &counts, &offsets], groups(n + 1)?);
+        self.sorter.scan(gpu, &offsets, n + 1)?;
+        let pairs = gpu.read::<u32>(&offsets, n + 1)?[n] as usize;
+        let (pair_tiles, pair_splats) = (gpu.zeros("pair tiles", pairs)?, gpu.zeros("pair splats", pairs)?);
+        if pairs > 0 {
+            gpu.dispatch(&self.emit, &[&params, &rec, &aux, &order, &offsets, &pair_tiles, &pair_splats], groups(n)?);
+        }
+        let bits = usize::BITS - tiles.saturating_sub(1).leading_zeros();
+        let (pair_tiles, pair_splats) = self.sorter.sort(gpu, pair_tiles, pair_splats, pairs, bits)?;
+        let ranges = gpu.zeros("tile ranges", 2 * tiles)?;
+        if pairs > 0 {
+            let rp = gpu.upload("range params", &[word(pairs)?])?;
+            gpu.dispatch(&self.ranges, &[&rp, &pair_tiles, &ranges], groups(pairs)?);
+        }
+        Ok(DeviceView { w, h, tiles, n, pairs, params, rec, aux, pair_splats, ranges })
+    }
+}
+
+impl Raster {
+    /// The forward kernel over a resident view: the tiles' state stays on the device.
+    pub fn forward_view(&self, v: &DeviceView, bg: [f64; 3], absgrad: bool) -> Result<wgpu::Buffer, String> {
+        let g = &self.gpu;
+        let tw = v.w.div_ceil(TILE);
+        let params: Vec<u32> = [word(v.w)?, word(v.h)?, word(tw)?, word(v.tiles)?, absgrad as u32]
+            .into_iter()
+            .chain(bg.iter().map(|&c| (c as f32).to_bits()))
+            .collect();
+        let fp = g.upload("forward params", &params)?;
+        let state = g.zeros("state", v.tiles * super::STATE)?;
+        g.dispatch(&self.forward, &[&fp, &v.rec, &v.ranges, &v.pair_splats, &state], word(v.tiles)?);
+        Ok(state)
+    }
+}
