@@ -298,29 +298,32 @@ fn gpu_kernels_match_the_cpu_f32_path() {
 }
 
 #[test]
-fn resident_set_up_and_forward_match_the_cpu() {
+fn resident_view_forward_and_backward_match_the_cpu() {
     // The device projects in f32 what the CPU projects in f64, so the records differ by f32
     // rounding of the homography (relative ~1e-6 of each row; its centre-shifted form keeps
     // whole pixel coordinates out of the products), and a tile test or an alpha threshold
     // can fall the other way only for a pixel within rounding of its threshold. The tile
-    // lists must agree except for such pairs (bounded at 0.5 %), and the maps as in
-    // `gpu_kernels_match_the_cpu_f32_path`, to 1e-4.
-    use uf_splat::fast::gpu::resident::{DeviceModel, Setup};
+    // lists must agree except for such pairs (bounded at 0.5 %), the maps as in
+    // `gpu_kernels_match_the_cpu_f32_path` (to 1e-4), and the backward's parameter gradients
+    // and densification statistic (plain and AbsGS) within 1e-4 relative per group: f32
+    // sums over a splat's pairs against the CPU's f64 ones, on f32 projections (measured
+    // 1e-6 - 5e-5). Views counted and screen radii as the CPU's.
+    use uf_splat::fast::gpu::resident::{DeviceModel, Resident, MAP_WORDS, STRIDE};
     let Some(gpu) = uf_gpu::open(uf_gpu::Choice::Gpu).ok().flatten() else {
         println!("skipped: no GPU adapter (install mesa-vulkan-drivers for lavapipe)");
         return;
     };
     println!("adapter: {}", gpu.name);
-    let raster = uf_splat::fast::gpu::Raster::new(gpu.clone()).unwrap();
-    let setup = Setup::new(&gpu).unwrap();
+    let raster = std::sync::Arc::new(uf_splat::fast::gpu::Raster::new(gpu.clone()).unwrap());
+    let res = Resident::new(raster.clone()).unwrap();
     let bg = [0.2, 0.4, 0.9];
-    for (seed, w, h) in [(40u64, 97usize, 61usize), (41, 160, 33)] {
+    for (seed, w, h, absgrad) in [(40u64, 97usize, 61usize, false), (41, 160, 33, true)] {
         let g = hard_scene(seed, 500);
         let c = cam(w, h);
         let rc = RCam::new(&c);
         let proj: Vec<_> = (0..g.len()).map(|i| project(&g, i, &rc)).collect();
         let model = DeviceModel::upload(&gpu, &g).unwrap();
-        let v = setup.view(&gpu, &model, &c).unwrap();
+        let v = res.view(&model, &c, absgrad).unwrap();
         // Tile lists: the CPU's, sorted by (f32 depth, index) as `cull::bin` sorts them.
         let tiles = w.div_ceil(TILE) * h.div_ceil(TILE);
         let mut want: Vec<Vec<u32>> = vec![Vec::new(); tiles];
@@ -332,6 +335,7 @@ fn resident_set_up_and_forward_match_the_cpu() {
         }
         want.iter_mut().for_each(|l| l.sort_by_key(|&i| ((proj[i as usize].depth as f32).to_bits(), i)));
         let pairs: Vec<u32> = gpu.read(&v.pair_splats, v.pairs).unwrap();
+        let rec: Vec<f32> = gpu.read(&v.rec, g.len() * 24).unwrap();
         let ranges: Vec<u32> = gpu.read(&v.ranges, 2 * tiles).unwrap();
         let total: usize = want.iter().map(|l| l.len()).sum();
         let mut differ = 0;
@@ -344,7 +348,6 @@ fn resident_set_up_and_forward_match_the_cpu() {
         println!("seed {seed}: {} pairs on the device, {total} on the CPU, {differ} in tiles whose lists differ", v.pairs);
         assert!(total > 1000 && (differ as f64) <= 5e-3 * total as f64, "seed {seed}: {differ} of {total} pairs differ");
         // Records of the visible splats.
-        let rec: Vec<f32> = gpu.read(&v.rec, g.len() * 24).unwrap();
         let mut worst = [0.0f64; 4];
         for (i, p) in proj.iter().enumerate().filter(|(_, p)| p.visible) {
             let r = &rec[i * 24..i * 24 + 24];
@@ -371,16 +374,74 @@ fn resident_set_up_and_forward_match_the_cpu() {
         );
         assert!(worst[0] < 1e-4 && worst[1] < 1e-3 && worst[2] < 1e-6 && worst[3] < 1e-5, "seed {seed}: {worst:?}");
         // The forward over the resident view against the CPU's render.
-        let state = raster.forward_view(&v, bg, false).unwrap();
-        let cpu = Settings::new(bg);
-        let a = render(&g, &c, &Settings { gpu: None, ..cpu.clone() });
-        let b = uf_splat::fast::resident_maps(&raster, &state, &c, &cpu).unwrap();
-        for ((name, x), (_, y)) in maps(&a).into_iter().zip(maps(&b)) {
+        let dr = res.forward(&v, bg, absgrad, false).unwrap();
+        let a = render(&g, &c, &Settings { gpu: None, absgrad, ..Settings::new(bg) });
+        let np = w * h;
+        let words: Vec<f32> = gpu.read(&dr.maps, MAP_WORDS * np).unwrap();
+        let dev: Vec<f64> = words.iter().map(|&x| x as f64).collect();
+        let parts = [("rgb", 0, 3), ("alpha", 3, 1), ("depth", 4, 1), ("median", 5, 1), ("normal", 6, 3), ("distortion", 9, 1)];
+        for ((name, x), (_, at, k)) in maps(&a).into_iter().zip(parts) {
+            let y = &dev[at * np..(at + k) * np];
             let scale = if matches!(name, "depth" | "median") { 5.0 } else { 1.0 };
             let big = x.iter().zip(y).map(|(p, q)| (p - q).abs() / scale).fold(0.0, f64::max);
             let off = x.iter().zip(y).filter(|(p, q)| (*p - *q).abs() / scale > 1e-4).count();
             println!("seed {seed} {name}: largest difference {big:.1e}, {off} values beyond 1e-4");
             assert!((off as f64) < 2e-3 * x.len() as f64, "seed {seed} {name}: {off} of {} values differ by > 1e-4", x.len());
+        }
+        // The backward from random map gradients against the CPU's, per parameter group, and
+        // the density statistics of the view.
+        let wg = weights(&a, seed);
+        let mut dm = Vec::with_capacity(MAP_WORDS * np);
+        for m in [&wg.rgb, &wg.alpha, &wg.depth_sum, &wg.median, &wg.normal_sum, &wg.distortion] {
+            dm.extend(m.iter().map(|&x| x as f32));
+        }
+        let dmaps = gpu.upload("dmaps", &dm).unwrap();
+        let pgrad = gpu.zeros("pgrad", g.len() * STRIDE).unwrap();
+        let stats = gpu.zeros("stats", 3 * g.len()).unwrap();
+        res.backward(&model, &v, &dr, &dmaps, &pgrad, &stats).unwrap();
+        let pg: Vec<f32> = gpu.read(&pgrad, g.len() * STRIDE).unwrap();
+        let st: Vec<f32> = gpu.read(&stats, 3 * g.len()).unwrap();
+        let ga = backward(&g, &c, &a, &wg);
+        let cols: [(&str, std::ops::Range<usize>); 5] =
+            [("mean", 0..3), ("quat", 3..7), ("log_scale", 7..9), ("opacity", 9..10), ("sh", 10..58)];
+        for (name, cr) in cols {
+            let x: Vec<f64> = ga
+                .iter()
+                .flat_map(|p| {
+                    let row: Vec<f64> =
+                        p.mean.iter().chain(&p.quat).chain(&p.log_scale).chain([&p.opacity]).chain(p.sh.as_flattened()).copied().collect();
+                    row[cr.clone()].to_vec()
+                })
+                .collect();
+            let y: Vec<f64> = pg.chunks_exact(STRIDE).flat_map(|r| r[cr.clone()].iter().map(|&v| v as f64)).collect();
+            let norm = x.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let err = x.iter().zip(&y).map(|(p, q)| (p - q).powi(2)).sum::<f64>().sqrt();
+            println!("seed {seed} {name}: relative error {:.1e}", err / norm);
+            assert!(norm > 0.0 && err < 1e-4 * norm, "seed {seed} {name}: relative error {}", err / norm);
+        }
+        let (sx, sy) = (0.5 * w as f64, 0.5 * h as f64);
+        let want: Vec<f64> = ga
+            .iter()
+            .zip(&proj)
+            .map(|(p, pr)| {
+                let m = if absgrad { p.mean2d_abs } else { p.mean2d };
+                if pr.visible {
+                    (m[0] * sx).hypot(m[1] * sy)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let got: Vec<f64> = st.chunks_exact(3).map(|s| s[0] as f64).collect();
+        let norm = want.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let err = want.iter().zip(&got).map(|(p, q)| (p - q).powi(2)).sum::<f64>().sqrt();
+        println!("seed {seed} densification statistic (absgrad {absgrad}): relative error {:.1e}", err / norm);
+        assert!(norm > 0.0 && err < 1e-4 * norm, "seed {seed}: statistic relative error {}", err / norm);
+        for (i, (s, pr)) in st.chunks_exact(3).zip(&proj).enumerate() {
+            assert_eq!(s[1], pr.visible as u8 as f32, "splat {i}: views");
+            // The screen radius of a splat the view does not see is not recorded.
+            let want = if pr.visible { pr.radius } else { 0.0 };
+            assert!((s[2] as f64 - want).abs() <= 1e-4 * want.max(1.0), "splat {i}: radius {} vs {want}", s[2]);
         }
     }
 }

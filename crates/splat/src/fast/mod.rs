@@ -152,19 +152,6 @@ pub(crate) fn render_into(proj: Vec<Proj>, cam: &Camera, s: &Settings, r: &mut R
     r.fast = Some(sv);
 }
 
-/// The maps of a forward that ran on a resident view (`gpu::resident`), from its tiles' state
-/// read back from the device. Maps only: nothing for a backward is kept.
-pub fn resident_maps(g: &gpu::Raster, state: &wgpu::Buffer, cam: &Camera, s: &Settings) -> Result<Render, String> {
-    let (w, h) = (cam.width, cam.height);
-    let tiles = w.div_ceil(TILE) * h.div_ceil(TILE);
-    let words: Vec<u32> = g.gpu.read(state, tiles * gpu::STATE)?;
-    let states: Vec<Box<TileState>> = words.chunks_exact(gpu::STATE).map(gpu::tile_state).collect();
-    let mut r = Render::default();
-    reuse_render(&mut r, Vec::new(), w, h, s);
-    write_maps(&mut r, &states, s.background);
-    Ok(r)
-}
-
 /// The forward kernel over every tile on the CPU, into `tiles` (one per tile, reused).
 fn cpu_forward(simd: Simd, splats: &[Splat32], bins: &cull::Bins, w: usize, h: usize, tiles: &mut Vec<Box<TileState>>) {
     tiles.resize_with(bins.ranges.len(), TileState::new);

@@ -5,59 +5,11 @@
 // camera space and shifted to the splat's centre there, T' = diag(fx, fy, 1) (M - c' m2), so
 // that no product carries whole pixel coordinates through f32.
 
-@group(0) @binding(1) var<storage, read> model: array<f32>;
 @group(0) @binding(2) var<storage, read_write> rec: array<f32>;
 @group(0) @binding(3) var<storage, read_write> keys: array<u32>;
 @group(0) @binding(4) var<storage, read_write> vals: array<u32>;
 @group(0) @binding(5) var<storage, read_write> counts: array<u32>;
 @group(0) @binding(6) var<storage, read_write> aux: array<f32>;
-
-const SH_C0: f32 = 0.28209479177387814;
-const SH_C1: f32 = 0.4886025119029199;
-
-fn m(i: u32, k: u32) -> f32 {
-    return model[i * STRIDE + k];
-}
-
-// Conic entries (00, 11, 02, 12, 22) of rows r0 r1 r2 at cutoff c: sum_k ra_k rb_k dg_k,
-// dg = (c^2, c^2, -1).
-fn conic(r0: vec3<f32>, r1: vec3<f32>, r2: vec3<f32>, c: f32) -> array<f32, 5> {
-    let dg = vec3<f32>(c * c, c * c, -1.0);
-    return array<f32, 5>(dot(r0 * r0, dg), dot(r1 * r1, dg), dot(r0 * r2, dg), dot(r1 * r2, dg), dot(r2 * r2, dg));
-}
-
-fn sh_basis(d: vec3<f32>, degree: u32) -> array<f32, 16> {
-    var b = array<f32, 16>();
-    let x = d.x;
-    let y = d.y;
-    let z = d.z;
-    b[0] = SH_C0;
-    if degree >= 1u {
-        b[1] = -SH_C1 * y;
-        b[2] = SH_C1 * z;
-        b[3] = -SH_C1 * x;
-    }
-    if degree >= 2u {
-        let xx = x * x;
-        let yy = y * y;
-        let zz = z * z;
-        b[4] = 1.0925484305920792 * x * y;
-        b[5] = -1.0925484305920792 * y * z;
-        b[6] = 0.31539156525252005 * (2.0 * zz - xx - yy);
-        b[7] = -1.0925484305920792 * x * z;
-        b[8] = 0.5462742152960396 * (xx - yy);
-        if degree >= 3u {
-            b[9] = -0.5900435899266435 * y * (3.0 * xx - yy);
-            b[10] = 2.890611442640554 * x * y * z;
-            b[11] = -0.4570457994644658 * y * (4.0 * zz - xx - yy);
-            b[12] = 0.3731763325901154 * z * (2.0 * zz - 3.0 * xx - 3.0 * yy);
-            b[13] = -0.4570457994644658 * x * (4.0 * zz - xx - yy);
-            b[14] = 1.445305721320277 * z * (xx - yy);
-            b[15] = -0.5900435899266435 * x * (xx - 3.0 * yy);
-        }
-    }
-    return b;
-}
 
 fn hidden(i: u32) {
     keys[i] = 0xffffffffu;
@@ -76,37 +28,18 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let h = params[2];
     let fx = pf(8u);
     let fy = pf(9u);
-    let r_wc = mat3x3<f32>(pf(12u), pf(15u), pf(18u), pf(13u), pf(16u), pf(19u), pf(14u), pf(17u), pf(20u));
-    let t_wc = vec3<f32>(pf(21u), pf(22u), pf(23u));
     let centre = vec3<f32>(pf(24u), pf(25u), pf(26u));
-    let mean = vec3<f32>(m(i, 0u), m(i, 1u), m(i, 2u));
-    let pc = r_wc * mean + t_wc;
+    let fr = frame(i);
+    let mean = fr.mean;
+    let pc = fr.pc;
     if !(pc.z > NEAR) {
         hidden(i);
         return;
     }
-    var q = vec4<f32>(m(i, 3u), m(i, 4u), m(i, 5u), m(i, 6u));
-    let qn = length(q);
-    if qn > 1e-12 {
-        q = q / qn;
-    } else {
-        q = vec4<f32>(1.0, 0.0, 0.0, 0.0);
-    }
-    let qw = q.x;
-    let qx = q.y;
-    let qy = q.z;
-    let qz = q.w;
-    // Columns of the rotation: the surfel's tangents u, v and its normal.
-    let ru = vec3<f32>(1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy + qw * qz), 2.0 * (qx * qz - qw * qy));
-    let rv = vec3<f32>(2.0 * (qx * qy - qw * qz), 1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz + qw * qx));
-    let rn = vec3<f32>(2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy));
-    let s = exp(clamp(vec2<f32>(m(i, 7u), m(i, 8u)), vec2<f32>(-30.0), vec2<f32>(30.0)));
-    let mu = r_wc * (ru * s.x);
-    let mv = r_wc * (rv * s.y);
-    // Camera-space M = [mu mv pc] by rows; T = K M.
-    let m0 = vec3<f32>(mu.x, mv.x, pc.x);
-    let m1 = vec3<f32>(mu.y, mv.y, pc.y);
-    let m2 = vec3<f32>(mu.z, mv.z, pc.z);
+    let rn = fr.rn;
+    let m0 = fr.m0;
+    let m1 = fr.m1;
+    let m2 = fr.m2;
     let cf = conic(m0, m1, m2, 1.0);
     if abs(cf[4]) < 1e-12 {
         hidden(i);
@@ -123,8 +56,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var radius = 0.0;
     let c3 = conic(m0, m1, m2, 3.0);
     if abs(c3[4]) >= 1e-12 {
-        let hx = fx * fx * ((c3[2] / c3[4]) * (c3[2] / c3[4]) - c3[0] / c3[4]);
-        let hy = fy * fy * ((c3[3] / c3[4]) * (c3[3] / c3[4]) - c3[1] / c3[4]);
+        let he = half_extents(m0, m1, m2, c3, 3.0, fx, fy);
+        let hx = he.x;
+        let hy = he.y;
         if hx >= 0.0 && hy >= 0.0 && m2.z - 3.0 * length(m2.xy) > 1e-9 {
             radius = sqrt(max(hx, hy));
         }
@@ -144,8 +78,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     if in_front && abs(cc[4]) >= 1e-12 {
         let e02 = cc[2] / cc[4];
         let e12 = cc[3] / cc[4];
-        let hx = fx * fx * (e02 * e02 - cc[0] / cc[4]);
-        let hy = fy * fy * (e12 * e12 - cc[1] / cc[4]);
+        let he = half_extents(m0, m1, m2, cc, cut, fx, fy);
+        let hx = he.x;
+        let hy = he.y;
         if hx >= 0.0 && hy >= 0.0 {
             let ec = vec2<f32>(pf(10u) + fx * e02, pf(11u) + fy * e12);
             let e = sqrt(vec2<f32>(hx, hy));

@@ -74,20 +74,44 @@ pub struct DeviceView {
     pub params: wgpu::Buffer,
     /// REC words per splat (`Splat32` layout; only visible splats' are meaningful).
     pub rec: wgpu::Buffer,
+    /// AUX words per splat; a zero flip (word 2) marks a splat the view does not see.
     pub aux: wgpu::Buffer,
     /// Per pair the splat index, tile by tile, front to back.
     pub pair_splats: wgpu::Buffer,
     /// Per tile [start, end) into `pair_splats`.
     pub ranges: wgpu::Buffer,
+    /// Splats in depth order, each one's first emitted pair in that order, and where each
+    /// emitted pair lies in the tile order (the per-splat reduction's walk).
+    order: wgpu::Buffer,
+    offsets: wgpu::Buffer,
+    inv: wgpu::Buffer,
 }
 
-/// The set-up kernels of one device.
-pub struct Setup {
+/// A forward over a resident view: the tiles' state, the maps (`maps.wgsl` layout) and the
+/// tile kernels' parameters.
+pub struct DeviceRender {
+    pub state: wgpu::Buffer,
+    pub maps: wgpu::Buffer,
+    params: wgpu::Buffer,
+}
+
+/// Words of a render's maps: rgb, alpha, depth sum, median, normal sum, distortion.
+pub const MAP_WORDS: usize = 10;
+
+/// The resident kernels of one device: the set-up, the maps, the backward's per-pixel inputs,
+/// the per-splat reduction and the projection's backward, with the tile kernels of `raster`.
+pub struct Resident {
+    pub raster: std::sync::Arc<Raster>,
     project: Kernel,
     sorted_counts: Kernel,
     emit: Kernel,
+    gather: Kernel,
     ranges: Kernel,
-    sorter: Sorter,
+    maps: Kernel,
+    pixel_grads: Kernel,
+    reduce: Kernel,
+    project_backward: Kernel,
+    pub sorter: Sorter,
 }
 
 fn word(n: usize) -> Result<u32, String> {
@@ -99,33 +123,39 @@ fn groups(n: usize) -> Result<u32, String> {
     word(n.div_ceil(64))
 }
 
-impl Setup {
-    pub fn new(gpu: &Gpu) -> Result<Setup, String> {
+impl Resident {
+    pub fn new(raster: std::sync::Arc<Raster>) -> Result<Resident, String> {
+        let gpu = raster.gpu.clone();
         let common = include_str!("setup_common.wgsl");
-        let constants = |src: &str| {
-            let f = |v: f32| format!("{v:?}");
-            format!(
-                "{common}\nconst NEAR: f32 = {};\nconst ALPHA_MIN: f32 = {};\n{src}",
-                f(NEAR as f32),
-                f(crate::project::ALPHA_MIN as f32)
-            )
-        };
-        Ok(Setup {
-            project: gpu.kernel("splat projection", &constants(include_str!("project.wgsl")), "main")?,
-            sorted_counts: gpu.kernel("splat counts in depth order", &constants(include_str!("sorted_counts.wgsl")), "main")?,
-            emit: gpu.kernel("splat-tile pairs", &constants(include_str!("emit.wgsl")), "main")?,
+        let f = |v: f32| format!("{v:?}");
+        let constants = format!("const NEAR: f32 = {};\nconst ALPHA_MIN: f32 = {};\n", f(NEAR as f32), f(crate::project::ALPHA_MIN as f32));
+        let with = |parts: &[&str]| format!("{common}\n{constants}\n{}", parts.join("\n"));
+        let frame = include_str!("splat_frame.wgsl");
+        let sh = include_str!("sh.wgsl");
+        Ok(Resident {
+            project: gpu.kernel("splat projection", &with(&[frame, sh, include_str!("project.wgsl")]), "main")?,
+            sorted_counts: gpu.kernel("splat counts in depth order", &with(&[include_str!("sorted_counts.wgsl")]), "main")?,
+            emit: gpu.kernel("splat-tile pairs", &with(&[include_str!("emit.wgsl")]), "main")?,
+            gather: gpu.kernel("pairs by tile", include_str!("gather_pairs.wgsl"), "main")?,
             ranges: gpu.kernel("tile ranges", include_str!("tile_ranges.wgsl"), "main")?,
-            sorter: Sorter::new(gpu)?,
+            maps: gpu.kernel("render maps", include_str!("maps.wgsl"), "main")?,
+            pixel_grads: gpu.kernel("pixel gradients", include_str!("pixel_grads.wgsl"), "main")?,
+            reduce: gpu.kernel("per-splat sums", include_str!("reduce.wgsl"), "main")?,
+            project_backward: gpu.kernel("projection backward", &with(&[frame, sh, include_str!("project_backward.wgsl")]), "main")?,
+            sorter: Sorter::new(&gpu)?,
+            raster,
         })
     }
 
-    /// Projects, bins and sorts `model` for camera `cam` on the device.
-    pub fn view(&self, gpu: &Gpu, model: &DeviceModel, cam: &Camera) -> Result<DeviceView, String> {
+    /// Projects, bins and sorts `model` for camera `cam` on the device (`absgrad`: the view's
+    /// density statistic is AbsGS's).
+    pub fn view(&self, model: &DeviceModel, cam: &Camera, absgrad: bool) -> Result<DeviceView, String> {
+        let gpu = &*self.raster.gpu;
         let (w, h, n) = (cam.width, cam.height, model.n);
         let tw = w.div_ceil(TILE);
         let tiles = tw * h.div_ceil(TILE);
         let rc = crate::project::RCam::new(cam);
-        let mut p: Vec<u32> = vec![word(n)?, word(w)?, word(h)?, word(tw)?, model.sh_degree.min(3) as u32, 0, 0, 0];
+        let mut p: Vec<u32> = vec![word(n)?, word(w)?, word(h)?, word(tw)?, model.sh_degree.min(3) as u32, absgrad as u32, 0, 0];
         let floats = [cam.fx, cam.fy, cam.cx, cam.cy].into_iter().chain(rc.r_wc.into_iter().flatten()).chain(rc.t_wc).chain(rc.center);
         p.extend(floats.map(|v| (v as f32).to_bits()));
         let params = gpu.upload("view params", &p)?;
@@ -140,33 +170,69 @@ impl Setup {
         gpu.dispatch(&self.sorted_counts, &[&params, &order, &counts, &offsets], groups(n + 1)?);
         self.sorter.scan(gpu, &offsets, n + 1)?;
         let pairs = gpu.read::<u32>(&offsets, n + 1)?[n] as usize;
-        let (pair_tiles, pair_splats) = (gpu.zeros("pair tiles", pairs)?, gpu.zeros("pair splats", pairs)?);
+        let (pair_tiles, pair_pos, pair_src) =
+            (gpu.zeros("pair tiles", pairs)?, gpu.zeros("pair positions", pairs)?, gpu.zeros("pair splats", pairs)?);
         if pairs > 0 {
-            gpu.dispatch(&self.emit, &[&params, &rec, &aux, &order, &offsets, &pair_tiles, &pair_splats], groups(n)?);
+            gpu.dispatch(&self.emit, &[&params, &rec, &aux, &order, &offsets, &pair_tiles, &pair_pos, &pair_src], groups(n)?);
         }
         let bits = usize::BITS - tiles.saturating_sub(1).leading_zeros();
-        let (pair_tiles, pair_splats) = self.sorter.sort(gpu, pair_tiles, pair_splats, pairs, bits)?;
+        let (pair_tiles, sorted_pos) = self.sorter.sort(gpu, pair_tiles, pair_pos, pairs, bits)?;
+        let (pair_splats, inv) = (gpu.zeros("pair splats by tile", pairs)?, gpu.zeros("pair places", pairs)?);
         let ranges = gpu.zeros("tile ranges", 2 * tiles)?;
         if pairs > 0 {
-            let rp = gpu.upload("range params", &[word(pairs)?])?;
-            gpu.dispatch(&self.ranges, &[&rp, &pair_tiles, &ranges], groups(pairs)?);
+            let pp = gpu.upload("pair params", &[word(pairs)?])?;
+            gpu.dispatch(&self.gather, &[&pp, &sorted_pos, &pair_src, &pair_splats, &inv], groups(pairs)?);
+            gpu.dispatch(&self.ranges, &[&pp, &pair_tiles, &ranges], groups(pairs)?);
         }
-        Ok(DeviceView { w, h, tiles, n, pairs, params, rec, aux, pair_splats, ranges })
+        Ok(DeviceView { w, h, tiles, n, pairs, params, rec, aux, pair_splats, ranges, order, offsets, inv })
     }
-}
 
-impl Raster {
-    /// The forward kernel over a resident view: the tiles' state stays on the device.
-    pub fn forward_view(&self, v: &DeviceView, bg: [f64; 3], absgrad: bool) -> Result<wgpu::Buffer, String> {
-        let g = &self.gpu;
+    /// The forward kernel over a resident view and the maps of its render.
+    pub fn forward(&self, v: &DeviceView, bg: [f64; 3], absgrad: bool, unclamped: bool) -> Result<DeviceRender, String> {
+        let g = &*self.raster.gpu;
         let tw = v.w.div_ceil(TILE);
-        let params: Vec<u32> = [word(v.w)?, word(v.h)?, word(tw)?, word(v.tiles)?, absgrad as u32]
+        let words: Vec<u32> = [word(v.w)?, word(v.h)?, word(tw)?, word(v.tiles)?, absgrad as u32]
             .into_iter()
             .chain(bg.iter().map(|&c| (c as f32).to_bits()))
+            .chain([unclamped as u32])
             .collect();
-        let fp = g.upload("forward params", &params)?;
+        let params = g.upload("raster params", &words)?;
         let state = g.zeros("state", v.tiles * super::STATE)?;
-        g.dispatch(&self.forward, &[&fp, &v.rec, &v.ranges, &v.pair_splats, &state], word(v.tiles)?);
-        Ok(state)
+        g.dispatch(&self.raster.forward, &[&params, &v.rec, &v.ranges, &v.pair_splats, &state], word(v.tiles)?);
+        let maps = g.zeros("maps", MAP_WORDS * v.w * v.h)?;
+        g.dispatch(&self.maps, &[&params, &state, &maps], word(v.tiles)?);
+        Ok(DeviceRender { state, maps, params })
+    }
+
+    /// The backward of a resident render from its maps' loss gradients `dmaps` (the layout of
+    /// `DeviceRender::maps`): per-splat parameter gradients into `pgrad` (the model's layout,
+    /// overwritten) and the view's density statistics added into `stats` (3 words per splat:
+    /// gradient-norm sum, views, largest radius).
+    pub fn backward(
+        &self,
+        model: &DeviceModel,
+        v: &DeviceView,
+        r: &DeviceRender,
+        dmaps: &wgpu::Buffer,
+        pgrad: &wgpu::Buffer,
+        stats: &wgpu::Buffer,
+    ) -> Result<(), String> {
+        let g = &*self.raster.gpu;
+        let tile_grads = g.zeros("pixel grads", v.tiles * super::GRADS)?;
+        g.dispatch(&self.pixel_grads, &[&r.params, &r.state, dmaps, &tile_grads], word(v.tiles)?);
+        let pair_grads = g.zeros("pair grads", v.pairs * super::G)?;
+        if v.pairs > 0 {
+            g.dispatch(
+                &self.raster.backward,
+                &[&r.params, &v.rec, &v.ranges, &v.pair_splats, &r.state, &tile_grads, &pair_grads],
+                word(v.tiles)?,
+            );
+        }
+        let sgrad = g.zeros("splat grads", v.n * (super::G + 1))?;
+        if v.n > 0 {
+            g.dispatch(&self.reduce, &[&v.params, &v.order, &v.offsets, &v.inv, &pair_grads, &sgrad], groups(v.n)?);
+            g.dispatch(&self.project_backward, &[&v.params, &model.buf, &v.aux, &sgrad, pgrad, stats], groups(v.n)?);
+        }
+        Ok(())
     }
 }
