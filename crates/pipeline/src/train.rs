@@ -141,7 +141,8 @@ pub fn run(job: &TrainJob) -> Result<TrainMetrics> {
     let mut ckpt_err = None;
     let protocol = Protocol::new(&scene, &cfg);
     let (mut test_curve, mut curve_err, mut scoring) = (Vec::new(), None, 0.0);
-    let tr = uf_recon::train(
+    let tests = job.test_iterations.clone();
+    let tr = uf_recon::train_observed(
         &scene,
         src,
         &cfg,
@@ -165,6 +166,7 @@ pub fn run(job: &TrainJob) -> Result<TrainMetrics> {
                 scoring += s0.elapsed().as_secs_f64();
             }
         },
+        &|i| tests.contains(&i),
         &mut |t| {
             if let Err(e) = t.save_checkpoint(&ckpt, fingerprint) {
                 ckpt_err.get_or_insert(e);
@@ -195,6 +197,7 @@ pub fn run(job: &TrainJob) -> Result<TrainMetrics> {
         novel_time,
         train_views,
         test_curve,
+        device_steps: tr.device_steps,
     };
     uf_io::atomic::write_json(&out.metrics(), &rep)?;
     if tr.capped() > 0 {

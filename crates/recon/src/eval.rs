@@ -110,6 +110,9 @@ pub struct TrainMetrics {
     /// Held-out scores during training (`train --test-iterations`, 3DGS's `--test_iterations`).
     #[serde(default)]
     pub test_curve: Vec<CurvePoint>,
+    /// Steps that ran resident on a GPU (`uf_recon::device`); the rest ran on the CPU path.
+    #[serde(default)]
+    pub device_steps: usize,
 }
 
 /// The model as it stood at one iteration of a run, scored on the held-out sets.

@@ -5,6 +5,7 @@
 pub mod config;
 pub mod deformation;
 pub mod density;
+pub mod device;
 pub mod init;
 pub mod loss;
 pub mod mesh;
@@ -13,6 +14,6 @@ pub mod temporal;
 pub mod train;
 
 pub use config::{ScheduleName, TrainConfig};
-pub use train::{train, DepthSource, Trainer};
+pub use train::{train, train_observed, DepthSource, Trainer};
 pub mod eval;
 pub mod model_io;

@@ -44,6 +44,9 @@ pub struct Trainer {
     pub stats: Stats,
     pub rounds: Vec<(usize, Round)>,
     pub initial_splats: usize,
+    /// Steps that ran resident on a GPU (`device`).
+    #[serde(default)]
+    pub device_steps: usize,
     extent: f64,
     /// Remaining shuffled training pairs of the current epoch.
     order: Vec<usize>,
@@ -313,6 +316,22 @@ pub fn train(
     progress: &mut dyn FnMut(&Trainer, f64),
     checkpoint: &mut dyn FnMut(&Trainer),
 ) -> Result<Trainer, Error> {
+    train_observed(scene, depth, cfg, resume, progress, &|_| false, checkpoint)
+}
+
+/// [`train`], where `observe(iteration)` says at which iterations `progress` reads the
+/// model itself (e.g. scores it): a run whose steps are on the device brings its state back
+/// to the host for those (and every 100 iterations); between them `progress` sees the model's
+/// size and the latest loss read back, not its parameters.
+pub fn train_observed(
+    scene: &Scene,
+    depth: DepthSource,
+    cfg: &TrainConfig,
+    resume: Option<Trainer>,
+    progress: &mut dyn FnMut(&Trainer, f64),
+    observe: &dyn Fn(usize) -> bool,
+    checkpoint: &mut dyn FnMut(&Trainer),
+) -> Result<Trainer, Error> {
     cfg.validate().map_err(|e| Error::new(scene.root(), format!("training config: {e}")))?;
     let data = Data::load(scene, &depth, cfg)?;
     let sh_max = cfg.sh_degree_for(data.cams.len());
@@ -330,6 +349,7 @@ pub fn train(
             Trainer {
                 cfg: cfg.clone(),
                 initial_splats: gauss.len(),
+                device_steps: 0,
                 gauss,
                 deform,
                 adam,
@@ -350,13 +370,71 @@ pub fn train(
     let coarse = if scene.frames() == 1 { cfg.iterations } else { (cfg.coarse_fraction * cfg.iterations as f64) as usize };
     let white = cfg.background == [1.0; 3];
     let mut dc = DeformCache::default();
+    let fail = |e: String| Error::new(scene.root(), format!("GPU: {e}"));
+    // The device step (`device`), when the process has a GPU and the images are large enough
+    // for its SSIM filter; its session is opened at the first step it can take.
+    let resident = uf_splat::fast::gpu::current()
+        .filter(|_| data.targets.iter().all(|tg| tg.image.width >= 6 && tg.image.height >= 6))
+        .map(|r| uf_splat::fast::gpu::resident::Resident::new(r).map(std::sync::Arc::new))
+        .transpose()
+        .map_err(fail)?;
+    let mut dev: Option<crate::device::Session> = None;
+    // Pixel counts of the device steps whose losses are not read back yet.
+    let mut pending: Vec<usize> = Vec::new();
+    let mut loss = 0.0;
+    let has_depth = data.targets[0].depth.is_some();
     while t.iter < cfg.iterations {
         let ti = t.next_target(data.targets.len());
-        let loss = t.view_step(scene, &data, &data.targets[ti], t.iter >= coarse, &mut dc);
+        let deformed = t.iter >= coarse;
+        let tg = &data.targets[ti];
+        let on_device = resident.is_some() && crate::device::supports(&t, cfg, deformed, has_depth, scene.frames());
+        if on_device {
+            if dev.is_none() {
+                let images: Vec<&[f32]> = data.targets.iter().map(|tg| tg.image.data.as_slice()).collect();
+                dev = Some(crate::device::Session::start(resident.clone().expect("checked above"), &t, &images).map_err(fail)?);
+            }
+            let d = dev.as_mut().expect("opened above");
+            let cam = &scene.cameras[tg.cam];
+            d.step(&mut t, cfg, cam, ti).map_err(fail)?;
+            pending.push(cam.width * cam.height);
+            t.device_steps += 1;
+        } else {
+            if let Some(d) = dev.take() {
+                // The steps since the last read-back: a loss that is no longer finite stops
+                // the run here as it would have there.
+                if t.take_device_losses(d, cfg, &mut pending).map_err(fail)?.iter().any(|l| !l.is_finite()) {
+                    return Err(Error::new(
+                        scene.root(),
+                        format!("training stopped at iteration {}: the loss is not finite (diverged; lower the learning rates)", t.iter),
+                    ));
+                }
+            }
+            loss = t.view_step(scene, &data, tg, deformed, &mut dc);
+        }
         t.iter += 1;
+        let last = t.iter == cfg.iterations;
+        let density = cfg.densify_now(t.iter, data.targets.len());
+        let reset = cfg.reset_now(t.iter, white);
+        let save = cfg.checkpoint_every > 0 && t.iter % cfg.checkpoint_every == 0 && t.iter < cfg.iterations;
+        // On the device: the losses every 10 steps; the whole state whenever the host reads or
+        // changes it (density control, a reset, a checkpoint, `observe`, every 100 steps, the end).
+        let sync = last || density || reset || save || observe(t.iter) || t.iter.is_multiple_of(100);
+        if let Some(d) = dev.as_mut() {
+            if t.iter.is_multiple_of(10) || sync {
+                let ls = d.losses(cfg, &pending).map_err(fail)?;
+                pending.clear();
+                if let Some(bad) = ls.iter().find(|l| !l.is_finite()) {
+                    loss = *bad;
+                } else if let Some(&l) = ls.last() {
+                    loss = l;
+                }
+            }
+            if sync && loss.is_finite() {
+                d.download(&mut t).map_err(fail)?;
+            }
+        }
         // A loss or (checked every 100 iterations and at the end) a parameter that is no
         // longer finite stops the run: nothing after it could be saved.
-        let last = t.iter == cfg.iterations;
         if !loss.is_finite() || ((t.iter.is_multiple_of(100) || last) && !t.gauss.is_finite()) {
             let what = if loss.is_finite() { "splat parameters are" } else { "the loss is" };
             return Err(Error::new(
@@ -370,13 +448,17 @@ pub fn train(
         // Before density control, as 3DGS's `training_report`: a model scored at an opacity
         // reset's iteration is scored as it was trained, not with every opacity at 0.01.
         progress(&t, loss);
-        if cfg.densify_now(t.iter, data.targets.len()) {
+        if density {
             t.densify_and_prune();
         }
-        if cfg.reset_now(t.iter, white) {
+        if reset {
             density::reset_opacity(&mut t.gauss, &mut t.adam, 0.01);
         }
-        if cfg.checkpoint_every > 0 && t.iter % cfg.checkpoint_every == 0 && t.iter < cfg.iterations {
+        if let Some(d) = dev.as_mut().filter(|_| density || reset) {
+            t.ensure_adam_state();
+            d.reload(&t).map_err(fail)?;
+        }
+        if save {
             checkpoint(&t);
         }
     }
@@ -393,6 +475,40 @@ fn add_into(acc: &mut Vec<f64>, g: &[f64]) {
 }
 
 impl Trainer {
+    /// The SH degree this scene trains up to.
+    pub(crate) fn sh_max(&self) -> usize {
+        self.sh_max
+    }
+
+    /// The optimiser's moments allocated (zero) for every tensor, as its first update would:
+    /// the per-splat rows of `params::table`, then the deformation field's tensors.
+    pub(crate) fn ensure_adam_state(&mut self) {
+        if !self.adam.m.is_empty() {
+            return;
+        }
+        let n = self.gauss.len();
+        let mut lens: Vec<usize> = params::table(self.sh_max).iter().map(|s| s.width * n).collect();
+        let mut d = self.deform.clone();
+        let g = d.zero_grad();
+        lens.push(g.planes.len());
+        lens.extend(d.mlp.tensors(&g.mlp).iter().map(|t| t.0.len()));
+        self.adam.m = lens.iter().map(|&l| vec![0.0; l]).collect();
+        self.adam.v = self.adam.m.clone();
+    }
+
+    /// Reads back a device session's pending losses and state, ending it; the losses.
+    fn take_device_losses(
+        &mut self,
+        mut d: crate::device::Session,
+        cfg: &TrainConfig,
+        pending: &mut Vec<usize>,
+    ) -> Result<Vec<f64>, String> {
+        let ls = d.losses(cfg, pending)?;
+        pending.clear();
+        d.download(self)?;
+        Ok(ls)
+    }
+
     /// The next training view of a shuffled epoch.
     fn next_target(&mut self, n: usize) -> usize {
         if self.order.is_empty() {

@@ -1,0 +1,294 @@
+//! Stage 2's step resident on a GPU (issue 22): the model, its Adam moments and the density
+//! statistics stay on the device across iterations; per step the view is set up, rendered,
+//! scored and differentiated there (`uf_splat::fast::gpu::resident`), the photometric loss
+//! ((1 - lambda) L1 + lambda D-SSIM, `loss::photometric_into`) runs as WGSL kernels, and
+//! Adam updates the packed model in place. Only the pair count (a scalar the pair buffers are
+//! sized by) and, every `LOSS_RING` steps, the loss values come back. Density control,
+//! opacity resets and checkpoints run on the host between steps: the state comes down
+//! (`Session::download`), the CPU code does what it does, and goes back up.
+//!
+//! What runs here: a static model (one frame, or every splat alive and undeformed) trained
+//! on the photometric loss over a fixed background. Anything else in a step (the deformation
+//! stage, depth supervision, the normal terms, random backgrounds) hands the run back to the
+//! CPU path from that step on (`supports`).
+
+use crate::config::TrainConfig;
+use crate::train::Trainer;
+use std::sync::Arc;
+use uf_gpu::{Gpu, Kernel};
+use uf_splat::fast::gpu::resident::{DeviceModel, DeviceView, Resident, MAP_WORDS, STRIDE};
+use uf_splat::params;
+
+/// Steps whose loss values the device keeps before they are read back together.
+pub const LOSS_RING: usize = 10;
+/// Words per loss slot: the L1 sum, the SSIM sum (two spare).
+const SLOT: usize = 4;
+
+fn word(n: usize) -> Result<u32, String> {
+    u32::try_from(n).map_err(|_| format!("size {n} is beyond the device kernels' 32-bit indices"))
+}
+
+fn groups(n: usize) -> Result<u32, String> {
+    word(n.div_ceil(64))
+}
+
+fn bits(x: f64) -> u32 {
+    (x as f32).to_bits()
+}
+
+/// WGSL: an f32 addition by compare-and-swap into the loss slots (binding `b`).
+fn slots_add(b: u32) -> String {
+    format!(
+        "@group(0) @binding({b}) var<storage, read_write> slots: array<atomic<u32>>;
+fn slots_add(i: u32, v: f32) {{
+    var old = atomicLoad(&slots[i]);
+    loop {{
+        let r = atomicCompareExchangeWeak(&slots[i], old, bitcast<u32>(bitcast<f32>(old) + v));
+        if r.exchanged {{
+            break;
+        }}
+        old = r.old_value;
+    }}
+}}
+"
+    )
+}
+
+struct Kernels {
+    ssim_prep: Kernel,
+    filter: Kernel,
+    ssim_terms: Kernel,
+    photo_grad: Kernel,
+    adam: Kernel,
+}
+
+impl Kernels {
+    fn new(gpu: &Gpu) -> Result<Kernels, String> {
+        Ok(Kernels {
+            ssim_prep: gpu.kernel("ssim inputs", include_str!("ssim_prep.wgsl"), "main")?,
+            filter: gpu.kernel("gaussian filter", include_str!("filter.wgsl"), "main")?,
+            ssim_terms: gpu.kernel("ssim terms", &format!("{}\n{}", slots_add(3), include_str!("ssim_terms.wgsl")), "main")?,
+            photo_grad: gpu.kernel("photometric gradient", &format!("{}\n{}", slots_add(5), include_str!("photo_grad.wgsl")), "main")?,
+            adam: gpu.kernel("splat adam", include_str!("adam.wgsl"), "main")?,
+        })
+    }
+}
+
+/// Whether the device step computes everything a CPU step at iteration `iter` would: a
+/// static model, no depth supervision, no normal term in force, the fixed background.
+pub fn supports(t: &Trainer, cfg: &TrainConfig, deformed: bool, depth: bool, frames: usize) -> bool {
+    let normals = (t.iter >= cfg.steps(cfg.normal_from) && cfg.normal_weight > 0.0)
+        || (depth && cfg.depth_weight > 0.0 && cfg.normal_prior_weight + cfg.depth_normal_prior_weight > 0.0);
+    let static_model = frames == 1 || t.life.iter().all(|l| l[1] == 0.0);
+    !deformed
+        && !depth
+        && !normals
+        && static_model
+        && cfg.distortion_weight == 0.0
+        && !cfg.random_background
+        && cfg.rasteriser == uf_splat::Precision::F32
+}
+
+/// A training run's state on the device: the kernels and the training images for the whole
+/// run, the model and its optimiser state until the host changes them (`reload`).
+pub struct Session {
+    res: Arc<Resident>,
+    k: Kernels,
+    model: DeviceModel,
+    m: wgpu::Buffer,
+    v: wgpu::Buffer,
+    grad: wgpu::Buffer,
+    stats: wgpu::Buffer,
+    /// Each training target's image (rgb f32), in `Data::targets` order.
+    targets: Vec<wgpu::Buffer>,
+    slots: wgpu::Buffer,
+    /// Steps since the slots were last read back.
+    pending: usize,
+    taps: [u32; 11],
+}
+
+impl Session {
+    /// Puts the trainer's model, optimiser state and statistics on the device, with the
+    /// training images.
+    pub fn start(res: Arc<Resident>, t: &Trainer, images: &[&[f32]]) -> Result<Session, String> {
+        let gpu = res.raster.gpu.clone();
+        let k = Kernels::new(&gpu)?;
+        let targets = images.iter().map(|im| gpu.upload("target", im)).collect::<Result<Vec<_>, _>>()?;
+        let taps = uf_metrics::image::gaussian_kernel().map(bits);
+        let slots = gpu.zeros("loss slots", LOSS_RING * SLOT)?;
+        let placeholder = || gpu.zeros("empty", 1);
+        let model = DeviceModel { n: 0, sh_degree: 0, buf: placeholder()? };
+        let (m, v, grad, stats) = (placeholder()?, placeholder()?, placeholder()?, placeholder()?);
+        let mut s = Session { res, k, model, m, v, grad, stats, targets, slots, pending: 0, taps };
+        s.reload(t)?;
+        Ok(s)
+    }
+
+    /// Replaces the device's model, moments and statistics by the trainer's (after density
+    /// control or an opacity reset on the host).
+    pub fn reload(&mut self, t: &Trainer) -> Result<(), String> {
+        let gpu = self.res.raster.gpu.clone();
+        let n = t.gauss.len();
+        self.model = DeviceModel::upload(&gpu, &t.gauss)?;
+        self.m = gpu.upload("adam m", &packed_moments(t, 0))?;
+        self.v = gpu.upload("adam v", &packed_moments(t, 1))?;
+        self.grad = gpu.zeros("splat grads", n * STRIDE)?;
+        let st: Vec<f32> = (0..n).flat_map(|i| [t.stats.grad_sum[i], t.stats.views[i], t.stats.max_radius[i]].map(|v| v as f32)).collect();
+        self.stats = gpu.upload("density stats", &st)?;
+        Ok(())
+    }
+
+    fn gpu(&self) -> &Gpu {
+        &self.res.raster.gpu
+    }
+
+    /// Brings the model, the optimiser's moments and the statistics back into `t` (the
+    /// optimiser's step count is kept on the host throughout).
+    pub fn download(&self, t: &mut Trainer) -> Result<(), String> {
+        let g = self.gpu();
+        let n = self.model.n;
+        let words: Vec<Vec<f32>> =
+            g.read_many(&[(&self.model.buf, n * STRIDE), (&self.m, n * STRIDE), (&self.v, n * STRIDE), (&self.stats, 3 * n)])?;
+        let sh_degree = t.gauss.sh_degree;
+        t.gauss = uf_splat::fast::gpu::resident::unpack(&words[0], sh_degree);
+        t.ensure_adam_state();
+        let table = params::table(t.sh_max());
+        let mut col = 0;
+        for (k, spec) in table.iter().enumerate() {
+            for (dst, src) in [(&mut t.adam.m[k], &words[1]), (&mut t.adam.v[k], &words[2])] {
+                for (i, row) in dst.chunks_exact_mut(spec.width).enumerate() {
+                    row.iter_mut().zip(&src[i * STRIDE + col..]).for_each(|(d, &s)| *d = s as f64);
+                }
+            }
+            col += params_width_in_stride(k, spec.width);
+        }
+        for (i, s) in words[3].chunks_exact(3).enumerate() {
+            (t.stats.grad_sum[i], t.stats.views[i], t.stats.max_radius[i]) = (s[0] as f64, s[1] as f64, s[2] as f64);
+        }
+        Ok(())
+    }
+
+    /// One training step on target `ti` (camera `cam`): render, loss, backward, Adam. Its loss
+    /// stays on the device until `losses` (at most `LOSS_RING` steps later).
+    pub fn step(&mut self, t: &mut Trainer, cfg: &TrainConfig, cam: &uf_geom::Camera, ti: usize) -> Result<(), String> {
+        if self.pending >= LOSS_RING {
+            return Err("device loss slots are full: read them back every LOSS_RING steps".into());
+        }
+        let sh_degree = (t.iter / cfg.steps(cfg.sh_interval)).min(t.sh_max());
+        t.gauss.sh_degree = sh_degree;
+        self.model.sh_degree = sh_degree;
+        let v = self.res.view(&self.model, cam, cfg.densify_absgrad)?;
+        let r = self.res.forward(&v, cfg.background, cfg.densify_absgrad, cfg.unclamped_colour)?;
+        let dmaps = self.photometric(&v, &r.maps, ti, cfg.lambda_dssim)?;
+        self.res.backward(&self.model, &v, &r, &dmaps, &self.grad, &self.stats)?;
+        self.adam(t, cfg)?;
+        self.pending += 1;
+        Ok(())
+    }
+
+    /// The losses of the steps since the last read-back (and the slots cleared); `pixels[s]` is
+    /// the pixel count of the s-th of those steps' views.
+    pub fn losses(&mut self, cfg: &TrainConfig, pixels: &[usize]) -> Result<Vec<f64>, String> {
+        let g = self.gpu();
+        if self.pending == 0 {
+            return Ok(Vec::new());
+        }
+        let words: Vec<f32> = g.read(&self.slots, LOSS_RING * SLOT)?;
+        let lambda = cfg.lambda_dssim;
+        let out = (0..self.pending)
+            .map(|s| {
+                let n3 = 3.0 * pixels[s] as f64;
+                (1.0 - lambda) * words[s * SLOT] as f64 / n3 + lambda * (1.0 - words[s * SLOT + 1] as f64 / n3)
+            })
+            .collect();
+        g.queue.write_buffer(&self.slots, 0, &[0u8; LOSS_RING * SLOT * 4]);
+        self.pending = 0;
+        Ok(out)
+    }
+
+    /// (1 - lambda) L1 + lambda D-SSIM of the render's colour against target `ti`: the maps'
+    /// gradient (colour part; the rest zero), the sums into this step's loss slot.
+    fn photometric(&self, v: &DeviceView, maps: &wgpu::Buffer, ti: usize, lambda: f64) -> Result<wgpu::Buffer, String> {
+        let g = self.gpu();
+        let (w, h) = (v.w, v.h);
+        let np = w * h;
+        let target = &self.targets[ti];
+        let slot = word(self.pending)?;
+        let p = g.upload("photometric params", &[word(w)?, word(h)?, slot, bits(lambda)])?;
+        let raw = g.zeros("ssim inputs", 15 * np)?;
+        g.dispatch(&self.k.ssim_prep, &[&p, maps, target, &raw], groups(np)?);
+        let filtered = self.filter(&raw, w, h, 15, false)?;
+        let terms = g.zeros("ssim terms", 9 * np)?;
+        g.dispatch(&self.k.ssim_terms, &[&p, &filtered, &terms, &self.slots], groups(np)?);
+        let adj = self.filter(&terms, w, h, 9, true)?;
+        let dmaps = g.zeros("map grads", MAP_WORDS * np)?;
+        g.dispatch(&self.k.photo_grad, &[&p, maps, target, &adj, &dmaps, &self.slots], groups(np)?);
+        Ok(dmaps)
+    }
+
+    /// The separable Gaussian filter (or its adjoint) over `k` stacked maps.
+    fn filter(&self, src: &wgpu::Buffer, w: usize, h: usize, k: usize, adjoint: bool) -> Result<wgpu::Buffer, String> {
+        let g = self.gpu();
+        let mid = g.zeros("filter pass", k * w * h)?;
+        let out = g.zeros("filtered", k * w * h)?;
+        // Forward: along x, then y; adjoint: y's adjoint, then x's.
+        let axes = if adjoint { [1u32, 0] } else { [0, 1] };
+        for (axis, (from, to)) in axes.into_iter().zip([(src, &mid), (&mid, &out)]) {
+            let words: Vec<u32> = [word(w)?, word(h)?, word(k)?, axis, adjoint as u32].into_iter().chain(self.taps).collect();
+            let p = g.upload("filter params", &words)?;
+            g.dispatch(&self.k.filter, &[&p, from, to], groups(k * w * h)?);
+        }
+        Ok(out)
+    }
+
+    /// One Adam step over the packed model with the host's step count and schedules.
+    fn adam(&self, t: &mut Trainer, cfg: &TrainConfig) -> Result<(), String> {
+        let g = self.gpu();
+        let cols = 10 + params::table(t.sh_max())[params::index("sh")].width;
+        let a = &mut t.adam;
+        let acfg = a.cfg.as_ref().ok_or("the optimiser has no configuration")?;
+        a.step += 1;
+        let step = a.step;
+        let lr = |group: usize| acfg.schedule[group].lr(acfg.lr[group], step - 1);
+        let tt = step as f64;
+        let (bc1, bc2) = (1.0 - acfg.beta1.powf(tt), 1.0 - acfg.beta2.powf(tt));
+        let cap = cfg.max_opacity_logit.unwrap_or(f64::MAX);
+        let mut words = vec![word(self.model.n * STRIDE)?, word(cols)?];
+        words.extend((0..6).map(|k| bits(lr(k))));
+        words.extend([acfg.beta1, acfg.beta2, acfg.eps, bc1, bc2].map(bits));
+        words.push(if cap.is_finite() && cap < f32::MAX as f64 { bits(cap) } else { f32::MAX.to_bits() });
+        let p = g.upload("adam params", &words)?;
+        g.dispatch(&self.k.adam, &[&p, &self.grad, &self.m, &self.v, &self.model.buf], groups(self.model.n * STRIDE)?);
+        Ok(())
+    }
+}
+
+/// Columns a table parameter takes in the packed stride: its optimised width, except the SH
+/// row, which always spans all 48 (unused ones zero).
+fn params_width_in_stride(k: usize, width: usize) -> usize {
+    if k == params::index("sh") {
+        48
+    } else {
+        width
+    }
+}
+
+/// The trainer's Adam moment `which` (0: m, 1: v) in the packed layout (zeros before the
+/// first step).
+fn packed_moments(t: &Trainer, which: usize) -> Vec<f32> {
+    let n = t.gauss.len();
+    let mut out = vec![0.0f32; n * STRIDE];
+    let src = if which == 0 { &t.adam.m } else { &t.adam.v };
+    if src.is_empty() {
+        return out;
+    }
+    let table = params::table(t.sh_max());
+    let mut col = 0;
+    for (k, spec) in table.iter().enumerate() {
+        for (i, row) in src[k].chunks_exact(spec.width).enumerate() {
+            out[i * STRIDE + col..i * STRIDE + col + spec.width].iter_mut().zip(row).for_each(|(d, &s)| *d = s as f32);
+        }
+        col += params_width_in_stride(k, spec.width);
+    }
+    out
+}
