@@ -69,11 +69,11 @@ fn train_and_render_on_the_gpu_agree_with_the_cpu() {
 
 #[test]
 fn a_static_scene_trains_resident_on_the_gpu_as_on_the_cpu() {
-    // One frame and no normal term: every step runs resident (`uf_recon::device`), through
-    // six density-control rounds (every 3 steps: one epoch of the 3 views), which bring the
-    // state to the host and back. The device steps in f32 what the CPU steps in f64; over 40
-    // steps the two models agree to 1e-5 dB (measured) and keep the same splat counts, so
-    // the bounds are 0.01 dB and equal counts.
+    // One frame: every step runs resident (`uf_recon::device`), 2DGS normal consistency
+    // from step 9 on, through six density-control rounds (every 3 steps: one epoch of the 3
+    // views), which bring the state to the host and back. The device steps in f32 what the
+    // CPU steps in f64; over 40 steps the two models agree to 2e-5 dB (measured) and keep
+    // the same splat counts, so the bounds are 0.01 dB and equal counts.
     if let Err(e) = uf_gpu::open(uf_gpu::Choice::Gpu) {
         println!("skipped: {e} (install mesa-vulkan-drivers for lavapipe)");
         return;
@@ -82,12 +82,9 @@ fn a_static_scene_trains_resident_on_the_gpu_as_on_the_cpu() {
     let scene = d.path().join("scene");
     let s = scene.to_str().unwrap();
     run_ok(&["synth", "--preset", "tiny", "--frames", "1", "--out", s]);
-    let cfg = d.path().join("c.toml");
-    std::fs::write(&cfg, "normal_weight = 0.0\n").unwrap();
     let (tc, tg) = (d.path().join("t_cpu"), d.path().join("t_gpu"));
     for (dev, out) in [("cpu", &tc), ("gpu", &tg)] {
-        let args = ["--device", dev, "train", "--scene", s, "--depth", "none", "--iters", "40", "--config", cfg.to_str().unwrap()];
-        run_ok(&[&args[..], &["--out", out.to_str().unwrap()]].concat());
+        run_ok(&["--device", dev, "train", "--scene", s, "--depth", "none", "--iters", "40", "--out", out.to_str().unwrap()]);
     }
     let (a, b) = (metrics(&tc), metrics(&tg));
     assert_eq!((a["device_steps"].as_u64(), b["device_steps"].as_u64()), (Some(0), Some(40)));

@@ -395,7 +395,7 @@ pub fn train_observed(
             }
             let d = dev.as_mut().expect("opened above");
             let cam = &scene.cameras[tg.cam];
-            d.step(&mut t, cfg, cam, ti).map_err(fail)?;
+            d.step(&mut t, cfg, cam, (tg.cam, &data.rays[tg.cam]), ti).map_err(fail)?;
             pending.push(cam.width * cam.height);
             t.device_steps += 1;
         } else {

@@ -14,75 +14,39 @@
 
 use crate::config::TrainConfig;
 use crate::train::Trainer;
+use losses::Losses;
 use std::sync::Arc;
 use uf_gpu::{Gpu, Kernel};
-use uf_splat::fast::gpu::resident::{DeviceModel, DeviceView, Resident, MAP_WORDS, STRIDE};
+use uf_splat::fast::gpu::resident::{DeviceModel, Resident, STRIDE};
 use uf_splat::params;
+
+mod losses;
+#[cfg(test)]
+mod tests;
 
 /// Steps whose loss values the device keeps before they are read back together.
 pub const LOSS_RING: usize = 10;
-/// Words per loss slot: the L1 sum, the SSIM sum (two spare).
-const SLOT: usize = 4;
+/// Words per loss slot: the L1 sum, the SSIM sum, the normal term (one spare).
+pub(crate) const SLOT: usize = 4;
 
-fn word(n: usize) -> Result<u32, String> {
+pub(crate) fn word(n: usize) -> Result<u32, String> {
     u32::try_from(n).map_err(|_| format!("size {n} is beyond the device kernels' 32-bit indices"))
 }
 
-fn groups(n: usize) -> Result<u32, String> {
+pub(crate) fn groups(n: usize) -> Result<u32, String> {
     word(n.div_ceil(64))
 }
 
-fn bits(x: f64) -> u32 {
+pub(crate) fn bits(x: f64) -> u32 {
     (x as f32).to_bits()
 }
 
-/// WGSL: an f32 addition by compare-and-swap into the loss slots (binding `b`).
-fn slots_add(b: u32) -> String {
-    format!(
-        "@group(0) @binding({b}) var<storage, read_write> slots: array<atomic<u32>>;
-fn slots_add(i: u32, v: f32) {{
-    var old = atomicLoad(&slots[i]);
-    loop {{
-        let r = atomicCompareExchangeWeak(&slots[i], old, bitcast<u32>(bitcast<f32>(old) + v));
-        if r.exchanged {{
-            break;
-        }}
-        old = r.old_value;
-    }}
-}}
-"
-    )
-}
-
-struct Kernels {
-    ssim_prep: Kernel,
-    filter: Kernel,
-    ssim_terms: Kernel,
-    photo_grad: Kernel,
-    adam: Kernel,
-}
-
-impl Kernels {
-    fn new(gpu: &Gpu) -> Result<Kernels, String> {
-        Ok(Kernels {
-            ssim_prep: gpu.kernel("ssim inputs", include_str!("ssim_prep.wgsl"), "main")?,
-            filter: gpu.kernel("gaussian filter", include_str!("filter.wgsl"), "main")?,
-            ssim_terms: gpu.kernel("ssim terms", &format!("{}\n{}", slots_add(3), include_str!("ssim_terms.wgsl")), "main")?,
-            photo_grad: gpu.kernel("photometric gradient", &format!("{}\n{}", slots_add(5), include_str!("photo_grad.wgsl")), "main")?,
-            adam: gpu.kernel("splat adam", include_str!("adam.wgsl"), "main")?,
-        })
-    }
-}
-
-/// Whether the device step computes everything a CPU step at iteration `iter` would: a
-/// static model, no depth supervision, no normal term in force, the fixed background.
+/// Whether the device step computes everything a CPU step would: a static model, no depth
+/// supervision (nor its normal priors), the fixed background.
 pub fn supports(t: &Trainer, cfg: &TrainConfig, deformed: bool, depth: bool, frames: usize) -> bool {
-    let normals = (t.iter >= cfg.steps(cfg.normal_from) && cfg.normal_weight > 0.0)
-        || (depth && cfg.depth_weight > 0.0 && cfg.normal_prior_weight + cfg.depth_normal_prior_weight > 0.0);
     let static_model = frames == 1 || t.life.iter().all(|l| l[1] == 0.0);
     !deformed
         && !depth
-        && !normals
         && static_model
         && cfg.distortion_weight == 0.0
         && !cfg.random_background
@@ -93,7 +57,8 @@ pub fn supports(t: &Trainer, cfg: &TrainConfig, deformed: bool, depth: bool, fra
 /// run, the model and its optimiser state until the host changes them (`reload`).
 pub struct Session {
     res: Arc<Resident>,
-    k: Kernels,
+    losses: Losses,
+    adam: Kernel,
     model: DeviceModel,
     m: wgpu::Buffer,
     v: wgpu::Buffer,
@@ -101,10 +66,11 @@ pub struct Session {
     stats: wgpu::Buffer,
     /// Each training target's image (rgb f32), in `Data::targets` order.
     targets: Vec<wgpu::Buffer>,
+    /// Camera-space pixel rays (z = 1) per camera index, uploaded at its first normal term.
+    rays: std::collections::HashMap<usize, wgpu::Buffer>,
     slots: wgpu::Buffer,
     /// Steps since the slots were last read back.
     pending: usize,
-    taps: [u32; 11],
 }
 
 impl Session {
@@ -112,14 +78,14 @@ impl Session {
     /// training images.
     pub fn start(res: Arc<Resident>, t: &Trainer, images: &[&[f32]]) -> Result<Session, String> {
         let gpu = res.raster.gpu.clone();
-        let k = Kernels::new(&gpu)?;
+        let losses = Losses::new(&gpu)?;
+        let adam = gpu.kernel("splat adam", include_str!("adam.wgsl"), "main")?;
         let targets = images.iter().map(|im| gpu.upload("target", im)).collect::<Result<Vec<_>, _>>()?;
-        let taps = uf_metrics::image::gaussian_kernel().map(bits);
         let slots = gpu.zeros("loss slots", LOSS_RING * SLOT)?;
         let placeholder = || gpu.zeros("empty", 1);
         let model = DeviceModel { n: 0, sh_degree: 0, buf: placeholder()? };
         let (m, v, grad, stats) = (placeholder()?, placeholder()?, placeholder()?, placeholder()?);
-        let mut s = Session { res, k, model, m, v, grad, stats, targets, slots, pending: 0, taps };
+        let mut s = Session { res, losses, adam, model, m, v, grad, stats, targets, rays: Default::default(), slots, pending: 0 };
         s.reload(t)?;
         Ok(s)
     }
@@ -170,7 +136,15 @@ impl Session {
 
     /// One training step on target `ti` (camera `cam`): render, loss, backward, Adam. Its loss
     /// stays on the device until `losses` (at most `LOSS_RING` steps later).
-    pub fn step(&mut self, t: &mut Trainer, cfg: &TrainConfig, cam: &uf_geom::Camera, ti: usize) -> Result<(), String> {
+    /// `view` is the camera's index and its pixel rays, for the normal term.
+    pub fn step(
+        &mut self,
+        t: &mut Trainer,
+        cfg: &TrainConfig,
+        cam: &uf_geom::Camera,
+        view: (usize, &[uf_geom::DVec3]),
+        ti: usize,
+    ) -> Result<(), String> {
         if self.pending >= LOSS_RING {
             return Err("device loss slots are full: read them back every LOSS_RING steps".into());
         }
@@ -179,7 +153,19 @@ impl Session {
         self.model.sh_degree = sh_degree;
         let v = self.res.view(&self.model, cam, cfg.densify_absgrad)?;
         let r = self.res.forward(&v, cfg.background, cfg.densify_absgrad, cfg.unclamped_colour)?;
-        let dmaps = self.photometric(&v, &r.maps, ti, cfg.lambda_dssim)?;
+        let g = self.res.raster.gpu.clone();
+        let slot = word(self.pending)?;
+        let dmaps = self.losses.photometric(&g, (v.w, v.h), &r.maps, &self.targets[ti], cfg.lambda_dssim, (&self.slots, slot))?;
+        let consistency = if t.iter >= cfg.steps(cfg.normal_from) { cfg.normal_weight } else { 0.0 };
+        if consistency > 0.0 {
+            let (ci, rays) = view;
+            if !self.rays.contains_key(&ci) {
+                let flat: Vec<f32> = rays.iter().flat_map(|r| r.to_array().map(|x| x as f32)).collect();
+                self.rays.insert(ci, g.upload("pixel rays", &flat)?);
+            }
+            let rb = &self.rays[&ci];
+            self.losses.normal_consistency(&g, (v.w, v.h), &r.maps, &dmaps, rb, cam.rotation(), consistency, (&self.slots, slot))?;
+        }
         self.res.backward(&self.model, &v, &r, &dmaps, &self.grad, &self.stats)?;
         self.adam(t, cfg)?;
         self.pending += 1;
@@ -198,46 +184,12 @@ impl Session {
         let out = (0..self.pending)
             .map(|s| {
                 let n3 = 3.0 * pixels[s] as f64;
-                (1.0 - lambda) * words[s * SLOT] as f64 / n3 + lambda * (1.0 - words[s * SLOT + 1] as f64 / n3)
+                let w = &words[s * SLOT..];
+                (1.0 - lambda) * w[0] as f64 / n3 + lambda * (1.0 - w[1] as f64 / n3) + w[2] as f64
             })
             .collect();
         g.queue.write_buffer(&self.slots, 0, &[0u8; LOSS_RING * SLOT * 4]);
         self.pending = 0;
-        Ok(out)
-    }
-
-    /// (1 - lambda) L1 + lambda D-SSIM of the render's colour against target `ti`: the maps'
-    /// gradient (colour part; the rest zero), the sums into this step's loss slot.
-    fn photometric(&self, v: &DeviceView, maps: &wgpu::Buffer, ti: usize, lambda: f64) -> Result<wgpu::Buffer, String> {
-        let g = self.gpu();
-        let (w, h) = (v.w, v.h);
-        let np = w * h;
-        let target = &self.targets[ti];
-        let slot = word(self.pending)?;
-        let p = g.upload("photometric params", &[word(w)?, word(h)?, slot, bits(lambda)])?;
-        let raw = g.zeros("ssim inputs", 15 * np)?;
-        g.dispatch(&self.k.ssim_prep, &[&p, maps, target, &raw], groups(np)?);
-        let filtered = self.filter(&raw, w, h, 15, false)?;
-        let terms = g.zeros("ssim terms", 9 * np)?;
-        g.dispatch(&self.k.ssim_terms, &[&p, &filtered, &terms, &self.slots], groups(np)?);
-        let adj = self.filter(&terms, w, h, 9, true)?;
-        let dmaps = g.zeros("map grads", MAP_WORDS * np)?;
-        g.dispatch(&self.k.photo_grad, &[&p, maps, target, &adj, &dmaps, &self.slots], groups(np)?);
-        Ok(dmaps)
-    }
-
-    /// The separable Gaussian filter (or its adjoint) over `k` stacked maps.
-    fn filter(&self, src: &wgpu::Buffer, w: usize, h: usize, k: usize, adjoint: bool) -> Result<wgpu::Buffer, String> {
-        let g = self.gpu();
-        let mid = g.zeros("filter pass", k * w * h)?;
-        let out = g.zeros("filtered", k * w * h)?;
-        // Forward: along x, then y; adjoint: y's adjoint, then x's.
-        let axes = if adjoint { [1u32, 0] } else { [0, 1] };
-        for (axis, (from, to)) in axes.into_iter().zip([(src, &mid), (&mid, &out)]) {
-            let words: Vec<u32> = [word(w)?, word(h)?, word(k)?, axis, adjoint as u32].into_iter().chain(self.taps).collect();
-            let p = g.upload("filter params", &words)?;
-            g.dispatch(&self.k.filter, &[&p, from, to], groups(k * w * h)?);
-        }
         Ok(out)
     }
 
@@ -258,7 +210,7 @@ impl Session {
         words.extend([acfg.beta1, acfg.beta2, acfg.eps, bc1, bc2].map(bits));
         words.push(if cap.is_finite() && cap < f32::MAX as f64 { bits(cap) } else { f32::MAX.to_bits() });
         let p = g.upload("adam params", &words)?;
-        g.dispatch(&self.k.adam, &[&p, &self.grad, &self.m, &self.v, &self.model.buf], groups(self.model.n * STRIDE)?);
+        g.dispatch(&self.adam, &[&p, &self.grad, &self.m, &self.v, &self.model.buf], groups(self.model.n * STRIDE)?);
         Ok(())
     }
 }

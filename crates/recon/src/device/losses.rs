@@ -1,0 +1,126 @@
+//! Stage 2's image losses on the device: (1 - lambda) L1 + lambda D-SSIM
+//! (`loss::photometric_into`: 11-tap Gaussian, sigma 1.5, reflect padding, its adjoint for
+//! the gradient) and 2DGS normal consistency (`normals::normal_terms_into`'s consistency
+//! term), each writing its part of the maps' gradient and adding its value into a loss slot.
+
+use super::{bits, groups, word};
+use uf_gpu::{Gpu, Kernel};
+use uf_splat::fast::gpu::resident::MAP_WORDS;
+
+/// WGSL: an f32 addition by compare-and-swap into the loss slots (binding `b`).
+fn slots_add(b: u32) -> String {
+    format!(
+        "@group(0) @binding({b}) var<storage, read_write> slots: array<atomic<u32>>;
+fn slots_add(i: u32, v: f32) {{
+    var old = atomicLoad(&slots[i]);
+    loop {{
+        let r = atomicCompareExchangeWeak(&slots[i], old, bitcast<u32>(bitcast<f32>(old) + v));
+        if r.exchanged {{
+            break;
+        }}
+        old = r.old_value;
+    }}
+}}
+"
+    )
+}
+
+struct Kernels {
+    ssim_prep: Kernel,
+    filter: Kernel,
+    ssim_terms: Kernel,
+    photo_grad: Kernel,
+    normal_terms: Kernel,
+    normal_back: Kernel,
+}
+
+impl Kernels {
+    fn new(gpu: &Gpu) -> Result<Kernels, String> {
+        Ok(Kernels {
+            ssim_prep: gpu.kernel("ssim inputs", include_str!("ssim_prep.wgsl"), "main")?,
+            filter: gpu.kernel("gaussian filter", include_str!("filter.wgsl"), "main")?,
+            ssim_terms: gpu.kernel("ssim terms", &format!("{}\n{}", slots_add(3), include_str!("ssim_terms.wgsl")), "main")?,
+            photo_grad: gpu.kernel("photometric gradient", &format!("{}\n{}", slots_add(5), include_str!("photo_grad.wgsl")), "main")?,
+            normal_terms: gpu.kernel("normal consistency", &format!("{}\n{}", slots_add(5), include_str!("normal_terms.wgsl")), "main")?,
+            normal_back: gpu.kernel("normal consistency backward", include_str!("normal_back.wgsl"), "main")?,
+        })
+    }
+}
+
+/// The loss kernels and the filter's taps.
+pub(crate) struct Losses {
+    k: Kernels,
+    taps: [u32; 11],
+}
+
+impl Losses {
+    pub fn new(gpu: &Gpu) -> Result<Losses, String> {
+        Ok(Losses { k: Kernels::new(gpu)?, taps: uf_metrics::image::gaussian_kernel().map(bits) })
+    }
+
+    /// (1 - lambda) L1 + lambda D-SSIM of a render's colour (`maps`, the resident render's
+    /// layout) against `target` (rgb): the maps' gradient (the colour part; the rest zero),
+    /// the sums into loss slot `slot` of `slots`.
+    pub fn photometric(
+        &self,
+        g: &Gpu,
+        (w, h): (usize, usize),
+        maps: &wgpu::Buffer,
+        target: &wgpu::Buffer,
+        lambda: f64,
+        (slots, slot): (&wgpu::Buffer, u32),
+    ) -> Result<wgpu::Buffer, String> {
+        let np = w * h;
+        let p = g.upload("photometric params", &[word(w)?, word(h)?, slot, bits(lambda)])?;
+        let raw = g.zeros("ssim inputs", 15 * np)?;
+        g.dispatch(&self.k.ssim_prep, &[&p, maps, target, &raw], groups(np)?);
+        let filtered = self.filter(g, &raw, w, h, 15, false)?;
+        let terms = g.zeros("ssim terms", 9 * np)?;
+        g.dispatch(&self.k.ssim_terms, &[&p, &filtered, &terms, slots], groups(np)?);
+        let adj = self.filter(g, &terms, w, h, 9, true)?;
+        let dmaps = g.zeros("map grads", MAP_WORDS * np)?;
+        g.dispatch(&self.k.photo_grad, &[&p, maps, target, &adj, &dmaps, slots], groups(np)?);
+        Ok(dmaps)
+    }
+
+    /// 2DGS normal consistency with weight `weight` of a render on a camera with pixel rays
+    /// `rays` (camera space, z = 1, vec3 per pixel) and camera-to-world rotation `rot`: its
+    /// gradient added into `dmaps`, its value into loss slot `slot`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn normal_consistency(
+        &self,
+        g: &Gpu,
+        (w, h): (usize, usize),
+        maps: &wgpu::Buffer,
+        dmaps: &wgpu::Buffer,
+        rays: &wgpu::Buffer,
+        rot: uf_geom::DMat3,
+        weight: f64,
+        (slots, slot): (&wgpu::Buffer, u32),
+    ) -> Result<(), String> {
+        let np = w * h;
+        let cols = [rot.x_axis, rot.y_axis, rot.z_axis];
+        // Row-major R: row r holds (x_axis[r], y_axis[r], z_axis[r]).
+        let mut words = vec![word(w)?, word(h)?, slot, bits(weight)];
+        words.extend((0..3).flat_map(|r| cols.iter().map(move |c| bits(c[r]))));
+        let p = g.upload("normal params", &words)?;
+        let tangents = g.zeros("normal tangents", 6 * np)?;
+        g.dispatch(&self.k.normal_terms, &[&p, maps, rays, dmaps, &tangents, slots], groups(np)?);
+        g.dispatch(&self.k.normal_back, &[&p, maps, rays, &tangents, dmaps], groups(np)?);
+        Ok(())
+    }
+
+    /// The separable Gaussian filter (or its adjoint) over `k` stacked maps.
+    fn filter(&self, g: &Gpu, src: &wgpu::Buffer, w: usize, h: usize, k: usize, adjoint: bool) -> Result<wgpu::Buffer, String> {
+        let mid = g.zeros("filter pass", k * w * h)?;
+        let out = g.zeros("filtered", k * w * h)?;
+        // Forward: along x, then y; adjoint: y's adjoint, then x's.
+        let axes = if adjoint { [1u32, 0] } else { [0, 1] };
+        for (axis, (from, to)) in axes.into_iter().zip([(src, &mid), (&mid, &out)]) {
+            let words: Vec<u32> = [word(w)?, word(h)?, word(k)?, axis, adjoint as u32].into_iter().chain(self.taps).collect();
+            let p = g.upload("filter params", &words)?;
+            g.dispatch(&self.k.filter, &[&p, from, to], groups(k * w * h)?);
+        }
+        Ok(out)
+    }
+}

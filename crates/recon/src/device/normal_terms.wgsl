@@ -1,0 +1,99 @@
+// 2DGS normal consistency on a resident render (`normals::normal_terms_into`, its consistency
+// term): per pixel alpha (1 - n_r . N(e)) / N with e the expected depth (depth sum / alpha,
+// where alpha > 0.05), N(e) the camera-facing world normal of e from its 4-neighbour stencil
+// (`depth_normals`), alpha held constant. Writes the rendered-normal gradient into dmaps, the
+// stencil's tangent gradients (dL/dtx, dL/dty, 6 words per pixel) for `normal_back`, and the
+// loss into word 2 of loss slot params[2]. params: width, height, slot, weight (bits), then
+// the camera-to-world rotation (row-major bits).
+
+@group(0) @binding(0) var<storage, read> params: array<u32>;
+@group(0) @binding(1) var<storage, read> maps: array<f32>;
+@group(0) @binding(2) var<storage, read> rays: array<f32>;
+@group(0) @binding(3) var<storage, read_write> dmaps: array<f32>;
+@group(0) @binding(4) var<storage, read_write> tangents: array<f32>;
+
+var<workgroup> part: array<f32, 64>;
+
+fn ray(i: u32) -> vec3<f32> {
+    return vec3<f32>(rays[3u * i], rays[3u * i + 1u], rays[3u * i + 2u]);
+}
+
+fn expected(i: u32, n: u32) -> f32 {
+    let a = maps[3u * n + i];
+    return select(0.0, maps[4u * n + i] / a, a > 0.05);
+}
+
+fn rot() -> mat3x3<f32> {
+    let r = array<f32, 9>(
+        bitcast<f32>(params[4]), bitcast<f32>(params[5]), bitcast<f32>(params[6]),
+        bitcast<f32>(params[7]), bitcast<f32>(params[8]), bitcast<f32>(params[9]),
+        bitcast<f32>(params[10]), bitcast<f32>(params[11]), bitcast<f32>(params[12])
+    );
+    return mat3x3<f32>(r[0], r[3], r[6], r[1], r[4], r[7], r[2], r[5], r[8]);
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nw: vec3<u32>, @builtin(local_invocation_index) li: u32) {
+    let i = gid.x + gid.y * nw.x * 64u;
+    let w = params[0];
+    let h = params[1];
+    let n = w * h;
+    var loss = 0.0;
+    if i < n {
+        var dtx = vec3<f32>(0.0);
+        var dty = vec3<f32>(0.0);
+        var gn = vec3<f32>(0.0);
+        let x = i % w;
+        let y = i / w;
+        let inner = x > 0u && y > 0u && x + 1u < w && y + 1u < h;
+        if inner {
+            let el = expected(i - 1u, n);
+            let er = expected(i + 1u, n);
+            let eu = expected(i - w, n);
+            let ed = expected(i + w, n);
+            if el > 0.0 && er > 0.0 && eu > 0.0 && ed > 0.0 {
+                let tx = ray(i + 1u) * er - ray(i - 1u) * el;
+                let ty = ray(i + w) * ed - ray(i - w) * eu;
+                let c = cross(tx, ty);
+                let l = length(c);
+                if l > 1e-12 {
+                    let v = c / l;
+                    let r = rot();
+                    let ndw = -(r * v);
+                    let nr = vec3<f32>(maps[6u * n + 3u * i], maps[6u * n + 3u * i + 1u], maps[6u * n + 3u * i + 2u]);
+                    let a = maps[3u * n + i] / f32(n) * bitcast<f32>(params[3]);
+                    loss = a * (1.0 - dot(nr, ndw));
+                    gn = -ndw * a;
+                    // dL/dN(e) = -nr a in the world; the camera-frame cross-product normal is
+                    // -R^T of it, then through the normalisation and the cross product.
+                    let g_cam = transpose(r) * nr * a;
+                    if any(g_cam != vec3<f32>(0.0)) {
+                        let dc = (g_cam - v * dot(v, g_cam)) / l;
+                        dtx = cross(ty, dc);
+                        dty = cross(dc, tx);
+                    }
+                }
+            }
+        }
+        dmaps[6u * n + 3u * i] = gn.x;
+        dmaps[6u * n + 3u * i + 1u] = gn.y;
+        dmaps[6u * n + 3u * i + 2u] = gn.z;
+        tangents[6u * i] = dtx.x;
+        tangents[6u * i + 1u] = dtx.y;
+        tangents[6u * i + 2u] = dtx.z;
+        tangents[6u * i + 3u] = dty.x;
+        tangents[6u * i + 4u] = dty.y;
+        tangents[6u * i + 5u] = dty.z;
+    }
+    part[li] = loss;
+    workgroupBarrier();
+    for (var k = 32u; k > 0u; k >>= 1u) {
+        if li < k {
+            part[li] += part[li + k];
+        }
+        workgroupBarrier();
+    }
+    if li == 0u {
+        slots_add(4u * params[2] + 2u, part[0]);
+    }
+}
