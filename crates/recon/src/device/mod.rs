@@ -159,11 +159,13 @@ impl Session {
         let consistency = if t.iter >= cfg.steps(cfg.normal_from) { cfg.normal_weight } else { 0.0 };
         if consistency > 0.0 {
             let (ci, rays) = view;
-            if !self.rays.contains_key(&ci) {
-                let flat: Vec<f32> = rays.iter().flat_map(|r| r.to_array().map(|x| x as f32)).collect();
-                self.rays.insert(ci, g.upload("pixel rays", &flat)?);
-            }
-            let rb = &self.rays[&ci];
+            let rb = match self.rays.entry(ci) {
+                std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+                std::collections::hash_map::Entry::Vacant(e) => {
+                    let flat: Vec<f32> = rays.iter().flat_map(|r| r.to_array().map(|x| x as f32)).collect();
+                    e.insert(g.upload("pixel rays", &flat)?)
+                }
+            };
             self.losses.normal_consistency(&g, (v.w, v.h), &r.maps, &dmaps, rb, cam.rotation(), consistency, (&self.slots, slot))?;
         }
         self.res.backward(&self.model, &v, &r, &dmaps, &self.grad, &self.stats)?;
