@@ -1,5 +1,8 @@
 //! The 2DGS rasteriser, forward and forward + backward, on random surfels: the f64 reference,
-//! the f32 path, and the f32 path's tile kernels on the `--device` GPU when one is open.
+//! the f32 path, and on the `--device` GPU when one is open the f32 path's tile kernels
+//! (`f32-gpu`, splats uploaded and state read back per view) and the resident path
+//! (`f32-resident`: set-up, forward and backward on the device, nothing read back but the
+//! pair count).
 
 use super::{gemm_peak, median};
 use anyhow::Result;
@@ -82,6 +85,11 @@ pub fn run(a: &SplatBench) -> Result<()> {
             println!("splat splats={n} path={name} forward_ms={fwd:.1} forward_backward_ms={fb:.1} coverage={:.0}%{work}", 100.0 * cover);
             times.push((name, fwd, fb));
         }
+        if let Some(r) = uf_splat::fast::gpu::current() {
+            let (fwd, fb, pairs) = time_resident(r, &g, &cam, steps).map_err(anyhow::Error::msg)?;
+            println!("splat splats={n} path=f32-resident forward_ms={fwd:.1} forward_backward_ms={fb:.1} tile_pairs={pairs}");
+            times.push(("f32-resident", fwd, fb));
+        }
         let of = |name: &str| times.iter().find(|t| t.0 == name).map(|t| (t.1, t.2));
         if let (Some(r), Some(f)) = (of("f64-reference"), of("f32")) {
             println!("splat splats={n} speedup_f32_over_f64 forward={:.2}x forward_backward={:.2}x", r.0 / f.0, r.1 / f.1);
@@ -89,6 +97,50 @@ pub fn run(a: &SplatBench) -> Result<()> {
         if let (Some(f), Some(g)) = (of("f32"), of("f32-gpu")) {
             println!("splat splats={n} speedup_gpu_over_cpu_f32 forward={:.2}x forward_backward={:.2}x", f.0 / g.0, f.1 / g.1);
         }
+        if let (Some(f), Some(g)) = (of("f32"), of("f32-resident")) {
+            println!("splat splats={n} speedup_resident_over_cpu_f32 forward={:.2}x forward_backward={:.2}x", f.0 / g.0, f.1 / g.1);
+        }
     }
     Ok(())
+}
+
+/// The resident path (`uf_splat::fast::gpu::resident`): medians in ms of the view's set-up and
+/// forward, and of set-up, forward and backward (the same map gradients as the CPU paths),
+/// each finished on the device before the clock stops; and the view's pair count.
+fn time_resident(
+    raster: std::sync::Arc<uf_splat::fast::gpu::Raster>,
+    g: &uf_splat::Gaussians,
+    cam: &uf_geom::Camera,
+    steps: usize,
+) -> Result<(f64, f64, usize), String> {
+    use uf_splat::fast::gpu::resident::{DeviceModel, Resident, MAP_WORDS, STRIDE};
+    let gpu = raster.gpu.clone();
+    let res = Resident::new(raster)?;
+    let model = DeviceModel::upload(&gpu, g)?;
+    let np = cam.width * cam.height;
+    // rgb and depth gradients of 1e-3, as the CPU paths' `dr`.
+    let mut dm = vec![0.0f32; MAP_WORDS * np];
+    dm[..3 * np].iter_mut().for_each(|v| *v = 1e-3);
+    dm[4 * np..5 * np].iter_mut().for_each(|v| *v = 1e-3);
+    let dmaps = gpu.upload("dmaps", &dm)?;
+    let (pgrad, stats) = (gpu.zeros("grads", g.len() * STRIDE)?, gpu.zeros("stats", 3 * g.len())?);
+    let (mut fwd, mut fb, mut pairs) = (Vec::new(), Vec::new(), 0);
+    for k in 0..steps + 1 {
+        let t0 = Instant::now();
+        let v = res.view(&model, cam, false)?;
+        let _ = res.forward(&v, [0.0; 3], false, false)?;
+        gpu.wait()?;
+        let t1 = Instant::now();
+        let v = res.view(&model, cam, false)?;
+        let r = res.forward(&v, [0.0; 3], false, false)?;
+        res.backward(&model, &v, &r, &dmaps, &pgrad, &stats)?;
+        gpu.wait()?;
+        // The first round compiles and warms the pipelines.
+        if k > 0 {
+            fwd.push(1e3 * (t1 - t0).as_secs_f64());
+            fb.push(1e3 * t1.elapsed().as_secs_f64());
+        }
+        pairs = v.pairs;
+    }
+    Ok((median(fwd), median(fb), pairs))
 }
