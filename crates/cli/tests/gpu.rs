@@ -51,20 +51,40 @@ fn train_and_render_on_the_gpu_agree_with_the_cpu() {
     // Training for 60 iterations (before the first density round, so both runs keep the same
     // splats): per-step differences of ~1e-7 relative do not grow into a different model, so
     // the scores agree to 0.01 dB. (Past density rounds a threshold decision can flip and
-    // the two runs become different, equally valid trajectories.)
-    let (tc, tg) = (d.path().join("t_cpu"), d.path().join("t_gpu"));
+    // the two runs become different, equally valid trajectories.) Two frames: the static
+    // coarse stage (12 of the 60 steps) runs resident on the device, the deformation stage
+    // hands back to the CPU path.
+    let (_, b) = train_on_both(d.path(), s, 60);
+    assert_eq!(b["device_steps"].as_u64(), Some(12));
+}
+
+/// `train --depth none` of `iters` steps on the CPU and on the GPU; both metrics, checked to
+/// agree on the splat count and within 0.01 dB on the held-out and training views.
+fn train_on_both(dir: &std::path::Path, scene: &str, iters: usize) -> (serde_json::Value, serde_json::Value) {
+    let (tc, tg) = (dir.join("t_cpu"), dir.join("t_gpu"));
     for (dev, out) in [("cpu", &tc), ("gpu", &tg)] {
-        run_ok(&["--device", dev, "train", "--scene", s, "--depth", "none", "--iters", "60", "--out", out.to_str().unwrap()]);
+        run_ok(&[
+            "--device",
+            dev,
+            "train",
+            "--scene",
+            scene,
+            "--depth",
+            "none",
+            "--iters",
+            &iters.to_string(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
     }
     let (a, b) = (metrics(&tc), metrics(&tg));
     assert_eq!(a["splats"], b["splats"]);
-    // Two frames: the static coarse stage (12 of the 60 steps) runs resident on the device,
-    // the deformation stage hands back to the CPU path.
-    assert_eq!((a["device_steps"].as_u64(), b["device_steps"].as_u64()), (Some(0), Some(12)));
+    assert_eq!(a["device_steps"].as_u64(), Some(0));
     for split in ["novel_view", "train_views"] {
         let (x, y) = (a[split]["psnr"].as_f64().unwrap(), b[split]["psnr"].as_f64().unwrap());
         assert!((x - y).abs() < 0.01, "{split}: PSNR {x} on the CPU, {y} on the GPU");
     }
+    (a, b)
 }
 
 #[test]
@@ -82,18 +102,9 @@ fn a_static_scene_trains_resident_on_the_gpu_as_on_the_cpu() {
     let scene = d.path().join("scene");
     let s = scene.to_str().unwrap();
     run_ok(&["synth", "--preset", "tiny", "--frames", "1", "--out", s]);
-    let (tc, tg) = (d.path().join("t_cpu"), d.path().join("t_gpu"));
-    for (dev, out) in [("cpu", &tc), ("gpu", &tg)] {
-        run_ok(&["--device", dev, "train", "--scene", s, "--depth", "none", "--iters", "40", "--out", out.to_str().unwrap()]);
-    }
-    let (a, b) = (metrics(&tc), metrics(&tg));
-    assert_eq!((a["device_steps"].as_u64(), b["device_steps"].as_u64()), (Some(0), Some(40)));
-    assert_eq!(a["splats"], b["splats"]);
+    let (a, b) = train_on_both(d.path(), s, 40);
+    assert_eq!(b["device_steps"].as_u64(), Some(40));
     assert!(a["density_rounds"].as_array().unwrap().len() >= 5);
-    for split in ["novel_view", "train_views"] {
-        let (x, y) = (a[split]["psnr"].as_f64().unwrap(), b[split]["psnr"].as_f64().unwrap());
-        assert!((x - y).abs() < 0.01, "{split}: PSNR {x} on the CPU, {y} on the GPU");
-    }
 }
 
 #[test]

@@ -38,7 +38,14 @@ pub struct Gpu {
     pub queue: wgpu::Queue,
     /// "name (backend, device type)", printed at start (a software adapter shows `Cpu`).
     pub name: String,
+    /// Dispatches recorded since the last submission: they go to the queue together at the
+    /// next read-back, wait or write (`flush`), or every `BATCH` dispatches, since a
+    /// submission per kernel costs more than many small kernels on a real GPU.
+    pending: std::sync::Mutex<(Option<wgpu::CommandEncoder>, usize)>,
 }
+
+/// Dispatches recorded before a submission is forced.
+const BATCH: usize = 256;
 
 impl std::fmt::Debug for Gpu {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -86,7 +93,7 @@ pub fn open(choice: Choice) -> Result<Option<Arc<Gpu>>, String> {
     let (device, queue) =
         pollster::block_on(adapter.request_device(&desc)).map_err(|e| format!("GPU adapter {}: cannot open a device: {e}", info.name))?;
     let name = format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type);
-    Ok(Some(Arc::new(Gpu { device, queue, name })))
+    Ok(Some(Arc::new(Gpu { device, queue, name, pending: Default::default() })))
 }
 
 /// A compiled kernel: one WGSL entry point whose bindings are storage buffers 0..n of group 0
@@ -154,13 +161,15 @@ impl Gpu {
         }))
     }
 
-    /// Runs `kernel` over `groups` workgroups with `buffers` bound in order.
+    /// Records `kernel` over `groups` workgroups with `buffers` bound in order; it runs at the
+    /// next `flush` (every read-back, `wait` and `write` flushes first).
     pub fn dispatch(&self, kernel: &Kernel, buffers: &[&wgpu::Buffer], groups: u32) {
         let layout = kernel.pipeline.get_bind_group_layout(0);
         let entries: Vec<wgpu::BindGroupEntry> =
             buffers.iter().enumerate().map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() }).collect();
         let bind = self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout, entries: &entries });
-        let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        let mut p = self.pending.lock().unwrap_or_else(|e| e.into_inner());
+        let enc = p.0.get_or_insert_with(|| self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None }));
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
             pass.set_pipeline(&kernel.pipeline);
@@ -169,11 +178,34 @@ impl Gpu {
             let (x, y) = if groups <= 65_535 { (groups, 1) } else { (65_535, groups.div_ceil(65_535)) };
             pass.dispatch_workgroups(x, y, 1);
         }
-        self.queue.submit([enc.finish()]);
+        p.1 += 1;
+        if p.1 >= BATCH {
+            drop(p);
+            self.flush();
+        }
     }
 
-    /// Waits until every submitted dispatch has finished (for timing).
+    /// Submits the dispatches recorded so far. Buffer writes made since the last submission
+    /// (`upload`) land before them, as the queue applies writes at the start of a submission.
+    pub fn flush(&self) {
+        let mut p = self.pending.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(enc) = p.0.take() {
+            self.queue.submit([enc.finish()]);
+        }
+        p.1 = 0;
+    }
+
+    /// Overwrites `buf` from its start with `data`, after every dispatch recorded so far (a
+    /// write is applied at the start of the next submission, so one made while dispatches
+    /// that read the buffer are still unsubmitted would land before them).
+    pub fn write<T: bytemuck::Pod>(&self, buf: &wgpu::Buffer, data: &[T]) {
+        self.flush();
+        self.queue.write_buffer(buf, 0, bytemuck::cast_slice(data));
+    }
+
+    /// Waits until every dispatch so far has finished (for timing).
     pub fn wait(&self) -> Result<(), String> {
+        self.flush();
         self.device.poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| format!("GPU {}: {e}", self.name))
     }
 
@@ -181,6 +213,7 @@ impl Gpu {
     /// one submission and one wait, where `read` per buffer waits once each (a host-device
     /// round trip per call on a real GPU).
     pub fn read_many<T: bytemuck::Pod>(&self, bufs: &[(&wgpu::Buffer, usize)]) -> Result<Vec<Vec<T>>, String> {
+        self.flush();
         let sizes: Vec<u64> = bufs.iter().map(|&(_, len)| (len * std::mem::size_of::<T>()).next_multiple_of(4) as u64).collect();
         let total: u64 = sizes.iter().sum::<u64>().max(4);
         let staging = self.device.create_buffer(&wgpu::BufferDescriptor {

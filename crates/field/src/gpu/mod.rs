@@ -133,8 +133,8 @@ impl Tensor {
             return Err(format!("moments of {} / {} values for a tensor of {}", m.len(), v.len(), self.len));
         }
         let f = |x: &[f64]| x.iter().map(|&a| a as f32).collect::<Vec<f32>>();
-        gpu.queue.write_buffer(&self.m, 0, bytemuck::cast_slice(&f(m)));
-        gpu.queue.write_buffer(&self.v, 0, bytemuck::cast_slice(&f(v)));
+        gpu.write(&self.m, &f(m));
+        gpu.write(&self.v, &f(v));
         Ok(())
     }
 

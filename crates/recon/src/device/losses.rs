@@ -7,7 +7,9 @@ use super::{bits, groups, word};
 use uf_gpu::{Gpu, Kernel};
 use uf_splat::fast::gpu::resident::MAP_WORDS;
 
-/// WGSL: an f32 addition by compare-and-swap into the loss slots (binding `b`).
+/// WGSL: an f32 addition by compare-and-swap into the loss slots (binding `b`), and
+/// `slot_sum(li, v, i)`: a workgroup's 64 values summed by a fixed tree, then added into
+/// word i (called by every invocation of the workgroup).
 fn slots_add(b: u32) -> String {
     format!(
         "@group(0) @binding({b}) var<storage, read_write> slots: array<atomic<u32>>;
@@ -19,6 +21,22 @@ fn slots_add(i: u32, v: f32) {{
             break;
         }}
         old = r.old_value;
+    }}
+}}
+
+var<workgroup> part: array<f32, 64>;
+
+fn slot_sum(li: u32, v: f32, i: u32) {{
+    part[li] = v;
+    workgroupBarrier();
+    for (var k = 32u; k > 0u; k >>= 1u) {{
+        if li < k {{
+            part[li] += part[li + k];
+        }}
+        workgroupBarrier();
+    }}
+    if li == 0u {{
+        slots_add(i, part[0]);
     }}
 }}
 "

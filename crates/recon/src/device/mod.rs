@@ -190,7 +190,7 @@ impl Session {
                 (1.0 - lambda) * w[0] as f64 / n3 + lambda * (1.0 - w[1] as f64 / n3) + w[2] as f64
             })
             .collect();
-        g.queue.write_buffer(&self.slots, 0, &[0u8; LOSS_RING * SLOT * 4]);
+        g.write(&self.slots, &[0u32; LOSS_RING * SLOT]);
         self.pending = 0;
         Ok(out)
     }

@@ -12,8 +12,6 @@
 @group(0) @binding(3) var<storage, read_write> dmaps: array<f32>;
 @group(0) @binding(4) var<storage, read_write> tangents: array<f32>;
 
-var<workgroup> part: array<f32, 64>;
-
 fn ray(i: u32) -> vec3<f32> {
     return vec3<f32>(rays[3u * i], rays[3u * i + 1u], rays[3u * i + 2u]);
 }
@@ -85,15 +83,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         tangents[6u * i + 4u] = dty.y;
         tangents[6u * i + 5u] = dty.z;
     }
-    part[li] = loss;
-    workgroupBarrier();
-    for (var k = 32u; k > 0u; k >>= 1u) {
-        if li < k {
-            part[li] += part[li + k];
-        }
-        workgroupBarrier();
-    }
-    if li == 0u {
-        slots_add(4u * params[2] + 2u, part[0]);
-    }
+    slot_sum(li, loss, 4u * params[2] + 2u);
 }

@@ -9,8 +9,6 @@
 @group(0) @binding(3) var<storage, read> adj: array<f32>;
 @group(0) @binding(4) var<storage, read_write> dmaps: array<f32>;
 
-var<workgroup> part: array<f32, 64>;
-
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nw: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     let i = gid.x + gid.y * nw.x * 64u;
@@ -29,15 +27,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             dmaps[3u * i + c] = (1.0 - lambda) * select(1.0, -1.0, d < 0.0) / n3 - lambda * ds / 3.0;
         }
     }
-    part[li] = l1;
-    workgroupBarrier();
-    for (var k = 32u; k > 0u; k >>= 1u) {
-        if li < k {
-            part[li] += part[li + k];
-        }
-        workgroupBarrier();
-    }
-    if li == 0u {
-        slots_add(4u * params[2], part[0]);
-    }
+    slot_sum(li, l1, 4u * params[2]);
 }

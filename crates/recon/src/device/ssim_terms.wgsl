@@ -7,8 +7,6 @@
 @group(0) @binding(1) var<storage, read> fil: array<f32>;
 @group(0) @binding(2) var<storage, read_write> terms: array<f32>;
 
-var<workgroup> part: array<f32, 64>;
-
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nw: vec3<u32>, @builtin(local_invocation_index) li: u32) {
     let i = gid.x + gid.y * nw.x * 64u;
@@ -37,15 +35,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             terms[o + 2u * n] = 2.0 * a1 / (b1 * b2) / fnp;
         }
     }
-    part[li] = s;
-    workgroupBarrier();
-    for (var k = 32u; k > 0u; k >>= 1u) {
-        if li < k {
-            part[li] += part[li + k];
-        }
-        workgroupBarrier();
-    }
-    if li == 0u {
-        slots_add(4u * params[2] + 1u, part[0]);
-    }
+    slot_sum(li, s, 4u * params[2] + 1u);
 }
