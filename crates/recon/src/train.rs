@@ -370,46 +370,23 @@ pub fn train_observed(
     let coarse = if scene.frames() == 1 { cfg.iterations } else { (cfg.coarse_fraction * cfg.iterations as f64) as usize };
     let white = cfg.background == [1.0; 3];
     let mut dc = DeformCache::default();
-    let fail = |e: String| Error::new(scene.root(), format!("GPU: {e}"));
     // The device step (`device`), when the process has a GPU and the images are large enough
-    // for its SSIM filter; its session is opened at the first step it can take.
-    let resident = uf_splat::fast::gpu::current()
-        .filter(|_| data.targets.iter().all(|tg| tg.image.width >= 6 && tg.image.height >= 6))
-        .map(|r| uf_splat::fast::gpu::resident::Resident::new(r).map(std::sync::Arc::new))
-        .transpose()
-        .map_err(fail)?;
-    let mut dev: Option<crate::device::Session> = None;
-    // Pixel counts of the device steps whose losses are not read back yet.
-    let mut pending: Vec<usize> = Vec::new();
+    // for its SSIM filter.
+    let fits = data.targets.iter().all(|tg| tg.image.width >= 6 && tg.image.height >= 6);
+    let mut gpu = crate::device::Runner::new(fits);
     let mut loss = 0.0;
     let has_depth = data.targets[0].depth.is_some();
     while t.iter < cfg.iterations {
         let ti = t.next_target(data.targets.len());
         let deformed = t.iter >= coarse;
         let tg = &data.targets[ti];
-        let on_device = resident.is_some() && crate::device::supports(&t, cfg, deformed, has_depth, scene.frames());
-        if on_device {
-            if dev.is_none() {
-                let images: Vec<&[f32]> = data.targets.iter().map(|tg| tg.image.data.as_slice()).collect();
-                dev = Some(crate::device::Session::start(resident.clone().expect("checked above"), &t, &images).map_err(fail)?);
-            }
-            let d = dev.as_mut().expect("opened above");
-            let cam = &scene.cameras[tg.cam];
-            d.step(&mut t, cfg, cam, (tg.cam, &data.rays[tg.cam]), ti).map_err(fail)?;
-            pending.push(cam.width * cam.height);
-            t.device_steps += 1;
-        } else {
-            if let Some(d) = dev.take() {
-                // The steps since the last read-back: a loss that is no longer finite stops
-                // the run here as it would have there.
-                if t.take_device_losses(d, cfg, &mut pending).map_err(fail)?.iter().any(|l| !l.is_finite()) {
-                    return Err(Error::new(
-                        scene.root(),
-                        format!("training stopped at iteration {}: the loss is not finite (diverged; lower the learning rates)", t.iter),
-                    ));
-                }
-            }
-            loss = t.view_step(scene, &data, tg, deformed, &mut dc);
+        let can = crate::device::supports(&t, cfg, deformed, has_depth, scene.frames());
+        let images = || data.targets.iter().map(|tg| tg.image.data.as_slice()).collect::<Vec<_>>();
+        match gpu.step(&mut t, cfg, can, (&scene.cameras[tg.cam], tg.cam, &data.rays[tg.cam]), ti, images) {
+            Ok(true) => {}
+            Ok(false) => loss = t.view_step(scene, &data, tg, deformed, &mut dc),
+            // A loss of the device's last steps that is no longer finite: stopped below.
+            Err(bad) => loss = bad,
         }
         t.iter += 1;
         let last = t.iter == cfg.iterations;
@@ -419,19 +396,8 @@ pub fn train_observed(
         // On the device: the losses every 10 steps; the whole state whenever the host reads or
         // changes it (density control, a reset, a checkpoint, `observe`, every 100 steps, the end).
         let sync = last || density || reset || save || observe(t.iter) || t.iter.is_multiple_of(100);
-        if let Some(d) = dev.as_mut() {
-            if t.iter.is_multiple_of(10) || sync {
-                let ls = d.losses(cfg, &pending).map_err(fail)?;
-                pending.clear();
-                if let Some(bad) = ls.iter().find(|l| !l.is_finite()) {
-                    loss = *bad;
-                } else if let Some(&l) = ls.last() {
-                    loss = l;
-                }
-            }
-            if sync && loss.is_finite() {
-                d.download(&mut t).map_err(fail)?;
-            }
+        if let Some(l) = gpu.after_step(&mut t, cfg, sync) {
+            loss = l;
         }
         // A loss or (checked every 100 iterations and at the end) a parameter that is no
         // longer finite stops the run: nothing after it could be saved.
@@ -454,9 +420,8 @@ pub fn train_observed(
         if reset {
             density::reset_opacity(&mut t.gauss, &mut t.adam, 0.01);
         }
-        if let Some(d) = dev.as_mut().filter(|_| density || reset) {
-            t.ensure_adam_state();
-            d.reload(&t).map_err(fail)?;
+        if density || reset {
+            gpu.reload(&mut t);
         }
         if save {
             checkpoint(&t);
@@ -494,19 +459,6 @@ impl Trainer {
         lens.extend(d.mlp.tensors(&g.mlp).iter().map(|t| t.0.len()));
         self.adam.m = lens.iter().map(|&l| vec![0.0; l]).collect();
         self.adam.v = self.adam.m.clone();
-    }
-
-    /// Reads back a device session's pending losses and state, ending it; the losses.
-    fn take_device_losses(
-        &mut self,
-        mut d: crate::device::Session,
-        cfg: &TrainConfig,
-        pending: &mut Vec<usize>,
-    ) -> Result<Vec<f64>, String> {
-        let ls = d.losses(cfg, pending)?;
-        pending.clear();
-        d.download(self)?;
-        Ok(ls)
     }
 
     /// The next training view of a shuffled epoch.

@@ -246,3 +246,123 @@ fn packed_moments(t: &Trainer, which: usize) -> Vec<f32> {
     }
     out
 }
+
+/// The device side of a training run (`train`): the resident kernels when the process has a
+/// GPU, the session while steps run there, the pixel counts of the steps whose losses are
+/// still on the device. A device error is said once and the run goes on on the CPU path from
+/// the host's state (the last one brought down: at most 100 steps back).
+pub struct Runner {
+    resident: Option<Arc<Resident>>,
+    session: Option<Session>,
+    pending: Vec<usize>,
+}
+
+impl Runner {
+    /// `fits`: the training images are large enough for the device's SSIM filter (6 pixels).
+    pub fn new(fits: bool) -> Runner {
+        let resident = uf_splat::fast::gpu::current().filter(|_| fits).and_then(|r| match Resident::new(r) {
+            Ok(r) => Some(Arc::new(r)),
+            Err(e) => {
+                eprintln!("warning: GPU: {e}; Stage 2 steps run on the CPU path");
+                None
+            }
+        });
+        Runner { resident, session: None, pending: Vec::new() }
+    }
+
+    fn give_up(&mut self, t: &Trainer, e: String) {
+        eprintln!("warning: GPU: {e}; training goes on on the CPU path from the state of a step at most 100 before iteration {}", t.iter);
+        (self.resident, self.session) = (None, None);
+        self.pending.clear();
+    }
+
+    /// Takes the step on target `ti` on the device when `can` (`supports`) and a device is
+    /// open; returns whether it did. A step it does not take finds the state on the host
+    /// (an open session is read back and closed first; a loss read back then that is no
+    /// longer finite is the error, and the run stops as on the CPU). `view`: the camera, its
+    /// index and its pixel rays; `images`: every target's image, for a session's start.
+    pub fn step<'a>(
+        &mut self,
+        t: &mut Trainer,
+        cfg: &TrainConfig,
+        can: bool,
+        (cam, ci, rays): (&uf_geom::Camera, usize, &[uf_geom::DVec3]),
+        ti: usize,
+        images: impl FnOnce() -> Vec<&'a [f32]>,
+    ) -> Result<bool, f64> {
+        let Some(res) = self.resident.clone() else { return Ok(false) };
+        if !can {
+            if let Some(mut s) = self.session.take() {
+                // Before the host takes over: the pending losses (a non-finite one stops the
+                // run at the next check, as on the CPU) and the state.
+                let r = s.losses(cfg, &self.pending).and_then(|ls| s.download(t).map(|()| ls));
+                self.pending.clear();
+                match r {
+                    Ok(ls) => {
+                        if let Some(&bad) = ls.iter().find(|l| !l.is_finite()) {
+                            return Err(bad);
+                        }
+                    }
+                    Err(e) => self.give_up(t, e),
+                }
+            }
+            return Ok(false);
+        }
+        if self.session.is_none() {
+            match Session::start(res, t, &images()) {
+                Ok(s) => self.session = Some(s),
+                Err(e) => {
+                    self.give_up(t, e);
+                    return Ok(false);
+                }
+            }
+        }
+        let s = self.session.as_mut().expect("opened above");
+        match s.step(t, cfg, cam, (ci, rays), ti) {
+            Ok(()) => {
+                self.pending.push(cam.width * cam.height);
+                t.device_steps += 1;
+                Ok(true)
+            }
+            Err(e) => {
+                self.give_up(t, e);
+                Ok(false)
+            }
+        }
+    }
+
+    /// After a step (`t.iter` counts it): the losses every 10 steps and at `sync`, and at
+    /// `sync` (the host reads or changes the state next) the state; the latest loss read.
+    pub fn after_step(&mut self, t: &mut Trainer, cfg: &TrainConfig, sync: bool) -> Option<f64> {
+        let s = self.session.as_mut()?;
+        if !(t.iter.is_multiple_of(10) || sync) {
+            return None;
+        }
+        let r = s.losses(cfg, &self.pending);
+        self.pending.clear();
+        let ls = match r {
+            Ok(ls) => ls,
+            Err(e) => {
+                self.give_up(t, e);
+                return None;
+            }
+        };
+        let loss = ls.iter().copied().find(|l| !l.is_finite()).or(ls.last().copied());
+        if sync && loss.is_none_or(f64::is_finite) {
+            if let Err(e) = s.download(t) {
+                self.give_up(t, e);
+            }
+        }
+        loss
+    }
+
+    /// The host changed the state (density control, an opacity reset): up to the device.
+    pub fn reload(&mut self, t: &mut Trainer) {
+        if let Some(s) = self.session.as_mut() {
+            t.ensure_adam_state();
+            if let Err(e) = s.reload(t) {
+                self.give_up(t, e);
+            }
+        }
+    }
+}
