@@ -1,16 +1,16 @@
 //! Stage 2's step resident on a GPU (issue 22): the model, its Adam moments and the density
 //! statistics stay on the device across iterations; per step the view is set up, rendered,
 //! scored and differentiated there (`uf_splat::fast::gpu::resident`), the photometric loss
-//! ((1 - lambda) L1 + lambda D-SSIM, `loss::photometric_into`) runs as WGSL kernels, and
-//! Adam updates the packed model in place. Only the pair count (a scalar the pair buffers are
+//! ((1 - lambda) L1 + lambda D-SSIM, `loss::photometric_into`) and 2DGS normal consistency
+//! run as WGSL kernels (`losses`), and Adam updates the packed model in place. Only the pair count (a scalar the pair buffers are
 //! sized by) and, every `LOSS_RING` steps, the loss values come back. Density control,
 //! opacity resets and checkpoints run on the host between steps: the state comes down
 //! (`Session::download`), the CPU code does what it does, and goes back up.
 //!
 //! What runs here: a static model (one frame, or every splat alive and undeformed) trained
-//! on the photometric loss over a fixed background. Anything else in a step (the deformation
-//! stage, depth supervision, the normal terms, random backgrounds) hands the run back to the
-//! CPU path from that step on (`supports`).
+//! on those two losses over a fixed background. Anything else in a step (the deformation
+//! stage, depth supervision and its normal priors, distortion, random backgrounds) hands the
+//! run back to the CPU path from that step on (`supports`); so does a device error (`Runner`).
 
 use crate::config::TrainConfig;
 use crate::train::Trainer;
