@@ -5,8 +5,9 @@
 //! comes back as the CPU path's `TileState`s, so maps, loss gradients and the per-splat
 //! reduction are shared code; each splat's per-tile gradient is summed over the tile's pixels
 //! by a fixed tree, so results do not depend on scheduling.
-//! `resident` keeps the model on the device and sets each view up there (projection,
-//! binning, sort); the training step still uploads each view's splats and reads its state back.
+//! On this path each view uploads its splats and reads its state back; `resident` keeps the
+//! model on the device and runs each view's set-up (projection, binning, sort), the maps and
+//! the backward's per-splat work there too (what `uf_recon::device` trains on).
 
 use super::backward::{PairGrad, TileGrad, G};
 use super::forward::TileState;

@@ -4,8 +4,11 @@
 //! tile count; a stable radix sort orders the splats by depth; their counts, scanned in that
 //! order, place each splat's pairs; `emit` writes them; a stable sort by tile leaves each
 //! tile's splats front to back with ties by index (`cull::bin`'s order), and `tile_ranges`
-//! cuts the list into tiles. The one read-back is the pair count, a scalar the pair buffers
-//! are sized by.
+//! cuts the list into tiles. `Resident::forward` runs the forward kernel and forms the
+//! render's maps; `Resident::backward` takes the maps' loss gradients through the backward
+//! kernel, sums each splat's pairs in tile order and runs the projection's backward into the
+//! packed model's layout, with the view's density statistics. The one read-back is the pair
+//! count, a scalar the pair buffers are sized by.
 
 use super::Raster;
 use crate::gaussians::Gaussians;
