@@ -9,10 +9,27 @@ fn metrics(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
 }
 
+/// Whether a GPU adapter opens (lavapipe in CI); says why the test is skipped when none does.
+fn adapter() -> bool {
+    match uf_gpu::open(uf_gpu::Choice::Gpu) {
+        Ok(_) => true,
+        Err(e) => {
+            println!("skipped: {e} (install mesa-vulkan-drivers for lavapipe)");
+            false
+        }
+    }
+}
+
+/// A tiny synth scene of `frames` frames in `dir`/scene.
+fn tiny_scene(dir: &std::path::Path, frames: usize) -> String {
+    let scene = dir.join("scene").to_str().unwrap().to_string();
+    run_ok(&["synth", "--preset", "tiny", "--frames", &frames.to_string(), "--out", &scene]);
+    scene
+}
+
 #[test]
 fn train_and_render_on_the_gpu_agree_with_the_cpu() {
-    if let Err(e) = uf_gpu::open(uf_gpu::Choice::Gpu) {
-        println!("skipped: {e} (install mesa-vulkan-drivers for lavapipe)");
+    if !adapter() {
         return;
     }
     let d = tempfile::tempdir().unwrap();
@@ -94,23 +111,19 @@ fn a_static_scene_trains_resident_on_the_gpu_as_on_the_cpu() {
     // views), which bring the state to the host and back. The device steps in f32 what the
     // CPU steps in f64; over 40 steps the two models agree to 2e-5 dB (measured) and keep
     // the same splat counts, so the bounds are 0.01 dB and equal counts.
-    if let Err(e) = uf_gpu::open(uf_gpu::Choice::Gpu) {
-        println!("skipped: {e} (install mesa-vulkan-drivers for lavapipe)");
+    if !adapter() {
         return;
     }
     let d = tempfile::tempdir().unwrap();
-    let scene = d.path().join("scene");
-    let s = scene.to_str().unwrap();
-    run_ok(&["synth", "--preset", "tiny", "--frames", "1", "--out", s]);
-    let (a, b) = train_on_both(d.path(), s, 40);
+    let s = tiny_scene(d.path(), 1);
+    let (a, b) = train_on_both(d.path(), &s, 40);
     assert_eq!(b["device_steps"].as_u64(), Some(40));
     assert!(a["density_rounds"].as_array().unwrap().len() >= 5);
 }
 
 #[test]
 fn bench_field_times_the_device_step_beside_the_cpu() {
-    if let Err(e) = uf_gpu::open(uf_gpu::Choice::Gpu) {
-        println!("skipped: {e} (install mesa-vulkan-drivers for lavapipe)");
+    if !adapter() {
         return;
     }
     let out = run_ok(&["--device", "gpu", "bench", "field", "--points", "1024", "--steps", "1", "--no-peer"]);
@@ -123,8 +136,7 @@ fn bench_field_times_the_device_step_beside_the_cpu() {
 
 #[test]
 fn align_on_the_gpu_agrees_with_the_cpu() {
-    if let Err(e) = uf_gpu::open(uf_gpu::Choice::Gpu) {
-        println!("skipped: {e} (install mesa-vulkan-drivers for lavapipe)");
+    if !adapter() {
         return;
     }
     // The same Stage 1 run on the device (f32 losses and Adam moments, device-ordered
