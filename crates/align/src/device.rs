@@ -227,7 +227,7 @@ impl DeviceRun {
                 gpu.dispatch(
                     &self.fit,
                     &[&q, s.acts.output(), &self.geo[ci], sums.buffer(), &th.value, &th.grad, &s.dout],
-                    FieldKernels::groups(s.n)?,
+                    uf_gpu::groups(s.n)?,
                 );
                 fld.mlp.backward_with(&s.acts, &s.feat, &s.dout, Some(&s.dfeat))?;
                 fld.grid.backward(&self.uv[v], &s.dfeat, s.n)?;
@@ -430,7 +430,7 @@ mod tests {
         let dout = gpu.upload("dout", &other).unwrap();
         let bo = gpu.upload("out", &out).unwrap();
         let bg = gpu.upload("geo", &geo).unwrap();
-        gpu.dispatch(&kernel, &[&q, &bo, &bg, sums.buffer(), &tv, &tg, &dout], FieldKernels::groups(n).unwrap());
+        gpu.dispatch(&kernel, &[&q, &bo, &bg, sums.buffer(), &tv, &tg, &dout], uf_gpu::groups(n).unwrap());
         let [dev_gt, dev_dout] = [&tg, &dout].map(|b| gpu.read::<f32>(b, n).unwrap());
         let loss = sums.values(&k).unwrap();
         let eps = f32::EPSILON as f64;

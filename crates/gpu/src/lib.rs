@@ -10,6 +10,47 @@ use std::sync::Arc;
 pub mod sort;
 pub use sort::Sorter;
 
+/// Invocations per workgroup of the one-dimensional kernels (`@workgroup_size(64)`).
+pub const GROUP: usize = 64;
+
+/// `n` as a kernel's 32-bit size or index word, refused beyond.
+pub fn word(n: usize) -> Result<u32, String> {
+    u32::try_from(n).map_err(|_| format!("size {n} is beyond the device kernels' 32-bit indices"))
+}
+
+/// Workgroups of `GROUP` invocations for `items`, refused where an invocation's index would
+/// not fit 32 bits.
+pub fn groups(items: usize) -> Result<u32, String> {
+    if items > u32::MAX as usize - GROUP {
+        return Err(format!("{items} work items are beyond the device kernels' 32-bit indices"));
+    }
+    Ok(items.div_ceil(GROUP) as u32)
+}
+
+/// The f32 bits of `x`, as the kernels' parameter words carry floats.
+pub fn bits(x: f64) -> u32 {
+    (x as f32).to_bits()
+}
+
+/// WGSL: an f32 addition by compare-and-swap into binding `b`, called as `{name}_add(i, v)`
+/// (WGSL has no float atomics).
+pub fn cas_add(name: &str, b: u32) -> String {
+    format!(
+        "@group(0) @binding({b}) var<storage, read_write> {name}: array<atomic<u32>>;
+fn {name}_add(i: u32, v: f32) {{
+    var old = atomicLoad(&{name}[i]);
+    loop {{
+        let r = atomicCompareExchangeWeak(&{name}[i], old, bitcast<u32>(bitcast<f32>(old) + v));
+        if r.exchanged {{
+            break;
+        }}
+        old = r.old_value;
+    }}
+}}
+"
+    )
+}
+
 /// Which device a command runs on (`--device`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Choice {

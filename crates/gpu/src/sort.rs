@@ -2,7 +2,7 @@
 //! sum of u32 words and a stable least-significant-digit radix sort of (u32 key, u32 value)
 //! pairs, 4 bits per pass. Both are deterministic: no atomics decide where anything goes.
 
-use crate::{Gpu, Kernel};
+use crate::{word, Gpu, Kernel};
 
 /// Words a scan block covers (`scan.wgsl`: 256 invocations x 4).
 const SCAN_BLOCK: usize = 1024;
@@ -15,10 +15,6 @@ pub struct Sorter {
     scan_add: Kernel,
     hist: Kernel,
     scatter: Kernel,
-}
-
-fn words(n: usize) -> Result<u32, String> {
-    u32::try_from(n).map_err(|_| format!("{n} elements are beyond the device's 32-bit indices"))
 }
 
 impl Sorter {
@@ -39,12 +35,12 @@ impl Sorter {
             return Ok(());
         }
         let blocks = n.div_ceil(SCAN_BLOCK);
-        let params = gpu.upload("scan params", &[words(n)?, words(blocks)?])?;
+        let params = gpu.upload("scan params", &[word(n)?, word(blocks)?])?;
         let sums = gpu.zeros("scan sums", blocks)?;
-        gpu.dispatch(&self.scan_block, &[&params, data, &sums], words(blocks)?);
+        gpu.dispatch(&self.scan_block, &[&params, data, &sums], word(blocks)?);
         if blocks > 1 {
             self.scan(gpu, &sums, blocks)?;
-            gpu.dispatch(&self.scan_add, &[&params, data, &sums], words(blocks)?);
+            gpu.dispatch(&self.scan_add, &[&params, data, &sums], word(blocks)?);
         }
         Ok(())
     }
@@ -68,10 +64,10 @@ impl Sorter {
         let (mut k_in, mut v_in) = (keys, vals);
         let (mut k_out, mut v_out) = (gpu.zeros("sorted keys", n)?, gpu.zeros("sorted values", n)?);
         for shift in (0..bits).step_by(4) {
-            let params = gpu.upload("radix params", &[words(n)?, shift, words(blocks)?])?;
-            gpu.dispatch(&self.hist, &[&params, &k_in, &hist], words(blocks)?);
+            let params = gpu.upload("radix params", &[word(n)?, shift, word(blocks)?])?;
+            gpu.dispatch(&self.hist, &[&params, &k_in, &hist], word(blocks)?);
             self.scan(gpu, &hist, 16 * blocks)?;
-            gpu.dispatch(&self.scatter, &[&params, &k_in, &v_in, &hist, &k_out, &v_out], words(blocks)?);
+            gpu.dispatch(&self.scatter, &[&params, &k_in, &v_in, &hist, &k_out, &v_out], word(blocks)?);
             std::mem::swap(&mut k_in, &mut k_out);
             std::mem::swap(&mut v_in, &mut v_out);
         }

@@ -12,9 +12,9 @@ use crate::losses::structure::StructWeights;
 use crate::losses::ViewGeom;
 use glam::{DVec2, DVec3};
 use std::sync::Arc;
-use uf_field::gpu::{FieldKernels, LossSlots, LOSS_SUM_WGSL};
+use uf_field::gpu::{LossSlots, LOSS_SUM_WGSL};
 use uf_geom::sampling::Bilinear;
-use uf_gpu::{Gpu, Kernel};
+use uf_gpu::{bits, cas_add, word, Gpu, Kernel};
 
 #[cfg(test)]
 mod tests;
@@ -22,33 +22,6 @@ mod tests;
 /// Scratch words per chart: the counts and sums a loss passes between its kernels (the WGSL
 /// names each word) and, from word 16, the median's 256-bucket histogram.
 const SCRATCH: usize = 16 + 256;
-
-/// WGSL: an f32 addition by compare-and-swap into binding `b`, called as `{name}_add(i, v)`
-/// (WGSL has no float atomics).
-fn cas_add(name: &str, b: u32) -> String {
-    format!(
-        "@group(0) @binding({b}) var<storage, read_write> {name}: array<atomic<u32>>;
-fn {name}_add(i: u32, v: f32) {{
-    var old = atomicLoad(&{name}[i]);
-    loop {{
-        let r = atomicCompareExchangeWeak(&{name}[i], old, bitcast<u32>(bitcast<f32>(old) + v));
-        if r.exchanged {{
-            break;
-        }}
-        old = r.old_value;
-    }}
-}}
-"
-    )
-}
-
-fn bits(x: f64) -> u32 {
-    (x as f32).to_bits()
-}
-
-fn word(n: usize) -> Result<u32, String> {
-    u32::try_from(n).map_err(|_| format!("size {n} is beyond the device kernels' 32-bit indices"))
-}
 
 struct LossKernels {
     depth: Kernel,
@@ -217,7 +190,7 @@ impl DeviceLosses {
     /// ...), its gradient and scratch zeroed.
     pub fn depth(&self, c: &ChartBuffers, out: &wgpu::Buffer, geo: &wgpu::Buffer, extent: f64) -> Result<(), String> {
         let q = self.q(&[word(c.n)?, bits(extent)])?;
-        self.gpu.dispatch(&self.k.depth, &[&q, out, geo, &c.dep, &c.gd, &c.scr], FieldKernels::groups(c.n.max(SCRATCH))?);
+        self.gpu.dispatch(&self.k.depth, &[&q, out, geo, &c.dep, &c.gd, &c.scr], uf_gpu::groups(c.n.max(SCRATCH))?);
         Ok(())
     }
 
@@ -233,7 +206,7 @@ impl DeviceLosses {
         slot: usize,
     ) -> Result<(), String> {
         let vb = &self.views[v];
-        let g = FieldKernels::groups(c.n)?;
+        let g = uf_gpu::groups(c.n)?;
         let wh = [word(vb.w)?, word(vb.h)?];
         let q = self.q(&wh)?;
         self.gpu.dispatch(&self.k.normals, &[&q, &vb.rays, &c.dep, geo, &c.nrm, &c.scr], g);
@@ -263,7 +236,7 @@ impl DeviceLosses {
             return Ok(());
         }
         let (n, s) = (word(c.n)?, word(slot)?);
-        let g = FieldKernels::groups(c.n)?;
+        let g = uf_gpu::groups(c.n)?;
         let k = &self.k;
         match kind {
             crate::config::SsiKind::MedianMad => {
@@ -323,7 +296,7 @@ impl DeviceLosses {
                 q.extend([cj.fx, cj.fy, cj.cx, cj.cy, weight * norm, w.surface_share, w.max_violation].map(bits));
                 let q = self.q(&q)?;
                 let bufs = [&q, &self.views[k].rays_world, &charts[k].dep, sums.buffer(), &charts[j].dep, &charts[k].gd, &charts[j].gd];
-                self.gpu.dispatch(&self.k.order, &bufs, FieldKernels::groups(charts[k].n)?);
+                self.gpu.dispatch(&self.k.order, &bufs, uf_gpu::groups(charts[k].n)?);
             }
         }
         Ok(())
@@ -349,7 +322,7 @@ impl DeviceLosses {
             let q = self.q(&q)?;
             let (ci, cj) = (charts[s.i], charts[s.j]);
             let bufs = [&q, &s.data, &self.views[s.i].rays_world, sums.buffer(), &ci.dep, &cj.dep, &ci.gd, &cj.gd];
-            self.gpu.dispatch(&self.k.matching, &bufs, FieldKernels::groups(s.count)?);
+            self.gpu.dispatch(&self.k.matching, &bufs, uf_gpu::groups(s.count)?);
         }
         Ok(())
     }
@@ -357,7 +330,7 @@ impl DeviceLosses {
     /// Writes dL/d(field output) of chart `c` into `dout` from the losses' depth gradient.
     pub fn to_output(&self, c: &ChartBuffers, geo: &wgpu::Buffer, dout: &wgpu::Buffer, extent: f64) -> Result<(), String> {
         let q = self.q(&[word(c.n)?, bits(extent)])?;
-        self.gpu.dispatch(&self.k.to_output, &[&q, geo, &c.gd, &c.dep, dout], FieldKernels::groups(c.n)?);
+        self.gpu.dispatch(&self.k.to_output, &[&q, geo, &c.gd, &c.dep, dout], uf_gpu::groups(c.n)?);
         Ok(())
     }
 }

@@ -14,6 +14,7 @@
 use super::*;
 use crate::config::SsiKind;
 use crate::losses::{fd, matching, order, ssi, structure, ViewGeom};
+use uf_field::gpu::FieldKernels;
 
 fn gpu() -> Option<Arc<Gpu>> {
     match uf_gpu::open(uf_gpu::Choice::Gpu) {

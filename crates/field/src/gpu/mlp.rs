@@ -106,11 +106,11 @@ impl DeviceMlp {
                         return Err(format!("frame {frame} out of the ResField's {} frames", c.len / rank));
                     }
                     let q = k.sizes(&[sz, *rank, frame])?;
-                    gpu.dispatch(&k.effective, &[&q, &ly.w.value, &c.value, &m.value, &ly.wt], FieldKernels::groups(sz)?);
+                    gpu.dispatch(&k.effective, &[&q, &ly.w.value, &c.value, &m.value, &ly.wt], uf_gpu::groups(sz)?);
                 }
                 None => {
                     let q = k.sizes(&[sz, 0, 0])?;
-                    gpu.dispatch(&k.effective, &[&q, &ly.w.value, &ly.w.value, &ly.w.value, &ly.wt], FieldKernels::groups(sz)?);
+                    gpu.dispatch(&k.effective, &[&q, &ly.w.value, &ly.w.value, &ly.w.value, &ly.wt], uf_gpu::groups(sz)?);
                 }
             }
         }
@@ -127,7 +127,7 @@ impl DeviceMlp {
         for (l, ly) in self.layers.iter().enumerate() {
             let q = k.sizes(&[n, ly.fi, ly.fo, (l + 1 < nl) as usize])?;
             let inp = if l == 0 { x } else { &a.acts[l - 1] };
-            gpu.dispatch(&k.dense, &[&q, inp, &ly.wt, &ly.b.value, &a.acts[l]], FieldKernels::groups(n * ly.fo)?);
+            gpu.dispatch(&k.dense, &[&q, inp, &ly.wt, &ly.b.value, &a.acts[l]], uf_gpu::groups(n * ly.fo)?);
         }
         Ok(&a.acts[nl - 1])
     }
@@ -146,11 +146,11 @@ impl DeviceMlp {
             let d = if l + 1 == nl { dy } else { &a.delta[(nl - 2 - l) % 2] };
             let inp = if l == 0 { x } else { &a.acts[l - 1] };
             let q = k.sizes(&[n, ly.fi, ly.fo])?;
-            gpu.dispatch(&k.weight_grad, &[&q, d, inp, &ly.dwt, &ly.w.grad, &ly.b.grad], FieldKernels::groups(ly.fo * (ly.fi + 1))?);
+            gpu.dispatch(&k.weight_grad, &[&q, d, inp, &ly.dwt, &ly.w.grad, &ly.b.grad], uf_gpu::groups(ly.fo * (ly.fi + 1))?);
             if let Some((rank, c, m)) = &ly.res {
                 let sz = ly.fi * ly.fo;
                 let q = k.sizes(&[sz, *rank, a.frame])?;
-                gpu.dispatch(&k.res_grad, &[&q, &ly.dwt, &c.value, &m.value, &c.grad, &m.grad], FieldKernels::groups(sz + rank)?);
+                gpu.dispatch(&k.res_grad, &[&q, &ly.dwt, &c.value, &m.value, &c.grad, &m.grad], uf_gpu::groups(sz + rank)?);
             }
             let out = match (l, dx) {
                 (0, None) => break,
@@ -160,7 +160,7 @@ impl DeviceMlp {
             // Below the first layer the input is a ReLU output: the gradient passes where it
             // was positive.
             let q = k.sizes(&[n, ly.fi, ly.fo, (l > 0) as usize])?;
-            gpu.dispatch(&k.input_grad, &[&q, d, &ly.wt, inp, out], FieldKernels::groups(n * ly.fi)?);
+            gpu.dispatch(&k.input_grad, &[&q, d, &ly.wt, inp, out], uf_gpu::groups(n * ly.fi)?);
         }
         Ok(())
     }

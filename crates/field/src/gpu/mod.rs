@@ -14,9 +14,6 @@ use crate::grid::{Grid1D, MultiGrid2D};
 use std::sync::Arc;
 use uf_gpu::{Gpu, Kernel};
 
-/// Invocations per workgroup of every kernel here (`@workgroup_size(64)`).
-const GROUP: usize = 64;
-
 mod mlp;
 pub use mlp::{Activations, DeviceMlp};
 
@@ -82,14 +79,6 @@ impl FieldKernels {
         })
     }
 
-    /// Workgroups for `items` invocations, refused beyond 32-bit ids.
-    pub fn groups(items: usize) -> Result<u32, String> {
-        if items > u32::MAX as usize - GROUP {
-            return Err(format!("{items} work items are beyond the device kernels' 32-bit indices"));
-        }
-        Ok(items.div_ceil(GROUP) as u32)
-    }
-
     /// A small buffer of sizes for one dispatch.
     fn sizes(&self, q: &[usize]) -> Result<wgpu::Buffer, String> {
         let q: Vec<u32> =
@@ -153,7 +142,7 @@ impl Tensor {
             self.len as u32,
         ];
         let kb = k.gpu.upload("adam constants", &kv)?;
-        k.gpu.dispatch(&k.adam, &[&kb, &self.grad, &self.m, &self.v, &self.value], FieldKernels::groups(self.len)?);
+        k.gpu.dispatch(&k.adam, &[&kb, &self.grad, &self.m, &self.v, &self.value], uf_gpu::groups(self.len)?);
         Ok(())
     }
 }
@@ -203,7 +192,7 @@ impl DeviceGrid {
     }
 
     fn shape_for(&self, points: usize) -> Result<(wgpu::Buffer, u32), String> {
-        let groups = FieldKernels::groups(points.saturating_mul(self.levels))?;
+        let groups = uf_gpu::groups(points.saturating_mul(self.levels))?;
         let mut s = self.shape.clone();
         s[2] = points as u32;
         Ok((self.k.gpu.upload("grid shape", &s)?, groups))
@@ -255,7 +244,7 @@ impl DeviceZGrid {
     }
 
     fn shape_for(&self, points: usize) -> Result<(wgpu::Buffer, u32), String> {
-        Ok((self.k.sizes(&[self.n, self.c, points])?, FieldKernels::groups(points)?))
+        Ok((self.k.sizes(&[self.n, self.c, points])?, uf_gpu::groups(points)?))
     }
 
     /// Adds the features at `u` (points values in [0, 1]) into `out` (points x c).

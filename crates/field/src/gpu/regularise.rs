@@ -38,7 +38,7 @@ impl FieldKernels {
             return Err(format!("loss slot {slot} of {}", loss.slots));
         }
         // `groups` refuses lengths beyond 32 bits; c, bins <= len and slot < slots follow.
-        let groups = FieldKernels::groups(t.len)?;
+        let groups = uf_gpu::groups(t.len)?;
         let words = [shape[0] as u32, shape[1] as u32, shape[2] as u32, (w as f32).to_bits(), slot as u32];
         let q = self.gpu.upload("regulariser sizes", &words)?;
         self.gpu.dispatch(k, &[&q, &t.value, &t.grad, &loss.buf], groups);

@@ -89,7 +89,7 @@ impl DeviceField {
             self.zgrid.forward_add(&b.u, b.n, &b.feat)?;
             let y = self.mlp.forward(&b.feat, b.n, b.frame)?;
             let q = self.k.gpu.upload("l2 sizes", &[b.n as u32, scale.to_bits()])?;
-            self.k.gpu.dispatch(&self.l2, &[&q, y, &b.target, &b.dy], FieldKernels::groups(b.n)?);
+            self.k.gpu.dispatch(&self.l2, &[&q, y, &b.target, &b.dy], uf_gpu::groups(b.n)?);
             self.mlp.backward(&b.feat, &b.dy, Some(&b.dfeat))?;
             self.grid.backward(&b.uv, &b.dfeat, b.n)?;
             self.zgrid.backward(&b.u, &b.dfeat, b.n)?;

@@ -3,44 +3,31 @@
 //! the gradient) and 2DGS normal consistency (`normals::normal_terms_into`'s consistency
 //! term), each writing its part of the maps' gradient and adding its value into a loss slot.
 
-use super::{bits, groups, word};
-use uf_gpu::{Gpu, Kernel};
+use uf_gpu::{bits, cas_add, groups, word, Gpu, Kernel};
 use uf_splat::fast::gpu::resident::MAP_WORDS;
 
-/// WGSL: an f32 addition by compare-and-swap into the loss slots (binding `b`), and
+/// WGSL: f32 additions into the loss slots (binding `b`, `slots_add`), and
 /// `slot_sum(li, v, i)`: a workgroup's 64 values summed by a fixed tree, then added into
 /// word i (called by every invocation of the workgroup).
 fn slots_add(b: u32) -> String {
-    format!(
-        "@group(0) @binding({b}) var<storage, read_write> slots: array<atomic<u32>>;
-fn slots_add(i: u32, v: f32) {{
-    var old = atomicLoad(&slots[i]);
-    loop {{
-        let r = atomicCompareExchangeWeak(&slots[i], old, bitcast<u32>(bitcast<f32>(old) + v));
-        if r.exchanged {{
-            break;
-        }}
-        old = r.old_value;
-    }}
-}}
-
+    cas_add("slots", b)
+        + "
 var<workgroup> part: array<f32, 64>;
 
-fn slot_sum(li: u32, v: f32, i: u32) {{
+fn slot_sum(li: u32, v: f32, i: u32) {
     part[li] = v;
     workgroupBarrier();
-    for (var k = 32u; k > 0u; k >>= 1u) {{
-        if li < k {{
+    for (var k = 32u; k > 0u; k >>= 1u) {
+        if li < k {
             part[li] += part[li + k];
-        }}
+        }
         workgroupBarrier();
-    }}
-    if li == 0u {{
+    }
+    if li == 0u {
         slots_add(i, part[0]);
-    }}
-}}
+    }
+}
 "
-    )
 }
 
 struct Kernels {

@@ -16,7 +16,7 @@ use crate::config::TrainConfig;
 use crate::train::Trainer;
 use losses::Losses;
 use std::sync::Arc;
-use uf_gpu::{Gpu, Kernel};
+use uf_gpu::{bits, groups, word, Gpu, Kernel};
 use uf_splat::fast::gpu::resident::{DeviceModel, Resident, STRIDE};
 use uf_splat::params;
 
@@ -28,18 +28,6 @@ mod tests;
 pub const LOSS_RING: usize = 10;
 /// Words per loss slot: the L1 sum, the SSIM sum, the normal term (one spare).
 pub(crate) const SLOT: usize = 4;
-
-pub(crate) fn word(n: usize) -> Result<u32, String> {
-    u32::try_from(n).map_err(|_| format!("size {n} is beyond the device kernels' 32-bit indices"))
-}
-
-pub(crate) fn groups(n: usize) -> Result<u32, String> {
-    word(n.div_ceil(64))
-}
-
-pub(crate) fn bits(x: f64) -> u32 {
-    (x as f32).to_bits()
-}
 
 /// Whether the device step computes everything a CPU step would: a static model, no depth
 /// supervision (nor its normal priors), the fixed background.

@@ -15,7 +15,7 @@ use crate::gaussians::Gaussians;
 use crate::project::NEAR;
 use crate::raster::TILE;
 use uf_geom::Camera;
-use uf_gpu::{Gpu, Kernel, Sorter};
+use uf_gpu::{groups, word, Gpu, Kernel, Sorter};
 
 /// Words per splat of the packed model (`setup_common.wgsl`'s STRIDE): mean 3, quat 4,
 /// log-scale 2, opacity 1, SH 16 x 3 ([coefficient][channel]).
@@ -115,15 +115,6 @@ pub struct Resident {
     reduce: Kernel,
     project_backward: Kernel,
     pub sorter: Sorter,
-}
-
-fn word(n: usize) -> Result<u32, String> {
-    u32::try_from(n).map_err(|_| format!("size {n} is beyond the device kernels' 32-bit indices"))
-}
-
-/// Workgroups of 64 invocations for `n` items.
-fn groups(n: usize) -> Result<u32, String> {
-    word(n.div_ceil(64))
 }
 
 impl Resident {
