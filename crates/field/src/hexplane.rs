@@ -20,7 +20,8 @@ pub struct HexPlane<T> {
     pub res: Vec<(usize, usize)>,
     /// Scale by scale, plane by plane, each h x w x c.
     pub data: Vec<T>,
-    offsets: Vec<[(usize, usize, usize); 6]>,
+    /// Per scale and plane: (offset into `data`, width, height).
+    pub(crate) offsets: Vec<[(usize, usize, usize); 6]>,
 }
 
 impl<T: Real> HexPlane<T> {

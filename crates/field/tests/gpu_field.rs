@@ -243,3 +243,46 @@ fn a_whole_field_step_on_the_device_trains_as_the_cpu_does() {
     }
     assert!(gpu_loss[29] < 0.5 * gpu_loss[0], "the device step does not train: {gpu_loss:?}");
 }
+
+/// The deformation field's encoding on the device. Tolerances: a bilinear value differs from
+/// the CPU's (fractions in f64) by up to 2 x 2 W eps of the values (W <= 33 here, as in the
+/// grid test), and a feature is a product of six of them, so 6 x that relative to the
+/// largest; a gradient term carries the same relative error, summed in device order (1e-6),
+/// and dL/d(coords) is the slope (v1 - v0)(W - 1), whose own rounding is another W eps.
+#[test]
+fn hexplane_forward_and_backward_match_the_cpu() {
+    let Some(k) = kernels() else { return };
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(8);
+    let mut hp = uf_field::HexPlane::<f32>::new(5, &[(17, 9), (33, 9)], &mut rng);
+    for v in hp.data.iter_mut() {
+        *v += rng.gen_range(-0.3f32..0.3);
+    }
+    let n = 3_000;
+    // Inside the box and a little outside (clamped: no coordinate gradient along that axis).
+    let coords: Vec<f32> =
+        (0..4 * n).map(|i| if i % 4 == 3 { rng.gen_range(0.0f32..1.0) } else { rng.gen_range(-0.05f32..1.05) }).collect();
+    let no = hp.n_out();
+    let dev = uf_field::gpu::DeviceHexPlane::new(k.clone(), &hp).unwrap();
+    let gpu = &k.gpu;
+    let (cb, ob) = (gpu.upload("coords", &coords).unwrap(), gpu.zeros("feat", n * no).unwrap());
+    dev.forward(&cb, n, &ob).unwrap();
+    let got: Vec<f32> = gpu.read(&ob, n * no).unwrap();
+    let mut want = vec![0.0f32; n * no];
+    hp.forward(&coords, &mut want);
+    let eps = 33.0 * f32::EPSILON;
+    close("features", &got, &want, 6.0 * 4.0 * eps + 1e-6);
+
+    let dout: Vec<f32> = (0..n * no).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
+    let (db, dcb) = (gpu.upload("dout", &dout).unwrap(), gpu.zeros("dcoords", 4 * n).unwrap());
+    dev.backward(&cb, &db, n, &dcb).unwrap();
+    let g_gpu: Vec<f32> = gpu.read(&dev.data.grad, hp.data.len()).unwrap();
+    let dc_gpu: Vec<f32> = gpu.read(&dcb, 4 * n).unwrap();
+    let mut g_cpu = vec![0.0f32; hp.data.len()];
+    let mut dc_cpu = vec![0.0f32; 4 * n];
+    hp.backward(&coords, &dout, &mut g_cpu, Some(&mut dc_cpu));
+    close("plane gradient", &g_gpu, &g_cpu, 6.0 * 4.0 * eps + 1e-6);
+    close("coordinate gradient", &dc_gpu, &dc_cpu, 6.0 * 4.0 * eps + eps + 1e-6);
+    assert!(g_cpu.iter().filter(|v| **v != 0.0).count() > hp.data.len() / 2, "the points touch most cells");
+    let clamped = (0..4 * n).filter(|&i| i % 4 < 3 && !(0.0..=1.0).contains(&coords[i])).collect::<Vec<_>>();
+    assert!(!clamped.is_empty() && clamped.iter().all(|&i| dc_gpu[i] == 0.0), "no gradient along a clamped axis");
+}

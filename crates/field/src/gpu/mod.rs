@@ -23,6 +23,9 @@ pub use step::DeviceField;
 mod regularise;
 pub use regularise::LossSlots;
 
+mod hexplane;
+pub use hexplane::DeviceHexPlane;
+
 /// WGSL of a loss value summed on the device into word `slot` of binding 3
 /// (`reduce_into(lid, x, slot)`), for kernels elsewhere that report a loss (uf_align's L_fit).
 pub const LOSS_SUM_WGSL: &str = concat!(include_str!("atomic_add.wgsl"), "\n", include_str!("reduce.wgsl"));
@@ -42,6 +45,8 @@ pub struct FieldKernels {
     res_grad: Kernel,
     reg_l2: Kernel,
     reg_tv: Kernel,
+    hex_forward: Kernel,
+    hex_backward: Kernel,
 }
 
 impl FieldKernels {
@@ -50,7 +55,8 @@ impl FieldKernels {
         let forward = gpu.kernel("grid forward", &format!("{common}\n{}", include_str!("grid_forward.wgsl")), "main")?;
         let atomic = include_str!("atomic_add.wgsl");
         let backward = gpu.kernel("grid backward", &format!("{common}\n{atomic}\n{}", include_str!("grid_backward.wgsl")), "main")?;
-        let z = include_str!("zgrid.wgsl");
+        let tap = include_str!("linear_tap.wgsl");
+        let z = format!("{tap}\n{}", include_str!("zgrid.wgsl"));
         let zforward = gpu.kernel("depth grid forward", &format!("{z}\n{}", include_str!("zgrid_forward.wgsl")), "main")?;
         let zbackward = gpu.kernel("depth grid backward", &format!("{z}\n{atomic}\n{}", include_str!("zgrid_backward.wgsl")), "main")?;
         let adam = gpu.kernel("adam", include_str!("adam.wgsl"), "main")?;
@@ -62,6 +68,13 @@ impl FieldKernels {
         let reg = format!("{}\n{LOSS_SUM_WGSL}", include_str!("regularise.wgsl"));
         let reg_l2 = gpu.kernel("regulariser l2", &reg, "l2")?;
         let reg_tv = gpu.kernel("regulariser tv", &reg, "tv")?;
+        let hex = format!("{tap}\n{}", include_str!("hexplane.wgsl"));
+        let hex_forward = gpu.kernel("hexplane forward", &format!("{hex}\n{}", include_str!("hexplane_forward.wgsl")), "main")?;
+        let hex_backward = gpu.kernel(
+            "hexplane backward",
+            &format!("{hex}\n{}\n{}", uf_gpu::cas_add("grad", 4), include_str!("hexplane_backward.wgsl")),
+            "main",
+        )?;
         Ok(FieldKernels {
             gpu,
             forward,
@@ -76,6 +89,8 @@ impl FieldKernels {
             res_grad,
             reg_l2,
             reg_tv,
+            hex_forward,
+            hex_backward,
         })
     }
 

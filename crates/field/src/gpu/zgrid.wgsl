@@ -4,31 +4,16 @@
 @group(0) @binding(0) var<storage, read> zshape: array<u32>;
 @group(0) @binding(1) var<storage, read> u: array<f32>;
 
-struct Tap {
-    i0: u32,
-    i1: u32,
-    f: f32,
-}
-
-// `linear_tap`: the two cells and the second's weight.
-fn ztap(u: f32) -> Tap {
-    let n = zshape[0];
-    let x = u * f32(n - 1u);
-    if x <= 0.0 {
-        return Tap(0u, 0u, 0.0);
-    }
-    if x >= f32(n - 1u) {
-        return Tap(n - 1u, n - 1u, 0.0);
-    }
-    let i = u32(floor(x));
-    return Tap(i, i + 1u, x - floor(x));
+// The two cells and the second's weight (`linear_tap.wgsl`).
+fn ztap(u: f32) -> Axis {
+    return linear_tap(u, zshape[0]);
 }
 
 struct ZAt {
     ok: bool,
     c: u32,
     p: u32,
-    t: Tap,
+    t: Axis,
 }
 
 // One invocation per point; ids wrap into y past 65,535 workgroups of 64.
