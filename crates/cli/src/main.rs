@@ -44,13 +44,12 @@ struct Cli {
     cmd: Cmd,
     /// Where the rasteriser's tile kernels run (train, render, eval, export --mesh, bench,
     /// demo): cpu; auto = a hardware GPU adapter when one is present, else the CPU; gpu = any
-    /// adapter, lavapipe included. `train` steps a static model (one frame, or the static
-    /// coarse stage) without depth supervision resident on the device: set-up, render,
-    /// photometric loss, normal consistency, backward and Adam, with only the pair count and
-    /// the losses coming back (uf_recon::device; `device_steps` in metrics.json); its other
-    /// steps upload each view and read it back. `align` runs Stage 1 on the device: fields,
-    /// confidences, every loss and the optimiser, with only loss values coming back per step
-    /// (uf_align::device). `bench field|splat` time the device beside the CPU. The default
+    /// adapter, lavapipe included. `train` takes its steps resident on the device: set-up,
+    /// render, every loss, the deformation field, lifespans, backward and Adam, with only the
+    /// pair count and the losses coming back (uf_recon::device; `device_steps` in
+    /// metrics.json; the f64 rasteriser stays on the CPU). `align` runs Stage 1 on the device:
+    /// fields, confidences, every loss and the optimiser, with only loss values coming back per
+    /// step (uf_align::device). `bench field|splat` time the device beside the CPU. The default
     /// stays cpu until the GPU path has been measured on a GPU.
     #[arg(long, global = true, default_value = "cpu")]
     device: uf_gpu::Choice,

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{rgb, run_ok, trained_tiny};
+use common::{bin, gt_alignment, rgb, run_ok, trained_tiny};
 
 fn metrics(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
@@ -69,30 +69,26 @@ fn train_and_render_on_the_gpu_agree_with_the_cpu() {
     // splats): per-step differences of ~1e-7 relative do not grow into a different model, so
     // the scores agree to 0.01 dB. (Past density rounds a threshold decision can flip and
     // the two runs become different, equally valid trajectories.) Two frames: the static
-    // coarse stage (12 of the 60 steps) runs resident on the device, the deformation stage
-    // hands back to the CPU path.
+    // coarse stage (12 of the 60 steps) and the deformation stage (HexPlane + MLP on the
+    // device) both run resident.
     let (_, b) = train_on_both(d.path(), s, 60);
-    assert_eq!(b["device_steps"].as_u64(), Some(12));
+    assert_eq!(b["device_steps"].as_u64(), Some(60));
 }
 
 /// `train --depth none` of `iters` steps on the CPU and on the GPU; both metrics, checked to
 /// agree on the splat count and within 0.01 dB on the held-out and training views.
 fn train_on_both(dir: &std::path::Path, scene: &str, iters: usize) -> (serde_json::Value, serde_json::Value) {
-    let (tc, tg) = (dir.join("t_cpu"), dir.join("t_gpu"));
+    train_both_with(dir, "none", scene, iters, &["--depth", "none"])
+}
+
+/// `train_on_both` with other training flags (`extra`), into `dir`/`tag`_{cpu,gpu}.
+fn train_both_with(dir: &std::path::Path, tag: &str, scene: &str, iters: usize, extra: &[&str]) -> (serde_json::Value, serde_json::Value) {
+    let (tc, tg) = (dir.join(format!("{tag}_cpu")), dir.join(format!("{tag}_gpu")));
     for (dev, out) in [("cpu", &tc), ("gpu", &tg)] {
-        run_ok(&[
-            "--device",
-            dev,
-            "train",
-            "--scene",
-            scene,
-            "--depth",
-            "none",
-            "--iters",
-            &iters.to_string(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let iters = iters.to_string();
+        let mut args = vec!["--device", dev, "train", "--scene", scene, "--iters", &iters, "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        run_ok(&args);
     }
     let (a, b) = (metrics(&tc), metrics(&tg));
     assert_eq!(a["splats"], b["splats"]);
@@ -119,6 +115,91 @@ fn a_static_scene_trains_resident_on_the_gpu_as_on_the_cpu() {
     let (a, b) = train_on_both(d.path(), &s, 40);
     assert_eq!(b["device_steps"].as_u64(), Some(40));
     assert!(a["density_rounds"].as_array().unwrap().len() >= 5);
+    // And with 2DGS's depth distortion term (its gradient through the resident backward),
+    // strong enough that a device step without it would miss the CPU's figure.
+    let cfg = d.path().join("distortion.toml");
+    std::fs::write(&cfg, "distortion_weight = 20.0\n").unwrap();
+    let (c, e) = train_both_with(d.path(), "distortion", &s, 40, &["--depth", "none", "--config", cfg.to_str().unwrap()]);
+    assert_eq!(e["device_steps"].as_u64(), Some(40));
+    let psnr = |m: &serde_json::Value| m["novel_view"]["psnr"].as_f64().unwrap();
+    println!("PSNR without distortion {} / {}, with {} / {}", psnr(&a), psnr(&b), psnr(&c), psnr(&e));
+    assert!((psnr(&a) - psnr(&c)).abs() > 0.05, "the distortion term changes the model");
+}
+
+#[test]
+fn a_run_on_aligned_depth_trains_resident_on_the_gpu_as_on_the_cpu() {
+    // Three frames with aligned depth and the paper's canonical-time initialisation (no
+    // lifespans): the depth L1 and both normal priors from the first step, the static coarse
+    // stage and the deformation stage all on the device, within 0.01 dB. Without density
+    // control (`densify_until = 0`): from the first round on, a gradient statistic at the
+    // threshold flips between f32 and f64 among the thousands of splats the depth init gives
+    // (measured: 4,428 against 4,429 splats after 40 steps); the density rounds' hand-over is
+    // the static test's. The aligned depth is the ground truth scaled by
+    // 1.03-1.07 across the image: with the exact depth the splats initialised from it render
+    // residuals at the L1's kink, whose sign f32 and f64 then pick differently (measured:
+    // 2e-5 relative loss difference after 10 steps against 7e-7 with the scaled depth).
+    if !adapter() {
+        return;
+    }
+    let d = tempfile::tempdir().unwrap();
+    let s = tiny_scene(d.path(), 3);
+    let al = d.path().join("align");
+    gt_alignment(std::path::Path::new(&s), &al);
+    for cam in std::fs::read_dir(al.join("depth")).unwrap().flatten() {
+        for f in std::fs::read_dir(cam.path()).unwrap().flatten() {
+            let mut z = uf_io::arrays::read_f32_2d(&f.path(), None).unwrap();
+            let w = z.ncols() as f32;
+            z.indexed_iter_mut().for_each(|((_, x), v)| *v *= 1.03 + 0.04 * x as f32 / w);
+            uf_io::arrays::write_f32_2d(&f.path(), &z).unwrap();
+        }
+    }
+    let cfg = d.path().join("no_density.toml");
+    std::fs::write(&cfg, "densify_until = 0\n").unwrap();
+    // The canonical init, then our per-frame surfels (lifespans of sigma 0.6 frames: a frame's
+    // moving parts faded to 0.25 one frame away and left out two frames away, where selective
+    // Adam leaves them as they are).
+    for init in [Some("--canonical-init"), None] {
+        let mut extra = vec!["--depth", al.to_str().unwrap(), "--config", cfg.to_str().unwrap()];
+        extra.extend(init);
+        let (a, b) = train_both_with(d.path(), if init.is_some() { "canonical" } else { "surfels" }, &s, 20, &extra);
+        assert_eq!(b["device_steps"].as_u64(), Some(20));
+        println!("{init:?}: PSNR held out: cpu {} gpu {}", a["novel_view"]["psnr"], b["novel_view"]["psnr"]);
+        let abs_rel = |m: &serde_json::Value| m["novel_view"]["depth_abs_rel"].as_f64().unwrap();
+        let (x, y) = (abs_rel(&a), abs_rel(&b));
+        assert!((x - y).abs() <= 0.01 * x, "depth AbsRel {x} on the CPU, {y} on the GPU");
+    }
+}
+
+#[test]
+fn a_device_error_hands_the_run_to_the_cpu_path() {
+    // A device error (injected by UNIFUSION_GPU_FAULT_AT) is said once, and the run finishes
+    // on the CPU path from the host's last state. In 20 steps density control runs at 3, 6
+    // and 9; injected at iteration 9, right after the last round brought the state down, no
+    // device step is lost: the run ends as the CPU run does, within the 0.01 dB of the other
+    // resident runs. (Over 40 steps, injected at 25, the 7 steps since the round at 18 are
+    // lost: 8.02 dB against 8.41, each step there being worth ~0.06 dB.)
+    if !adapter() {
+        return;
+    }
+    let d = tempfile::tempdir().unwrap();
+    let s = tiny_scene(d.path(), 1);
+    let (cpu, gpu) = (d.path().join("cpu"), d.path().join("gpu"));
+    run_ok(&["--device", "cpu", "train", "--scene", &s, "--depth", "none", "--iters", "20", "--out", cpu.to_str().unwrap()]);
+    let o = bin()
+        .args(["--device", "gpu", "train", "--scene", &s, "--depth", "none", "--iters", "20", "--out", gpu.to_str().unwrap()])
+        .env("UNIFUSION_GPU_FAULT_AT", "9")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let said = err.lines().filter(|l| l.starts_with("warning: GPU:")).collect::<Vec<_>>();
+    assert!(said.len() == 1 && said[0].contains("injected") && said[0].contains("CPU path"), "{err}");
+    let (a, b) = (metrics(&cpu), metrics(&gpu));
+    assert_eq!(b["device_steps"].as_u64(), Some(9));
+    assert_eq!(a["density_rounds"].as_array().unwrap().len(), 3);
+    let (x, y) = (a["novel_view"]["psnr"].as_f64().unwrap(), b["novel_view"]["psnr"].as_f64().unwrap());
+    println!("PSNR: cpu {x}, gpu then cpu {y}");
+    assert!((x - y).abs() < 0.01, "PSNR {x} on the CPU, {y} after the fallback");
 }
 
 #[test]

@@ -131,3 +131,30 @@ fn an_rgba_scene_trains_and_scores_over_the_background_asked_for() {
     let named = eval(&["--background", "black"]);
     assert!((named - recorded).abs() < 1e-9, "--background black {named} vs render.json {recorded}");
 }
+
+#[test]
+fn random_backgrounds_train_resident_on_the_gpu_as_on_the_cpu() {
+    // The device recomposites each target onto the colour the host draws, as the CPU step
+    // does (same draws, same order): 16 steps (before the first density round: 100 views per
+    // epoch) agree within 0.01 dB, as the other resident runs (crates/cli/tests/gpu.rs).
+    if uf_gpu::open(uf_gpu::Choice::Gpu).is_err() {
+        println!("skipped: no GPU adapter (install mesa-vulkan-drivers for lavapipe)");
+        return;
+    }
+    let Some((d, scene)) = lego_50() else { return };
+    let cfg = d.path().join("random.toml");
+    std::fs::write(&cfg, "random_init = 2000\nrandom_background = true\n").unwrap();
+    let mut psnr = Vec::new();
+    for dev in ["cpu", "gpu"] {
+        let out = d.path().join(dev);
+        let (s, c, o) = (scene.to_str().unwrap(), cfg.to_str().unwrap(), out.to_str().unwrap());
+        run_ok(&["--device", dev, "train", "--scene", s, "--depth", "none", "--iters", "16", "--config", c, "--out", o]);
+        let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+        if dev == "gpu" {
+            assert_eq!(m["device_steps"].as_u64(), Some(16));
+        }
+        psnr.push(m["train_views"]["psnr"].as_f64().unwrap());
+    }
+    println!("training views PSNR: cpu {} gpu {}", psnr[0], psnr[1]);
+    assert!((psnr[0] - psnr[1]).abs() < 0.01, "PSNR {} on the CPU, {} on the GPU", psnr[0], psnr[1]);
+}

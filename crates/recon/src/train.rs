@@ -47,7 +47,7 @@ pub struct Trainer {
     /// Steps that ran resident on a GPU (`device`).
     #[serde(default)]
     pub device_steps: usize,
-    extent: f64,
+    pub(crate) extent: f64,
     /// Remaining shuffled training pairs of the current epoch.
     order: Vec<usize>,
     /// Buffers of a step, kept across iterations (not part of a checkpoint).
@@ -102,6 +102,18 @@ struct Target {
     depth: Option<(Vec<f32>, Vec<f32>)>,
     /// World-space normals of the aligned depth (camera-facing).
     normals: Option<Vec<Option<DVec3>>>,
+}
+
+impl Target {
+    /// What the device step needs of the target (`device::Session::start`).
+    fn device(&self) -> crate::device::TargetData<'_> {
+        crate::device::TargetData {
+            image: self.image.data.as_slice(),
+            alpha: self.alpha.as_deref(),
+            depth: self.depth.as_ref().map(|(d, c)| (d.as_slice(), c.as_slice())),
+            normals: self.normals.as_deref(),
+        }
+    }
 }
 
 fn load_depth(dir: &Path, cam: &Camera, f: usize) -> Result<(Vec<f32>, Vec<f32>), Error> {
@@ -375,14 +387,13 @@ pub fn train_observed(
     let fits = data.targets.iter().all(|tg| tg.image.width >= 6 && tg.image.height >= 6);
     let mut gpu = crate::device::Runner::new(fits);
     let mut loss = 0.0;
-    let has_depth = data.targets[0].depth.is_some();
     while t.iter < cfg.iterations {
         let ti = t.next_target(data.targets.len());
         let deformed = t.iter >= coarse;
         let tg = &data.targets[ti];
-        let can = crate::device::supports(&t, cfg, deformed, has_depth, scene.frames());
-        let images = || data.targets.iter().map(|tg| tg.image.data.as_slice()).collect::<Vec<_>>();
-        match gpu.step(&mut t, cfg, can, (&scene.cameras[tg.cam], tg.cam, &data.rays[tg.cam]), ti, images) {
+        let can = crate::device::supports(cfg);
+        let images = || data.targets.iter().map(Target::device).collect::<Vec<_>>();
+        match gpu.step(&mut t, cfg, can, (&scene.cameras[tg.cam], tg.cam, &data.rays[tg.cam]), ti, (tg.frame, deformed), images) {
             Ok(true) => {}
             Ok(false) => loss = t.view_step(scene, &data, tg, deformed, &mut dc),
             // A loss of the device's last steps that is no longer finite: stopped below.

@@ -1,7 +1,9 @@
 // One Adam step over the packed model (`uf_field::adam::span` per column group, the splats'
 // rows of `uf_splat::params::table`): columns past params[1] (SH coefficients above the
 // degree this scene trains) stay as they are. Opacity logits are then capped
-// (`max_opacity_logit`). params: words, optimised columns, then f32 bits: the learning rates
+// (`max_opacity_logit`). Splats whose lifespan factor `fac` is 0 (left out of the step's
+// frame) are not stepped: the CPU's selective Adam. params: words, optimised columns, then
+// f32 bits: the learning rates
 // of groups 0-5 (mean, quat, log-scale, opacity, SH DC, higher SH), beta1, beta2, eps,
 // 1 - beta1^t, 1 - beta2^t, the opacity cap.
 
@@ -10,6 +12,7 @@
 @group(0) @binding(2) var<storage, read_write> m: array<f32>;
 @group(0) @binding(3) var<storage, read_write> v: array<f32>;
 @group(0) @binding(4) var<storage, read_write> model: array<f32>;
+@group(0) @binding(5) var<storage, read> fac: array<f32>;
 
 const STRIDE: u32 = 58u;
 
@@ -24,7 +27,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         return;
     }
     let col = j % STRIDE;
-    if col >= params[1] {
+    if col >= params[1] || fac[j / STRIDE] == 0.0 {
         return;
     }
     var group = 5u;

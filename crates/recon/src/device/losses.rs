@@ -1,7 +1,9 @@
 //! Stage 2's image losses on the device: (1 - lambda) L1 + lambda D-SSIM
 //! (`loss::photometric_into`: 11-tap Gaussian, sigma 1.5, reflect padding, its adjoint for
-//! the gradient) and 2DGS normal consistency (`normals::normal_terms_into`'s consistency
-//! term), each writing its part of the maps' gradient and adding its value into a loss slot.
+//! the gradient), the confidence-weighted depth L1 (`loss::depth_l1_into`), 2DGS's depth
+//! distortion and the normal terms (`normals::normal_terms_into`: 2DGS consistency and the
+//! two aligned-depth normal priors), each writing its part of the maps' gradient and adding
+//! its value into a loss slot.
 
 use uf_gpu::{bits, cas_add, groups, word, Gpu, Kernel};
 use uf_splat::fast::gpu::resident::MAP_WORDS;
@@ -37,6 +39,9 @@ struct Kernels {
     photo_grad: Kernel,
     normal_terms: Kernel,
     normal_back: Kernel,
+    depth_count: Kernel,
+    depth_l1: Kernel,
+    distortion: Kernel,
 }
 
 impl Kernels {
@@ -48,8 +53,17 @@ impl Kernels {
             photo_grad: gpu.kernel("photometric gradient", &format!("{}\n{}", slots_add(5), include_str!("photo_grad.wgsl")), "main")?,
             normal_terms: gpu.kernel("normal consistency", &format!("{}\n{}", slots_add(5), include_str!("normal_terms.wgsl")), "main")?,
             normal_back: gpu.kernel("normal consistency backward", include_str!("normal_back.wgsl"), "main")?,
+            depth_count: gpu.kernel("depth pixels", include_str!("depth_count.wgsl"), "main")?,
+            depth_l1: gpu.kernel("depth l1", &format!("{}\n{}", slots_add(6), include_str!("depth_l1.wgsl")), "main")?,
+            distortion: gpu.kernel("depth distortion", &format!("{}\n{}", slots_add(3), include_str!("distortion.wgsl")), "main")?,
         })
     }
+}
+
+/// A target's prior normals as `normal_terms.wgsl` reads them: 4 words per pixel (the
+/// normal, 1 where it has one, else zeros).
+pub(crate) fn prior_words(normals: &[Option<uf_geom::DVec3>]) -> Vec<f32> {
+    normals.iter().flat_map(|n| n.map_or([0.0; 4], |v| [v.x as f32, v.y as f32, v.z as f32, 1.0])).collect()
 }
 
 /// The loss kernels and the filter's taps.
@@ -88,11 +102,13 @@ impl Losses {
         Ok(dmaps)
     }
 
-    /// 2DGS normal consistency with weight `weight` of a render on a camera with pixel rays
-    /// `rays` (camera space, z = 1, vec3 per pixel) and camera-to-world rotation `rot`: its
-    /// gradient added into `dmaps`, its value into loss slot `slot`.
+    /// The normal terms (`normals::normal_terms_into`) of a render on a camera with pixel
+    /// rays `rays` (camera space, z = 1, vec3 per pixel) and camera-to-world rotation `rot`,
+    /// with weights `wt`; `prior`: the target's prior normals (4 words per pixel: the normal,
+    /// 1 where it has one) and their confidence. Gradient added into `dmaps`, value into loss
+    /// slot `slot`.
     #[allow(clippy::too_many_arguments)]
-    pub fn normal_consistency(
+    pub fn normal_terms(
         &self,
         g: &Gpu,
         (w, h): (usize, usize),
@@ -100,18 +116,68 @@ impl Losses {
         dmaps: &wgpu::Buffer,
         rays: &wgpu::Buffer,
         rot: uf_geom::DMat3,
-        weight: f64,
+        wt: crate::normals::NormalWeights,
+        prior: Option<(&wgpu::Buffer, &wgpu::Buffer)>,
         (slots, slot): (&wgpu::Buffer, u32),
     ) -> Result<(), String> {
         let np = w * h;
         let cols = [rot.x_axis, rot.y_axis, rot.z_axis];
         // Row-major R: row r holds (x_axis[r], y_axis[r], z_axis[r]).
-        let mut words = vec![word(w)?, word(h)?, slot, bits(weight)];
+        let mut words = vec![word(w)?, word(h)?, slot, bits(wt.consistency)];
         words.extend((0..3).flat_map(|r| cols.iter().map(move |c| bits(c[r]))));
+        let (wr, wd) = if prior.is_some() { (wt.rendered_prior, wt.depth_prior) } else { (0.0, 0.0) };
+        words.extend([bits(wr), bits(wd)]);
         let p = g.upload("normal params", &words)?;
         let tangents = g.zeros("normal tangents", 6 * np)?;
-        g.dispatch(&self.k.normal_terms, &[&p, maps, rays, dmaps, &tangents, slots], groups(np)?);
+        // Without a prior the kernel reads neither binding (its weights are 0): one word each.
+        let none;
+        let (pn, pc) = match prior {
+            Some(p) => p,
+            None => {
+                none = g.zeros("no prior", 1)?;
+                (&none, &none)
+            }
+        };
+        g.dispatch(&self.k.normal_terms, &[&p, maps, rays, dmaps, &tangents, slots, pn, pc], groups(np)?);
         g.dispatch(&self.k.normal_back, &[&p, maps, rays, &tangents, dmaps], groups(np)?);
+        Ok(())
+    }
+
+    /// The confidence-weighted depth L1 with weight `weight` (already over the scene extent)
+    /// of a render against `depth` (z per pixel, 0 = none) with confidence `conf`: gradient
+    /// added into `dmaps`, value into word 3 of loss slot `slot`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn depth_l1(
+        &self,
+        g: &Gpu,
+        (w, h): (usize, usize),
+        maps: &wgpu::Buffer,
+        dmaps: &wgpu::Buffer,
+        (depth, conf): (&wgpu::Buffer, &wgpu::Buffer),
+        weight: f64,
+        (slots, slot): (&wgpu::Buffer, u32),
+    ) -> Result<(), String> {
+        let np = w * h;
+        let p = g.upload("depth params", &[word(w)?, word(h)?, slot, bits(weight)])?;
+        let count = g.zeros("depth pixels", 1)?;
+        g.dispatch(&self.k.depth_count, &[&p, maps, depth, &count], groups(np)?);
+        g.dispatch(&self.k.depth_l1, &[&p, maps, depth, conf, &count, dmaps, slots], groups(np)?);
+        Ok(())
+    }
+
+    /// 2DGS's depth distortion with weight `weight`: its gradient written into `dmaps`, its
+    /// value added into word 3 of loss slot `slot`.
+    pub fn distortion(
+        &self,
+        g: &Gpu,
+        (w, h): (usize, usize),
+        maps: &wgpu::Buffer,
+        dmaps: &wgpu::Buffer,
+        weight: f64,
+        (slots, slot): (&wgpu::Buffer, u32),
+    ) -> Result<(), String> {
+        let p = g.upload("distortion params", &[word(w)?, word(h)?, slot, bits(weight)])?;
+        g.dispatch(&self.k.distortion, &[&p, maps, dmaps, slots], groups(w * h)?);
         Ok(())
     }
 

@@ -1,44 +1,66 @@
 //! Stage 2's step resident on a GPU (issue 22): the model, its Adam moments and the density
 //! statistics stay on the device across iterations; per step the view is set up, rendered,
 //! scored and differentiated there (`uf_splat::fast::gpu::resident`), the photometric loss
-//! ((1 - lambda) L1 + lambda D-SSIM, `loss::photometric_into`) and 2DGS normal consistency
-//! run as WGSL kernels (`losses`), and Adam updates the packed model in place. Only the pair count (a scalar the pair buffers are
-//! sized by) and, every `LOSS_RING` steps, the loss values come back. Density control,
-//! opacity resets and checkpoints run on the host between steps: the state comes down
-//! (`Session::download`), the CPU code does what it does, and goes back up.
+//! ((1 - lambda) L1 + lambda D-SSIM, `loss::photometric_into`), the aligned depth's L1 and
+//! the normal terms (2DGS consistency, the aligned depth's normal priors) run as WGSL kernels
+//! (`losses`, with 2DGS's depth distortion), and Adam updates the packed model in place.
+//! Only the pair count (a scalar the pair buffers are sized by) and, every `LOSS_RING` steps,
+//! the loss values come back. Density control, opacity resets and checkpoints run on the
+//! host between steps: the state comes down (`Session::download`), the CPU code does what it
+//! does, and goes back up.
 //!
-//! What runs here: a static model (one frame, or every splat alive and undeformed) trained
-//! on those two losses over a fixed background. Anything else in a step (the deformation
-//! stage, depth supervision and its normal priors, distortion, random backgrounds) hands the
-//! run back to the CPU path from that step on (`supports`); so does a device error (`Runner`).
+//! What runs here: a model static or deformed by the deformation field (`deform`: the fine
+//! stage of a video), with per-splat lifespans (`life*.wgsl`: the per-frame surfels' temporal
+//! opacity, selective Adam over the splats of the step's frame), trained on those losses over
+//! a fixed or a random background (`recomposite.wgsl`, the colours drawn on the host as the
+//! CPU step draws them). A run with the f64 rasteriser stays on the CPU path (`supports`); a
+//! device error hands the run back to it from the host's last state (`Runner`).
 
 use crate::config::TrainConfig;
+use crate::normals::NormalWeights;
 use crate::train::Trainer;
+use deform::DeviceDeform;
 use losses::Losses;
 use std::sync::Arc;
+use uf_field::gpu::AdamStep;
+use uf_field::Schedule;
 use uf_gpu::{bits, groups, word, Gpu, Kernel};
-use uf_splat::fast::gpu::resident::{DeviceModel, Resident, STRIDE};
+use uf_splat::fast::gpu::resident::{DeviceModel, DeviceRender, DeviceView, Resident, STRIDE};
 use uf_splat::params;
 
+mod deform;
 mod losses;
 #[cfg(test)]
 mod tests;
 
 /// Steps whose loss values the device keeps before they are read back together.
 pub const LOSS_RING: usize = 10;
-/// Words per loss slot: the L1 sum, the SSIM sum, the normal term (one spare).
+/// Words per loss slot: the L1 sum, the SSIM sum, the normal terms, the depth and distortion
+/// terms.
 pub(crate) const SLOT: usize = 4;
 
-/// Whether the device step computes everything a CPU step would: a static model, no depth
-/// supervision (nor its normal priors), the fixed background.
-pub fn supports(t: &Trainer, cfg: &TrainConfig, deformed: bool, depth: bool, frames: usize) -> bool {
-    let static_model = frames == 1 || t.life.iter().all(|l| l[1] == 0.0);
-    !deformed
-        && !depth
-        && static_model
-        && cfg.distortion_weight == 0.0
-        && !cfg.random_background
-        && cfg.rasteriser == uf_splat::Precision::F32
+/// Whether the device step computes what a CPU step would: the device's rasteriser is the f32
+/// one.
+pub fn supports(cfg: &TrainConfig) -> bool {
+    cfg.rasteriser == uf_splat::Precision::F32
+}
+
+/// What a training target brings to the device: its image (rgb), and with aligned depth the
+/// depth, its confidence and its prior normals.
+pub struct TargetData<'a> {
+    pub image: &'a [f32],
+    /// The image's alpha, for random backgrounds.
+    pub alpha: Option<&'a [f32]>,
+    pub depth: Option<(&'a [f32], &'a [f32])>,
+    pub normals: Option<&'a [Option<uf_geom::DVec3>]>,
+}
+
+/// A target's aligned depth on the device: depth, confidence, prior normals (4 words per
+/// pixel: the normal, 1 where it has one).
+struct DepthTarget {
+    depth: wgpu::Buffer,
+    conf: wgpu::Buffer,
+    normals: Option<wgpu::Buffer>,
 }
 
 /// A training run's state on the device: the kernels and the training images for the whole
@@ -52,9 +74,22 @@ pub struct Session {
     v: wgpu::Buffer,
     grad: wgpu::Buffer,
     stats: wgpu::Buffer,
+    /// The deformation field, from the first deformed step on.
+    deform: Option<DeviceDeform>,
+    /// Lifespans (2 words per splat), when any splat has one; each step's factors (1 without
+    /// lifespans), the faded model the step renders, and the kernels (`life.wgsl`).
+    life: Option<wgpu::Buffer>,
+    fac: wgpu::Buffer,
+    faded: Option<DeviceModel>,
+    life_kernels: [Kernel; 3],
     /// Each training target's image (rgb f32), in `Data::targets` order.
     targets: Vec<wgpu::Buffer>,
-    /// Camera-space pixel rays (z = 1) per camera index, uploaded at its first normal term.
+    /// Each target's aligned depth, when training with it.
+    depth: Vec<Option<DepthTarget>>,
+    /// Each target's alpha (random backgrounds), and the kernel that recomposites it.
+    alphas: Vec<Option<wgpu::Buffer>>,
+    recomposite: Kernel,
+    /// Camera-space pixel rays (z = 1) per camera index, uploaded at its first step.
     rays: std::collections::HashMap<usize, wgpu::Buffer>,
     slots: wgpu::Buffer,
     /// Steps since the slots were last read back.
@@ -64,16 +99,58 @@ pub struct Session {
 impl Session {
     /// Puts the trainer's model, optimiser state and statistics on the device, with the
     /// training images.
-    pub fn start(res: Arc<Resident>, t: &Trainer, images: &[&[f32]]) -> Result<Session, String> {
+    pub fn start(res: Arc<Resident>, t: &Trainer, data: &[TargetData]) -> Result<Session, String> {
         let gpu = res.raster.gpu.clone();
         let losses = Losses::new(&gpu)?;
         let adam = gpu.kernel("splat adam", include_str!("adam.wgsl"), "main")?;
-        let targets = images.iter().map(|im| gpu.upload("target", im)).collect::<Result<Vec<_>, _>>()?;
+        let targets = data.iter().map(|d| gpu.upload("target", d.image)).collect::<Result<Vec<_>, _>>()?;
+        let depth = data
+            .iter()
+            .map(|d| {
+                let Some((z, c)) = d.depth else { return Ok(None) };
+                let normals = d.normals.map(|ns| gpu.upload("prior normals", &losses::prior_words(ns))).transpose()?;
+                Ok::<_, String>(Some(DepthTarget {
+                    depth: gpu.upload("aligned depth", z)?,
+                    conf: gpu.upload("depth confidence", c)?,
+                    normals,
+                }))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let alphas = data.iter().map(|d| d.alpha.map(|a| gpu.upload("target alpha", a)).transpose()).collect::<Result<Vec<_>, _>>()?;
+        let recomposite = gpu.kernel("random background", include_str!("recomposite.wgsl"), "main")?;
         let slots = gpu.zeros("loss slots", LOSS_RING * SLOT)?;
         let placeholder = || gpu.zeros("empty", 1);
         let model = DeviceModel { n: 0, sh_degree: 0, buf: placeholder()? };
         let (m, v, grad, stats) = (placeholder()?, placeholder()?, placeholder()?, placeholder()?);
-        let mut s = Session { res, losses, adam, model, m, v, grad, stats, targets, rays: Default::default(), slots, pending: 0 };
+        let head = include_str!("life.wgsl");
+        let kernel = |label: &str, src: &str| gpu.kernel(label, &format!("{head}\n{src}"), "main");
+        let life_kernels = [
+            kernel("lifespan factors", include_str!("life_factor.wgsl"))?,
+            kernel("lifespan fade", include_str!("life_fade.wgsl"))?,
+            kernel("lifespan fade backward", include_str!("life_fade_back.wgsl"))?,
+        ];
+        let mut s = Session {
+            res,
+            losses,
+            adam,
+            model,
+            m,
+            v,
+            grad,
+            stats,
+            deform: None,
+            life: None,
+            fac: placeholder()?,
+            faded: None,
+            life_kernels,
+            targets,
+            depth,
+            alphas,
+            recomposite,
+            rays: Default::default(),
+            slots,
+            pending: 0,
+        };
         s.reload(t)?;
         Ok(s)
     }
@@ -89,6 +166,15 @@ impl Session {
         self.grad = gpu.zeros("splat grads", n * STRIDE)?;
         let st: Vec<f32> = (0..n).flat_map(|i| [t.stats.grad_sum[i], t.stats.views[i], t.stats.max_radius[i]].map(|v| v as f32)).collect();
         self.stats = gpu.upload("density stats", &st)?;
+        if t.life.iter().any(|l| l[1] != 0.0) {
+            let words: Vec<f32> = t.life.iter().flat_map(|l| l.map(|v| v as f32)).collect();
+            self.life = Some(gpu.upload("lifespans", &words)?);
+            self.fac = gpu.zeros("lifespan factors", n)?;
+            self.faded = Some(DeviceModel { n, sh_degree: 0, buf: gpu.zeros("faded model", n * STRIDE)? });
+        } else {
+            (self.life, self.faded) = (None, None);
+            self.fac = gpu.upload("lifespan factors", &vec![1.0f32; n])?;
+        }
         Ok(())
     }
 
@@ -119,19 +205,26 @@ impl Session {
         for (i, s) in words[3].chunks_exact(3).enumerate() {
             (t.stats.grad_sum[i], t.stats.views[i], t.stats.max_radius[i]) = (s[0] as f64, s[1] as f64, s[2] as f64);
         }
-        Ok(())
+        match &self.deform {
+            Some(d) => d.download(t),
+            None => Ok(()),
+        }
     }
 
     /// One training step on target `ti` (camera `cam`): render, loss, backward, Adam. Its loss
     /// stays on the device until `losses` (at most `LOSS_RING` steps later).
-    /// `view` is the camera's index and its pixel rays, for the normal term.
+    /// `view` is the camera's index and its pixel rays, for the normal terms; `frame` the
+    /// target's frame and whether the deformation field deforms the model to it (the fine
+    /// stage).
+    #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
         t: &mut Trainer,
         cfg: &TrainConfig,
         cam: &uf_geom::Camera,
-        view: (usize, &[uf_geom::DVec3]),
+        (ci, rays): (usize, &[uf_geom::DVec3]),
         ti: usize,
+        (frame, deformed): (usize, bool),
     ) -> Result<(), String> {
         if self.pending >= LOSS_RING {
             return Err("device loss slots are full: read them back every LOSS_RING steps".into());
@@ -139,27 +232,127 @@ impl Session {
         let sh_degree = (t.iter / cfg.steps(cfg.sh_interval)).min(t.sh_max());
         t.gauss.sh_degree = sh_degree;
         self.model.sh_degree = sh_degree;
-        let v = self.res.view(&self.model, cam, cfg.densify_absgrad)?;
-        let r = self.res.forward(&v, cfg.background, cfg.densify_absgrad, cfg.unclamped_colour)?;
-        let g = self.res.raster.gpu.clone();
-        let slot = word(self.pending)?;
-        let dmaps = self.losses.photometric(&g, (v.w, v.h), &r.maps, &self.targets[ti], cfg.lambda_dssim, (&self.slots, slot))?;
-        let consistency = if t.iter >= cfg.steps(cfg.normal_from) { cfg.normal_weight } else { 0.0 };
-        if consistency > 0.0 {
-            let (ci, rays) = view;
-            let rb = match self.rays.entry(ci) {
-                std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-                std::collections::hash_map::Entry::Vacant(e) => {
-                    let flat: Vec<f32> = rays.iter().flat_map(|r| r.to_array().map(|x| x as f32)).collect();
-                    e.insert(g.upload("pixel rays", &flat)?)
-                }
-            };
-            self.losses.normal_consistency(&g, (v.w, v.h), &r.maps, &dmaps, rb, cam.rotation(), consistency, (&self.slots, slot))?;
+        if deformed && self.deform.is_none() {
+            self.deform = Some(DeviceDeform::start(self.res.raster.gpu.clone(), t)?);
         }
-        self.res.backward(&self.model, &v, &r, &dmaps, &self.grad, &self.stats)?;
-        self.adam(t, cfg)?;
+        if let std::collections::hash_map::Entry::Vacant(e) = self.rays.entry(ci) {
+            let flat: Vec<f32> = rays.iter().flat_map(|r| r.to_array().map(|x| x as f32)).collect();
+            e.insert(self.res.raster.gpu.upload("pixel rays", &flat)?);
+        }
+        let lp = self.shown_at(frame, deformed)?;
+        let shown = self.shown(deformed);
+        let v = self.res.view(shown, cam, cfg.densify_absgrad)?;
+        let (recomposited, bg) = self.target(t, cfg, ti, v.w * v.h)?;
+        let target = recomposited.as_ref().unwrap_or(&self.targets[ti]);
+        let r = self.res.forward(&v, bg, cfg.densify_absgrad, cfg.unclamped_colour)?;
+        let dmaps = self.image_losses(t, cfg, (cam, ci), ti, (&v, &r), target)?;
+        self.res.backward(shown, &v, &r, &dmaps, &self.grad, &self.stats)?;
+        let g = self.gpu();
+        let n = self.model.n;
+        if let Some(lp) = &lp {
+            g.dispatch(&self.life_kernels[2], &[lp, &self.fac, &self.model.buf, &self.grad], groups(n)?);
+        }
+        let field = match (deformed, &self.deform) {
+            (true, Some(d)) => {
+                d.backward(&self.model, &self.grad)?;
+                Some(d)
+            }
+            _ => None,
+        };
+        Self::adam(g, &self.adam, &self.model, (&self.grad, &self.m, &self.v, &self.fac), field, t, cfg)?;
         self.pending += 1;
         Ok(())
+    }
+
+    /// The model as the step at `frame` renders it: the lifespans' factors at that frame, the
+    /// deformation field's output when `deformed`, the faded copy when there are lifespans.
+    /// Returns the lifespan kernels' parameters (for the fade's backward) when there are.
+    fn shown_at(&mut self, frame: usize, deformed: bool) -> Result<Option<wgpu::Buffer>, String> {
+        let gpu = self.res.raster.gpu.clone();
+        let n = self.model.n;
+        let [factor, fade, _] = &self.life_kernels;
+        let lp = match &self.life {
+            Some(life) => {
+                let lp = gpu.upload("lifespan params", &[word(n)?, bits(frame as f64)])?;
+                gpu.dispatch(factor, &[&lp, life, &self.fac], groups(n)?);
+                Some(lp)
+            }
+            None => None,
+        };
+        let src = match (deformed, self.deform.as_mut()) {
+            (true, Some(d)) => d.forward(&self.model, frame)?,
+            _ => &self.model,
+        };
+        if let (Some(f), Some(lp)) = (self.faded.as_mut(), &lp) {
+            f.sh_degree = self.model.sh_degree;
+            gpu.dispatch(fade, &[lp, &self.fac, &src.buf, &f.buf], groups(n * STRIDE)?);
+        }
+        Ok(lp)
+    }
+
+    /// What `shown_at` left for the view to render.
+    fn shown(&self, deformed: bool) -> &DeviceModel {
+        match (&self.faded, deformed, &self.deform) {
+            (Some(f), _, _) => f,
+            (None, true, Some(d)) => d.shown().unwrap_or(&self.model),
+            _ => &self.model,
+        }
+    }
+
+    /// Target `ti` over the step's background: with alpha (random backgrounds) recomposited
+    /// on the device onto a colour drawn as the CPU step draws it; else the stored image over
+    /// the fixed background (`None`).
+    fn target(&self, t: &mut Trainer, cfg: &TrainConfig, ti: usize, np: usize) -> Result<(Option<wgpu::Buffer>, [f64; 3]), String> {
+        let Some(alpha) = &self.alphas[ti] else { return Ok((None, cfg.background)) };
+        use rand::Rng;
+        let g = self.gpu();
+        let to: [f32; 3] = [t.rng.gen(), t.rng.gen(), t.rng.gen()];
+        let mut words = vec![word(np)?];
+        words.extend(cfg.background.iter().map(|&c| bits(c)).chain(to.map(|c| c.to_bits())));
+        let p = g.upload("background params", &words)?;
+        let out = g.zeros("target on the background", 3 * np)?;
+        g.dispatch(&self.recomposite, &[&p, &self.targets[ti], alpha, &out], groups(3 * np)?);
+        Ok((Some(out), to.map(f64::from)))
+    }
+
+    /// The step's losses on the render's maps, into loss slot `pending`, as
+    /// `Trainer::view_step_with` forms them: photometric, the aligned depth's L1 (its weight
+    /// decaying exponentially, the normal priors with it), distortion, the normal terms.
+    /// Returns the maps' gradient.
+    fn image_losses(
+        &self,
+        t: &Trainer,
+        cfg: &TrainConfig,
+        (cam, ci): (&uf_geom::Camera, usize),
+        ti: usize,
+        (v, r): (&DeviceView, &DeviceRender),
+        target: &wgpu::Buffer,
+    ) -> Result<wgpu::Buffer, String> {
+        let g = self.gpu();
+        let wh = (v.w, v.h);
+        let slot = (&self.slots, word(self.pending)?);
+        let dmaps = self.losses.photometric(g, wh, &r.maps, target, cfg.lambda_dssim, slot)?;
+        let wgt = Schedule::Exponential { final_lr: cfg.depth_weight_final, steps: cfg.iterations }.lr(cfg.depth_weight, t.iter);
+        let depth = self.depth[ti].as_ref();
+        if let Some(d) = depth {
+            self.losses.depth_l1(g, wh, &r.maps, &dmaps, (&d.depth, &d.conf), wgt / t.extent, slot)?;
+        }
+        if cfg.distortion_weight > 0.0 {
+            self.losses.distortion(g, wh, &r.maps, &dmaps, cfg.distortion_weight, slot)?;
+        }
+        let decay = if cfg.depth_weight > 0.0 { wgt / cfg.depth_weight } else { 1.0 };
+        let consistency = if t.iter >= cfg.steps(cfg.normal_from) { cfg.normal_weight } else { 0.0 };
+        let wt = NormalWeights {
+            consistency,
+            rendered_prior: decay * cfg.normal_prior_weight,
+            depth_prior: decay * cfg.depth_normal_prior_weight,
+        };
+        let prior = depth.and_then(|d| d.normals.as_ref().map(|n| (n, &d.conf)));
+        if consistency > 0.0 || (prior.is_some() && wt.rendered_prior + wt.depth_prior > 0.0) {
+            let rays = self.rays.get(&ci).ok_or("the camera's pixel rays are not on the device")?;
+            self.losses.normal_terms(g, wh, &r.maps, &dmaps, rays, cam.rotation(), wt, prior, slot)?;
+        }
+        Ok(dmaps)
     }
 
     /// The losses of the steps since the last read-back (and the slots cleared); `pixels[s]` is
@@ -175,7 +368,7 @@ impl Session {
             .map(|s| {
                 let n3 = 3.0 * pixels[s] as f64;
                 let w = &words[s * SLOT..];
-                (1.0 - lambda) * w[0] as f64 / n3 + lambda * (1.0 - w[1] as f64 / n3) + w[2] as f64
+                (1.0 - lambda) * w[0] as f64 / n3 + lambda * (1.0 - w[1] as f64 / n3) + w[2] as f64 + w[3] as f64
             })
             .collect();
         g.write(&self.slots, &[0u32; LOSS_RING * SLOT]);
@@ -183,9 +376,18 @@ impl Session {
         Ok(out)
     }
 
-    /// One Adam step over the packed model with the host's step count and schedules.
-    fn adam(&self, t: &mut Trainer, cfg: &TrainConfig) -> Result<(), String> {
-        let g = self.gpu();
+    /// One Adam step over the packed model with the host's step count and schedules, and over
+    /// the deformation field when the step deformed the model (`Trainer::step`'s dense
+    /// tensors: they get no gradient, so no update, in the coarse stage).
+    fn adam(
+        g: &Gpu,
+        kernel: &Kernel,
+        model: &DeviceModel,
+        (grad, m, v, fac): (&wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer),
+        field: Option<&DeviceDeform>,
+        t: &mut Trainer,
+        cfg: &TrainConfig,
+    ) -> Result<(), String> {
         let cols = 10 + params::table(t.sh_max())[params::index("sh")].width;
         let a = &mut t.adam;
         let acfg = a.cfg.as_ref().ok_or("the optimiser has no configuration")?;
@@ -195,12 +397,17 @@ impl Session {
         let tt = step as f64;
         let (bc1, bc2) = (1.0 - acfg.beta1.powf(tt), 1.0 - acfg.beta2.powf(tt));
         let cap = cfg.max_opacity_logit.unwrap_or(f64::MAX);
-        let mut words = vec![word(self.model.n * STRIDE)?, word(cols)?];
+        let mut words = vec![word(model.n * STRIDE)?, word(cols)?];
         words.extend((0..6).map(|k| bits(lr(k))));
         words.extend([acfg.beta1, acfg.beta2, acfg.eps, bc1, bc2].map(bits));
         words.push(if cap.is_finite() && cap < f32::MAX as f64 { bits(cap) } else { f32::MAX.to_bits() });
         let p = g.upload("adam params", &words)?;
-        g.dispatch(&self.adam, &[&p, &self.grad, &self.m, &self.v, &self.model.buf], groups(self.model.n * STRIDE)?);
+        g.dispatch(kernel, &[&p, grad, m, v, &model.buf, fac], groups(model.n * STRIDE)?);
+        if let Some(d) = field {
+            let at =
+                |group: usize| AdamStep { lr: lr(group), beta1: acfg.beta1, beta2: acfg.beta2, eps: acfg.eps, t: step, grad_scale: 1.0 };
+            d.adam(at(6), at(7))?;
+        }
         Ok(())
     }
 }
@@ -241,6 +448,9 @@ fn packed_moments(t: &Trainer, which: usize) -> Vec<f32> {
 /// the host's state (the last one brought down: at most 100 steps back).
 pub struct Runner {
     resident: Option<Arc<Resident>>,
+    /// A device error injected at this iteration (`UNIFUSION_GPU_FAULT_AT`): the tests' way to
+    /// take the fallback on a device that does not fail.
+    fault_at: Option<usize>,
     session: Option<Session>,
     pending: Vec<usize>,
 }
@@ -255,7 +465,8 @@ impl Runner {
                 None
             }
         });
-        Runner { resident, session: None, pending: Vec::new() }
+        let fault_at = std::env::var("UNIFUSION_GPU_FAULT_AT").ok().and_then(|v| v.parse().ok());
+        Runner { resident, fault_at, session: None, pending: Vec::new() }
     }
 
     fn give_up(&mut self, t: &Trainer, e: String) {
@@ -268,7 +479,9 @@ impl Runner {
     /// open; returns whether it did. A step it does not take finds the state on the host
     /// (an open session is read back and closed first; a loss read back then that is no
     /// longer finite is the error, and the run stops as on the CPU). `view`: the camera, its
-    /// index and its pixel rays; `images`: every target's image, for a session's start.
+    /// index and its pixel rays; `frame`: the target's frame, and whether the step deforms the
+    /// model (the fine stage); `images`: every
+    /// target's image, for a session's start.
     pub fn step<'a>(
         &mut self,
         t: &mut Trainer,
@@ -276,7 +489,8 @@ impl Runner {
         can: bool,
         (cam, ci, rays): (&uf_geom::Camera, usize, &[uf_geom::DVec3]),
         ti: usize,
-        images: impl FnOnce() -> Vec<&'a [f32]>,
+        frame: (usize, bool),
+        images: impl FnOnce() -> Vec<TargetData<'a>>,
     ) -> Result<bool, f64> {
         let Some(res) = self.resident.clone() else { return Ok(false) };
         if !can {
@@ -305,8 +519,12 @@ impl Runner {
                 }
             }
         }
+        if self.fault_at == Some(t.iter) {
+            self.give_up(t, "a device error injected by UNIFUSION_GPU_FAULT_AT".into());
+            return Ok(false);
+        }
         let s = self.session.as_mut().expect("opened above");
-        match s.step(t, cfg, cam, (ci, rays), ti) {
+        match s.step(t, cfg, cam, (ci, rays), ti, frame) {
             Ok(()) => {
                 self.pending.push(cam.width * cam.height);
                 t.device_steps += 1;

@@ -1,16 +1,21 @@
-// 2DGS normal consistency on a resident render (`normals::normal_terms_into`, its consistency
-// term): per pixel alpha (1 - n_r . N(e)) / N with e the expected depth (depth sum / alpha,
-// where alpha > 0.05), N(e) the camera-facing world normal of e from its 4-neighbour stencil
-// (`depth_normals`), alpha held constant. Writes the rendered-normal gradient into dmaps, the
-// stencil's tangent gradients (dL/dtx, dL/dty, 6 words per pixel) for `normal_back`, and the
-// loss into word 2 of loss slot params[2]. params: width, height, slot, weight (bits), then
-// the camera-to-world rotation (row-major bits).
+// Stage 2's normal terms on a resident render (`normals::normal_terms_into`): 2DGS normal
+// consistency, per pixel alpha (1 - n_r . N(e)) / N with e the expected depth (depth sum /
+// alpha, where alpha > 0.05), N(e) the camera-facing world normal of e from its 4-neighbour
+// stencil (`depth_normals`), alpha held constant; and, where the target has a prior normal
+// N_a (the aligned depth's) with confidence c, the rendered-normal prior c (1 - n_r . N_a) / N
+// and the depth-normal prior c (1 - N(e) . N_a) / N. Writes the rendered-normal gradient into
+// dmaps, the stencil's tangent gradients (dL/dtx, dL/dty, 6 words per pixel) for
+// `normal_back`, and the loss into word 2 of loss slot params[2]. params: width, height,
+// slot, the consistency weight (bits), the camera-to-world rotation (row-major bits), the
+// two prior weights (bits). `prior`: 4 words per pixel (N_a, 1 where it has one).
 
 @group(0) @binding(0) var<storage, read> params: array<u32>;
 @group(0) @binding(1) var<storage, read> maps: array<f32>;
 @group(0) @binding(2) var<storage, read> rays: array<f32>;
 @group(0) @binding(3) var<storage, read_write> dmaps: array<f32>;
 @group(0) @binding(4) var<storage, read_write> tangents: array<f32>;
+@group(0) @binding(6) var<storage, read> prior: array<f32>;
+@group(0) @binding(7) var<storage, read> conf: array<f32>;
 
 fn ray(i: u32) -> vec3<f32> {
     return vec3<f32>(rays[3u * i], rays[3u * i + 1u], rays[3u * i + 2u]);
@@ -44,6 +49,20 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         let x = i % w;
         let y = i / w;
         let inner = x > 0u && y > 0u && x + 1u < w && y + 1u < h;
+        let nr = vec3<f32>(maps[6u * n + 3u * i], maps[6u * n + 3u * i + 1u], maps[6u * n + 3u * i + 2u]);
+        let k = 1.0 / f32(n);
+        let wr = bitcast<f32>(params[13]);
+        let wd = bitcast<f32>(params[14]);
+        var has_prior = false;
+        var na = vec3<f32>(0.0);
+        var c = 0.0;
+        if wr + wd > 0.0 && prior[4u * i + 3u] > 0.0 {
+            has_prior = true;
+            na = vec3<f32>(prior[4u * i], prior[4u * i + 1u], prior[4u * i + 2u]);
+            c = conf[i] * k;
+            loss += c * wr * (1.0 - dot(nr, na));
+            gn -= na * (c * wr);
+        }
         if inner {
             let el = expected(i - 1u, n);
             let er = expected(i + 1u, n);
@@ -52,19 +71,24 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             if el > 0.0 && er > 0.0 && eu > 0.0 && ed > 0.0 {
                 let tx = ray(i + 1u) * er - ray(i - 1u) * el;
                 let ty = ray(i + w) * ed - ray(i - w) * eu;
-                let c = cross(tx, ty);
-                let l = length(c);
+                let cr = cross(tx, ty);
+                let l = length(cr);
                 if l > 1e-12 {
-                    let v = c / l;
+                    let v = cr / l;
                     let r = rot();
                     let ndw = -(r * v);
-                    let nr = vec3<f32>(maps[6u * n + 3u * i], maps[6u * n + 3u * i + 1u], maps[6u * n + 3u * i + 2u]);
-                    let a = maps[3u * n + i] / f32(n) * bitcast<f32>(params[3]);
-                    loss = a * (1.0 - dot(nr, ndw));
-                    gn = -ndw * a;
-                    // dL/dN(e) = -nr a in the world; the camera-frame cross-product normal is
-                    // -R^T of it, then through the normalisation and the cross product.
-                    let g_cam = transpose(r) * nr * a;
+                    let a = maps[3u * n + i] * k * bitcast<f32>(params[3]);
+                    loss += a * (1.0 - dot(nr, ndw));
+                    gn -= ndw * a;
+                    var g_nd = -nr * a;
+                    if has_prior {
+                        loss += c * wd * (1.0 - dot(ndw, na));
+                        g_nd -= na * (c * wd);
+                    }
+                    // The world, camera-facing normal is -R v: the camera-frame cross-product
+                    // normal's gradient is -R^T of it, then through the normalisation and the
+                    // cross product.
+                    let g_cam = -(transpose(r) * g_nd);
                     if any(g_cam != vec3<f32>(0.0)) {
                         let dc = (g_cam - v * dot(v, g_cam)) / l;
                         dtx = cross(ty, dc);
