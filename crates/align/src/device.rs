@@ -15,7 +15,7 @@ use crate::optimize::{field_of, fit_weights, order_terms, struct_weights, LossPa
 use crate::problem::Problem;
 use rand::seq::SliceRandom;
 use std::sync::Arc;
-use uf_field::gpu::{Activations, AdamStep, DeviceGrid, DeviceMlp, DeviceZGrid, FieldKernels, LossSlots, Tensor, LOSS_SUM_WGSL};
+use uf_field::gpu::{Activations, AdamStep, DeviceGrid, DeviceMlp, DeviceZGrid, FieldKernels, LossSlots, Tensor};
 
 struct Field {
     grid: DeviceGrid,
@@ -100,7 +100,7 @@ impl DeviceRun {
                 gpu.upload("fit geometry", &g)
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let fit = gpu.kernel("fit loss", &format!("{}\n{LOSS_SUM_WGSL}", include_str!("fit.wgsl")), "main")?;
+        let fit = gpu.kernel("fit loss", &format!("{}\n{}", include_str!("fit.wgsl"), uf_gpu::workgroup_sum("grad", 3)), "main")?;
         let losses = DeviceLosses::new(gpu.clone(), &p.views, &p.matches)?;
         let prior = p.charts.iter().map(|c| ssi_prior(p.cfg.ssi, &c.d0)).collect();
         let run = DeviceRun { k, fields, theta, uv, zq, geo, fit, losses, prior, slots: Vec::new() };
@@ -396,7 +396,8 @@ mod tests {
             return;
         };
         let k = FieldKernels::new(gpu.clone()).unwrap();
-        let kernel = gpu.kernel("fit loss", &format!("{}\n{LOSS_SUM_WGSL}", include_str!("fit.wgsl")), "main").unwrap();
+        let kernel =
+            gpu.kernel("fit loss", &format!("{}\n{}", include_str!("fit.wgsl"), uf_gpu::workgroup_sum("grad", 3)), "main").unwrap();
         let mut rng = rand_pcg::Pcg64::seed_from_u64(4);
         let n = 300;
         let (e, alpha, weight) = (0.8, 0.2, 0.25);

@@ -2,7 +2,7 @@
 // / |r|, 1e-3) (`State::depth`), then c |D - D_ref| - alpha log c with c = 1 + exp(theta) at
 // the reference pixels. Adds dL/dtheta into the confidence's resident gradient and dL/dout
 // into the output gradient the host uploaded (its other losses' part), and sums the value
-// into loss[slot] (binding 3, uf_field's LOSS_SUM_WGSL).
+// into loss[slot] (binding 3, uf_gpu::workgroup_sum).
 // q = [n, slot, E, alpha, weight] (the last three as f32 bits).
 // geo = per pixel (D0, 1 / |r|, D_ref, k), k = w_ref / sum w_ref (0 off the reference).
 @group(0) @binding(0) var<storage, read> q: array<u32>;
@@ -36,5 +36,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation
             }
         }
     }
-    reduce_into(lid, x, q[1]);
+    grad_sum(lid, x, q[1]);
 }

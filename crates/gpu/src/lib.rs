@@ -51,6 +51,31 @@ fn {name}_add(i: u32, v: f32) {{
     )
 }
 
+/// WGSL: `{name}_sum(li, v, i)`: a workgroup's 64 values summed by a fixed tree, then one
+/// f32 addition (`{name}_add`, `cas_add`) into word `i` of binding `b`. Every invocation of
+/// the 64-wide workgroup calls it from uniform control flow (it has barriers); out-of-range
+/// invocations pass 0.
+pub fn workgroup_sum(name: &str, b: u32) -> String {
+    cas_add(name, b)
+        + &format!(
+            "var<workgroup> {name}_part: array<f32, 64>;
+fn {name}_sum(li: u32, v: f32, i: u32) {{
+    {name}_part[li] = v;
+    workgroupBarrier();
+    for (var k = 32u; k > 0u; k >>= 1u) {{
+        if li < k {{
+            {name}_part[li] += {name}_part[li + k];
+        }}
+        workgroupBarrier();
+    }}
+    if li == 0u {{
+        {name}_add(i, {name}_part[0]);
+    }}
+}}
+"
+        )
+}
+
 /// Which device a command runs on (`--device`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Choice {

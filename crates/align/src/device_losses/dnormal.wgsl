@@ -57,5 +57,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation
         }
         dn[i] = vec4<f32>(g, 0.0);
     }
-    reduce_into(lid, f(q[5]) * x, q[2]);
+    grad_sum(lid, f(q[5]) * x, q[2]);
 }

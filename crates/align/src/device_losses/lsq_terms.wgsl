@@ -25,7 +25,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation
         e = sgn(r);
         ed = e / nf * d;
     }
-    reduce_into(lid, f(q[3]) * x, q[1]);
+    grad_sum(lid, f(q[3]) * x, q[1]);
     let te = wsum(lid, e);
     let ted = wsum(lid, ed);
     if lid == 0u {

@@ -37,5 +37,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation
         gj_add(t.z, gz * tw.z);
         gj_add(t.w, gz * tw.w);
     }
-    reduce_into(lid, ww * x, q[1]);
+    grad_sum(lid, ww * x, q[1]);
 }

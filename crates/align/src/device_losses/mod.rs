@@ -12,7 +12,7 @@ use crate::losses::structure::StructWeights;
 use crate::losses::ViewGeom;
 use glam::{DVec2, DVec3};
 use std::sync::Arc;
-use uf_field::gpu::{LossSlots, LOSS_SUM_WGSL};
+use uf_field::gpu::LossSlots;
 use uf_geom::sampling::Bilinear;
 use uf_gpu::{bits, cas_add, word, Gpu, Kernel};
 
@@ -47,7 +47,7 @@ impl LossKernels {
     fn new(gpu: &Gpu) -> Result<LossKernels, String> {
         let common = include_str!("common.wgsl");
         let k = |label: &str, extra: &[String], src: &str| gpu.kernel(label, &format!("{common}\n{}\n{src}", extra.concat()), "main");
-        let sums = || LOSS_SUM_WGSL.to_string();
+        let sums = || uf_gpu::workgroup_sum("grad", 3);
         Ok(LossKernels {
             depth: k("stage 1 depth", &[cas_add("gd", 4), cas_add("scr", 5)], include_str!("depth.wgsl"))?,
             normals: k("structure normals", &[cas_add("scr", 5)], include_str!("normals.wgsl"))?,

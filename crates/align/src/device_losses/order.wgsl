@@ -78,5 +78,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation
             }
         }
     }
-    reduce_into(lid, ww * x, q[3]);
+    grad_sum(lid, ww * x, q[3]);
 }

@@ -23,7 +23,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation
         e = sgn(diff);
         b = e / nf * (d - m);
     }
-    reduce_into(lid, f(q[4]) * x, q[1]);
+    grad_sum(lid, f(q[4]) * x, q[1]);
     let te = wsum(lid, e);
     let tb = wsum(lid, b);
     if lid == 0u {

@@ -87,5 +87,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation
         }
         gd_add(i, g);
     }
-    reduce_into(lid, weight * x, q[2]);
+    grad_sum(lid, weight * x, q[2]);
 }

@@ -11,10 +11,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var ch = 0u; ch < a.c; ch++) {
         let g = dout[a.o + ch];
         if g != 0.0 {
-            add(t.idx.x + ch, t.w.x * g);
-            add(t.idx.y + ch, t.w.y * g);
-            add(t.idx.z + ch, t.w.z * g);
-            add(t.idx.w + ch, t.w.w * g);
+            grad_add(t.idx.x + ch, t.w.x * g);
+            grad_add(t.idx.y + ch, t.w.y * g);
+            grad_add(t.idx.z + ch, t.w.z * g);
+            grad_add(t.idx.w + ch, t.w.w * g);
         }
     }
 }

@@ -26,10 +26,6 @@ pub use regularise::LossSlots;
 mod hexplane;
 pub use hexplane::DeviceHexPlane;
 
-/// WGSL of a loss value summed on the device into word `slot` of binding 3
-/// (`reduce_into(lid, x, slot)`), for kernels elsewhere that report a loss (uf_align's L_fit).
-pub const LOSS_SUM_WGSL: &str = concat!(include_str!("atomic_add.wgsl"), "\n", include_str!("reduce.wgsl"));
-
 /// The compiled grid, MLP and Adam kernels of one device.
 pub struct FieldKernels {
     pub gpu: Arc<Gpu>,
@@ -53,7 +49,7 @@ impl FieldKernels {
     pub fn new(gpu: Arc<Gpu>) -> Result<FieldKernels, String> {
         let common = include_str!("grid.wgsl");
         let forward = gpu.kernel("grid forward", &format!("{common}\n{}", include_str!("grid_forward.wgsl")), "main")?;
-        let atomic = include_str!("atomic_add.wgsl");
+        let atomic = uf_gpu::cas_add("grad", 3);
         let backward = gpu.kernel("grid backward", &format!("{common}\n{atomic}\n{}", include_str!("grid_backward.wgsl")), "main")?;
         let tap = include_str!("linear_tap.wgsl");
         let z = format!("{tap}\n{}", include_str!("zgrid.wgsl"));
@@ -65,7 +61,7 @@ impl FieldKernels {
         let input_grad = gpu.kernel("mlp input gradient", include_str!("mlp_input_grad.wgsl"), "main")?;
         let weight_grad = gpu.kernel("mlp weight gradient", include_str!("mlp_weight_grad.wgsl"), "main")?;
         let res_grad = gpu.kernel("mlp resfield gradient", include_str!("mlp_res_grad.wgsl"), "main")?;
-        let reg = format!("{}\n{LOSS_SUM_WGSL}", include_str!("regularise.wgsl"));
+        let reg = format!("{}\n{}", include_str!("regularise.wgsl"), uf_gpu::workgroup_sum("grad", 3));
         let reg_l2 = gpu.kernel("regulariser l2", &reg, "l2")?;
         let reg_tv = gpu.kernel("regulariser tv", &reg, "tv")?;
         let hex = format!("{tap}\n{}", include_str!("hexplane.wgsl"));

@@ -1,5 +1,5 @@
 // Stage 1's L_reg on the device (uf_align `DepthField::regularise`): its gradient added into
-// a resident gradient, its value summed into loss[slot] (binding 3, reduce.wgsl). q = [n, c, bins, w as f32 bits, slot]; w is the term's weight already
+// a resident gradient, its value summed into loss[slot] (binding 3, uf_gpu::workgroup_sum). q = [n, c, bins, w as f32 bits, slot]; w is the term's weight already
 // divided by its normaliser. `l2`: w v^2 over the n values. `tv`: w (v[b + 1] - v[b])^2 over
 // the (bins - 1) x c neighbouring pairs of a depth grid (bins x c, bin-major).
 @group(0) @binding(0) var<storage, read> q: array<u32>;
@@ -16,7 +16,7 @@ fn l2(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_i
         dv[i] += 2.0 * w * a;
         x = w * a * a;
     }
-    reduce_into(lid, x, q[4]);
+    grad_sum(lid, x, q[4]);
 }
 
 @compute @workgroup_size(64)
@@ -40,5 +40,5 @@ fn tv(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_i
         }
         dv[i] += g;
     }
-    reduce_into(lid, x, q[4]);
+    grad_sum(lid, x, q[4]);
 }

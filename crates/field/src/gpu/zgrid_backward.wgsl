@@ -10,8 +10,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var ch = 0u; ch < a.c; ch++) {
         let g = dout[a.p * a.c + ch];
         if g != 0.0 {
-            add(a.t.i0 * a.c + ch, (1.0 - a.t.f) * g);
-            add(a.t.i1 * a.c + ch, a.t.f * g);
+            grad_add(a.t.i0 * a.c + ch, (1.0 - a.t.f) * g);
+            grad_add(a.t.i1 * a.c + ch, a.t.f * g);
         }
     }
 }

@@ -27,5 +27,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             dmaps[3u * n + i] += -de * ds / (a * a);
         }
     }
-    slot_sum(li, loss, 4u * params[2] + 3u);
+    slots_sum(li, loss, 4u * params[2] + 3u);
 }

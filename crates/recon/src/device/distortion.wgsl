@@ -17,5 +17,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         loss = k * maps[9u * n + i];
         dmaps[9u * n + i] = k;
     }
-    slot_sum(li, loss, 4u * params[2] + 3u);
+    slots_sum(li, loss, 4u * params[2] + 3u);
 }

@@ -5,32 +5,8 @@
 //! two aligned-depth normal priors), each writing its part of the maps' gradient and adding
 //! its value into a loss slot.
 
-use uf_gpu::{bits, cas_add, groups, word, Gpu, Kernel};
+use uf_gpu::{bits, groups, word, workgroup_sum, Gpu, Kernel};
 use uf_splat::fast::gpu::resident::MAP_WORDS;
-
-/// WGSL: f32 additions into the loss slots (binding `b`, `slots_add`), and
-/// `slot_sum(li, v, i)`: a workgroup's 64 values summed by a fixed tree, then added into
-/// word i (called by every invocation of the workgroup).
-fn slots_add(b: u32) -> String {
-    cas_add("slots", b)
-        + "
-var<workgroup> part: array<f32, 64>;
-
-fn slot_sum(li: u32, v: f32, i: u32) {
-    part[li] = v;
-    workgroupBarrier();
-    for (var k = 32u; k > 0u; k >>= 1u) {
-        if li < k {
-            part[li] += part[li + k];
-        }
-        workgroupBarrier();
-    }
-    if li == 0u {
-        slots_add(i, part[0]);
-    }
-}
-"
-}
 
 struct Kernels {
     ssim_prep: Kernel,
@@ -49,13 +25,25 @@ impl Kernels {
         Ok(Kernels {
             ssim_prep: gpu.kernel("ssim inputs", include_str!("ssim_prep.wgsl"), "main")?,
             filter: gpu.kernel("gaussian filter", include_str!("filter.wgsl"), "main")?,
-            ssim_terms: gpu.kernel("ssim terms", &format!("{}\n{}", slots_add(3), include_str!("ssim_terms.wgsl")), "main")?,
-            photo_grad: gpu.kernel("photometric gradient", &format!("{}\n{}", slots_add(5), include_str!("photo_grad.wgsl")), "main")?,
-            normal_terms: gpu.kernel("normal consistency", &format!("{}\n{}", slots_add(5), include_str!("normal_terms.wgsl")), "main")?,
+            ssim_terms: gpu.kernel("ssim terms", &format!("{}\n{}", workgroup_sum("slots", 3), include_str!("ssim_terms.wgsl")), "main")?,
+            photo_grad: gpu.kernel(
+                "photometric gradient",
+                &format!("{}\n{}", workgroup_sum("slots", 5), include_str!("photo_grad.wgsl")),
+                "main",
+            )?,
+            normal_terms: gpu.kernel(
+                "normal consistency",
+                &format!("{}\n{}", workgroup_sum("slots", 5), include_str!("normal_terms.wgsl")),
+                "main",
+            )?,
             normal_back: gpu.kernel("normal consistency backward", include_str!("normal_back.wgsl"), "main")?,
             depth_count: gpu.kernel("depth pixels", include_str!("depth_count.wgsl"), "main")?,
-            depth_l1: gpu.kernel("depth l1", &format!("{}\n{}", slots_add(6), include_str!("depth_l1.wgsl")), "main")?,
-            distortion: gpu.kernel("depth distortion", &format!("{}\n{}", slots_add(3), include_str!("distortion.wgsl")), "main")?,
+            depth_l1: gpu.kernel("depth l1", &format!("{}\n{}", workgroup_sum("slots", 6), include_str!("depth_l1.wgsl")), "main")?,
+            distortion: gpu.kernel(
+                "depth distortion",
+                &format!("{}\n{}", workgroup_sum("slots", 3), include_str!("distortion.wgsl")),
+                "main",
+            )?,
         })
     }
 }

@@ -107,5 +107,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         tangents[6u * i + 4u] = dty.y;
         tangents[6u * i + 5u] = dty.z;
     }
-    slot_sum(li, loss, 4u * params[2] + 2u);
+    slots_sum(li, loss, 4u * params[2] + 2u);
 }

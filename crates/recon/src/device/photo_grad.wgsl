@@ -27,5 +27,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             dmaps[3u * i + c] = (1.0 - lambda) * select(1.0, -1.0, d < 0.0) / n3 - lambda * ds / 3.0;
         }
     }
-    slot_sum(li, l1, 4u * params[2]);
+    slots_sum(li, l1, 4u * params[2]);
 }

@@ -35,5 +35,5 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             terms[o + 2u * n] = 2.0 * a1 / (b1 * b2) / fnp;
         }
     }
-    slot_sum(li, s, 4u * params[2] + 1u);
+    slots_sum(li, s, 4u * params[2] + 1u);
 }
