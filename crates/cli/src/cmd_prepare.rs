@@ -30,9 +30,10 @@ pub struct Args {
     #[arg(long)]
     no_temporal: bool,
     /// Triangulation: also seed every N-th pixel with texture, not only corners (0 = corners
-    /// only; slower, more points on surfaces without corners).
-    #[arg(long, default_value_t = 0)]
-    grid: usize,
+    /// only). By default the spacing that gives ~768 seeds per image (4 px at 128x96, 8-9 px at
+    /// 320x180): more points on surfaces without corners, for several times the time.
+    #[arg(long)]
+    grid: Option<usize>,
     /// Triangulation: require a third camera for every point (by default a two-view match that
     /// passes a left-right check is kept where no third camera sees it).
     #[arg(long)]
@@ -48,7 +49,8 @@ pub fn run(a: Args) -> Result<()> {
         "none" => ReferenceSource::Keep,
         "triangulate" => ReferenceSource::Triangulate(TriangulateConfig {
             track_radius: if a.no_temporal { 0 } else { TriangulateConfig::default().track_radius },
-            grid: a.grid,
+            grid: a.grid.unwrap_or(0),
+            grid_seeds: if a.grid == Some(0) { 0 } else { TriangulateConfig::default().grid_seeds },
             mutual_two_view: !a.three_view,
             ..Default::default()
         }),

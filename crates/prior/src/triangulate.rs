@@ -17,9 +17,15 @@ use uf_geom::Camera;
 pub struct TriangulateConfig {
     /// Corners per image (strongest first).
     pub corners: usize,
-    /// Also seed every `grid`-th pixel with enough patch contrast (0 = corners only): textured
-    /// surfaces without strong corners (walls) then get points too.
+    /// Also seed every `grid`-th pixel with enough patch contrast: textured surfaces without
+    /// strong corners (walls) then get points too. 0 = the spacing that gives about
+    /// `grid_seeds` seeds per image (`spacing`).
     pub grid: usize,
+    /// Grid seeds per image when `grid` is 0 (0 = corners only). On the synth suite's small
+    /// scenes (128x96, spacing 4) the denser reference lowers the aligned depth's AbsRel on
+    /// every prior error family and camera count tried, by 3-16 % (docs/BENCHMARKS.md,
+    /// session 26), for ~8x the triangulation's time.
+    pub grid_seeds: usize,
     /// Minimum NCC of a plane-swept cross-view match.
     pub min_ncc: f32,
     /// Best NCC minus the best peak elsewhere along the ray (more than 4 depth samples away).
@@ -48,11 +54,23 @@ pub struct TriangulateConfig {
     pub mutual_two_view: bool,
 }
 
+impl TriangulateConfig {
+    /// The grid seeds' spacing in a `w` x `h` image (0 = no grid seeds).
+    pub fn spacing(&self, w: usize, h: usize) -> usize {
+        match (self.grid, self.grid_seeds) {
+            (0, 0) => 0,
+            (0, n) => (((w * h) as f64 / n as f64).sqrt().round() as usize).max(2),
+            (g, _) => g,
+        }
+    }
+}
+
 impl Default for TriangulateConfig {
     fn default() -> Self {
         TriangulateConfig {
             corners: 1500,
             grid: 0,
+            grid_seeds: 768,
             min_ncc: 0.85,
             margin: 0.05,
             max_reproj_px: 1.5,
@@ -239,8 +257,17 @@ pub struct Stats {
 pub fn reference_points(cams: &[Camera], images: Vec<Vec<Grey>>, extent: f64, cfg: &TriangulateConfig) -> (Vec<Point>, Stats) {
     let frames = images.first().map_or(0, |v| v.len());
     let range = (cfg.near_far.0 * extent, cfg.near_far.1 * extent);
-    let prepared: Vec<Vec<Image>> =
-        images.into_iter().map(|v| v.into_par_iter().map(|g| prepare(g, cfg.corners, cfg.grid)).collect()).collect();
+    let prepared: Vec<Vec<Image>> = images
+        .into_iter()
+        .map(|v| {
+            v.into_par_iter()
+                .map(|g| {
+                    let grid = cfg.spacing(g.w, g.h);
+                    prepare(g, cfg.corners, grid)
+                })
+                .collect()
+        })
+        .collect();
     let pairs: Vec<(usize, usize, usize)> =
         (0..frames).flat_map(|f| (0..cams.len()).flat_map(move |i| (i + 1..cams.len()).map(move |j| (f, i, j)))).collect();
     // World up from the cameras (OpenCV: image y points down), for the floor-like planes.
@@ -455,5 +482,23 @@ mod tests {
         assert!((intersect(&rays).unwrap() - p).length() < 1e-9);
         // Parallel rays have no intersection.
         assert!(intersect(&[(DVec3::ZERO, DVec3::Z), (DVec3::X, DVec3::Z)]).is_none());
+    }
+
+    #[test]
+    fn grid_spacing_gives_about_the_seed_count_asked_for() {
+        let auto = TriangulateConfig::default();
+        // 128 x 96 / 768 = 16 pixels per seed: every 4th pixel each way.
+        assert_eq!(auto.spacing(128, 96), 4);
+        // 320 x 180 / 768 = 75 pixels per seed: 8.66, every 9th.
+        assert_eq!(auto.spacing(320, 180), 9);
+        for (w, h) in [(128, 96), (160, 120), (320, 180), (512, 288), (1920, 1080)] {
+            let g = auto.spacing(w, h);
+            let seeds = (w / g) * (h / g);
+            assert!((0.6..1.5).contains(&(seeds as f64 / 768.0)), "{w}x{h}: spacing {g}, {seeds} seeds");
+        }
+        // Tiny images still step by at least 2; an explicit spacing wins; both zero: corners only.
+        assert_eq!(auto.spacing(8, 8), 2);
+        assert_eq!(TriangulateConfig { grid: 6, ..Default::default() }.spacing(128, 96), 6);
+        assert_eq!(TriangulateConfig { grid_seeds: 0, ..Default::default() }.spacing(128, 96), 0);
     }
 }
