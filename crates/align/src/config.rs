@@ -85,6 +85,10 @@ pub struct AlignConfig {
     pub init_smooth: usize,
     /// Its ridge penalty on the non-constant terms (measured on the synth suite: 1).
     pub init_smooth_ridge: f64,
+    /// The affine init's slope by reduced major axis instead of the paper's weighted least
+    /// squares (our change, `init::fit_affine`): least squares takes the prior as exact, and
+    /// the prior's own errors flatten the slope.
+    pub init_rma: bool,
     /// Match threshold |z_j(P) - D_j| < match_tol * E when building correspondences.
     pub match_tol: f64,
     /// At most this many correspondences per (frame, view pair).
@@ -132,6 +136,7 @@ impl Default for AlignConfig {
             w_depth_tv: 1e-2,
             init_smooth: 0,
             init_smooth_ridge: 1.0,
+            init_rma: false,
             match_tol: 0.05,
             max_matches: 4000,
             lr_encoding: 1e-2,
@@ -174,6 +179,9 @@ impl AlignConfig {
                 // (docs/BENCHMARKS.md, session 12: aligned AbsRel 0.0581 -> 0.0546 with a
                 // triangulated reference, 0.0231 -> 0.0222 with the dense simulated one).
                 c.init_smooth = 4;
+                // The affine init's slope by reduced major axis: the prior's own errors
+                // flatten a least-squares slope (docs/BENCHMARKS.md, session 26).
+                c.init_rma = true;
                 // L_order's hinge truncated at 0.2: with a spatially varying prior scale the
                 // full hinge collapses depth toward the cameras (3 cameras: AbsRel 0.197 ->
                 // 0.443); truncated, 0.192, and neutral where the prior has no such error

@@ -23,6 +23,10 @@ pub struct Affine {
 /// A slope within this many standard errors of zero is not determined by the samples.
 const SLOPE_SIGMAS: f64 = 2.0;
 
+/// Below this correlation the reduced-major-axis slope (b / r) is not taken: it grows without
+/// bound as the samples decorrelate.
+const RMA_MIN_R: f64 = 0.5;
+
 /// Weighted least squares of target = a + b x over the given samples; falls back to a
 /// scale-only fit (a = 0) when the system is degenerate, gives a non-positive slope, or a
 /// slope within [`SLOPE_SIGMAS`] standard errors of zero. That last case is a handful of
@@ -30,14 +34,21 @@ const SLOPE_SIGMAS: f64 = 2.0;
 /// flattens the prior to a near-constant depth, which discards its structure and, measured on
 /// a 3-camera triangulated suite scene, sent Stage 1 into collapse (AbsRel 0.21 -> 0.35);
 /// the scale-only fit keeps the prior's shape.
-fn wls(xs: &[f64], ys: &[f64], ws: &[f64]) -> Option<(f64, f64, bool)> {
-    let (mut sw, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+///
+/// With `rma` a determined slope is replaced by the reduced-major-axis one, sign(s_xy)
+/// sqrt(s_yy / s_xx) = b / r, where the samples correlate at r >= [`RMA_MIN_R`] (else the
+/// least-squares slope stays): least squares treats the prior's disparity x as exact, and its
+/// errors (blur, bias) flatten the slope by r^2 (regression dilution); the reduced major axis
+/// treats both sides alike (docs/BENCHMARKS.md, session 26).
+fn wls(xs: &[f64], ys: &[f64], ws: &[f64], rma: bool) -> Option<(f64, f64, bool)> {
+    let (mut sw, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for ((&x, &y), &w) in xs.iter().zip(ys).zip(ws) {
         sw += w;
         sx += w * x;
         sy += w * y;
         sxx += w * x * x;
         sxy += w * x * y;
+        syy += w * y * y;
     }
     if sw <= 0.0 {
         return None;
@@ -47,6 +58,12 @@ fn wls(xs: &[f64], ys: &[f64], ws: &[f64]) -> Option<(f64, f64, bool)> {
         let b = (sw * sxy - sx * sy) / den;
         let a = (sy - b * sx) / sw;
         if b > 0.0 && a.is_finite() && b.is_finite() && b > SLOPE_SIGMAS * slope_se(xs, ys, ws, a, b, den / sw) {
+            let vy = sw * syy - sy * sy;
+            let r = (sw * sxy - sx * sy) / (den * vy.max(0.0)).sqrt();
+            if rma && r.is_finite() && r >= RMA_MIN_R {
+                let b = b / r;
+                return Some(((sy - b * sx) / sw, b, false));
+            }
             return Some((a, b, false));
         }
     }
@@ -77,8 +94,10 @@ fn sanitise(mono: &[f32]) -> Option<Vec<f64>> {
 }
 
 /// Fits the prior to the reference (weighted by `wref`; `dref` is 0 where there is none).
-/// None when fewer than 10 reference pixels or no positive fit exists.
-pub fn fit_affine(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64]) -> Option<Affine> {
+/// None when fewer than 10 reference pixels or no positive fit exists. `rma`: the
+/// reduced-major-axis slope (`wls`; the `fast` preset's `init_rma`), else the paper's least
+/// squares.
+pub fn fit_affine(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64], rma: bool) -> Option<Affine> {
     let m = sanitise(mono)?;
     let (mut xs, mut ys, mut ws) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..m.len() {
@@ -91,7 +110,7 @@ pub fn fit_affine(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64]) -> O
     if xs.len() < 10 {
         return None;
     }
-    let (mut a, mut b, mut scale_only) = wls(&xs, &ys, &ws)?;
+    let (mut a, mut b, mut scale_only) = wls(&xs, &ys, &ws, rma)?;
     // Trimmed refits: samples more than TRIM robust sigmas (1.4826 MAD) off the fit get weight
     // 0. Still the paper's weighted least squares, minus gross outliers: triangulated references
     // hold some wrong matches and one of them can swing the fit (measured on the default synth
@@ -107,7 +126,7 @@ pub fn fit_affine(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64]) -> O
         if wt.iter().filter(|&&w| w > 0.0).count() < (xs.len() / 2).max(10) {
             break;
         }
-        match wls(&xs, &ys, &wt) {
+        match wls(&xs, &ys, &wt, rma) {
             Some(f) => (a, b, scale_only) = f,
             None => break,
         }
@@ -137,7 +156,7 @@ pub fn apply_affine(mono: &[f32], kind: MonoKind, f: &Affine, max_depth: f64) ->
 
 /// Fit and apply in one go.
 pub fn affine_init(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64], max_depth: f64) -> Option<(Vec<f64>, Affine)> {
-    let f = fit_affine(mono, kind, dref, wref)?;
+    let f = fit_affine(mono, kind, dref, wref, false)?;
     Some((apply_affine(mono, kind, &f, max_depth), f))
 }
 
@@ -218,6 +237,38 @@ mod tests {
     }
 
     #[test]
+    fn the_reduced_major_axis_undoes_the_dilution_of_an_error_in_the_prior() {
+        // True disparity t uniform on [0.2, 1.2] (variance 1/12); the prior x = t + e1 and the
+        // reference y = 0.5 + 2 t + 2 e2, e1 and e2 independent, uniform on +-0.25 (variance
+        // 1/48): the same error on both sides in the units of the true map y = 0.5 + 2 x.
+        // Least squares shrinks the slope by var t / (var t + var e1) = 0.8; the reduced major
+        // axis sqrt(var y / var x) is exact for this ratio of error variances.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut u = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let n = 20_000;
+        let t: Vec<f64> = (0..n).map(|_| 0.2 + u()).collect();
+        let xs: Vec<f64> = t.iter().map(|&t| t + 0.5 * u() - 0.25).collect();
+        let ys: Vec<f64> = t.iter().map(|&t| 0.5 + 2.0 * t + 2.0 * (0.5 * u() - 0.25)).collect();
+        let ws = vec![1.0; n];
+        // Sampling error of either slope at n = 20,000: ~0.006; the bounds leave 0.02.
+        let (_, b_ls, _) = wls(&xs, &ys, &ws, false).unwrap();
+        assert!((b_ls - 1.6).abs() < 0.02, "least squares {b_ls}");
+        let (a, b, scale_only) = wls(&xs, &ys, &ws, true).unwrap();
+        assert!(!scale_only && (b - 2.0).abs() < 0.02 && (a - 0.5).abs() < 0.02, "reduced major axis {a} + {b} x");
+        // Samples that barely correlate (r < 0.5) keep the least-squares slope: b / r would
+        // grow without bound.
+        let ys: Vec<f64> = t.iter().map(|&t| 0.5 + 0.2 * t + (u() - 0.5)).collect();
+        let (_, b_ls, _) = wls(&xs, &ys, &ws, false).unwrap();
+        let (_, b, _) = wls(&xs, &ys, &ws, true).unwrap();
+        assert_eq!(b, b_ls);
+    }
+
+    #[test]
     fn an_undetermined_slope_falls_back_to_scale_only() {
         // 16 points at similar disparity (0.7-1.0) whose depths follow the prior only up to
         // noise as large as their spread: the full fit's slope is within two standard errors
@@ -226,11 +277,11 @@ mod tests {
         let noise = [0.06, -0.05, 0.04, -0.06, 0.05, -0.04, 0.06, -0.05, 0.04, -0.06, 0.05, -0.04, 0.06, -0.05, 0.04, -0.06];
         let z: Vec<f64> = mono.iter().zip(noise).map(|(&m, e)| 1.0 / (0.3 * m as f64 + e)).collect();
         let w = vec![1.0; 16];
-        let f = fit_affine(&mono, MonoKind::Disparity, &z, &w).unwrap();
+        let f = fit_affine(&mono, MonoKind::Disparity, &z, &w, false).unwrap();
         assert!(f.scale_only && f.a == 0.0 && (f.b - 0.3).abs() < 0.03, "{f:?}");
         // The same points with the noise at a tenth: the slope is determined, the fit affine.
         let z: Vec<f64> = mono.iter().zip(noise).map(|(&m, e)| 1.0 / (0.1 + 0.3 * m as f64 + 0.1 * e)).collect();
-        let f = fit_affine(&mono, MonoKind::Disparity, &z, &w).unwrap();
+        let f = fit_affine(&mono, MonoKind::Disparity, &z, &w, false).unwrap();
         assert!(!f.scale_only && (f.b - 0.3).abs() < 0.1, "{f:?}");
     }
 
@@ -243,13 +294,13 @@ mod tests {
             *v /= 3.0;
         }
         let w = vec![1.0; 230];
-        let f = fit_affine(&mono, MonoKind::Disparity, &z, &w).unwrap();
+        let f = fit_affine(&mono, MonoKind::Disparity, &z, &w, false).unwrap();
         // Exact samples give 1/z = (disp - 0.2) / 3: a = -0.2/3, b = 1/3 (f32 prior: ~1e-6).
         assert!((f.b - 1.0 / 3.0).abs() < 1e-5 && (f.a + 0.2 / 3.0).abs() < 1e-5, "{f:?}");
         // Plain least squares is pulled far off by them.
         let xs: Vec<f64> = mono.iter().map(|&m| m as f64).collect();
         let ys: Vec<f64> = z.iter().map(|z| 1.0 / z).collect();
-        let (_, b, _) = wls(&xs, &ys, &w).unwrap();
+        let (_, b, _) = wls(&xs, &ys, &w, false).unwrap();
         assert!((b - 1.0 / 3.0).abs() > 0.05, "{b}");
     }
 

@@ -121,7 +121,7 @@ impl Problem {
                         None => (vec![0.0; mono.len()], vec![0.0; mono.len()]),
                     },
                 };
-                let fit = fit_affine(&mono, scene.mono_kind(), &dref, &wref);
+                let fit = fit_affine(&mono, scene.mono_kind(), &dref, &wref, cfg.init_rma);
                 Ok((mono, dref, wref, fit))
             })
             .collect();
