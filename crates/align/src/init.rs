@@ -38,8 +38,8 @@ const RMA_MIN_R: f64 = 0.5;
 /// With `rma` a determined slope is replaced by the reduced-major-axis one, sign(s_xy)
 /// sqrt(s_yy / s_xx) = b / r, where the samples correlate at r >= [`RMA_MIN_R`] (else the
 /// least-squares slope stays): least squares treats the prior's disparity x as exact, and its
-/// errors (blur, bias) flatten the slope by r^2 (regression dilution); the reduced major axis
-/// treats both sides alike (docs/BENCHMARKS.md, session 26).
+/// errors (blur, bias) flatten it (regression dilution: b = r sqrt(s_yy / s_xx));
+/// the reduced major axis treats both sides alike (docs/BENCHMARKS.md, session 26).
 fn wls(xs: &[f64], ys: &[f64], ws: &[f64], rma: bool) -> Option<(f64, f64, bool)> {
     let (mut sw, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for ((&x, &y), &w) in xs.iter().zip(ys).zip(ws) {
