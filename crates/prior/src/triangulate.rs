@@ -23,7 +23,7 @@ pub struct TriangulateConfig {
     pub grid: usize,
     /// Grid seeds per image when `grid` is 0 (0 = corners only). On the synth suite's small
     /// scenes (128x96, spacing 4) the denser reference lowers the aligned depth's AbsRel on
-    /// every prior error family and camera count tried, by 3-16 % (docs/BENCHMARKS.md,
+    /// all 15 (0-28 %; one of 11 other seeds' scenes is worse) (docs/BENCHMARKS.md,
     /// session 26), for ~8x the triangulation's time.
     pub grid_seeds: usize,
     /// Minimum NCC of a plane-swept cross-view match.
