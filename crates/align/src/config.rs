@@ -71,6 +71,13 @@ pub struct AlignConfig {
     pub fit_alpha: f64,
     /// Weight L_fit by the reference confidence as well as the learned one.
     pub fit_use_ref_conf: bool,
+    /// Our change (not in the paper; 0 = off): L_fit's weight at a reference pixel times the
+    /// Cauchy weight 1 / (1 + (ln(D_ref / D0) / s)^2) of its residual to the initial depth D0,
+    /// s this. L_fit is an L1 loss, which the field's local capacity meets exactly at every
+    /// point, outliers too: a triangulated reference has ~12 % points more than 5 % off, and
+    /// Stage 1 moved them from ~3 % (the init) to ~27 % (docs/BENCHMARKS.md, session 27). D0 is
+    /// fitted robustly to the reference (`init_smooth`), so its residual tells outliers apart.
+    pub fit_init_cauchy: f64,
     /// Structure terms inside L_struct.
     pub w_normal: f64,
     pub w_curvature: f64,
@@ -129,6 +136,7 @@ impl Default for AlignConfig {
             ssi: SsiKind::MedianMad,
             fit_alpha: 0.2,
             fit_use_ref_conf: true,
+            fit_init_cauchy: 0.0,
             w_normal: 1.0,
             w_curvature: 1.0,
             w_depth_grad: 0.0,
@@ -182,6 +190,9 @@ impl AlignConfig {
                 // The affine init's slope by reduced major axis: the prior's own errors
                 // flatten a least-squares slope (docs/BENCHMARKS.md, session 26).
                 c.init_rma = true;
+                // L_fit's reference points weighted by their agreement with the robust init
+                // (3 %, the init's Cauchy scale) (docs/BENCHMARKS.md, session 27).
+                c.fit_init_cauchy = 0.03;
                 // L_order's hinge truncated at 0.2: with a spatially varying prior scale the
                 // full hinge collapses depth toward the cameras (3 cameras: AbsRel 0.197 ->
                 // 0.443); truncated, 0.192, and neutral where the prior has no such error
@@ -271,6 +282,7 @@ impl AlignConfig {
             ("lr_mlp", self.lr_mlp),
             ("lr_encoding", self.lr_encoding),
             ("init_smooth_ridge", self.init_smooth_ridge),
+            ("fit_init_cauchy", self.fit_init_cauchy),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{n} must be finite and non-negative"));

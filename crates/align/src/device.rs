@@ -11,7 +11,7 @@
 
 use crate::config::Temporal;
 use crate::device_losses::{ssi_prior, ChartBuffers, DeviceLosses};
-use crate::optimize::{field_of, fit_weights, order_terms, struct_weights, LossParts, State};
+use crate::optimize::{field_of, order_terms, struct_weights, LossParts, State};
 use crate::problem::Problem;
 use rand::seq::SliceRandom;
 use std::sync::Arc;
@@ -87,7 +87,7 @@ impl DeviceRun {
             .iter()
             .enumerate()
             .map(|(ci, c)| {
-                let w = fit_weights(&p.cfg, c);
+                let w = &c.wfit;
                 // `losses::fit`'s normaliser and pixel set: reference depth and weight > 0.
                 let wsum: f64 = c.dref.iter().zip(w.iter()).filter(|(&r, _)| r > 0.0).map(|(_, &w)| w).sum();
                 let ir = &p.inv_rnorm[ci / p.frames];

@@ -91,7 +91,7 @@ pub(crate) fn batch_loss_terms(
             let (mut gd, mut gt) = (vec![0.0; n], vec![0.0; if thetas.is_some() { n } else { 0 }]);
             let mut lp = LossParts::default();
             if let Some(th) = thetas {
-                lp.fit = fit(&depths[b], &c.dref, &fit_weights(cfg, c), &th[b], cfg.fit_alpha, chart_w, &mut gd, &mut gt);
+                lp.fit = fit(&depths[b], &c.dref, &c.wfit, &th[b], cfg.fit_alpha, chart_w, &mut gd, &mut gt);
             }
             if cfg.w_struct > 0.0 {
                 lp.structure = structure(&depths[b], &c.d0, &g.rays, g.cam.width, g.cam.height, sw, cfg.w_struct * chart_w, &mut gd);
@@ -150,16 +150,6 @@ pub(crate) fn depth_of(p: &Problem, view: usize, c: &crate::problem::Chart, out:
 pub(crate) fn output_grad<'a>(p: &'a Problem, view: usize, gd: &'a [f64], d: &'a [f64]) -> impl Iterator<Item = f32> + 'a {
     let e = p.extent();
     gd.iter().zip(&p.inv_rnorm[view]).zip(d).map(move |((&g, &ir), &d)| if d > 1e-3 { (g * e * ir) as f32 } else { 0.0 })
-}
-
-/// L_fit's per-pixel reference weights of a chart: the reference confidence, or 1 wherever
-/// there is a reference depth (`fit_use_ref_conf = false`).
-pub(crate) fn fit_weights<'a>(cfg: &AlignConfig, c: &'a crate::problem::Chart) -> std::borrow::Cow<'a, [f64]> {
-    if cfg.fit_use_ref_conf {
-        std::borrow::Cow::Borrowed(&c.wref)
-    } else {
-        c.dref.iter().map(|&d| if d > 0.0 { 1.0 } else { 0.0 }).collect()
-    }
 }
 
 /// Everything that changes during optimisation (what a checkpoint holds).

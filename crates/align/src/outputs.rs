@@ -28,6 +28,16 @@ pub struct GtMetrics {
     pub abs_rel_static: f64,
     #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
     pub abs_rel_dynamic: f64,
+    /// AbsRel on the pixels ground truth shows to at least one other training camera (where
+    /// cross-view terms and a triangulated reference can reach), on the pixels no other
+    /// training camera sees (where only the prior's shape and the chart's fit decide), and
+    /// the covisible pixels' share.
+    #[serde(default = "uf_metrics::json::nan", deserialize_with = "uf_metrics::json::nan_if_null")]
+    pub abs_rel_covisible: f64,
+    #[serde(default = "uf_metrics::json::nan", deserialize_with = "uf_metrics::json::nan_if_null")]
+    pub abs_rel_single_view: f64,
+    #[serde(default = "uf_metrics::json::nan", deserialize_with = "uf_metrics::json::nan_if_null")]
+    pub covisible_share: f64,
     #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
     pub order_violation: f64,
     #[serde(deserialize_with = "uf_metrics::json::nan_if_null")]
@@ -97,17 +107,26 @@ pub fn gt_metrics_of(p: &Problem, g: &GroundTruth, depths: &[Vec<f32>]) -> GtMet
     }
     let all: DepthStats = abs_rel_delta(&pr, &gt);
     let (mut viol, mut rep) = (0.0, 0.0);
+    let (mut prc, mut gc, mut pr1, mut g1) = (vec![], vec![], vec![], vec![]);
     for f in 0..t {
         let views: Vec<View> = (0..nv).map(|v| View { cam: &p.cams[v], depth: &depths[v * t + f] }).collect();
         viol += order_violation_rate(&views, ORDER_TOL);
         let gviews: Vec<View> = (0..nv).map(|v| View { cam: &p.cams[v], depth: &gts[v * t + f] }).collect();
         let mut pairs = Vec::new();
         for a in 0..nv {
+            let mut seen = vec![false; gts[a * t + f].len()];
             for b in 0..nv {
                 if a != b {
-                    let px: Vec<_> = covisible(&gviews[a], &gviews[b]).into_iter().step_by(3).collect();
-                    pairs.push((a, b, px));
+                    let px = covisible(&gviews[a], &gviews[b]);
+                    px.iter().for_each(|&(i, _)| seen[i] = true);
+                    pairs.push((a, b, px.into_iter().step_by(3).collect::<Vec<_>>()));
                 }
+            }
+            let (d, g) = (&depths[a * t + f], &gts[a * t + f]);
+            for (i, &s) in seen.iter().enumerate() {
+                let (pv, gv) = if s { (&mut prc, &mut gc) } else { (&mut pr1, &mut g1) };
+                pv.push(d[i]);
+                gv.push(g[i]);
             }
         }
         let cams: Vec<&uf_geom::Camera> = p.cams.iter().collect();
@@ -131,11 +150,15 @@ pub fn gt_metrics_of(p: &Problem, g: &GroundTruth, depths: &[Vec<f32>]) -> GtMet
             }
         }
     }
+    let (covis, single) = (abs_rel_delta(&prc, &gc), abs_rel_delta(&pr1, &g1));
     GtMetrics {
         abs_rel: all.abs_rel,
         delta1: all.delta1,
         abs_rel_static: abs_rel_delta(&prs, &gs).abs_rel,
         abs_rel_dynamic: abs_rel_delta(&prd, &gd).abs_rel,
+        abs_rel_covisible: covis.abs_rel,
+        abs_rel_single_view: single.abs_rel,
+        covisible_share: covis.pixels as f64 / (covis.pixels + single.pixels).max(1) as f64,
         order_violation: viol / t as f64,
         reprojection_px: rep / t as f64,
         flow_warped: fw / fwn.max(1) as f64,

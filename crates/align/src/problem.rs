@@ -20,6 +20,8 @@ pub struct Chart {
     /// Reference depth (normalised units, 0 = none) and weights.
     pub dref: Vec<f64>,
     pub wref: Vec<f64>,
+    /// L_fit's per-pixel weights (`fit_weights`).
+    pub wfit: Vec<f64>,
     /// Quantile coordinate of D0 for the depth encoding.
     pub zq: Vec<f32>,
     pub affine: Affine,
@@ -147,7 +149,8 @@ impl Problem {
             if crate::init_smooth::correct(&mut d0, dref, wref, w, h, cfg.init_smooth, cfg.init_smooth_ridge) {
                 d0.iter_mut().for_each(|z| *z = z.clamp(crate::init::MIN_DEPTH, max_depth));
             }
-            charts.push(Chart { view: v, frame: f, d0, dref: dref.clone(), wref: wref.clone(), zq: Vec::new(), affine, fallback });
+            let wfit = fit_weights(cfg, dref, wref, &d0);
+            charts.push(Chart { view: v, frame: f, d0, dref: dref.clone(), wref: wref.clone(), wfit, zq: Vec::new(), affine, fallback });
         }
         // Depth-encoding coordinates from the quantiles of each view's D0 over all frames.
         for v in 0..views.len() {
@@ -200,5 +203,52 @@ impl Problem {
             }
         }
         Ok(Problem { cfg: cfg.clone(), scene_views, cams, norm, views, frames, charts, uv, inv_rnorm, matches, notes })
+    }
+}
+
+/// L_fit's per-pixel weights of a chart: the reference confidence (or 1 wherever there is a
+/// reference depth, `fit_use_ref_conf = false`), times the Cauchy weight of the reference's
+/// log residual to the initial depth `d0` when `fit_init_cauchy` > 0.
+pub fn fit_weights(cfg: &AlignConfig, dref: &[f64], wref: &[f64], d0: &[f64]) -> Vec<f64> {
+    let s = cfg.fit_init_cauchy;
+    (0..dref.len())
+        .map(|i| {
+            if dref[i] <= 0.0 {
+                return 0.0;
+            }
+            let w = if cfg.fit_use_ref_conf { wref[i] } else { 1.0 };
+            if s > 0.0 && d0[i] > 0.0 {
+                let r = (dref[i] / d0[i]).ln() / s;
+                w / (1.0 + r * r)
+            } else {
+                w
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fit_weights_keep_the_points_that_agree_with_the_init_and_drop_outliers() {
+        let dref = [0.0, 2.0, 2.0, 2.0];
+        let wref = [0.0, 0.5, 1.0, 1.0];
+        let d0 = [2.0, 2.0, 2.0 * 1.03f64.recip(), 2.5];
+        let off = AlignConfig { fit_init_cauchy: 0.0, ..AlignConfig::default() };
+        assert_eq!(fit_weights(&off, &dref, &wref, &d0), vec![0.0, 0.5, 1.0, 1.0]);
+        let no_conf = AlignConfig { fit_use_ref_conf: false, ..off };
+        assert_eq!(fit_weights(&no_conf, &dref, &wref, &d0), vec![0.0, 1.0, 1.0, 1.0]);
+        let on = AlignConfig { fit_init_cauchy: 0.03, ..AlignConfig::default() };
+        let w = fit_weights(&on, &dref, &wref, &d0);
+        // Exact agreement keeps the reference weight; a residual of ln(1.03) ~ one Cauchy
+        // scale halves it (1 / (1 + 0.985^2) = 0.507); a 25 % outlier keeps ~2 % of it
+        // (1 / (1 + (ln 1.25 / 0.03)^2) = 0.0178).
+        assert_eq!(w[0], 0.0);
+        assert!((w[1] - 0.5).abs() < 1e-12);
+        let half = 1.0 / (1.0 + (1.03f64.ln() / 0.03).powi(2));
+        assert!((w[2] - half).abs() < 1e-12 && (w[2] - 0.507).abs() < 1e-3);
+        assert!((w[3] - 1.0 / (1.0 + (0.8f64.ln() / 0.03).powi(2))).abs() < 1e-12 && (w[3] - 0.0178).abs() < 1e-4);
     }
 }

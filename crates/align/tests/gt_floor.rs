@@ -35,3 +35,34 @@ fn ground_truth_depth_has_near_zero_alignment_errors() {
     assert!(ci.cross_view_abs_rel > 3.0 * c.cross_view_abs_rel && ci.temporal_abs_rel > 3.0 * c.temporal_abs_rel.max(1e-3));
     assert!(ci.order_violation > c.order_violation && ci.reprojection_px > c.reprojection_px);
 }
+
+#[test]
+fn covisible_and_single_view_absrel_split_the_pixels_by_what_other_cameras_see() {
+    let d = tempfile::tempdir().unwrap();
+    let mut cfg = uf_synth::SynthConfig::preset("tiny").unwrap();
+    cfg.seed = 2;
+    uf_synth::generate(&cfg, d.path(), &|| {}).unwrap();
+    let scene = uf_io::Scene::open(d.path()).unwrap();
+    let p = Problem::new(&scene, &AlignConfig::preset("fast").unwrap()).unwrap();
+    let gts: Vec<Vec<f32>> =
+        p.charts.iter().map(|c| scene.gt_depth(p.scene_views[c.view], c.frame).unwrap().unwrap().iter().copied().collect()).collect();
+    // Scale the depth by 1.2 exactly where no other training camera sees the pixel.
+    let (nv, t) = (p.views.len(), p.frames);
+    let mut scaled = gts.clone();
+    for f in 0..t {
+        let views: Vec<uf_metrics::View> = (0..nv).map(|v| uf_metrics::View { cam: &p.cams[v], depth: &gts[v * t + f] }).collect();
+        for a in 0..nv {
+            let mut seen = vec![false; gts[a * t + f].len()];
+            for b in (0..nv).filter(|&b| b != a) {
+                uf_metrics::depth::covisible(&views[a], &views[b]).iter().for_each(|&(i, _)| seen[i] = true);
+            }
+            scaled[a * t + f].iter_mut().zip(&seen).filter(|(_, &s)| !s).for_each(|(z, _)| *z *= 1.2);
+        }
+    }
+    let m = gt_metrics(&scene, &p, &scaled).unwrap().unwrap();
+    assert!(m.covisible_share > 0.05 && m.covisible_share < 0.95, "{m:?}");
+    assert!(m.abs_rel_covisible < 1e-9, "{m:?}");
+    assert!((m.abs_rel_single_view - 0.2).abs() < 1e-6, "{m:?}");
+    // The whole-image AbsRel is the pixel-weighted mean of the two.
+    assert!((m.abs_rel - 0.2 * (1.0 - m.covisible_share)).abs() < 1e-6, "{m:?}");
+}

@@ -131,7 +131,9 @@ fn bench_quality_suite_prints_one_table_over_cameras_and_families() {
     // 3 camera counts x (no family + each of the 4 families), then the summary row.
     assert_eq!(rows.len(), 3 * (1 + uf_synth::prior_errors::NAMES.len()) + 1, "{out}");
     for (k, r) in rows.iter().enumerate() {
-        for c in [3, 4, 5] {
+        // AbsRel: the paper's affine init, the preset's init, aligned, aligned / affine, and
+        // the same on the covisible pixels.
+        for c in [3, 4, 5, 6, 7, 8, 9] {
             let v: f64 = r[c].parse().unwrap_or_else(|e| panic!("{r:?}: {e}"));
             assert!(v.is_finite() && v > 0.0, "{r:?}");
         }

@@ -100,13 +100,21 @@ fn rows(b: &QualityBench) -> Vec<Row> {
     v
 }
 
-/// Ground-truth depth figures of one alignment: AbsRel, order violations, flicker, seconds.
+/// Ground-truth depth figures of one alignment: AbsRel (all pixels, and the pixels another
+/// training camera sees), order violations, flicker, seconds.
 #[derive(Clone, Copy)]
 struct Depth {
     abs_rel: f64,
+    abs_rel_covisible: f64,
     violations: f64,
     flicker: f64,
     seconds: f64,
+}
+
+impl Depth {
+    fn of(g: &uf_align::outputs::GtMetrics, seconds: f64) -> Depth {
+        Depth { abs_rel: g.abs_rel, abs_rel_covisible: g.abs_rel_covisible, violations: g.order_violation, flicker: g.flicker, seconds }
+    }
 }
 
 /// The scene of one (seed, camera count), generated when absent (and its reference
@@ -166,12 +174,12 @@ fn align_rows(sd: &Path, seed: u64, iters: usize, rows: &[Row]) -> Result<(Depth
         let o = crate::align::run(&job)?;
         let (gi, ga) =
             (o.metrics.gt_init.expect("synth scenes have ground truth"), o.metrics.gt_aligned.expect("synth scenes have ground truth"));
-        let i = Depth { abs_rel: gi.abs_rel, violations: gi.order_violation, flicker: gi.flicker, seconds: f64::NAN };
+        let i = Depth::of(&gi, f64::NAN);
         first.get_or_insert(i);
         if !smooth {
             affine.get_or_insert(i);
         }
-        let d = Depth { abs_rel: ga.abs_rel, violations: ga.order_violation, flicker: ga.flicker, seconds: o.seconds };
+        let d = Depth::of(&ga, o.seconds);
         eprintln!(
             "seed {seed} {}: AbsRel {:.4} violations {:.2}% flicker {:.4} ({:.0} s)",
             row.dir,
@@ -309,8 +317,9 @@ fn run_suite(b: &QualityBench) -> Result<()> {
             let mut per_seed = Vec::new();
             for &seed in &b.seeds {
                 let sd = scene(b, &fam, seed, cams)?;
+                let affine = paper_affine_init(&sd)?;
                 let (init, d) = align_rows(&sd, seed, b.align_iters, std::slice::from_ref(&row))?;
-                per_seed.push((init, d[0]));
+                per_seed.push(SuiteScene { affine, init, aligned: d[0] });
             }
             table.push((cams, fam, per_seed));
         }
@@ -319,8 +328,33 @@ fn run_suite(b: &QualityBench) -> Result<()> {
     Ok(())
 }
 
-/// What the suite table prints: per (cameras, families), the seeds' (init, aligned) figures.
-type SuiteRow = (usize, Vec<String>, Vec<(Depth, Depth)>);
+/// The paper's affine initialisation of a scene (the `paper` preset's init: least squares,
+/// no smooth correction), the yardstick for the suite: `align` with one iteration.
+fn paper_affine_init(sd: &Path) -> Result<Depth> {
+    let mut config = AlignConfig::preset("paper").expect("built-in preset");
+    (config.iterations, config.checkpoint_every) = (1, 0);
+    let job = crate::align::AlignJob {
+        scene: sd.join("scene"),
+        out: sd.join("paper-affine-init"),
+        config,
+        preset: "paper".to_string(),
+        resume: false,
+        force: true,
+        config_file: None,
+    };
+    let o = crate::align::run(&job)?;
+    Ok(Depth::of(&o.metrics.gt_init.expect("synth scenes have ground truth"), f64::NAN))
+}
+
+/// One suite scene: the paper's affine init, the preset's own init, the aligned depth.
+struct SuiteScene {
+    affine: Depth,
+    init: Depth,
+    aligned: Depth,
+}
+
+/// What the suite table prints: per (cameras, families), the seeds' scenes.
+type SuiteRow = (usize, Vec<String>, Vec<SuiteScene>);
 
 fn print_suite_table(b: &QualityBench, label: &str, table: &[SuiteRow]) {
     let mean = |v: &mut dyn Iterator<Item = f64>| {
@@ -332,30 +366,36 @@ fn print_suite_table(b: &QualityBench, label: &str, table: &[SuiteRow]) {
         "\nSuite: {label}, seeds {:?}, {size} scenes, reference {reference}, {} Stage 1 iterations (paper-equivalent)",
         b.seeds, b.align_iters
     );
-    println!("(init: the preset's own, with its smooth correction when init_smooth > 0; the paper's affine init is `align --iters 1` with init_smooth = 0)");
-    println!("\n| cameras | prior error families | AbsRel init | aligned | x init | violations init | aligned | x init | scenes at the bar | wall s |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
-    // The bar, per scene: AbsRel <= 0.6x and order violations <= 0.5x the init.
-    let at_bar = |(i, a): &(Depth, Depth)| a.abs_rel <= 0.6 * i.abs_rel && a.violations <= 0.5 * i.violations;
+    println!("(affine: the paper's affine init, `paper` preset; init: the preset's own, with its smooth correction when init_smooth > 0; covisible: pixels ground truth shows to another training camera)");
+    println!("\n| cameras | prior error families | AbsRel affine init | preset init | aligned | x affine | covisible: affine | aligned | x affine | violations affine | aligned | x affine | scenes at the bar | wall s |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    // The bar, per scene: AbsRel <= 0.6x and order violations <= 0.5x the paper's
+    // affine init.
+    let at_bar = |s: &SuiteScene| s.aligned.abs_rel <= 0.6 * s.affine.abs_rel && s.aligned.violations <= 0.5 * s.affine.violations;
     // One table line over a set of scenes: means, ratios of means per scene, the bar count.
-    let line = |cams: &str, fam: &str, v: &[&(Depth, Depth)]| {
+    let line = |cams: &str, fam: &str, v: &[&SuiteScene]| {
+        let m = |f: &dyn Fn(&SuiteScene) -> f64| mean(&mut v.iter().map(|s| f(s)));
         println!(
-            "| {cams} | {fam} | {:.4} | {:.4} | {:.2} | {:.2}% | {:.2}% | {:.2} | {} of {} | {:.0} |",
-            mean(&mut v.iter().map(|(i, _)| i.abs_rel)),
-            mean(&mut v.iter().map(|(_, a)| a.abs_rel)),
-            mean(&mut v.iter().map(|(i, a)| a.abs_rel / i.abs_rel)),
-            100.0 * mean(&mut v.iter().map(|(i, _)| i.violations)),
-            100.0 * mean(&mut v.iter().map(|(_, a)| a.violations)),
-            mean(&mut v.iter().map(|(i, a)| a.violations / i.violations)),
+            "| {cams} | {fam} | {:.4} | {:.4} | {:.4} | {:.2} | {:.4} | {:.4} | {:.2} | {:.2}% | {:.2}% | {:.2} | {} of {} | {:.0} |",
+            m(&|s| s.affine.abs_rel),
+            m(&|s| s.init.abs_rel),
+            m(&|s| s.aligned.abs_rel),
+            m(&|s| s.aligned.abs_rel / s.affine.abs_rel),
+            m(&|s| s.affine.abs_rel_covisible),
+            m(&|s| s.aligned.abs_rel_covisible),
+            m(&|s| s.aligned.abs_rel_covisible / s.affine.abs_rel_covisible),
+            100.0 * m(&|s| s.affine.violations),
+            100.0 * m(&|s| s.aligned.violations),
+            m(&|s| s.aligned.violations / s.affine.violations),
             v.iter().filter(|s| at_bar(s)).count(),
             v.len(),
-            mean(&mut v.iter().map(|(_, a)| a.seconds)),
+            m(&|s| s.aligned.seconds),
         );
     };
     for (cams, fam, v) in table {
         let fam = if fam.is_empty() { "none".to_string() } else { fam.join(", ") };
         line(&cams.to_string(), &fam, &v.iter().collect::<Vec<_>>());
     }
-    let all: Vec<&(Depth, Depth)> = table.iter().flat_map(|(_, _, v)| v).collect();
+    let all: Vec<&SuiteScene> = table.iter().flat_map(|(_, _, v)| v).collect();
     line("all", "all", &all);
 }
