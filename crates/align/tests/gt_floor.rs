@@ -2,16 +2,22 @@
 
 use uf_align::{outputs::gt_metrics, AlignConfig, Problem};
 
-#[test]
-fn ground_truth_depth_has_near_zero_alignment_errors() {
+/// A tiny synth scene (its folder, the scene, the `fast` problem, ground-truth depth per chart).
+fn tiny_scene(seed: u64) -> (tempfile::TempDir, uf_io::Scene, Problem, Vec<Vec<f32>>) {
     let d = tempfile::tempdir().unwrap();
     let mut cfg = uf_synth::SynthConfig::preset("tiny").unwrap();
-    cfg.seed = 1;
+    cfg.seed = seed;
     uf_synth::generate(&cfg, d.path(), &|| {}).unwrap();
     let scene = uf_io::Scene::open(d.path()).unwrap();
     let p = Problem::new(&scene, &AlignConfig::preset("fast").unwrap()).unwrap();
     let gts: Vec<Vec<f32>> =
         p.charts.iter().map(|c| scene.gt_depth(p.scene_views[c.view], c.frame).unwrap().unwrap().iter().copied().collect()).collect();
+    (d, scene, p, gts)
+}
+
+#[test]
+fn ground_truth_depth_has_near_zero_alignment_errors() {
+    let (_d, scene, p, gts) = tiny_scene(1);
     let m = gt_metrics(&scene, &p, &gts).unwrap().unwrap();
     eprintln!("GT metrics: {m:?}");
     assert!(m.abs_rel < 1e-9 && m.delta1 == 1.0);
@@ -38,14 +44,7 @@ fn ground_truth_depth_has_near_zero_alignment_errors() {
 
 #[test]
 fn covisible_and_single_view_absrel_split_the_pixels_by_what_other_cameras_see() {
-    let d = tempfile::tempdir().unwrap();
-    let mut cfg = uf_synth::SynthConfig::preset("tiny").unwrap();
-    cfg.seed = 2;
-    uf_synth::generate(&cfg, d.path(), &|| {}).unwrap();
-    let scene = uf_io::Scene::open(d.path()).unwrap();
-    let p = Problem::new(&scene, &AlignConfig::preset("fast").unwrap()).unwrap();
-    let gts: Vec<Vec<f32>> =
-        p.charts.iter().map(|c| scene.gt_depth(p.scene_views[c.view], c.frame).unwrap().unwrap().iter().copied().collect()).collect();
+    let (_d, scene, p, gts) = tiny_scene(2);
     // Scale the depth by 1.2 exactly where no other training camera sees the pixel.
     let (nv, t) = (p.views.len(), p.frames);
     let mut scaled = gts.clone();
