@@ -17,10 +17,10 @@ pub struct Chart {
     pub frame: usize,
     /// Affine-initialised depth (normalised units).
     pub d0: Vec<f64>,
-    /// Reference depth (normalised units, 0 = none) and weights.
+    /// Reference depth (normalised units, 0 = none).
     pub dref: Vec<f64>,
-    pub wref: Vec<f64>,
-    /// L_fit's per-pixel weights (`fit_weights`).
+    /// L_fit's per-pixel weights (`fit_weights`: the reference confidence, times the init
+    /// agreement weight when `fit_init_cauchy` > 0).
     pub wfit: Vec<f64>,
     /// Quantile coordinate of D0 for the depth encoding.
     pub zq: Vec<f32>,
@@ -150,7 +150,7 @@ impl Problem {
                 d0.iter_mut().for_each(|z| *z = z.clamp(crate::init::MIN_DEPTH, max_depth));
             }
             let wfit = fit_weights(cfg, dref, wref, &d0);
-            charts.push(Chart { view: v, frame: f, d0, dref: dref.clone(), wref: wref.clone(), wfit, zq: Vec::new(), affine, fallback });
+            charts.push(Chart { view: v, frame: f, d0, dref: dref.clone(), wfit, zq: Vec::new(), affine, fallback });
         }
         // Depth-encoding coordinates from the quantiles of each view's D0 over all frames.
         for v in 0..views.len() {

@@ -30,7 +30,7 @@ pub struct Args {
     #[arg(long)]
     no_temporal: bool,
     /// Triangulation: also seed every N-th pixel with texture, not only corners (0 = corners
-    /// only). By default the spacing that gives ~768 seeds per image (4 px at 128x96, 8-9 px at
+    /// only). By default the spacing that gives ~768 seeds per image (4 px at 128x96, 9 px at
     /// 320x180): more points on surfaces without corners, for several times the time.
     #[arg(long)]
     grid: Option<usize>,
