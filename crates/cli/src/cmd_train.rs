@@ -33,8 +33,11 @@ pub struct TrainArgs {
     pub depth: String,
     #[arg(long)]
     pub out: PathBuf,
-    /// Training length: fast, default or full (2DGS's 30,000 iterations); density control,
-    /// SH and normal schedules scale with it. `--iters` overrides the length.
+    /// Training length: fast (1,500 iterations), default or full (2DGS's 30,000); density
+    /// control, SH and normal schedules scale with it. `default`, also what a run gets when
+    /// neither this, `--iters`, the `--config` file nor the preset sets a length: 5,000
+    /// iterations, or 120 per training camera on a capture with many, up to 12,000.
+    /// `--iters` overrides the length.
     #[arg(long, value_enum)]
     pub schedule: Option<uf_recon::ScheduleName>,
     #[command(flatten)]
@@ -73,14 +76,20 @@ pub struct TrainArgs {
 /// The job the arguments describe: the preset, the `--config` overrides over it, then the flags.
 pub fn job(a: &TrainArgs) -> Result<TrainJob> {
     let mut cfg = TrainConfig::preset(&a.preset).ok_or_else(|| anyhow::anyhow!("unknown preset {}", a.preset))?;
+    // Whether the preset or the config file names a length (the `official` preset's 30,000).
+    let mut length_given = cfg.iterations != TrainConfig::default().iterations;
     if let Some(p) = &a.config {
         let text = uf_io::limits::read_text(p)?;
         cfg = TrainConfig::from_toml_over(&cfg, &text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-    }
-    if let Some(s) = a.schedule {
-        cfg.iterations = s.iterations();
+        length_given |= text.parse::<toml::Table>().is_ok_and(|t| t.contains_key("iterations"));
     }
     cfg = TrainConfig::from_toml_over(&cfg, &toml::to_string(&a.overrides)?).map_err(|e| anyhow::anyhow!("flags: {e}"))?;
+    // The named length is resolved for the scene's cameras when the run starts; --iters wins.
+    let schedule = match (a.overrides.iters, a.schedule) {
+        (Some(_), _) => None,
+        (None, Some(s)) => Some(s),
+        (None, None) => (!length_given).then_some(uf_recon::ScheduleName::Default),
+    };
     if a.canonical_init {
         cfg.dynamic_splats = false;
     }
@@ -89,6 +98,7 @@ pub fn job(a: &TrainArgs) -> Result<TrainJob> {
         depth: (a.depth != "none").then(|| PathBuf::from(&a.depth)),
         out: a.out.clone(),
         config: cfg,
+        schedule,
         background: Background::parse(&a.background).expect("clap checked the name"),
         resume: a.resume,
         force: a.force,
@@ -115,5 +125,36 @@ mod tests {
         assert_eq!((c.iterations, c.holdout_frame_stride, c.seed), (123, 5, 9));
         let none = TrainConfig::from_toml_over(&TrainConfig::default(), &toml::to_string(&Overrides::default()).unwrap()).unwrap();
         assert_eq!(toml::to_string(&none).unwrap(), toml::to_string(&TrainConfig::default()).unwrap());
+    }
+
+    fn args(extra: &[&str]) -> TrainArgs {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Cli {
+            #[command(flatten)]
+            t: TrainArgs,
+        }
+        let base = ["x", "--scene", "s", "--depth", "none", "--out", "o"];
+        Cli::parse_from(base.iter().chain(extra).copied()).t
+    }
+
+    /// Only a run that names no length gets the default schedule by camera count; a named
+    /// schedule is resolved the same way; --iters, the config file and a preset's length win.
+    #[test]
+    fn the_length_comes_from_the_flags_the_config_or_the_camera_count() {
+        use uf_recon::ScheduleName::{Default, Fast};
+        assert_eq!(job(&args(&[])).unwrap().schedule, Some(Default));
+        assert_eq!(job(&args(&["--schedule", "fast"])).unwrap().schedule, Some(Fast));
+        let j = job(&args(&["--schedule", "fast", "--iters", "77"])).unwrap();
+        assert_eq!((j.schedule, j.config.iterations), (None, 77));
+        let j = job(&args(&["--preset", "official"])).unwrap();
+        assert_eq!((j.schedule, j.config.iterations), (None, 30_000));
+        let dir = tempfile::tempdir().unwrap();
+        let c = dir.path().join("c.toml");
+        std::fs::write(&c, "iterations = 900\n").unwrap();
+        let j = job(&args(&["--config", c.to_str().unwrap()])).unwrap();
+        assert_eq!((j.schedule, j.config.iterations), (None, 900));
+        std::fs::write(&c, "lambda_dssim = 0.3\n").unwrap();
+        assert_eq!(job(&args(&["--config", c.to_str().unwrap()])).unwrap().schedule, Some(Default));
     }
 }

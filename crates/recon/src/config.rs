@@ -12,7 +12,8 @@ use serde::{Deserialize, Serialize};
 pub const REFERENCE_ITERATIONS: usize = 30_000;
 
 /// Named training lengths (`--schedule`). `full` is 2DGS / 3DGS's 30,000; `default` and `fast`
-/// are the lengths chosen by measurement on this CPU (docs/BENCHMARKS.md).
+/// are the lengths chosen by measurement on this CPU (docs/BENCHMARKS.md); `default` grows
+/// with the training cameras of a capture that has many ([`ScheduleName::iterations_for`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum ScheduleName {
@@ -29,16 +30,42 @@ impl ScheduleName {
             ScheduleName::Full => REFERENCE_ITERATIONS,
         }
     }
+
+    /// The length for a scene with `cameras` training cameras. `default`: 5,000 iterations,
+    /// or [`DEFAULT_ITERATIONS_PER_CAMERA`] per camera where that is more, up to
+    /// [`DEFAULT_MAX_ITERATIONS`]. Each step trains on one view, so a capture's views are
+    /// visited `iterations / views` times: 5,000 suits the 3-8 cameras the tool is for, and an
+    /// object seen by 100 cameras (NeRF-synthetic; 3DGS visits each 300 times) needs more
+    /// (lego: 29.5 dB at 5,000, 30.2 at 12,000; docs/BENCHMARKS.md, session 28). `fast` and
+    /// `full` are fixed.
+    pub fn iterations_for(self, cameras: usize) -> usize {
+        match self {
+            ScheduleName::Default => (cameras * DEFAULT_ITERATIONS_PER_CAMERA).clamp(self.iterations(), DEFAULT_MAX_ITERATIONS),
+            _ => self.iterations(),
+        }
+    }
 }
+
+/// Iterations per training camera of the `default` schedule on a capture with many cameras.
+pub const DEFAULT_ITERATIONS_PER_CAMERA: usize = 120;
+/// The `default` schedule's longest length (lego's 100 cameras reach it).
+pub const DEFAULT_MAX_ITERATIONS: usize = 12_000;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrainConfig {
+    /// Steps, one training view each. `train` without a length takes the `default` schedule
+    /// for the scene's camera count (`ScheduleName::iterations_for`); this default is its
+    /// 5,000.
     pub iterations: usize,
     /// Fraction of iterations in the static coarse stage (4DGaussians' coarse stage). A scene
     /// with one frame trains without deformation whatever this is.
     pub coarse_fraction: f64,
-    /// D-SSIM weight (3DGS: 0.2).
+    /// D-SSIM weight (3DGS and 2DGS: 0.2). 0.6 gives lego +0.9 dB at 3,000 iterations and
+    /// +0.7 at 12,000, but on the 4-camera Panoptic capture held-out SSIM 0.573 -> 0.512 with
+    /// 2.9x the splats, and the demo scene's PSNR within 0.06 dB (docs/BENCHMARKS.md, session
+    /// 28): the `dense` preset takes 0.4. Its larger gradients also raise the densification
+    /// statistic (more splats).
     pub lambda_dssim: f64,
     /// Depth supervision weight at the start and at the end (exponential decay).
     pub depth_weight: f64,
@@ -244,11 +271,12 @@ pub const PRESETS: [&str; 4] = ["default", "dense", "official", "paper"];
 
 impl TrainConfig {
     /// A named configuration. `default`: the defaults above, chosen by measurement on this CPU
-    /// on the sparse-camera scenes the tool is for (docs/BENCHMARKS.md). `dense`: for captures
-    /// with many views of one object (NeRF-synthetic): AbsGS densification at 0.0008 until 3/4
-    /// of the schedule and learning rates raised for short schedules (lego: +1.3 dB at 1,500
-    /// iterations; at 15 minutes the same 30.2 dB as the defaults with 2.3x the splats; -0.6 dB
-    /// on the 4-camera demo). `official`: the public 2DGS / 3DGS / 4DGaussians training
+    /// on the sparse-camera scenes the tool is for (docs/BENCHMARKS.md). `dense`: for renders of
+    /// captures with many views of one object (NeRF-synthetic): D-SSIM weight 0.4, no normal
+    /// consistency (a 2DGS geometry term that costs lego 0.2-0.45 dB) and threshold 0.0003
+    /// (more splats); lego at the default schedule's 12,000: 31.3 dB in 797 s against the
+    /// defaults' 30.2 (docs/BENCHMARKS.md, session 28). Session 22's `dense` (AbsGS
+    /// at 0.0008, raised learning rates) gave the defaults' 30.2 with 2.3x the splats. `official`: the public 2DGS / 3DGS / 4DGaussians training
     /// configuration, number for number: 30,000 iterations, threshold 0.0002 on the norm of the
     /// summed gradient, density control until 15,000, 2DGS's opacity cull 0.05, 3DGS's learning
     /// rates unscaled, the loss on the unclamped colour, 4DGaussians' deformation field. `paper` is `official` (the paper: "we
@@ -256,15 +284,12 @@ impl TrainConfig {
     pub fn preset(name: &str) -> Option<TrainConfig> {
         match name {
             "default" => Some(TrainConfig::default()),
-            "dense" => Some(TrainConfig {
-                densify_grad_threshold: 0.0008,
-                densify_absgrad: true,
-                densify_until: 22_500,
-                lr_short_schedule_exponent: 0.4,
-                ..TrainConfig::default()
-            }),
+            "dense" => {
+                Some(TrainConfig { lambda_dssim: 0.4, normal_weight: 0.0, densify_grad_threshold: 0.0003, ..TrainConfig::default() })
+            }
             "official" | "paper" => Some(TrainConfig {
                 iterations: REFERENCE_ITERATIONS,
+                lambda_dssim: 0.2,
                 densify_grad_threshold: 0.0002,
                 densify_absgrad: false,
                 densify_until: 15_000,
@@ -468,14 +493,24 @@ mod tests {
     }
 
     #[test]
+    fn the_default_schedule_grows_with_many_cameras_only() {
+        let d = ScheduleName::Default;
+        assert_eq!([d.iterations_for(1), d.iterations_for(8), d.iterations_for(41)], [5_000; 3]);
+        assert_eq!(d.iterations_for(50), 50 * DEFAULT_ITERATIONS_PER_CAMERA);
+        assert_eq!([d.iterations_for(100), d.iterations_for(10_000)], [DEFAULT_MAX_ITERATIONS; 2]);
+        assert_eq!((ScheduleName::Fast.iterations_for(100), ScheduleName::Full.iterations_for(4)), (1_500, 30_000));
+    }
+
+    #[test]
     fn presets_and_toml_over_a_preset() {
         let off = TrainConfig::preset("official").unwrap();
         assert_eq!((off.iterations, off.densify_grad_threshold, off.prune_opacity, off.densify_absgrad), (30_000, 0.0002, 0.05, false));
+        assert_eq!(off.lambda_dssim, 0.2);
         assert_eq!((off.lr_factor(), off.deform.clone()), (1.0, crate::deformation::DeformSizes::four_dgaussians()));
         assert!(off.unclamped_colour && off.max_opacity_logit.is_none());
         assert!(off.validate().is_ok() && TrainConfig::preset("paper").is_some() && TrainConfig::preset("nope").is_none());
         let dense = TrainConfig::preset("dense").unwrap();
-        assert!(dense.densify_absgrad && dense.validate().is_ok() && TrainConfig { iterations: 8_000, ..dense }.lr_factor() > 1.5);
+        assert!(dense.validate().is_ok() && dense.normal_weight == 0.0 && dense.lambda_dssim > off.lambda_dssim);
         // The text's fields replace the preset's, [deform] field by field; the rest stays.
         let c = TrainConfig::from_toml_over(&off, "iterations = 700\n[deform]\nwidth = 32\n").unwrap();
         assert_eq!((c.iterations, c.densify_grad_threshold, c.deform.width, c.deform.features), (700, 0.0002, 32, 32));

@@ -1,6 +1,6 @@
 //! Stage 2 image and depth losses with gradients w.r.t. the rendered maps:
-//! (1 - 0.2) L1 + 0.2 D-SSIM (11x11 Gaussian window, sigma 1.5, reflect padding), and
-//! confidence-weighted L1 on the expected depth.
+//! (1 - lambda) L1 + lambda D-SSIM (`lambda_dssim`; 3DGS 0.2; 11x11 Gaussian window, sigma 1.5,
+//! reflect padding), and confidence-weighted L1 on the expected depth.
 
 use uf_metrics::image::{gaussian_kernel as kernel, refl};
 

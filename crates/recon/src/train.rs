@@ -1,7 +1,7 @@
 //! Stage 2 training (paper §3.3, appendix A.1; docs/METHOD.md §2): a static coarse stage, then the
-//! deformation stage; photometric (1 - 0.2) L1 + 0.2 D-SSIM, confidence-weighted depth
-//! supervision by the aligned depth and priors from its normals with a decaying weight
-//! (MAtCha-style schedule), 2DGS normal consistency, optional 2DGS distortion; 3DGS adaptive
+//! deformation stage; photometric (1 - lambda) L1 + lambda D-SSIM (`lambda_dssim`),
+//! confidence-weighted depth supervision by the aligned depth and priors from its normals with a
+//! decaying weight (MAtCha-style schedule), 2DGS normal consistency, optional 2DGS distortion; 3DGS adaptive
 //! density control (`density`) with the optimizer state following the splats; 3DGS and
 //! 4DGaussians learning rates scaled by the scene extent.
 
