@@ -43,10 +43,12 @@ pub struct TrainArgs {
     #[command(flatten)]
     pub overrides: Overrides,
     /// Named training configuration: `default` (measured best on sparse-camera scenes,
-    /// docs/BENCHMARKS.md), `dense` (many views of one object, e.g. NeRF-synthetic) or
-    /// `official` / `paper` (the public 2DGS / 4DGaussians configuration, 30,000 iterations).
-    #[arg(long, default_value = "default", value_parser = uf_recon::config::PRESETS)]
-    pub preset: String,
+    /// docs/BENCHMARKS.md), `dense` (renders of many views of one object, e.g. NeRF-synthetic)
+    /// or `official` / `paper` (the public 2DGS / 4DGaussians configuration, 30,000
+    /// iterations). Without it: `dense` for a scene with more than 41 training cameras, else
+    /// `default`.
+    #[arg(long, value_parser = uf_recon::config::PRESETS)]
+    pub preset: Option<String>,
     /// TOML overrides of the training config (over the preset).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -75,7 +77,19 @@ pub struct TrainArgs {
 
 /// The job the arguments describe: the preset, the `--config` overrides over it, then the flags.
 pub fn job(a: &TrainArgs) -> Result<TrainJob> {
-    let mut cfg = TrainConfig::preset(&a.preset).ok_or_else(|| anyhow::anyhow!("unknown preset {}", a.preset))?;
+    let preset = match &a.preset {
+        Some(p) => p.as_str(),
+        None => {
+            // A scene that does not open gets `default` here and its error from the run.
+            let cameras = uf_io::Scene::open(&a.scene).map_or(0, |s| s.train_indices().len());
+            let p = TrainConfig::preset_for(cameras);
+            if p != "default" {
+                eprintln!("no --preset: {p}, for {cameras} training cameras (--preset default for the sparse-camera settings)");
+            }
+            p
+        }
+    };
+    let mut cfg = TrainConfig::preset(preset).ok_or_else(|| anyhow::anyhow!("unknown preset {preset}"))?;
     // Whether the preset or the config file names a length (the `official` preset's 30,000).
     let mut length_given = cfg.iterations != TrainConfig::default().iterations;
     if let Some(p) = &a.config {

@@ -65,7 +65,23 @@ fn random_backgrounds_tie_the_models_alpha_to_the_photographs() {
     std::fs::write(&fixed_cfg, "random_init = 20000\n").unwrap();
     let train = |name: &str, extra: &[&str]| {
         let out = d.path().join(name);
-        let args = ["train", "--scene", s, "--depth", "none", "--background", "white", "--iters", "600", "--out", out.to_str().unwrap()];
+        // The sparse-camera settings this test was measured with (lego's 100 cameras would
+        // otherwise get `dense`).
+        let args = [
+            "train",
+            "--scene",
+            s,
+            "--depth",
+            "none",
+            "--background",
+            "white",
+            "--preset",
+            "default",
+            "--iters",
+            "600",
+            "--out",
+            out.to_str().unwrap(),
+        ];
         run_ok(&[&args[..], extra].concat());
         out
     };
@@ -98,6 +114,8 @@ fn an_rgba_scene_trains_and_scores_over_the_background_asked_for() {
             bg,
             "--iters",
             "600",
+            "--preset",
+            "default",
             "--config",
             c,
             "--out",
@@ -157,4 +175,26 @@ fn random_backgrounds_train_resident_on_the_gpu_as_on_the_cpu() {
     }
     println!("training views PSNR: cpu {} gpu {}", psnr[0], psnr[1]);
     assert!((psnr[0] - psnr[1]).abs() < 0.01, "PSNR {} on the CPU, {} on the GPU", psnr[0], psnr[1]);
+}
+
+#[test]
+fn a_capture_with_many_cameras_trains_with_the_dense_preset_unless_one_is_named() {
+    let Some((d, scene)) = lego_50() else { return };
+    let s = scene.to_str().unwrap();
+    let config = |name: &str, extra: &[&str]| {
+        let out = d.path().join(name);
+        let cfg = d.path().join("small.toml");
+        std::fs::write(&cfg, "random_init = 2000\n").unwrap();
+        let args =
+            ["train", "--scene", s, "--depth", "none", "--iters", "2", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()];
+        run_ok(&[&args[..], extra].concat());
+        let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("model.json")).unwrap()).unwrap();
+        let c = &m["config"];
+        (c["lambda_dssim"].as_f64().unwrap(), c["normal_weight"].as_f64().unwrap(), c["densify_grad_threshold"].as_f64().unwrap())
+    };
+    // 100 training cameras: `dense`'s numbers, and a named preset wins.
+    let dense = uf_recon::TrainConfig::preset("dense").unwrap();
+    let default = uf_recon::TrainConfig::default();
+    assert_eq!(config("unnamed", &[]), (dense.lambda_dssim, dense.normal_weight, dense.densify_grad_threshold));
+    assert_eq!(config("named", &["--preset", "default"]), (default.lambda_dssim, default.normal_weight, default.densify_grad_threshold));
 }

@@ -64,7 +64,7 @@ pub struct TrainConfig {
     /// D-SSIM weight (3DGS and 2DGS: 0.2). 0.6 gives lego +0.9 dB at 3,000 iterations and
     /// +0.7 at 12,000, but on the 4-camera Panoptic capture held-out SSIM 0.573 -> 0.512 with
     /// 2.9x the splats, and the demo scene's PSNR within 0.06 dB (docs/BENCHMARKS.md, session
-    /// 28): the `dense` preset takes 0.4. Its larger gradients also raise the densification
+    /// 28): the `dense` preset (the one for many cameras) takes 0.4. Its larger gradients also raise the densification
     /// statistic (more splats).
     pub lambda_dssim: f64,
     /// Depth supervision weight at the start and at the end (exponential decay).
@@ -266,6 +266,11 @@ impl Default for TrainConfig {
     }
 }
 
+/// Training cameras above which a capture counts as many views of one object: `train`
+/// without `--preset` takes `dense` there ([`TrainConfig::preset_for`]), and the `default`
+/// schedule grows past its 5,000 iterations at 120 per camera from the next count up.
+pub const MANY_CAMERAS: usize = 41;
+
 /// Names `TrainConfig::preset` knows (`unifusion train --preset`).
 pub const PRESETS: [&str; 4] = ["default", "dense", "official", "paper"];
 
@@ -304,6 +309,18 @@ impl TrainConfig {
                 ..TrainConfig::default()
             }),
             _ => None,
+        }
+    }
+
+    /// The preset of a run that names none, for a scene with `cameras` training cameras:
+    /// `dense` above [`MANY_CAMERAS`] (an object seen from all around, as NeRF-synthetic's
+    /// 100 views: lego 31.3 dB against `default`'s 30.2), else `default`, measured best on the
+    /// sparse-camera scenes the tool is for (docs/BENCHMARKS.md, session 28).
+    pub fn preset_for(cameras: usize) -> &'static str {
+        if cameras > MANY_CAMERAS {
+            "dense"
+        } else {
+            "default"
         }
     }
 
@@ -499,6 +516,10 @@ mod tests {
         assert_eq!(d.iterations_for(50), 50 * DEFAULT_ITERATIONS_PER_CAMERA);
         assert_eq!([d.iterations_for(100), d.iterations_for(10_000)], [DEFAULT_MAX_ITERATIONS; 2]);
         assert_eq!((ScheduleName::Fast.iterations_for(100), ScheduleName::Full.iterations_for(4)), (1_500, 30_000));
+        // The schedule starts growing just past the count where the preset turns to dense.
+        assert_eq!((d.iterations_for(MANY_CAMERAS), d.iterations_for(MANY_CAMERAS + 1)), (5_000, 5_040));
+        let by = TrainConfig::preset_for;
+        assert_eq!([by(0), by(8), by(MANY_CAMERAS), by(MANY_CAMERAS + 1), by(100)], ["default", "default", "default", "dense", "dense"]);
     }
 
     #[test]
