@@ -64,8 +64,8 @@ pub struct TrainConfig {
     /// D-SSIM weight (3DGS and 2DGS: 0.2). 0.6 gives lego +0.9 dB at 3,000 iterations and
     /// +0.7 at 12,000, but on the 4-camera Panoptic capture held-out SSIM 0.573 -> 0.512 with
     /// 2.9x the splats, and the demo scene's PSNR within 0.06 dB (docs/BENCHMARKS.md, session
-    /// 28): the `dense` preset (the one for many cameras) takes 0.4. Its larger gradients also raise the densification
-    /// statistic (more splats).
+    /// 28): the `dense` preset (the one for many cameras) takes 0.4. Its larger gradients also
+    /// raise the densification statistic (more splats).
     pub lambda_dssim: f64,
     /// Depth supervision weight at the start and at the end (exponential decay).
     pub depth_weight: f64,
@@ -280,12 +280,13 @@ impl TrainConfig {
     /// captures with many views of one object (NeRF-synthetic): D-SSIM weight 0.4, no normal
     /// consistency (a 2DGS geometry term that costs lego 0.2-0.45 dB) and threshold 0.0003
     /// (more splats); lego at the default schedule's 12,000: 31.3 dB in 797 s against the
-    /// defaults' 30.2 (docs/BENCHMARKS.md, session 28). Session 22's `dense` (AbsGS
-    /// at 0.0008, raised learning rates) gave the defaults' 30.2 with 2.3x the splats. `official`: the public 2DGS / 3DGS / 4DGaussians training
-    /// configuration, number for number: 30,000 iterations, threshold 0.0002 on the norm of the
-    /// summed gradient, density control until 15,000, 2DGS's opacity cull 0.05, 3DGS's learning
-    /// rates unscaled, the loss on the unclamped colour, 4DGaussians' deformation field. `paper` is `official` (the paper: "we
-    /// follow official training configurations of respective baselines").
+    /// defaults' 30.2 (docs/BENCHMARKS.md, session 28). Session 22's `dense` (AbsGS at 0.0008,
+    /// raised learning rates) gave the defaults' 30.2 with 2.3x the splats. `official`: the
+    /// public 2DGS / 3DGS / 4DGaussians training configuration, number for number: 30,000
+    /// iterations, D-SSIM 0.2, threshold 0.0002 on the norm of the summed gradient, density
+    /// control until 15,000, 2DGS's opacity cull 0.05, 3DGS's learning rates unscaled, the loss
+    /// on the unclamped colour, 4DGaussians' deformation field. `paper` is `official` (the
+    /// paper: "we follow official training configurations of respective baselines").
     pub fn preset(name: &str) -> Option<TrainConfig> {
         match name {
             "default" => Some(TrainConfig::default()),
