@@ -77,11 +77,12 @@ pub struct TrainArgs {
 
 /// The job the arguments describe: the preset, the `--config` overrides over it, then the flags.
 pub fn job(a: &TrainArgs) -> Result<TrainJob> {
+    // The training-camera count the preset and the length follow, from scene.json alone; a
+    // scene that does not read counts 0 here and gets its error from the run.
+    let cameras = if a.preset.is_none() || a.overrides.iters.is_none() { uf_io::Scene::train_cameras(&a.scene).unwrap_or(0) } else { 0 };
     let preset = match &a.preset {
         Some(p) => p.as_str(),
         None => {
-            // A scene that does not open gets `default` here and its error from the run.
-            let cameras = uf_io::Scene::open(&a.scene).map_or(0, |s| s.train_indices().len());
             let p = TrainConfig::preset_for(cameras);
             if p != "default" {
                 eprintln!("no --preset: {p}, for {cameras} training cameras (--preset default for the sparse-camera settings)");
@@ -98,12 +99,11 @@ pub fn job(a: &TrainArgs) -> Result<TrainJob> {
         length_given |= text.parse::<toml::Table>().is_ok_and(|t| t.contains_key("iterations"));
     }
     cfg = TrainConfig::from_toml_over(&cfg, &toml::to_string(&a.overrides)?).map_err(|e| anyhow::anyhow!("flags: {e}"))?;
-    // The named length is resolved for the scene's cameras when the run starts; --iters wins.
-    let schedule = match (a.overrides.iters, a.schedule) {
-        (Some(_), _) => None,
-        (None, Some(s)) => Some(s),
-        (None, None) => (!length_given).then_some(uf_recon::ScheduleName::Default),
-    };
+    // A named length, or `default` when nothing names one, for the scene's cameras; --iters wins.
+    let schedule = a.schedule.or((!length_given).then_some(uf_recon::ScheduleName::Default));
+    if let (None, Some(s)) = (a.overrides.iters, schedule) {
+        cfg.iterations = s.iterations_for(cameras);
+    }
     if a.canonical_init {
         cfg.dynamic_splats = false;
     }
@@ -112,7 +112,6 @@ pub fn job(a: &TrainArgs) -> Result<TrainJob> {
         depth: (a.depth != "none").then(|| PathBuf::from(&a.depth)),
         out: a.out.clone(),
         config: cfg,
-        schedule,
         background: Background::parse(&a.background).expect("clap checked the name"),
         resume: a.resume,
         force: a.force,
@@ -156,19 +155,44 @@ mod tests {
     /// schedule is resolved the same way; --iters, the config file and a preset's length win.
     #[test]
     fn the_length_comes_from_the_flags_the_config_or_the_camera_count() {
-        use uf_recon::ScheduleName::{Default, Fast};
-        assert_eq!(job(&args(&[])).unwrap().schedule, Some(Default));
-        assert_eq!(job(&args(&["--schedule", "fast"])).unwrap().schedule, Some(Fast));
-        let j = job(&args(&["--schedule", "fast", "--iters", "77"])).unwrap();
-        assert_eq!((j.schedule, j.config.iterations), (None, 77));
-        let j = job(&args(&["--preset", "official"])).unwrap();
-        assert_eq!((j.schedule, j.config.iterations), (None, 30_000));
         let dir = tempfile::tempdir().unwrap();
+        // A scene.json with 100 training cameras (the count is all `job` reads).
+        let scene = dir.path().join("scene");
+        let cam = |i: usize| uf_io::scene::CameraJson {
+            name: format!("c{i}"),
+            split: uf_geom::Split::Train,
+            width: 8,
+            height: 8,
+            fx: 8.0,
+            fy: 8.0,
+            cx: 4.0,
+            cy: 4.0,
+            camera_to_world: [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]],
+        };
+        let cameras = (0..100).map(cam).collect();
+        let json =
+            uf_io::SceneJson { version: 1, frames: 1, fps: 30.0, mono_kind: uf_io::MonoKind::Depth, cameras, extra: Default::default() };
+        std::fs::create_dir_all(&scene).unwrap();
+        uf_io::scene::write_scene_json(&scene, &json).unwrap();
+        assert_eq!(uf_io::Scene::train_cameras(&scene).unwrap(), 100);
+        let on = |extra: &[&str]| {
+            let mut a = args(extra);
+            a.scene = scene.clone();
+            job(&a).unwrap().config
+        };
+        // 100 cameras: the default schedule's longest length and the dense preset.
+        assert_eq!(on(&[]).iterations, 12_000);
+        assert_eq!(on(&[]).lambda_dssim, TrainConfig::preset("dense").unwrap().lambda_dssim);
+        assert_eq!(on(&["--preset", "default"]).iterations, 12_000);
+        // A scene that does not read counts 0: 5,000.
+        assert_eq!(job(&args(&[])).unwrap().config.iterations, 5_000);
+        assert_eq!(on(&["--schedule", "fast"]).iterations, 1_500);
+        assert_eq!(on(&["--schedule", "fast", "--iters", "77"]).iterations, 77);
+        assert_eq!(on(&["--preset", "official"]).iterations, 30_000);
         let c = dir.path().join("c.toml");
         std::fs::write(&c, "iterations = 900\n").unwrap();
-        let j = job(&args(&["--config", c.to_str().unwrap()])).unwrap();
-        assert_eq!((j.schedule, j.config.iterations), (None, 900));
+        assert_eq!(on(&["--config", c.to_str().unwrap()]).iterations, 900);
         std::fs::write(&c, "lambda_dssim = 0.3\n").unwrap();
-        assert_eq!(job(&args(&["--config", c.to_str().unwrap()])).unwrap().schedule, Some(Default));
+        assert_eq!(on(&["--config", c.to_str().unwrap()]).iterations, 12_000);
     }
 }

@@ -278,6 +278,15 @@ impl Scene {
         Ok(scene)
     }
 
+    /// How many training cameras `dir`'s scene.json lists, read and checked without opening
+    /// the scene's files (what `train` picks its preset and length by, before `open`).
+    pub fn train_cameras(dir: &Path) -> Result<usize> {
+        let jp = Layout { root: dir.to_path_buf() }.scene_json();
+        let json = read_scene_json(&jp)?;
+        check_cameras(&jp, &json)?;
+        Ok(json.cameras.iter().filter(|c| c.split == Split::Train).count())
+    }
+
     /// CRC-32 of scene.json as parsed (what checkpoints are tied to: cameras, frames, files).
     pub fn fingerprint(&self) -> u32 {
         crc32fast::hash(&serde_json::to_vec(&self.json).unwrap_or_default())

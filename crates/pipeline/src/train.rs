@@ -39,9 +39,6 @@ pub struct TrainJob {
     pub depth: Option<PathBuf>,
     pub out: PathBuf,
     pub config: TrainConfig,
-    /// A named length to resolve for the scene's training cameras (it replaces
-    /// `config.iterations`; `ScheduleName::iterations_for`); None keeps the config's.
-    pub schedule: Option<uf_recon::ScheduleName>,
     pub background: Background,
     /// Continue from the output's checkpoint when there is one.
     pub resume: bool,
@@ -73,7 +70,6 @@ pub fn variant_job(
         depth: (k > 0).then(|| align.to_path_buf()),
         out,
         config,
-        schedule: None,
         background,
         resume: false,
         force,
@@ -109,17 +105,14 @@ pub fn run(job: &TrainJob) -> Result<TrainMetrics> {
             None => bail!("{e}"),
         }
     }
+    if let Some(&i) = job.test_iterations.iter().find(|&&i| i == 0 || i > cfg.iterations) {
+        bail!("--test-iterations: {i} is not an iteration of this run (1 to {})", cfg.iterations);
+    }
     uf_io::limits::output_outside(&job.out, &job.scene, "scene directory")?;
     if let Some(d) = &job.depth {
         uf_io::limits::output_outside(&job.out, d, "alignment output")?;
     }
     let scene = uf_io::Scene::open(&job.scene)?;
-    if let Some(s) = job.schedule {
-        cfg.iterations = s.iterations_for(scene.train_indices().len());
-    }
-    if let Some(&i) = job.test_iterations.iter().find(|&&i| i == 0 || i > cfg.iterations) {
-        bail!("--test-iterations: {i} is not an iteration of this run (1 to {})", cfg.iterations);
-    }
     cfg.background = match job.background {
         Background::White => [1.0; 3],
         Background::Mean => mean_colour(&scene, &uf_recon::train::train_frames(&cfg, scene.frames()))?,
