@@ -5,6 +5,8 @@
 
 use anyhow::{bail, Context, Result};
 use base64::Engine;
+use plotters::coord::ranged1d::{Ranged, ValueFormatter};
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -98,33 +100,56 @@ fn rgb_img(p: &Path) -> Option<(Vec<f32>, usize, usize)> {
     Some((i.data, i.width, i.height))
 }
 
+/// The Stage 1 loss curves the report draws, in legend order.
+const STAGE1_LOSSES: [&str; 6] = ["total", "fit", "structure", "matching", "order", "ssi"];
+
+/// A line chart of `series`, on a log y axis when every value is positive (losses spanning
+/// decades), else on a linear one: a log axis would hide values <= 0 at its floor.
 fn svg_curve(title: &str, series: &[(&str, Vec<(f64, f64)>)]) -> String {
     let mut s = String::new();
     {
         let root = SVGBackend::with_string(&mut s, (640, 300)).into_drawing_area();
         let _ = root.fill(&WHITE);
         let xmax = series.iter().flat_map(|(_, v)| v.iter().map(|p| p.0)).fold(1.0, f64::max);
-        let ys: Vec<f64> = series.iter().flat_map(|(_, v)| v.iter().map(|p| p.1.max(1e-6))).collect();
-        let (ymin, ymax) = (ys.iter().copied().fold(f64::INFINITY, f64::min).max(1e-6), ys.iter().copied().fold(1e-6, f64::max));
-        if let Ok(mut chart) = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 16))
-            .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0f64..xmax, (ymin * 0.9..ymax * 1.1).log_scale())
-        {
-            let _ = chart.configure_mesh().x_desc("iteration").draw();
-            for (k, (name, v)) in series.iter().enumerate() {
-                let c = Palette99::pick(k).to_rgba();
-                if let Ok(a) = chart.draw_series(LineSeries::new(v.iter().map(|p| (p.0, p.1.max(1e-6))), c.stroke_width(2))) {
-                    a.label(*name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], c));
-                }
+        let ys: Vec<f64> = series.iter().flat_map(|(_, v)| v.iter().map(|p| p.1)).filter(|y| y.is_finite()).collect();
+        let (ymin, ymax) = (ys.iter().copied().fold(f64::INFINITY, f64::min), ys.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+        if ys.is_empty() {
+            return String::new();
+        }
+        let mut chart = ChartBuilder::on(&root);
+        chart.caption(title, ("sans-serif", 16)).margin(8).x_label_area_size(30).y_label_area_size(55);
+        if ymin > 0.0 {
+            if let Ok(c) = chart.build_cartesian_2d(0f64..xmax, (ymin * 0.9..ymax * 1.1).log_scale()) {
+                draw_lines(c, series, |y: &f64| format!("{y:.0e}"));
             }
-            let _ = chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).draw();
+        } else {
+            let pad = 0.05 * (ymax - ymin).max(1e-12);
+            if let Ok(c) = chart.build_cartesian_2d(0f64..xmax, ymin - pad..ymax + pad) {
+                draw_lines(c, series, |y: &f64| format!("{y:.3}"));
+            }
         }
         let _ = root.present();
     }
     s
+}
+
+/// `series` as lines with a legend on `chart`, y ticks written by `ylab`.
+fn draw_lines<'a, 'b: 'a, Y>(
+    mut chart: ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, Y>>,
+    series: &[(&str, Vec<(f64, f64)>)],
+    ylab: impl Fn(&f64) -> String,
+) where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    let _ = chart.configure_mesh().x_desc("iteration").x_label_formatter(&|x| format!("{x:.0}")).y_label_formatter(&ylab).draw();
+    for (k, (name, v)) in series.iter().enumerate() {
+        // A Stage 1 loss keeps its colour whichever chart it lands on.
+        let c = Palette99::pick(STAGE1_LOSSES.iter().position(|n| n == name).unwrap_or(k)).to_rgba();
+        if let Ok(a) = chart.draw_series(LineSeries::new(v.iter().copied(), c.stroke_width(2))) {
+            a.label(*name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], c));
+        }
+    }
+    let _ = chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).draw();
 }
 
 /// A metric as the tables show it: 4 decimals below 1, else 2; `n/a` for NaN.
@@ -206,12 +231,15 @@ fn stage1_tables(h: &mut String, m: &AlignMetrics) {
             })
             .collect()
     };
-    let series: Vec<(&str, Vec<(f64, f64)>)> = ["total", "fit", "structure", "matching", "order", "ssi"]
-        .iter()
-        .map(|k| (*k, pick(k)))
-        .filter(|(_, v)| v.iter().any(|p| p.1 > 0.0))
-        .collect();
-    h.push_str(&svg_curve("Stage 1 losses", &series));
+    let series: Vec<(&str, Vec<(f64, f64)>)> =
+        STAGE1_LOSSES.iter().map(|k| (*k, pick(k))).filter(|(_, v)| v.iter().any(|p| p.1 != 0.0)).collect();
+    // L_fit carries the confidences' -alpha log c (paper eq. 8) and goes negative once they
+    // grow: those curves get a linear axis of their own, the rest the log axis.
+    let (positive, signed): (Vec<_>, Vec<_>) = series.into_iter().partition(|(_, v)| v.iter().all(|p| p.1 > 0.0));
+    h.push_str(&svg_curve("Stage 1 losses", &positive));
+    if !signed.is_empty() {
+        h.push_str(&svg_curve("Stage 1 losses that go negative (the confidence term of L_fit)", &signed));
+    }
 }
 
 /// Depth maps of the first two training views at the middle frame: ground truth, prior,
@@ -371,4 +399,28 @@ pub fn write_report(run: &Path, out: &Path) -> Result<()> {
     h.push_str("<p style=\"color:#666;font-size:12px\">Generated by <code>unifusion report</code>. Synthetic scenes come from <code>unifusion synth</code>.</p></body></html>");
     uf_io::atomic::write_bytes(out, h.as_bytes()).with_context(|| format!("{}: cannot write report", out.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::svg_curve;
+
+    /// The tick labels of an SVG chart (plotters writes each as one `<text>` element).
+    fn labels(svg: &str) -> Vec<String> {
+        svg.split("<text").skip(1).filter_map(|t| Some(t.split_once('>')?.1.split_once("</text>")?.0.trim().to_string())).collect()
+    }
+
+    #[test]
+    fn positive_losses_get_round_log_ticks_and_signed_ones_a_linear_axis() {
+        let decades = vec![(0.0, 1e-4), (1.0, 1e-2), (2.0, 1.0)];
+        let l = labels(&svg_curve("t", &[("a", decades)]));
+        assert!(l.iter().any(|s| s == "1e-2"), "{l:?}");
+        assert!(!l.iter().any(|s| s.contains("9999")), "a power of ten written as its f64 rounding: {l:?}");
+        // L_fit below zero: on a log axis it would sit at the floor; here its values are on the axis.
+        let signed = vec![(0.0, 0.08), (1.0, -0.02), (2.0, -0.01)];
+        let l = labels(&svg_curve("t", &[("fit", signed)]));
+        let ticks: Vec<f64> = l.iter().filter_map(|s| s.parse().ok()).collect();
+        assert!(ticks.iter().any(|&y| y < 0.0) && ticks.iter().any(|&y| y > 0.05), "{l:?}");
+        assert!(svg_curve("t", &[("empty", vec![])]).is_empty());
+    }
 }
