@@ -233,7 +233,7 @@ fn stage1_tables(h: &mut String, m: &AlignMetrics) {
     };
     let series: Vec<(&str, Vec<(f64, f64)>)> =
         STAGE1_LOSSES.iter().map(|k| (*k, pick(k))).filter(|(_, v)| v.iter().any(|p| p.1 != 0.0)).collect();
-    // L_fit carries the confidences' -alpha log c (paper eq. 8) and goes negative once they
+    // L_fit carries its confidences' -alpha log c (MAtCha's fitting loss, losses::fit) and goes negative once they
     // grow: those curves get a linear axis of their own, the rest the log axis.
     let (positive, signed): (Vec<_>, Vec<_>) = series.into_iter().partition(|(_, v)| v.iter().all(|p| p.1 > 0.0));
     h.push_str(&svg_curve("Stage 1 losses", &positive));
