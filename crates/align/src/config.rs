@@ -165,7 +165,24 @@ pub const DEFAULT_PRESET: &str = "fast";
 /// Names accepted by `--preset`.
 pub const PRESETS: [&str; 8] = ["paper", "fast", "official", "ablation-a", "ablation-b", "ablation-c", "ablation-d", "ablation-e"];
 
+/// The `fast` preset takes the reduced-major-axis slope (`init_rma`) on scenes with at most
+/// this many training cameras. With 6, where the points of a chart span most of the image's
+/// disparity range and Stage 1 moves the depth far from its init, least squares measured
+/// better (docs/BENCHMARKS.md, session 29); 5 cameras were not measured.
+pub const RMA_MAX_CAMERAS: usize = 4;
+
 impl AlignConfig {
+    /// `preset(name)` for a scene with `cameras` training cameras: the one camera-count rule,
+    /// `fast` without `init_rma` above [`RMA_MAX_CAMERAS`]. Overrides (`--config`, flags) go
+    /// on top, so `init_rma = true` still takes it on any scene.
+    pub fn preset_for(name: &str, cameras: usize) -> Option<AlignConfig> {
+        let mut c = AlignConfig::preset(name)?;
+        if name == "fast" && cameras > RMA_MAX_CAMERAS {
+            c.init_rma = false;
+        }
+        Some(c)
+    }
+
     pub fn preset(name: &str) -> Option<AlignConfig> {
         let mut c = AlignConfig::default();
         match name {
@@ -190,6 +207,10 @@ impl AlignConfig {
                 // The affine init's slope by reduced major axis: the prior's own errors
                 // flatten a least-squares slope (docs/BENCHMARKS.md, session 26).
                 c.init_rma = true;
+                // Half the paper's matching weight: with matches built from a triangulated
+                // reference every match sits on a reference point that L_fit already holds;
+                // on the suite's scenes 2.5 beat 5, 10, 1 and 0 (docs/BENCHMARKS.md, session 29).
+                c.w_match = 2.5;
                 // L_fit's reference points weighted by their agreement with the robust init
                 // (3 %, the init's Cauchy scale) (docs/BENCHMARKS.md, session 27).
                 c.fit_init_cauchy = 0.03;
@@ -310,11 +331,31 @@ mod tests {
         assert_eq!((c.iterations, c.w_order, c.rank), (7, 2.5, 8));
         assert!(paper.with_toml("no_such_field = 1").is_err());
         assert!(AlignConfig::preset("nope").is_none());
+        assert!(AlignConfig::preset_for("nope", 4).is_none());
         // The paper's L_order is the untruncated hinge; the cap must stay in (0, 1].
         assert_eq!((paper.order_max_violation, paper.order_surface_share), (1.0, 1.0));
         for bad in [0.0, -0.1, 1.5, f64::NAN] {
             let c = AlignConfig { order_max_violation: bad, ..AlignConfig::default() };
             assert!(c.validate().unwrap_err().contains("order_max_violation"), "{bad}");
+        }
+    }
+
+    #[test]
+    fn the_fast_preset_drops_the_reduced_major_axis_above_four_cameras_only() {
+        let fast = AlignConfig::preset("fast").unwrap();
+        assert!(fast.init_rma);
+        for cams in 1..=RMA_MAX_CAMERAS {
+            assert!(AlignConfig::preset_for("fast", cams).unwrap().init_rma, "{cams}");
+        }
+        for cams in [RMA_MAX_CAMERAS + 1, 6, 8] {
+            let c = AlignConfig::preset_for("fast", cams).unwrap();
+            assert!(!c.init_rma, "{cams}");
+            // Nothing else moves, and an override puts it back.
+            assert_eq!(AlignConfig { init_rma: true, ..c.clone() }, fast);
+            assert!(c.with_toml("init_rma = true").unwrap().init_rma);
+        }
+        for p in PRESETS.iter().filter(|&&p| p != "fast") {
+            assert_eq!(AlignConfig::preset_for(p, 6), AlignConfig::preset(p), "{p}");
         }
     }
 }

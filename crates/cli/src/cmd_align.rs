@@ -79,7 +79,12 @@ fn rerun_tool() -> Option<PathBuf> {
 
 /// The preset, the `--config` overrides over it, then the flags (validated by the job).
 pub fn config_from(a: &Args) -> Result<AlignConfig> {
-    let Some(mut cfg) = AlignConfig::preset(&a.preset) else { bail!("unknown preset '{}' (one of {})", a.preset, PRESETS.join(", ")) };
+    // The camera count picks the preset's camera-dependent defaults; an unreadable scene is
+    // reported by the job itself, with its file named.
+    let cameras = uf_io::Scene::train_cameras(&a.scene).unwrap_or(0);
+    let Some(mut cfg) = AlignConfig::preset_for(&a.preset, cameras) else {
+        bail!("unknown preset '{}' (one of {})", a.preset, PRESETS.join(", "))
+    };
     if let Some(p) = &a.config {
         let text = uf_io::limits::read_text(p)?;
         cfg = cfg.with_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;

@@ -34,7 +34,7 @@ pub fn run(job: &DemoJob) -> Result<DemoOutcome> {
     let written = crate::synth::run(&synth, &scene)?;
     println!("{}", crate::synth::summary(&written, &synth, &scene));
     eprintln!("[2/4] align ({})", job.align_preset);
-    let mut config = uf_align::AlignConfig::preset(&job.align_preset)
+    let mut config = uf_align::AlignConfig::preset_for(&job.align_preset, uf_io::Scene::train_cameras(&scene)?)
         .ok_or_else(|| anyhow!("unknown preset '{}' (one of {})", job.align_preset, uf_align::config::PRESETS.join(", ")))?;
     if job.quick {
         config.iterations = 20;

@@ -154,8 +154,9 @@ fn scene(b: &QualityBench, families: &[String], seed: u64, cams: usize) -> Resul
 fn align_rows(sd: &Path, seed: u64, iters: usize, rows: &[Row]) -> Result<(Depth, Vec<Depth>)> {
     let (mut affine, mut first) = (None, None);
     let mut out = Vec::new();
+    let cameras = uf_io::Scene::train_cameras(&sd.join("scene"))?;
     for row in rows {
-        let mut cfg = AlignConfig::preset(row.preset).expect("built-in preset");
+        let mut cfg = AlignConfig::preset_for(row.preset, cameras).expect("built-in preset");
         cfg.iterations = (iters * AlignConfig::default().frames_per_iter).div_ceil(cfg.frames_per_iter);
         cfg.checkpoint_every = 0;
         if let Some(r) = row.rank {
