@@ -93,8 +93,8 @@ pub struct AlignConfig {
     /// Its ridge penalty on the non-constant terms (measured on the synth suite: 1).
     pub init_smooth_ridge: f64,
     /// The affine init's slope by reduced major axis instead of the paper's weighted least
-    /// squares (our change, `init::fit_affine`): least squares takes the prior as exact, and
-    /// the prior's own errors flatten the slope.
+    /// squares (our change, `init::fit_affine`): with a triangulated reference the
+    /// least-squares slope comes out flattened.
     pub init_rma: bool,
     /// Match threshold |z_j(P) - D_j| < match_tol * E when building correspondences.
     pub match_tol: f64,
@@ -204,13 +204,10 @@ impl AlignConfig {
                 // (docs/BENCHMARKS.md, session 12: aligned AbsRel 0.0581 -> 0.0546 with a
                 // triangulated reference, 0.0231 -> 0.0222 with the dense simulated one).
                 c.init_smooth = 4;
-                // The affine init's slope by reduced major axis: the prior's own errors
-                // flatten a least-squares slope (docs/BENCHMARKS.md, session 26).
+                // The affine init's slope by reduced major axis: a triangulated reference's
+                // errors flatten a least-squares slope (docs/BENCHMARKS.md, sessions 26, 29);
+                // `preset_for` drops it above RMA_MAX_CAMERAS.
                 c.init_rma = true;
-                // Half the paper's matching weight: with matches built from a triangulated
-                // reference every match sits on a reference point that L_fit already holds;
-                // on the suite's scenes 2.5 beat 5, 10, 1 and 0 (docs/BENCHMARKS.md, session 29).
-                c.w_match = 2.5;
                 // L_fit's reference points weighted by their agreement with the robust init
                 // (3 %, the init's Cauchy scale) (docs/BENCHMARKS.md, session 27).
                 c.fit_init_cauchy = 0.03;

@@ -37,9 +37,10 @@ const RMA_MIN_R: f64 = 0.5;
 ///
 /// With `rma` a determined slope is replaced by the reduced-major-axis one, sign(s_xy)
 /// sqrt(s_yy / s_xx) = b / r, where the samples correlate at r >= [`RMA_MIN_R`] (else the
-/// least-squares slope stays): least squares treats the prior's disparity x as exact, and its
-/// errors (blur, bias) flatten it (regression dilution: b = r sqrt(s_yy / s_xx));
-/// the reduced major axis treats both sides alike (docs/BENCHMARKS.md, session 26).
+/// least-squares slope stays): with a triangulated reference the least-squares slope comes
+/// out flattened (medians 0.43-0.82 of the chart's best), from reference errors that move with the
+/// prior's disparity (points across depth edges), and b = r sqrt(s_yy / s_xx) undoes a
+/// flattening by r (docs/BENCHMARKS.md, sessions 26 and 29).
 fn wls(xs: &[f64], ys: &[f64], ws: &[f64], rma: bool) -> Option<(f64, f64, bool)> {
     let (mut sw, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for ((&x, &y), &w) in xs.iter().zip(ys).zip(ws) {

@@ -151,4 +151,30 @@ mod tests {
         assert_eq!((c.w_order, c.w_ssi, c.w_match, c.w_struct), (0.5, 0.25, 0.125, 2.0));
         assert_eq!(base.with_toml(&toml::to_string(&Overrides::default()).unwrap()).unwrap(), base);
     }
+
+    /// The preset follows the scene's training cameras (`AlignConfig::preset_for`); a config
+    /// file still wins, and a scene that does not read gets the preset as named.
+    #[test]
+    fn the_fast_preset_takes_its_affine_slope_by_the_camera_count() {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Cli {
+            #[command(flatten)]
+            a: Args,
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = |scene: &std::path::Path, extra: &[&str]| {
+            let base = ["x", "--scene", scene.to_str().unwrap(), "--out", "o"];
+            config_from(&Cli::parse_from(base.iter().chain(extra).copied()).a).unwrap()
+        };
+        let four = crate::test_scene::with_train_cameras(&dir.path().join("4"), 4);
+        let six = crate::test_scene::with_train_cameras(&dir.path().join("6"), 6);
+        assert!(cfg(&four, &[]).init_rma);
+        assert!(!cfg(&six, &[]).init_rma);
+        assert!(cfg(&dir.path().join("missing"), &[]).init_rma);
+        assert_eq!(cfg(&six, &["--preset", "paper"]), AlignConfig::preset("paper").unwrap());
+        let c = dir.path().join("c.toml");
+        std::fs::write(&c, "init_rma = true\n").unwrap();
+        assert!(cfg(&six, &["--config", c.to_str().unwrap()]).init_rma);
+    }
 }

@@ -156,25 +156,7 @@ mod tests {
     #[test]
     fn the_length_comes_from_the_flags_the_config_or_the_camera_count() {
         let dir = tempfile::tempdir().unwrap();
-        // A scene.json with 100 training cameras (the count is all `job` reads).
-        let scene = dir.path().join("scene");
-        let cam = |i: usize| uf_io::scene::CameraJson {
-            name: format!("c{i}"),
-            split: uf_geom::Split::Train,
-            width: 8,
-            height: 8,
-            fx: 8.0,
-            fy: 8.0,
-            cx: 4.0,
-            cy: 4.0,
-            camera_to_world: [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]],
-        };
-        let cameras = (0..100).map(cam).collect();
-        let json =
-            uf_io::SceneJson { version: 1, frames: 1, fps: 30.0, mono_kind: uf_io::MonoKind::Depth, cameras, extra: Default::default() };
-        std::fs::create_dir_all(&scene).unwrap();
-        uf_io::scene::write_scene_json(&scene, &json).unwrap();
-        assert_eq!(uf_io::Scene::train_cameras(&scene).unwrap(), 100);
+        let scene = crate::test_scene::with_train_cameras(dir.path(), 100);
         let on = |extra: &[&str]| {
             let mut a = args(extra);
             a.scene = scene.clone();

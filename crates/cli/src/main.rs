@@ -15,6 +15,8 @@ mod cmd_report;
 mod cmd_synth;
 mod cmd_train;
 mod cmd_view;
+#[cfg(test)]
+mod test_scene;
 
 use clap::{Parser, Subcommand};
 
