@@ -145,7 +145,7 @@ fn draw_lines<'a, 'b: 'a, Y>(
     for (k, (name, v)) in series.iter().enumerate() {
         // A Stage 1 loss keeps its colour whichever chart it lands on.
         let c = Palette99::pick(STAGE1_LOSSES.iter().position(|n| n == name).unwrap_or(k)).to_rgba();
-        if let Ok(a) = chart.draw_series(LineSeries::new(v.iter().copied(), c.stroke_width(2))) {
+        if let Ok(a) = chart.draw_series(LineSeries::new(v.iter().copied().filter(|p| p.1.is_finite()), c.stroke_width(2))) {
             a.label(*name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], c));
         }
     }
@@ -233,8 +233,8 @@ fn stage1_tables(h: &mut String, m: &AlignMetrics) {
     };
     let series: Vec<(&str, Vec<(f64, f64)>)> =
         STAGE1_LOSSES.iter().map(|k| (*k, pick(k))).filter(|(_, v)| v.iter().any(|p| p.1 != 0.0)).collect();
-    // L_fit carries its confidences' -alpha log c (MAtCha's fitting loss, losses::fit) and goes negative once they
-    // grow: those curves get a linear axis of their own, the rest the log axis.
+    // L_fit carries its confidences' -alpha log c (MAtCha's fitting loss, losses::fit) and
+    // goes negative once they grow: such curves get a linear axis of their own.
     let (positive, signed): (Vec<_>, Vec<_>) = series.into_iter().partition(|(_, v)| v.iter().all(|p| p.1 > 0.0));
     h.push_str(&svg_curve("Stage 1 losses", &positive));
     if !signed.is_empty() {
