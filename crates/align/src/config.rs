@@ -168,7 +168,7 @@ pub const PRESETS: [&str; 8] = ["paper", "fast", "official", "ablation-a", "abla
 /// The `fast` preset takes the reduced-major-axis slope (`init_rma`) on scenes with at most
 /// this many training cameras. With 6, where the points of a chart span most of the image's
 /// disparity range and Stage 1 moves the depth far from its init, least squares measured
-/// better (docs/BENCHMARKS.md, session 29); 5 cameras were not measured.
+/// better (docs/BENCHMARKS.md, session 29), and on the two 5-camera scenes measured.
 pub const RMA_MAX_CAMERAS: usize = 4;
 
 impl AlignConfig {
