@@ -20,17 +20,19 @@ usage: stage1_single_view.py SCENE ALIGN_DIR INIT_DIR   (INIT_DIR: `align --iter
 import json, os, sys
 import numpy as np
 
-scene, run, init = sys.argv[1:4]
-sj = json.load(open(f'{scene}/scene.json'))
-cams = [c for c in sj['cameras'] if c['split'] == 'train']
-frames = sorted(os.listdir(f"{scene}/gt/depth/{cams[0]['name']}"))
+
+def train_views(scene):
+    """The scene's training cameras and its frame files."""
+    sj = json.load(open(f'{scene}/scene.json'))
+    cams = [c for c in sj['cameras'] if c['split'] == 'train']
+    return cams, sorted(os.listdir(f"{scene}/gt/depth/{cams[0]['name']}"))
 
 
 def K(c):
     return np.array([[c['fx'], 0, c['cx']], [0, c['fy'], c['cy']], [0, 0, 1.0]])
 
 
-def covisible(G, c):
+def covisible(G, c, cams):
     """uf_metrics::depth::covisible against every other training camera, or-ed."""
     g = G[c['name']]; h, w = g.shape; ys, xs = np.mgrid[0:h, 0:w]
     pix = np.stack([xs + 0.5, ys + 0.5, np.ones_like(xs)], -1).reshape(-1, 3).astype(float)
@@ -55,32 +57,38 @@ def affine(p, g, m):
     return 1 / np.maximum(a[0] * p + a[1], 1e-6)
 
 
-S = {}
-def add(k, e, m):
-    s = S.setdefault(k, [0, 0.0]); s[0] += m.sum(); s[1] += e[m].sum()
+def main(scene, run, init):
+    cams, frames = train_views(scene)
+    S = {}
+
+    def add(k, e, m):
+        s = S.setdefault(k, [0, 0.0]); s[0] += m.sum(); s[1] += e[m].sum()
+
+    for f in frames:
+        G = {c['name']: np.load(f"{scene}/gt/depth/{c['name']}/{f}").astype(float) for c in cams}
+        for c in cams:
+            n = c['name']; g = G[n]; v = g > 0; co = covisible(G, c, cams); sv = v & ~co
+            rel = lambda d: np.abs(d - g) / np.where(v, g, 1)
+            p = np.load(f'{scene}/mono/{n}/{f}').astype(float)
+            d = np.load(f'{run}/depth/{n}/{f}').astype(float)
+            add('init', rel(np.load(f'{init}/depth/{n}/{f}').astype(float)), v)
+            add('aligned', rel(d), v); add('aligned_cov', rel(d), co); add('aligned_sv', rel(d), sv)
+            if co.sum() >= 20 and sv.sum() > 0:
+                t = rel(affine(p, g, co)); add('transfer_sv', t, sv)
+                add('reach_sv', t if t[sv].sum() < rel(d)[sv].sum() else rel(d), sv)
+            else:
+                add('transfer_sv', rel(d), sv); add('reach_sv', rel(d), sv)
+            if sv.sum() >= 20:
+                add('own_sv', rel(affine(p, g, sv)), sv)
+
+    m = lambda k: S[k][1] / max(S[k][0], 1)
+    share = S['aligned_cov'][0] / S['aligned'][0]
+    reach = S['reach_sv'][1] / S['aligned'][0]
+    print(f"{os.path.basename(os.path.dirname(os.path.abspath(scene)))}: init {m('init'):.4f} aligned {m('aligned'):.4f} "
+          f"({m('aligned') / m('init'):.2f}x) covisible share {share:.2f} | covisible aligned {m('aligned_cov'):.4f} | "
+          f"single-view aligned {m('aligned_sv'):.4f} transfer {m('transfer_sv'):.4f} own {m('own_sv'):.4f} | "
+          f"reach {reach:.4f} ({reach / m('init'):.2f}x)")
 
 
-for f in frames:
-    G = {c['name']: np.load(f"{scene}/gt/depth/{c['name']}/{f}").astype(float) for c in cams}
-    for c in cams:
-        n = c['name']; g = G[n]; v = g > 0; co = covisible(G, c); sv = v & ~co
-        rel = lambda d: np.abs(d - g) / np.where(v, g, 1)
-        p = np.load(f'{scene}/mono/{n}/{f}').astype(float)
-        d = np.load(f'{run}/depth/{n}/{f}').astype(float)
-        add('init', rel(np.load(f'{init}/depth/{n}/{f}').astype(float)), v)
-        add('aligned', rel(d), v); add('aligned_cov', rel(d), co); add('aligned_sv', rel(d), sv)
-        if co.sum() >= 20 and sv.sum() > 0:
-            t = rel(affine(p, g, co)); add('transfer_sv', t, sv)
-            add('reach_sv', t if t[sv].sum() < rel(d)[sv].sum() else rel(d), sv)
-        else:
-            add('transfer_sv', rel(d), sv); add('reach_sv', rel(d), sv)
-        if sv.sum() >= 20:
-            add('own_sv', rel(affine(p, g, sv)), sv)
-
-m = lambda k: S[k][1] / max(S[k][0], 1)
-share = S['aligned_cov'][0] / S['aligned'][0]
-reach = S['reach_sv'][1] / S['aligned'][0]
-print(f"{os.path.basename(os.path.dirname(os.path.abspath(scene)))}: init {m('init'):.4f} aligned {m('aligned'):.4f} "
-      f"({m('aligned') / m('init'):.2f}x) covisible share {share:.2f} | covisible aligned {m('aligned_cov'):.4f} | "
-      f"single-view aligned {m('aligned_sv'):.4f} transfer {m('transfer_sv'):.4f} own {m('own_sv'):.4f} | "
-      f"reach {reach:.4f} ({reach / m('init'):.2f}x)")
+if __name__ == '__main__':
+    main(*sys.argv[1:4])
