@@ -7,12 +7,13 @@ part's share of the aligned error, how many pixels carry a reference depth, and 
 those lie within 5 % of ground truth (and on which side the others are).
 
 usage: stage1_moving_parts.py SCENE ALIGN_DIR INIT_DIR
-       stage1_moving_parts.py --clean moving|wrong|fix-moving SCENE OUT_SCENE
+       stage1_moving_parts.py --clean moving|wrong|fix-moving|dense-moving SCENE OUT_SCENE
   --clean writes an oracle copy of SCENE (links to everything but reference/) whose training
   views' reference depth is removed on the moving parts (`moving`) or wherever it is more
   than 5 % off ground truth (`wrong`): what Stage 1 would do with a perfectly filtered
   reference; `fix-moving` instead sets the reference pixels on the moving parts to the true
-  depth (the same pixels, every one correct). Ground truth picks or sets the pixels: an
+  depth (the same pixels, every one correct), `dense-moving` to the true depth at every
+  third pixel of the moving parts in x and y (confidence 1). Ground truth picks or sets the pixels: an
   oracle, not a method.
 """
 import os, shutil, sys
@@ -55,28 +56,35 @@ def report(scene, run, init):
 
 
 def clean(mode, src, dst):
-    assert mode in ('moving', 'wrong', 'fix-moving'), mode
+    assert mode in ('moving', 'wrong', 'fix-moving', 'dense-moving'), mode
     os.makedirs(dst, exist_ok=True)
     for e in os.listdir(src):
         if e != 'reference' and not os.path.exists(f'{dst}/{e}'):
             os.symlink(os.path.abspath(f'{src}/{e}'), f'{dst}/{e}')
     shutil.copytree(f'{src}/reference', f'{dst}/reference', dirs_exist_ok=True)
     cams, frames = train_views(src)
-    dropped = kept = 0
+    changed = kept = 0
     for c in cams:
         n = c['name']
         for f in frames:
             r = np.load(f'{src}/reference/{n}/{f}'); cf = np.load(f'{src}/reference/{n}/{f[:-4]}.conf.npy')
             g = np.load(f'{src}/gt/depth/{n}/{f}')
-            bad = moving(src, n, f) if mode != 'wrong' else np.abs(r - g) > 0.05 * np.maximum(g, 1e-9)
-            bad &= r > 0
-            dropped += bad.sum(); kept += (r > 0).sum() - bad.sum()
-            if mode == 'fix-moving':
-                r[bad] = g[bad]
+            if mode == 'wrong':
+                pick = (r > 0) & (np.abs(r - g) > 0.05 * np.maximum(g, 1e-9))
+            elif mode == 'dense-moving':
+                grid = np.zeros_like(r, bool); grid[::3, ::3] = True
+                pick = moving(src, n, f) & grid & (g > 0)
             else:
-                r[bad] = 0; cf[bad] = 0
+                pick = moving(src, n, f) & (r > 0)
+            changed += pick.sum(); kept += ((r > 0) & ~pick).sum()
+            if mode.endswith('-moving'):
+                r[pick] = g[pick]
+                if mode == 'dense-moving':
+                    cf[pick] = 1.0
+            else:
+                r[pick] = 0; cf[pick] = 0
             np.save(f'{dst}/reference/{n}/{f}', r); np.save(f'{dst}/reference/{n}/{f[:-4]}.conf.npy', cf)
-    print(f"{dst}: kept {kept} reference pixels, {'set to the truth' if mode == 'fix-moving' else 'dropped'} {dropped}")
+    print(f"{dst}: {kept} reference pixels kept, {changed} {'set to the truth' if mode.endswith('-moving') else 'dropped'}")
 
 
 if __name__ == '__main__':
