@@ -11,10 +11,10 @@ usage: stage1_moving_parts.py SCENE ALIGN_DIR INIT_DIR
   --clean writes an oracle copy of SCENE (links to everything but reference/) whose training
   views' reference depth is removed on the moving parts (`moving`) or wherever it is more
   than 5 % off ground truth (`wrong`): what Stage 1 would do with a perfectly filtered
-  reference; `fix-moving` instead sets the reference pixels on the moving parts to the true
-  depth (the same pixels, every one correct), `dense-moving` to the true depth at every
-  third pixel of the moving parts in x and y (confidence 1). Ground truth picks or sets the pixels: an
-  oracle, not a method.
+  reference. `fix-moving` instead sets the reference pixels on the moving parts to the true
+  depth (the same pixels, every one correct); `dense-moving` sets the true depth at every
+  third pixel of the moving parts in x and y (confidence 1). Ground truth picks or sets the
+  pixels: an oracle, not a method.
 """
 import os, shutil, sys
 import numpy as np
@@ -56,8 +56,11 @@ def report(scene, run, init):
 
 
 def clean(mode, src, dst):
-    assert mode in ('moving', 'wrong', 'fix-moving', 'dense-moving'), mode
-    os.makedirs(dst, exist_ok=True)
+    if mode not in ('moving', 'wrong', 'fix-moving', 'dense-moving'):
+        sys.exit(f'unknown --clean mode {mode!r} (moving, wrong, fix-moving, dense-moving)')
+    if os.path.exists(dst):
+        sys.exit(f'{dst}: exists; --clean writes a new scene folder and never overwrites one')
+    os.makedirs(dst)
     for e in os.listdir(src):
         if e != 'reference' and not os.path.exists(f'{dst}/{e}'):
             os.symlink(os.path.abspath(f'{src}/{e}'), f'{dst}/{e}')
@@ -88,6 +91,8 @@ def clean(mode, src, dst):
 
 
 if __name__ == '__main__':
+    if len(sys.argv) < 4 or (sys.argv[1] == '--clean' and len(sys.argv) < 5):
+        sys.exit(__doc__)
     if sys.argv[1] == '--clean':
         clean(*sys.argv[2:5])
     else:

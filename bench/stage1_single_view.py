@@ -91,4 +91,6 @@ def main(scene, run, init):
 
 
 if __name__ == '__main__':
+    if len(sys.argv) != 4:
+        sys.exit(__doc__)
     main(*sys.argv[1:4])
