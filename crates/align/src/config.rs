@@ -66,6 +66,13 @@ pub struct AlignConfig {
     /// its full gradient pulls that surface toward its camera, which can cascade into a
     /// collapse to zero depth (docs/BENCHMARKS.md, session 13).
     pub order_max_violation: f64,
+    /// L_consist's weight (our change, not in the paper; 0 = off): the two-sided companion of
+    /// L_order that pulls two views' depths together where one's point lies within
+    /// `consist_band` of the other's surface (`losses::consistency`).
+    pub w_consist: f64,
+    /// L_consist's band: relative gaps |h| at or above it (occlusions, gross errors) pass no
+    /// gradient, in (0, 1].
+    pub consist_band: f64,
     pub ssi: SsiKind,
     /// Confidence regulariser alpha of L_fit (MAtCha: 0.2).
     pub fit_alpha: f64,
@@ -133,6 +140,8 @@ impl Default for AlignConfig {
             w_ssi: 1.0,
             order_surface_share: 1.0,
             order_max_violation: 1.0,
+            w_consist: 0.0,
+            consist_band: 0.05,
             ssi: SsiKind::MedianMad,
             fit_alpha: 0.2,
             fit_use_ref_conf: true,
@@ -286,6 +295,9 @@ impl AlignConfig {
         if !(self.order_max_violation > 0.0 && self.order_max_violation <= 1.0) {
             return Err(format!("order_max_violation must be in (0, 1], got {}", self.order_max_violation));
         }
+        if !(self.consist_band > 0.0 && self.consist_band <= 1.0) {
+            return Err(format!("consist_band must be in (0, 1], got {}", self.consist_band));
+        }
         if !(self.target_extent > 0.0 && self.target_extent.is_finite()) {
             return Err(format!("target_extent must be a positive number, got {}", self.target_extent));
         }
@@ -296,6 +308,7 @@ impl AlignConfig {
             ("w_struct", self.w_struct),
             ("w_match", self.w_match),
             ("w_order", self.w_order),
+            ("w_consist", self.w_consist),
             ("w_ssi", self.w_ssi),
             ("lr_mlp", self.lr_mlp),
             ("lr_encoding", self.lr_encoding),

@@ -198,6 +198,9 @@ impl DeviceRun {
             if cfg.w_match > 0.0 {
                 self.losses.matching(f, &cs, e, cfg.w_match * frame_w, sums, base + 3)?;
             }
+            if cfg.w_consist > 0.0 {
+                self.losses.consistency(&p.views, &cs, cfg.consist_band, cfg.w_consist * frame_w, sums, base + 4)?;
+            }
         }
         Ok(charts)
     }
@@ -210,9 +213,9 @@ impl DeviceRun {
         let e = p.extent();
         let all: Vec<usize> = (0..p.frames).collect();
         // Loss values summed on the device: L_fit (slot 0), L_reg's two terms per field, then
-        // L_struct, SSI, L_order and L_match.
+        // L_struct, SSI, L_order, L_match and L_consist.
         let base = 1 + 2 * self.fields.len();
-        let sums = self.k.loss_slots(base + 4)?;
+        let sums = self.k.loss_slots(base + 5)?;
         for _ in 0..cfg.accumulation {
             let frames: Vec<usize> = all.choose_multiple(&mut st.rng, cfg.frames_per_iter.min(p.frames)).copied().collect();
             let charts = self.batch(p, &frames, &sums, base)?;
@@ -251,6 +254,7 @@ impl DeviceRun {
             ssi: values[base + 1],
             order: values[base + 2],
             matching: values[base + 3],
+            consist: values[base + 4],
         };
         // Adam as `Adam::update_rows`: step t, each group's rate at t - 1, gradients x inv.
         let ac = st.adam.cfg.clone().ok_or("the optimiser has no configuration")?;
@@ -350,6 +354,9 @@ mod tests {
         for preset in ["fast", "official"] {
             let mut cfg = crate::AlignConfig::preset(preset).unwrap();
             cfg.w_depth_grad = 0.3;
+            // L_consist is off in every preset; on here, with a band wide enough to reach
+            // the perturbed field's gaps.
+            (cfg.w_consist, cfg.consist_band) = (400.0, 0.2);
             let p = Problem::new(&scene, &cfg).unwrap();
             let mut st = State::new(&p);
             let mut rng = rand_pcg::Pcg64::seed_from_u64(9);
@@ -364,12 +371,16 @@ mod tests {
             let (lp, gds, _) = crate::optimize::batch_loss_terms(&p, &frames, &depths, None);
             let k = Arc::new(FieldKernels::new(gpu.clone()).unwrap());
             let mut run = DeviceRun::new(k.clone(), &p, &st).unwrap();
-            let sums = k.loss_slots(4).unwrap();
+            let sums = k.loss_slots(5).unwrap();
             run.batch(&p, &frames, &sums, 0).unwrap();
             let v = sums.values(&k).unwrap();
-            for (name, dev, cpu) in
-                [("structure", v[0], lp.structure), ("ssi", v[1], lp.ssi), ("order", v[2], lp.order), ("matching", v[3], lp.matching)]
-            {
+            for (name, dev, cpu) in [
+                ("structure", v[0], lp.structure),
+                ("ssi", v[1], lp.ssi),
+                ("order", v[2], lp.order),
+                ("matching", v[3], lp.matching),
+                ("consist", v[4], lp.consist),
+            ] {
                 assert!(cpu > 0.0 && (dev as f64 - cpu).abs() <= 1e-4 * cpu, "{preset} {name}: device {dev} vs cpu {cpu}");
             }
             for (b, g) in gds.iter().enumerate() {

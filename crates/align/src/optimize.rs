@@ -5,7 +5,7 @@ use crate::config::{AlignConfig, SsiKind, Temporal};
 use crate::losses::{
     fit::fit,
     matching::matching,
-    order::{order, Terms},
+    order::{reprojection, Terms},
     ssi,
     structure::{structure, StructWeights},
 };
@@ -25,13 +25,16 @@ pub struct LossParts {
     pub structure: f64,
     pub matching: f64,
     pub order: f64,
+    /// L_consist (`losses::consistency`; absent from logs written before it).
+    #[serde(default)]
+    pub consist: f64,
     pub ssi: f64,
     pub reg: f64,
 }
 
 impl LossParts {
     pub fn total(&self) -> f64 {
-        self.fit + self.structure + self.matching + self.order + self.ssi + self.reg
+        self.fit + self.structure + self.matching + self.order + self.consist + self.ssi + self.reg
     }
     /// Every term times `k` (the mean over accumulated batches).
     pub(crate) fn scaled(&self, k: f64) -> LossParts {
@@ -40,6 +43,7 @@ impl LossParts {
             structure: self.structure * k,
             matching: self.matching * k,
             order: self.order * k,
+            consist: self.consist * k,
             ssi: self.ssi * k,
             reg: self.reg * k,
         }
@@ -49,6 +53,7 @@ impl LossParts {
         self.structure += o.structure;
         self.matching += o.matching;
         self.order += o.order;
+        self.consist += o.consist;
         self.ssi += o.ssi;
         self.reg += o.reg;
     }
@@ -120,8 +125,11 @@ pub(crate) fn batch_loss_terms(
     for (fi, &f) in frames.iter().enumerate() {
         let ds: Vec<&[f64]> = (0..nv).map(|v| depths[fi * nv + v].as_slice()).collect();
         let mut gs: Vec<&mut [f64]> = gds[fi * nv..(fi + 1) * nv].iter_mut().map(|g| g.as_mut_slice()).collect();
-        if cfg.w_order > 0.0 {
-            parts.order += order(&views, &ds, cfg.w_order * frame_w, order_terms(cfg), &mut gs);
+        if cfg.w_order > 0.0 || cfg.w_consist > 0.0 {
+            let (o, c) =
+                reprojection(&views, &ds, (cfg.w_order * frame_w, order_terms(cfg)), (cfg.w_consist * frame_w, cfg.consist_band), &mut gs);
+            parts.order += o;
+            parts.consist += c;
         }
         if cfg.w_match > 0.0 {
             parts.matching += matching(&views, &ds, &p.matches[f], p.extent(), cfg.w_match * frame_w, &mut gs);
@@ -283,8 +291,8 @@ impl State {
             let lp = self.step(p, &mut wss);
             if !lp.total().is_finite() {
                 return Err(format!(
-                    "alignment stopped at iteration {}: the loss is not finite (fit {}, structure {}, matching {}, order {}, ssi {}, reg {})",
-                    self.iter, lp.fit, lp.structure, lp.matching, lp.order, lp.ssi, lp.reg
+                    "alignment stopped at iteration {}: the loss is not finite (fit {}, structure {}, matching {}, order {}, consist {}, ssi {}, reg {})",
+                    self.iter, lp.fit, lp.structure, lp.matching, lp.order, lp.consist, lp.ssi, lp.reg
                 ));
             }
             self.log(&lp, p);

@@ -101,7 +101,7 @@ fn rgb_img(p: &Path) -> Option<(Vec<f32>, usize, usize)> {
 }
 
 /// The Stage 1 loss curves the report draws, in legend order.
-const STAGE1_LOSSES: [&str; 6] = ["total", "fit", "structure", "matching", "order", "ssi"];
+const STAGE1_LOSSES: [&str; 7] = ["total", "fit", "structure", "matching", "order", "consist", "ssi"];
 
 /// A line chart of `series`, on a log y axis when every value is positive (losses spanning
 /// decades), else on a linear one: a log axis would hide values <= 0 at its floor.
@@ -224,6 +224,7 @@ fn stage1_tables(h: &mut String, m: &AlignMetrics) {
                     "structure" => p.structure,
                     "matching" => p.matching,
                     "order" => p.order,
+                    "consist" => p.consist,
                     "ssi" => p.ssi,
                     _ => r.total,
                 };

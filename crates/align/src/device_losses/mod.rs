@@ -277,6 +277,33 @@ impl DeviceLosses {
         sums: &LossSlots,
         slot: usize,
     ) -> Result<(), String> {
+        self.reprojection(cams, charts, (0, w.surface_share, w.max_violation), weight, sums, slot)
+    }
+
+    /// weight * L_consist with band `tau` over every ordered pair of the views at one time
+    /// (`losses::consistency`), as `order`.
+    pub fn consistency(
+        &self,
+        cams: &[ViewGeom],
+        charts: &[&ChartBuffers],
+        tau: f64,
+        weight: f64,
+        sums: &LossSlots,
+        slot: usize,
+    ) -> Result<(), String> {
+        self.reprojection(cams, charts, (1, 1.0, tau), weight, sums, slot)
+    }
+
+    /// order.wgsl over every ordered view pair: `term` is (mode, surface share, cap or band).
+    fn reprojection(
+        &self,
+        cams: &[ViewGeom],
+        charts: &[&ChartBuffers],
+        term: (u32, f64, f64),
+        weight: f64,
+        sums: &LossSlots,
+        slot: usize,
+    ) -> Result<(), String> {
         let nv = charts.len();
         if nv < 2 {
             return Ok(());
@@ -293,7 +320,8 @@ impl DeviceLosses {
                     q.extend(rj.row(r).to_array().map(bits));
                 }
                 q.extend(a.to_array().map(bits));
-                q.extend([cj.fx, cj.fy, cj.cx, cj.cy, weight * norm, w.surface_share, w.max_violation].map(bits));
+                q.extend([cj.fx, cj.fy, cj.cx, cj.cy, weight * norm, term.1, term.2].map(bits));
+                q.push(term.0);
                 let q = self.q(&q)?;
                 let bufs = [&q, &self.views[k].rays_world, &charts[k].dep, sums.buffer(), &charts[j].dep, &charts[k].gd, &charts[j].gd];
                 self.gpu.dispatch(&self.k.order, &bufs, uf_gpu::groups(charts[k].n)?);

@@ -1,10 +1,13 @@
-// L_order (losses::order) of one ordered view pair (k, j) at one time: each pixel of k
-// unprojected with k's depth and projected into j; the relative hinge (D_j(u') - z) / D_j(u'),
-// with D_j sampled bilinearly (uf_geom::Bilinear), counts at max_violation without gradient
-// above it. Its value into sums[slot]; its gradient into k's pixel and, times surface_share,
-// into j's four taps. q = [n_k, w_j, h_j, slot, then as f32: the rows of R_j^T (9),
+// L_order (losses::order) or L_consist (losses::consistency) of one ordered view pair (k, j)
+// at one time: each pixel of k unprojected with k's depth and projected into j, the relative
+// gap h = (D_j(u') - z) / D_j(u') with D_j sampled bilinearly (uf_geom::Bilinear).
+// Mode 0, L_order: the hinge max(0, h), counting at max_violation without gradient above it;
+// its gradient into k's pixel and, times surface_share, into j's four taps.
+// Mode 1, L_consist: Tukey's biweight of h with band tau (consistency::tukey); its gradient
+// into k's pixel and j's four taps.
+// The value into sums[slot]. q = [n_k, w_j, h_j, slot, then as f32: the rows of R_j^T (9),
 // a = R_j^T (c_k - c_j) (3), fx, fy, cx, cy of j, W = weight x norm, surface_share,
-// max_violation].
+// max_violation or tau, then the mode as u32].
 @group(0) @binding(0) var<storage, read> q: array<u32>;
 @group(0) @binding(1) var<storage, read> rays_k: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> dep_k: array<f32>;
@@ -54,20 +57,38 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation
                 if dhat > 1e-9 {
                     let hv = (dhat - p.z) / dhat;
                     let cap = f(q[22]);
-                    if hv > cap {
-                        x = cap;
-                    } else if hv > 0.0 {
-                        x = hv;
+                    // The loss's derivative in h (0: no gradient) and the surface side's share.
+                    var psi = 0.0;
+                    var share = f(q[21]);
+                    if q[23] == 0u {
+                        if hv > cap {
+                            x = cap;
+                        } else if hv > 0.0 {
+                            x = hv;
+                            psi = 1.0;
+                        }
+                    } else {
+                        let full = cap * cap / 6.0;
+                        let s = hv / cap;
+                        share = 1.0;
+                        if abs(s) >= 1.0 {
+                            x = full;
+                        } else {
+                            let m = 1.0 - s * s;
+                            x = full * (1.0 - m * m * m);
+                            psi = hv * m * m;
+                        }
+                    }
+                    if psi != 0.0 {
                         let dh_dz = -1.0 / dhat;
                         let dh_dd = p.z / (dhat * dhat);
                         let gu = (v10 - v00) * (1.0 - ty) + (v11 - v01) * ty;
                         let gv = (v01 - v00) * (1.0 - tx) + (v11 - v10) * tx;
                         let du = fxj * (b.x * p.z - p.x * b.z) / (p.z * p.z);
                         let dv = fyj * (b.y * p.z - p.y * b.z) / (p.z * p.z);
-                        gk_add(i, ww * (dh_dz * b.z + dh_dd * (gu * du + gv * dv)));
-                        let share = f(q[21]);
+                        gk_add(i, ww * psi * (dh_dz * b.z + dh_dd * (gu * du + gv * dv)));
                         if share != 0.0 {
-                            let s = ww * share * dh_dd;
+                            let s = ww * psi * share * dh_dd;
                             gj_add(i00, s * w00);
                             gj_add(i10, s * w10);
                             gj_add(i01, s * w01);

@@ -13,7 +13,7 @@
 
 use super::*;
 use crate::config::SsiKind;
-use crate::losses::{fd, matching, order, ssi, structure, ViewGeom};
+use crate::losses::{consistency, fd, matching, order, ssi, structure, ViewGeom};
 use uf_field::gpu::FieldKernels;
 
 fn gpu() -> Option<Arc<Gpu>> {
@@ -165,6 +165,32 @@ fn order_agrees_with_the_cpu() {
     assert_value("L_order", sums.values(&dev.fk).unwrap()[0], cpu);
     assert_close("dL_order/dD_a", &dev.grad(&ca), &g1, 2e-5);
     assert_close("dL_order/dD_b", &dev.grad(&cb), &g2, 2e-5);
+}
+
+/// L_consist between two bumpy views, some pixels inside the band and some out: the device
+/// agrees with the CPU (`losses::consistency`).
+#[test]
+fn consistency_agrees_with_the_cpu() {
+    let Some(gpu) = gpu() else { return };
+    let (a, b) = crate::losses::order::tests::two_views();
+    let n = a.len();
+    let da = fd::bumpy(14, 10, 0.4);
+    let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
+    let d0 = vec![2.5; n];
+    let (oa, ga, ha) = chart_inputs(&a, &da, &d0);
+    let (ob, gbv, hb) = chart_inputs(&b, &db, &d0);
+    let dev = Dev::new(gpu.clone(), &[&a, &b], &[]);
+    let (ca, _) = dev.chart(&oa, &ga);
+    let (cb, _) = dev.chart(&ob, &gbv);
+    let sums = dev.fk.loss_slots(1).unwrap();
+    dev.dl.consistency(&[a.clone(), b.clone()], &[&ca, &cb], 0.15, 1.5, &sums, 0).unwrap();
+    let (mut g1, mut g2) = (vec![0.0; n], vec![0.0; n]);
+    let cpu = consistency::consistency(&[&a, &b], &[&ha, &hb], 1.5, 0.15, &mut [&mut g1, &mut g2]);
+    let inside = g1.iter().filter(|&&g| g != 0.0).count();
+    assert!(inside > 0 && inside < n, "the test needs pixels in and out of the band: {inside} of {n}");
+    assert_value("L_consist", sums.values(&dev.fk).unwrap()[0], cpu);
+    assert_close("dL_consist/dD_a", &dev.grad(&ca), &g1, 2e-5);
+    assert_close("dL_consist/dD_b", &dev.grad(&cb), &g2, 2e-5);
 }
 
 /// L_match both ways between two views that see a plane, one of them moved off it.

@@ -2,6 +2,7 @@
 //! to the depth maps (and the confidence logits) into caller-provided buffers, scaled by the
 //! loss weight. Everything here is f64 and finite-difference tested.
 
+pub mod consistency;
 pub mod fit;
 pub mod matching;
 pub mod order;

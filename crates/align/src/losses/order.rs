@@ -2,21 +2,46 @@
 //! unprojected, reprojected into view j at the same time, and
 //! max(0, (d_j(u') - z_{j<-k}) / d_j(u')) penalises points lying in front of j's recorded
 //! surface. d_j is sampled bilinearly, so gradients flow into both views (through the
-//! sampled values and through the sample position u').
+//! sampled values and through the sample position u'). The same reprojection pass also
+//! evaluates L_consist (`super::consistency`), our two-sided companion of the hinge.
 
 use super::ViewGeom;
 use glam::DVec3;
 use rayon::prelude::*;
 use uf_geom::sampling::Bilinear;
 
-/// Gradient contributions of one ordered pair: (pixel of k, dL/dD_k) and (pixel of j, dL/dD_j).
-type PairGrad = (f64, Vec<(usize, f64)>, Vec<(usize, f64)>);
+/// One pixel of view k reprojected into view j: the relative hinge value
+/// h = (d_j(u') - z_{j<-k}) / d_j(u'); its derivatives on demand (most pixels need none).
+pub(crate) struct Reproj {
+    pub h: f64,
+    pub taps: Bilinear,
+    /// k's ray and point in j's camera frame, the sampled d_j, j's focal lengths.
+    b: DVec3,
+    p: DVec3,
+    dhat: f64,
+    f: (f64, f64),
+}
 
-fn pair(k: &ViewGeom, j: &ViewGeom, dk: &[f64], dj: &[f64], terms: Terms) -> PairGrad {
+impl Reproj {
+    /// (dh/dD_k at the pixel, through z_{j<-k} and through the sample position u';
+    /// dh/d(the sampled d_j), which times `taps.w` goes to each of j's four pixels).
+    pub fn grads(&self, dj: &[f64]) -> (f64, f64) {
+        let (b, p, dhat) = (self.b, self.p, self.dhat);
+        let dh_dz = -1.0 / dhat;
+        let dh_dd = p.z / (dhat * dhat);
+        let (gu, gv) = self.taps.grad_uv(dj);
+        let du = self.f.0 * (b.x * p.z - p.x * b.z) / (p.z * p.z);
+        let dv = self.f.1 * (b.y * p.z - p.y * b.z) / (p.z * p.z);
+        (dh_dz * b.z + dh_dd * (gu * du + gv * dv), dh_dd)
+    }
+}
+
+/// Reprojects view k's pixels into view j with k's depths; calls `each(i, reproj)` for every
+/// pixel that lands inside j with a positive sampled depth.
+pub(crate) fn reproject(k: &ViewGeom, j: &ViewGeom, dk: &[f64], dj: &[f64], mut each: impl FnMut(usize, Reproj)) {
     let rj = j.cam.rotation().transpose();
     let a = rj * (k.cam.center() - j.cam.center());
     let (fx, fy, cx, cy) = (j.cam.fx, j.cam.fy, j.cam.cx, j.cam.cy);
-    let (mut loss, mut gk, mut gj) = (0.0, Vec::new(), Vec::new());
     for i in 0..k.len() {
         let z_k = dk[i];
         if z_k <= 0.0 {
@@ -33,28 +58,8 @@ fn pair(k: &ViewGeom, j: &ViewGeom, dk: &[f64], dj: &[f64], terms: Terms) -> Pai
         if dhat <= 1e-9 {
             continue;
         }
-        let h = (dhat - p.z) / dhat;
-        if h <= 0.0 {
-            continue;
-        }
-        if h > terms.max_violation {
-            loss += terms.max_violation;
-            continue;
-        }
-        loss += h;
-        let dh_dz = -1.0 / dhat;
-        let dh_dd = p.z / (dhat * dhat);
-        let (gu, gv) = t.grad_uv(dj);
-        let du = fx * (b.x * p.z - p.x * b.z) / (p.z * p.z);
-        let dv = fy * (b.y * p.z - p.y * b.z) / (p.z * p.z);
-        gk.push((i, dh_dz * b.z + dh_dd * (gu * du + gv * dv)));
-        if terms.surface_share != 0.0 {
-            for q in 0..4 {
-                gj.push((t.idx[q], terms.surface_share * dh_dd * t.w[q]));
-            }
-        }
+        each(i, Reproj { h: (dhat - p.z) / dhat, taps: t, b, p, dhat, f: (fx, fy) });
     }
-    (loss, gk, gj)
 }
 
 /// How L_order is applied (config `order_surface_share`, `order_max_violation`).
@@ -71,30 +76,116 @@ impl Terms {
     pub const EXACT: Terms = Terms { surface_share: 1.0, max_violation: 1.0 };
 }
 
+/// Gradient entries of one ordered pair: (pixel of k, dL/dD_k) and (pixel of j, dL/dD_j),
+/// unweighted.
+#[derive(Default)]
+struct Grads {
+    k: Vec<(usize, f64)>,
+    j: Vec<(usize, f64)>,
+}
+
+/// One ordered pair's sums of L_order and L_consist with their gradients: L_order's as
+/// entries (only the pixels in front of another view's surface have any), L_consist's dense
+/// over k's and j's pixels (most covisible pixels are inside its band; empty when it is off).
+#[derive(Default)]
+struct PairOut {
+    order: f64,
+    consist: f64,
+    go: Grads,
+    gc_k: Vec<f64>,
+    gc_j: Vec<f64>,
+}
+
+/// The terms of the reprojection pass: L_order (when `order`) and L_consist with band
+/// `consist` (when Some).
+#[derive(Clone, Copy)]
+struct Which {
+    order: Option<Terms>,
+    consist: Option<f64>,
+}
+
+fn pair(k: &ViewGeom, j: &ViewGeom, dk: &[f64], dj: &[f64], w: Which) -> PairOut {
+    let mut o = PairOut::default();
+    if w.consist.is_some() {
+        (o.gc_k, o.gc_j) = (vec![0.0; k.len()], vec![0.0; j.len()]);
+    }
+    reproject(k, j, dk, dj, |i, r| {
+        let mut g = None;
+        if let Some(terms) = w.order {
+            if r.h > terms.max_violation {
+                o.order += terms.max_violation;
+            } else if r.h > 0.0 {
+                o.order += r.h;
+                let (dh_dk, dh_dd) = *g.get_or_insert_with(|| r.grads(dj));
+                o.go.k.push((i, dh_dk));
+                if terms.surface_share != 0.0 {
+                    for q in 0..4 {
+                        o.go.j.push((r.taps.idx[q], terms.surface_share * dh_dd * r.taps.w[q]));
+                    }
+                }
+            }
+        }
+        if let Some(tau) = w.consist {
+            let (rho, psi) = super::consistency::tukey(r.h, tau);
+            o.consist += rho;
+            if psi != 0.0 {
+                let (dh_dk, dh_dd) = *g.get_or_insert_with(|| r.grads(dj));
+                o.gc_k[i] += psi * dh_dk;
+                for q in 0..4 {
+                    o.gc_j[r.taps.idx[q]] += psi * dh_dd * r.taps.w[q];
+                }
+            }
+        }
+    });
+    o
+}
+
 /// L_order over all ordered pairs of `views` (one time step), normalised by the number of
 /// ordered pairs and pixels. Returns weight * loss; adds weight * gradients into `grads`,
 /// those into the sampled surface d_j scaled by `terms.surface_share`.
 pub fn order(views: &[&ViewGeom], depths: &[&[f64]], weight: f64, terms: Terms, grads: &mut [&mut [f64]]) -> f64 {
+    reprojection(views, depths, (weight, terms), (0.0, 1.0), grads).0
+}
+
+/// L_order (`order`: weight, terms) and L_consist (`consist`: weight, band;
+/// `losses::consistency`) in one pass over every ordered view pair of one time step, each
+/// normalised by the number of ordered pairs and pixels; a term with weight 0 is skipped.
+/// Returns (weight * L_order, weight * L_consist) and adds the weighted gradients.
+pub fn reprojection(
+    views: &[&ViewGeom],
+    depths: &[&[f64]],
+    order: (f64, Terms),
+    consist: (f64, f64),
+    grads: &mut [&mut [f64]],
+) -> (f64, f64) {
     let nv = views.len();
     let pairs: Vec<(usize, usize)> = (0..nv).flat_map(|k| (0..nv).filter(move |&j| j != k).map(move |j| (k, j))).collect();
     if pairs.is_empty() {
-        return 0.0;
+        return (0.0, 0.0);
     }
+    let which = Which { order: (order.0 != 0.0).then_some(order.1), consist: (consist.0 != 0.0).then_some(consist.1) };
     let npix: usize = views.iter().map(|v| v.len()).sum::<usize>() / nv;
     let norm = 1.0 / (pairs.len() * npix) as f64;
-    let results: Vec<PairGrad> = pairs.par_iter().map(|&(k, j)| pair(views[k], views[j], depths[k], depths[j], terms)).collect();
-    let mut loss = 0.0;
+    let results: Vec<PairOut> = pairs.par_iter().map(|&(k, j)| pair(views[k], views[j], depths[k], depths[j], which)).collect();
+    let (mut lo, mut lc) = (0.0, 0.0);
     // Ordered reduction: the same result for any thread count.
-    for (&(k, j), (l, gk, gj)) in pairs.iter().zip(results) {
-        loss += l;
-        for (i, g) in gk {
-            grads[k][i] += weight * norm * g;
+    for (&(k, j), o) in pairs.iter().zip(results) {
+        lo += o.order;
+        lc += o.consist;
+        for &(i, v) in &o.go.k {
+            grads[k][i] += order.0 * norm * v;
         }
-        for (i, g) in gj {
-            grads[j][i] += weight * norm * g;
+        for &(i, v) in &o.go.j {
+            grads[j][i] += order.0 * norm * v;
+        }
+        for (g, &v) in grads[k].iter_mut().zip(&o.gc_k) {
+            *g += consist.0 * norm * v;
+        }
+        for (g, &v) in grads[j].iter_mut().zip(&o.gc_j) {
+            *g += consist.0 * norm * v;
         }
     }
-    weight * norm * loss
+    (order.0 * norm * lo, consist.0 * norm * lc)
 }
 
 #[cfg(test)]
