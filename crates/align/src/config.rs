@@ -225,6 +225,12 @@ impl AlignConfig {
                 // 0.443); truncated, 0.192, and neutral where the prior has no such error
                 // (0.0948 -> 0.0955) (docs/BENCHMARKS.md, session 13).
                 c.order_max_violation = 0.2;
+                // L_consist (ours): every covisible pixel pulls two views' depths together,
+                // where L_fit and L_match hold only the reference's pixels. Weight from
+                // {400, 2000, 4000, 16000} on four suite scenes; over the suite (45 scenes,
+                // triangulated reference) better on nearly every scene (docs/BENCHMARKS.md,
+                // session 31).
+                c.w_consist = 4000.0;
             }
             "official" => {
                 c.iterations = 5000;
@@ -348,6 +354,15 @@ mod tests {
             let c = AlignConfig { order_max_violation: bad, ..AlignConfig::default() };
             assert!(c.validate().unwrap_err().contains("order_max_violation"), "{bad}");
         }
+        // L_consist is ours: off in the paper's and the public code's presets; its band in (0, 1].
+        for p in ["paper", "official"] {
+            assert_eq!(AlignConfig::preset(p).unwrap().w_consist, 0.0, "{p}");
+        }
+        for bad in [0.0, -0.1, 1.5, f64::NAN] {
+            let c = AlignConfig { consist_band: bad, ..AlignConfig::default() };
+            assert!(c.validate().unwrap_err().contains("consist_band"), "{bad}");
+        }
+        assert!(AlignConfig { w_consist: -1.0, ..AlignConfig::default() }.validate().unwrap_err().contains("w_consist"));
     }
 
     #[test]
