@@ -141,20 +141,27 @@ fn ssi_agrees_with_the_cpu() {
     }
 }
 
+/// The two views of `order::tests` with bumpy depths, one surface 5 % farther, as device
+/// charts and as the f64 depths the device's f32 charts hold.
+fn two_bumpy_views(gpu: Arc<Gpu>) -> (ViewGeom, ViewGeom, Dev, ChartBuffers, ChartBuffers, Vec<f64>, Vec<f64>) {
+    let (a, b) = order::tests::two_views();
+    let da = fd::bumpy(14, 10, 0.4);
+    let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
+    let d0 = vec![2.5; a.len()];
+    let (oa, ga, ha) = chart_inputs(&a, &da, &d0);
+    let (ob, gbv, hb) = chart_inputs(&b, &db, &d0);
+    let dev = Dev::new(gpu, &[&a, &b], &[]);
+    let (ca, _) = dev.chart(&oa, &ga);
+    let (cb, _) = dev.chart(&ob, &gbv);
+    (a, b, dev, ca, cb, ha, hb)
+}
+
 /// L_order on two views with violations, some above the cap, half the surface share.
 #[test]
 fn order_agrees_with_the_cpu() {
     let Some(gpu) = gpu() else { return };
-    let (a, b) = order::tests::two_views();
+    let (a, b, dev, ca, cb, ha, hb) = two_bumpy_views(gpu);
     let n = a.len();
-    let da = fd::bumpy(14, 10, 0.4);
-    let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
-    let d0 = vec![2.5; n];
-    let (oa, ga, ha) = chart_inputs(&a, &da, &d0);
-    let (ob, gbv, hb) = chart_inputs(&b, &db, &d0);
-    let dev = Dev::new(gpu.clone(), &[&a, &b], &[]);
-    let (ca, _) = dev.chart(&oa, &ga);
-    let (cb, _) = dev.chart(&ob, &gbv);
     let terms = order::Terms { surface_share: 0.5, max_violation: 0.2 };
     let sums = dev.fk.loss_slots(1).unwrap();
     dev.dl.order(&[a.clone(), b.clone()], &[&ca, &cb], &terms, 1.5, &sums, 0).unwrap();
@@ -172,16 +179,8 @@ fn order_agrees_with_the_cpu() {
 #[test]
 fn consistency_agrees_with_the_cpu() {
     let Some(gpu) = gpu() else { return };
-    let (a, b) = crate::losses::order::tests::two_views();
+    let (a, b, dev, ca, cb, ha, hb) = two_bumpy_views(gpu);
     let n = a.len();
-    let da = fd::bumpy(14, 10, 0.4);
-    let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
-    let d0 = vec![2.5; n];
-    let (oa, ga, ha) = chart_inputs(&a, &da, &d0);
-    let (ob, gbv, hb) = chart_inputs(&b, &db, &d0);
-    let dev = Dev::new(gpu.clone(), &[&a, &b], &[]);
-    let (ca, _) = dev.chart(&oa, &ga);
-    let (cb, _) = dev.chart(&ob, &gbv);
     let sums = dev.fk.loss_slots(1).unwrap();
     dev.dl.consistency(&[a.clone(), b.clone()], &[&ca, &cb], 0.15, 1.5, &sums, 0).unwrap();
     let (mut g1, mut g2) = (vec![0.0; n], vec![0.0; n]);
