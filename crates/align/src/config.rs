@@ -103,6 +103,12 @@ pub struct AlignConfig {
     /// squares (our change, `init::fit_affine`): with a triangulated reference the
     /// least-squares slope comes out flattened.
     pub init_rma: bool,
+    /// Colour-guided weighted median of the prior before the init (our change, not in the
+    /// paper; `prior_median`): the window radius in pixels, 0 = off. Moves the prior's soft or
+    /// bled depth edges to the image's colour edges.
+    pub prior_median_radius: usize,
+    /// Its colour scale s_c (RGB in [0, 1]).
+    pub prior_median_colour: f64,
     /// Match threshold |z_j(P) - D_j| < match_tol * E when building correspondences.
     pub match_tol: f64,
     /// At most this many correspondences per (frame, view pair).
@@ -154,6 +160,8 @@ impl Default for AlignConfig {
             init_smooth: 0,
             init_smooth_ridge: 1.0,
             init_rma: false,
+            prior_median_radius: 0,
+            prior_median_colour: 0.05,
             match_tol: 0.05,
             max_matches: 4000,
             lr_encoding: 1e-2,
@@ -290,6 +298,7 @@ impl AlignConfig {
             ("frames_per_iter", self.frames_per_iter, 4096),
             ("hidden layers", self.hidden.len(), 32),
             ("init_smooth", self.init_smooth, 8),
+            ("prior_median_radius", self.prior_median_radius, 32),
         ] {
             if v > max {
                 return Err(format!("{n} = {v} is more than the supported {max}"));
@@ -324,6 +333,9 @@ impl AlignConfig {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{n} must be finite and non-negative"));
             }
+        }
+        if !(self.prior_median_colour > 0.0 && self.prior_median_colour.is_finite()) {
+            return Err(format!("prior_median_colour must be a positive number, got {}", self.prior_median_colour));
         }
         Ok(())
     }

@@ -12,6 +12,7 @@ pub mod init;
 pub mod init_smooth;
 pub mod losses;
 pub mod match_check;
+pub mod prior_median;
 
 pub use config::{AlignConfig, SsiKind, Temporal};
 pub mod model;

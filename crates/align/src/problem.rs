@@ -108,7 +108,12 @@ impl Problem {
             .map(|&(v, f)| {
                 let sc = scene_views[v];
                 let mono = scene.mono(sc, f)?;
-                let mono: Vec<f32> = mono.iter().copied().collect();
+                let mut mono: Vec<f32> = mono.iter().copied().collect();
+                if cfg.prior_median_radius > 0 {
+                    let (w, h) = (scene.cameras[sc].width, scene.cameras[sc].height);
+                    let rgb = scene.image(sc, f)?;
+                    mono = crate::prior_median::filter(&mono, &rgb.data, w, h, cfg.prior_median_radius, cfg.prior_median_colour);
+                }
                 let (dref, wref) = match scene.reference(sc, f)? {
                     Some(r) => (
                         r.depth.iter().map(|&z| if z > 0.0 { norm.apply_depth(z as f64) } else { 0.0 }).collect::<Vec<f64>>(),

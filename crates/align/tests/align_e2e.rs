@@ -119,3 +119,20 @@ fn bad_reference_geometry_falls_back_or_fails_clearly() {
     let e = Problem::new(&s, &AlignConfig::preset("fast").unwrap()).err().unwrap().to_string();
     assert!(e.contains("cam02") && e.contains("reference"), "{e}");
 }
+
+#[test]
+fn the_colour_guided_median_moves_a_bled_prior_toward_the_truth() {
+    let d = tempfile::tempdir().unwrap();
+    let mut cfg = uf_synth::SynthConfig::preset("tiny").unwrap();
+    cfg.prior_errors = vec!["bleed".into()];
+    uf_synth::generate(&cfg, d.path(), &|| {}).unwrap();
+    let s = uf_io::Scene::open(d.path()).unwrap();
+    let init_abs_rel = |radius: usize| {
+        let p = Problem::new(&s, &AlignConfig { prior_median_radius: radius, ..AlignConfig::preset("fast").unwrap() }).unwrap();
+        let init: Vec<Vec<f32>> = p.charts.iter().map(|c| uf_align::outputs::to_scene_units(&p, &c.d0)).collect();
+        uf_align::outputs::gt_metrics(&s, &p, &init).unwrap().unwrap().abs_rel
+    };
+    let (off, on) = (init_abs_rel(0), init_abs_rel(3));
+    eprintln!("init AbsRel on a bled prior: {off:.4} unfiltered, {on:.4} filtered");
+    assert!(on < off, "{on} >= {off}");
+}
