@@ -35,15 +35,14 @@ pub fn consistency(views: &[&ViewGeom], depths: &[&[f64]], weight: f64, tau: f64
 mod tests {
     use super::*;
     use crate::losses::fd;
-    use crate::losses::order::tests::two_views;
+    use crate::losses::order::tests::{bumpy_pair, two_views};
 
     /// Finite differences through both views, with some pixels inside the band and some out.
     #[test]
     fn consistency_gradients_through_both_views() {
         let (a, b) = two_views();
         let n = a.len();
-        let da = fd::bumpy(14, 10, 0.4);
-        let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
+        let (da, db) = bumpy_pair();
         let tau = 0.15;
         let run = |da: &[f64], db: &[f64]| {
             let (mut ga, mut gb) = (vec![0.0; n], vec![0.0; n]);

@@ -200,13 +200,17 @@ pub(crate) mod tests {
         (ViewGeom::new(&c0), ViewGeom::new(&c1))
     }
 
+    /// Bumpy depth maps for `two_views()`; view b's surface a bit farther in places, so that
+    /// some of a's points lie in front of it.
+    pub fn bumpy_pair() -> (Vec<f64>, Vec<f64>) {
+        (fd::bumpy(14, 10, 0.4), fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect())
+    }
+
     #[test]
     fn order_gradients_through_both_views() {
         let (a, b) = two_views();
         let n = a.len();
-        let da = fd::bumpy(14, 10, 0.4);
-        // View b's surface a bit farther in places, so that some of a's points violate.
-        let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
+        let (da, db) = bumpy_pair();
         let f = |da: &[f64], db: &[f64]| order(&[&a, &b], &[da, db], 1.5, Terms::EXACT, &mut [&mut vec![0.0; n], &mut vec![0.0; n]]);
         let (mut ga, mut gb) = (vec![0.0; n], vec![0.0; n]);
         let l = order(&[&a, &b], &[&da, &db], 1.5, Terms::EXACT, &mut [&mut ga, &mut gb]);
@@ -224,8 +228,7 @@ pub(crate) mod tests {
     fn max_violation_caps_the_hinge_and_its_gradient() {
         let (a, b) = two_views();
         let n = a.len();
-        let da = fd::bumpy(14, 10, 0.4);
-        let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
+        let (da, db) = bumpy_pair();
         let capped = Terms { max_violation: 0.3, ..Terms::EXACT };
         let run = |t: Terms, da: &[f64], db: &[f64]| {
             let (mut ga, mut gb) = (vec![0.0; n], vec![0.0; n]);
@@ -248,8 +251,7 @@ pub(crate) mod tests {
     fn surface_share_scales_only_the_surface_gradient() {
         let (a, b) = two_views();
         let n = a.len();
-        let da = fd::bumpy(14, 10, 0.4);
-        let db: Vec<f64> = fd::bumpy(14, 10, 2.0).iter().map(|v| v * 1.05).collect();
+        let (da, db) = bumpy_pair();
         let grads = |s: f64| {
             let (mut ga, mut gb) = (vec![0.0; n], vec![0.0; n]);
             let l = order(&[&a, &b], &[&da, &db], 1.5, Terms { surface_share: s, ..Terms::EXACT }, &mut [&mut ga, &mut gb]);
