@@ -375,6 +375,16 @@ mod tests {
             assert!(c.validate().unwrap_err().contains("consist_band"), "{bad}");
         }
         assert!(AlignConfig { w_consist: -1.0, ..AlignConfig::default() }.validate().unwrap_err().contains("w_consist"));
+        // The prior's colour-guided median is ours: off in the paper's and the public code's
+        // presets and in the ablation rows; its colour scale positive, its radius bounded.
+        for p in PRESETS.iter().filter(|&&p| p != "fast") {
+            assert_eq!(AlignConfig::preset(p).unwrap().prior_median_radius, 0, "{p}");
+        }
+        for bad in [0.0, -0.1, f64::NAN, f64::INFINITY] {
+            let c = AlignConfig { prior_median_colour: bad, ..AlignConfig::default() };
+            assert!(c.validate().unwrap_err().contains("prior_median_colour"), "{bad}");
+        }
+        assert!(AlignConfig { prior_median_radius: 33, ..AlignConfig::default() }.validate().unwrap_err().contains("prior_median_radius"));
     }
 
     #[test]

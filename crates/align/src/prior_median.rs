@@ -22,10 +22,18 @@ pub fn filter(prior: &[f32], rgb: &[f32], w: usize, h: usize, radius: usize, col
         return prior.to_vec();
     }
     let r = radius as isize;
-    let (inv_c, inv_s) = (1.0 / (2.0 * colour_sigma * colour_sigma), 1.0 / (2.0 * (radius * radius) as f64));
+    let inv_c = 1.0 / (2.0 * colour_sigma * colour_sigma);
+    let side = 2 * radius + 1;
+    // The spatial exponent per window offset.
+    let spatial: Vec<f64> = (0..side * side)
+        .map(|i| {
+            let (dx, dy) = ((i % side) as f64 - radius as f64, (i / side) as f64 - radius as f64);
+            (dx * dx + dy * dy) / (2.0 * (radius * radius) as f64)
+        })
+        .collect();
     let valid = |v: f32| v.is_finite() && v > 0.0;
     let colour = |i: usize| [rgb[3 * i] as f64, rgb[3 * i + 1] as f64, rgb[3 * i + 2] as f64];
-    let mut window: Vec<(f32, f64)> = Vec::with_capacity((2 * radius + 1).pow(2));
+    let mut window: Vec<(f32, f64)> = Vec::with_capacity(side * side);
     let mut out = prior.to_vec();
     for y in 0..h {
         for x in 0..w {
@@ -44,7 +52,12 @@ pub fn filter(prior: &[f32], rgb: &[f32], w: usize, h: usize, radius: usize, col
                     }
                     let cq = colour(q);
                     let dc: f64 = (0..3).map(|k| (cq[k] - cp[k]).powi(2)).sum();
-                    window.push((prior[q], (-dc * inv_c - (dx * dx + dy * dy) as f64 * inv_s).exp()));
+                    let e = dc * inv_c + spatial[((dy + r) as usize) * side + (dx + r) as usize];
+                    // The centre pixel weighs 1, so a weight below e^-46 (1e-20) cannot move
+                    // the half-weight point: skipped, which also shortens the sort.
+                    if e < 46.0 {
+                        window.push((prior[q], (-e).exp()));
+                    }
                 }
             }
             out[p] = weighted_median(&mut window);
