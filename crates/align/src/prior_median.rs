@@ -34,6 +34,7 @@ pub fn filter(prior: &[f32], rgb: &[f32], w: usize, h: usize, radius: usize, col
     let valid = |v: f32| v.is_finite() && v > 0.0;
     let colour = |i: usize| [rgb[3 * i] as f64, rgb[3 * i + 1] as f64, rgb[3 * i + 2] as f64];
     let mut window: Vec<(f32, f64)> = Vec::with_capacity(side * side);
+    let mut keys: Vec<u64> = Vec::with_capacity(side * side);
     let mut out = prior.to_vec();
     for y in 0..h {
         for x in 0..w {
@@ -60,25 +61,29 @@ pub fn filter(prior: &[f32], rgb: &[f32], w: usize, h: usize, radius: usize, col
                     }
                 }
             }
-            out[p] = weighted_median(&mut window);
+            out[p] = weighted_median(&window, &mut keys);
         }
     }
     out
 }
 
 /// The smallest value whose cumulative weight (values in ascending order) reaches half the
-/// total; `items` is reordered. Non-empty input.
-fn weighted_median(items: &mut [(f32, f64)]) -> f32 {
-    items.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+/// total. Non-empty input of positive, finite values, whose bit patterns order as the values
+/// do: each item is sorted as one u64 (value bits, index), much cheaper than comparing floats.
+fn weighted_median(items: &[(f32, f64)], keys: &mut Vec<u64>) -> f32 {
+    keys.clear();
+    keys.extend(items.iter().enumerate().map(|(i, it)| ((it.0.to_bits() as u64) << 32) | i as u64));
+    keys.sort_unstable();
     let half = 0.5 * items.iter().map(|i| i.1).sum::<f64>();
     let mut acc = 0.0;
-    for &(v, wt) in items.iter() {
-        acc += wt;
+    for &k in keys.iter() {
+        let it = items[(k & 0xffff_ffff) as usize];
+        acc += it.1;
         if acc >= half {
-            return v;
+            return it.0;
         }
     }
-    items[items.len() - 1].0
+    items[(keys[keys.len() - 1] & 0xffff_ffff) as usize].0
 }
 
 #[cfg(test)]
@@ -170,11 +175,11 @@ mod tests {
 
     #[test]
     fn the_weighted_median_takes_the_value_where_half_the_weight_is_reached() {
-        let mut a = [(3.0f32, 1.0), (1.0, 1.0), (2.0, 5.0)];
-        assert_eq!(weighted_median(&mut a), 2.0);
-        let mut b = [(3.0f32, 10.0), (1.0, 1.0), (2.0, 1.0)];
-        assert_eq!(weighted_median(&mut b), 3.0);
-        let mut c = [(1.0f32, 1.0), (2.0, 1.0)];
-        assert_eq!(weighted_median(&mut c), 1.0);
+        let k = &mut Vec::new();
+        assert_eq!(weighted_median(&[(3.0f32, 1.0), (1.0, 1.0), (2.0, 5.0)], k), 2.0);
+        assert_eq!(weighted_median(&[(3.0f32, 10.0), (1.0, 1.0), (2.0, 1.0)], k), 3.0);
+        assert_eq!(weighted_median(&[(1.0f32, 1.0), (2.0, 1.0)], k), 1.0);
+        // Bit patterns order positive floats as their values, across exponents.
+        assert_eq!(weighted_median(&[(1e-30f32, 1.0), (2.5, 1.0), (1e30, 1.0), (0.75, 1.0), (3.0, 0.5)], k), 2.5);
     }
 }
