@@ -239,6 +239,10 @@ impl AlignConfig {
                 // triangulated reference) better on nearly every scene (docs/BENCHMARKS.md,
                 // session 31).
                 c.w_consist = 4000.0;
+                // The prior's bled and soft depth edges moved to the image's colour edges
+                // (ours): over the suite better on the `bleed` family by 7-11 % and on the
+                // mean (docs/BENCHMARKS.md, session 32). r = 5 removes a 2-pixel bleed.
+                c.prior_median_radius = 5;
             }
             "official" => {
                 c.iterations = 5000;
@@ -376,7 +380,9 @@ mod tests {
         }
         assert!(AlignConfig { w_consist: -1.0, ..AlignConfig::default() }.validate().unwrap_err().contains("w_consist"));
         // The prior's colour-guided median is ours: off in the paper's and the public code's
-        // presets and in the ablation rows; its colour scale positive, its radius bounded.
+        // presets and in the ablation rows (on in `fast`); its colour scale positive, its
+        // radius bounded.
+        assert_eq!(AlignConfig::preset("fast").unwrap().prior_median_radius, 5);
         for p in PRESETS.iter().filter(|&&p| p != "fast") {
             assert_eq!(AlignConfig::preset(p).unwrap().prior_median_radius, 0, "{p}");
         }
