@@ -240,8 +240,8 @@ impl AlignConfig {
                 // session 31).
                 c.w_consist = 4000.0;
                 // The prior's bled and soft depth edges moved to the image's colour edges
-                // (ours): over the suite better on the `bleed` family by 7-11 % and on the
-                // mean (docs/BENCHMARKS.md, session 32). r = 5 removes a 2-pixel bleed.
+                // (ours): over the suite better on the `bleed` family by 7-13 % and on the
+                // mean, -3.8 % (docs/BENCHMARKS.md, session 32). r = 5 removes a 2-pixel bleed.
                 c.prior_median_radius = 5;
             }
             "official" => {
