@@ -109,6 +109,13 @@ pub struct AlignConfig {
     pub prior_median_radius: usize,
     /// Its colour scale s_c (RGB in [0, 1]).
     pub prior_median_colour: f64,
+    /// Colour-guided temporal weighted median of the aligned depth (our change, not in the
+    /// paper; `temporal_median`): the window's half-width K in frames, 0 = off. Takes out of
+    /// each view's depth what changes in one frame under an unchanged colour (a moving
+    /// figure's per-frame prior scale, per-frame init error). The cameras are fixed.
+    pub temporal_median_frames: usize,
+    /// Its colour scale s_c (RGB in [0, 1]).
+    pub temporal_median_colour: f64,
     /// Match threshold |z_j(P) - D_j| < match_tol * E when building correspondences.
     pub match_tol: f64,
     /// At most this many correspondences per (frame, view pair).
@@ -162,6 +169,8 @@ impl Default for AlignConfig {
             init_rma: false,
             prior_median_radius: 0,
             prior_median_colour: 0.05,
+            temporal_median_frames: 0,
+            temporal_median_colour: 0.05,
             match_tol: 0.05,
             max_matches: 4000,
             lr_encoding: 1e-2,
@@ -243,6 +252,11 @@ impl AlignConfig {
                 // (ours): over the suite better on the `bleed` family by 7-13 % and on the
                 // mean, -3.8 % (docs/BENCHMARKS.md, session 32). r = 5 removes a 2-pixel bleed.
                 c.prior_median_radius = 5;
+                // What changes in one frame under an unchanged colour taken out of the aligned
+                // depth (ours): over the suite -1.3 / -2.1 / -3.4 % with 3 / 4 / 6 cameras,
+                // the `dynamic` family's moving figures most (docs/BENCHMARKS.md, session 33).
+                // K from {1, 2, 3, 5}, s_c from {0.05, 0.1, 0.2}.
+                c.temporal_median_frames = 3;
             }
             "official" => {
                 c.iterations = 5000;
@@ -303,6 +317,7 @@ impl AlignConfig {
             ("hidden layers", self.hidden.len(), 32),
             ("init_smooth", self.init_smooth, 8),
             ("prior_median_radius", self.prior_median_radius, 32),
+            ("temporal_median_frames", self.temporal_median_frames, 64),
         ] {
             if v > max {
                 return Err(format!("{n} = {v} is more than the supported {max}"));
@@ -338,8 +353,10 @@ impl AlignConfig {
                 return Err(format!("{n} must be finite and non-negative"));
             }
         }
-        if !(self.prior_median_colour > 0.0 && self.prior_median_colour.is_finite()) {
-            return Err(format!("prior_median_colour must be a positive number, got {}", self.prior_median_colour));
+        for (n, v) in [("prior_median_colour", self.prior_median_colour), ("temporal_median_colour", self.temporal_median_colour)] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(format!("{n} must be a positive number, got {v}"));
+            }
         }
         Ok(())
     }
@@ -391,6 +408,17 @@ mod tests {
             assert!(c.validate().unwrap_err().contains("prior_median_colour"), "{bad}");
         }
         assert!(AlignConfig { prior_median_radius: 33, ..AlignConfig::default() }.validate().unwrap_err().contains("prior_median_radius"));
+        // So is the temporal median of the aligned depth, likewise.
+        assert_eq!(AlignConfig::preset("fast").unwrap().temporal_median_frames, 3);
+        for p in PRESETS.iter().filter(|&&p| p != "fast") {
+            assert_eq!(AlignConfig::preset(p).unwrap().temporal_median_frames, 0, "{p}");
+        }
+        for bad in [0.0, -0.1, f64::NAN, f64::INFINITY] {
+            let c = AlignConfig { temporal_median_colour: bad, ..AlignConfig::default() };
+            assert!(c.validate().unwrap_err().contains("temporal_median_colour"), "{bad}");
+        }
+        let c = AlignConfig { temporal_median_frames: 65, ..AlignConfig::default() };
+        assert!(c.validate().unwrap_err().contains("temporal_median_frames"));
     }
 
     #[test]

@@ -23,8 +23,9 @@ pub struct Affine {
 /// A slope within this many standard errors of zero is not determined by the samples.
 const SLOPE_SIGMAS: f64 = 2.0;
 
-/// Below this correlation the reduced-major-axis slope (b / r) is not taken: it grows without
-/// bound as the samples decorrelate.
+/// The reduced-major-axis slope divides by max(r, this): b / r grows without bound as the
+/// samples decorrelate, and a floor (rather than a switch back to b) keeps the slope
+/// continuous in r.
 const RMA_MIN_R: f64 = 0.5;
 
 /// Weighted least squares of target = a + b x over the given samples; falls back to a
@@ -36,11 +37,12 @@ const RMA_MIN_R: f64 = 0.5;
 /// the scale-only fit keeps the prior's shape.
 ///
 /// With `rma` a determined slope is replaced by the reduced-major-axis one, sign(s_xy)
-/// sqrt(s_yy / s_xx) = b / r, where the samples correlate at r >= [`RMA_MIN_R`] (else the
-/// least-squares slope stays): with a triangulated reference the least-squares slope comes
-/// out flattened (medians 0.43-0.82 of the chart's best), from reference errors that move with the
-/// prior's disparity (points across depth edges), and b = r sqrt(s_yy / s_xx) undoes a
-/// flattening by r (docs/BENCHMARKS.md, sessions 26 and 29).
+/// sqrt(s_yy / s_xx) = b / r, with r floored at [`RMA_MIN_R`]: with a triangulated reference
+/// the least-squares slope comes out flattened (medians 0.43-0.82 of the chart's best), from
+/// reference errors that move with the prior's disparity (points across depth edges), and
+/// b = r sqrt(s_yy / s_xx) undoes a flattening by r (docs/BENCHMARKS.md, sessions 26 and 29).
+/// Until session 33 samples under the floor kept b itself, a jump by 2x at r = 0.5 that moved
+/// whole charts when a filter shifted r by 0.01 (session 32).
 fn wls(xs: &[f64], ys: &[f64], ws: &[f64], rma: bool) -> Option<(f64, f64, bool)> {
     let (mut sw, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for ((&x, &y), &w) in xs.iter().zip(ys).zip(ws) {
@@ -61,8 +63,8 @@ fn wls(xs: &[f64], ys: &[f64], ws: &[f64], rma: bool) -> Option<(f64, f64, bool)
         if b > 0.0 && a.is_finite() && b.is_finite() && b > SLOPE_SIGMAS * slope_se(xs, ys, ws, a, b, den / sw) {
             let vy = sw * syy - sy * sy;
             let r = (sw * sxy - sx * sy) / (den * vy.max(0.0)).sqrt();
-            if rma && r.is_finite() && r >= RMA_MIN_R {
-                let b = b / r;
+            if rma && r.is_finite() && r > 0.0 {
+                let b = b / r.max(RMA_MIN_R);
                 return Some(((sy - b * sx) / sw, b, false));
             }
             return Some((a, b, false));
@@ -261,12 +263,42 @@ mod tests {
         assert!((b_ls - 1.6).abs() < 0.02, "least squares {b_ls}");
         let (a, b, scale_only) = wls(&xs, &ys, &ws, true).unwrap();
         assert!(!scale_only && (b - 2.0).abs() < 0.02 && (a - 0.5).abs() < 0.02, "reduced major axis {a} + {b} x");
-        // Samples that barely correlate (r < 0.5) keep the least-squares slope: b / r would
-        // grow without bound.
+        // Samples that barely correlate (r < 0.5) take b / 0.5: b / r would grow without bound.
         let ys: Vec<f64> = t.iter().map(|&t| 0.5 + 0.2 * t + (u() - 0.5)).collect();
         let (_, b_ls, _) = wls(&xs, &ys, &ws, false).unwrap();
         let (_, b, _) = wls(&xs, &ys, &ws, true).unwrap();
-        assert_eq!(b, b_ls);
+        assert!((b - b_ls / RMA_MIN_R).abs() <= 1e-12 * b, "{b} vs {b_ls}");
+    }
+
+    #[test]
+    fn the_reduced_major_axis_slope_is_continuous_where_the_correlation_crosses_its_floor() {
+        // y = x + c z with z orthogonal to x and to the constant (weighted, unit weights):
+        // the least-squares slope is exactly 1 and r = 1 / sqrt(1 + c^2 var z / var x), so c
+        // sets r. Either side of r = 0.5 the slope is 1 / max(r, 0.5), within 0.4 % of 2 at
+        // r = 0.5 +- 0.001; a switch back to least squares below the floor would give 1 there.
+        let n = 400;
+        let xs: Vec<f64> = (0..n).map(|i| i as f64 / n as f64).collect();
+        let mx = xs.iter().sum::<f64>() / n as f64;
+        let zr: Vec<f64> = (0..n).map(|i| ((i * 7919) % 101) as f64 / 101.0).collect();
+        // Gram-Schmidt against 1 and x.
+        let mz = zr.iter().sum::<f64>() / n as f64;
+        let z0: Vec<f64> = zr.iter().map(|z| z - mz).collect();
+        let xc: Vec<f64> = xs.iter().map(|x| x - mx).collect();
+        let vx: f64 = xc.iter().map(|x| x * x).sum();
+        let k = z0.iter().zip(&xc).map(|(z, x)| z * x).sum::<f64>() / vx;
+        let z: Vec<f64> = z0.iter().zip(&xc).map(|(z, x)| z - k * x).collect();
+        let vz: f64 = z.iter().map(|z| z * z).sum();
+        let ws = vec![1.0; n];
+        let slope = |r: f64| {
+            let c = ((1.0 / (r * r) - 1.0) * vx / vz).sqrt();
+            let ys: Vec<f64> = xs.iter().zip(&z).map(|(x, z)| 1.0 + x + c * z).collect();
+            let (_, b_ls, _) = wls(&xs, &ys, &ws, false).unwrap();
+            assert!((b_ls - 1.0).abs() < 1e-9, "least squares {b_ls}");
+            wls(&xs, &ys, &ws, true).unwrap().1
+        };
+        let (above, below) = (slope(0.501), slope(0.499));
+        assert!((above - 1.0 / 0.501).abs() < 1e-6 && (below - 2.0).abs() < 1e-6, "{above} {below}");
+        assert!((above / below - 1.0).abs() < 0.004);
     }
 
     #[test]

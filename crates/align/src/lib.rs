@@ -18,6 +18,7 @@ pub use config::{AlignConfig, SsiKind, Temporal};
 pub mod model;
 pub mod optimize;
 pub mod problem;
+pub mod temporal_median;
 
 pub use optimize::{LossParts, State};
 pub use problem::Problem;

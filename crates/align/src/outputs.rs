@@ -6,6 +6,7 @@
 
 use crate::optimize::State;
 use crate::problem::Problem;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use uf_io::{arrays, ply::PointCloud, Error, Scene};
@@ -176,6 +177,20 @@ pub fn view_images(scene: &Scene, p: &Problem) -> Result<Vec<Vec<uf_io::RgbImage
     (0..p.views.len()).map(|v| (0..p.frames).map(|f| scene.image(p.scene_views[v], f)).collect()).collect()
 }
 
+/// Depth maps (chart order of `p`) through `temporal_median::filter` with the views' images
+/// (`view_images`) and `p.cfg`'s window and colour scale, one view per task.
+pub fn temporal_median(p: &Problem, images: &[Vec<uf_io::RgbImage>], depths: &[Vec<f32>]) -> Vec<Vec<f32>> {
+    // Charts are view-major (v * t + f): each view's frames are one contiguous run.
+    depths
+        .par_chunks(p.frames)
+        .zip(images.par_iter())
+        .flat_map_iter(|(seq, imgs)| {
+            let rgb: Vec<&[f32]> = imgs.iter().map(|i| i.data.as_slice()).collect();
+            crate::temporal_median::filter(seq, &rgb, p.cfg.temporal_median_frames, p.cfg.temporal_median_colour)
+        })
+        .collect()
+}
+
 /// The ground-truth-free direct alignment metrics (`uf_metrics::consistency`) of depth maps in
 /// scene units, chart order of `p`, with the views' images (`view_images`).
 pub fn consistency_metrics(p: &Problem, images: &[Vec<uf_io::RgbImage>], depths: &[Vec<f32>]) -> Consistency {
@@ -226,9 +241,13 @@ pub struct Written {
 /// Writes depth/, confidence/, init/ (affine initialisation), points/ and metrics.json.
 pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, preset: &str, seconds: f64) -> Result<Written, Error> {
     let res = state.results(p);
-    let aligned: Vec<Vec<f32>> = res.iter().map(|(d, _)| to_scene_units(p, d)).collect();
+    let mut aligned: Vec<Vec<f32>> = res.iter().map(|(d, _)| to_scene_units(p, d)).collect();
     let init: Vec<Vec<f32>> = p.charts.iter().map(|c| to_scene_units(p, &c.d0)).collect();
     let t = p.frames;
+    let images = view_images(scene, p)?;
+    if p.cfg.temporal_median_frames > 0 {
+        aligned = temporal_median(p, &images, &aligned);
+    }
     let dir = uf_io::layout::AlignDir::new(out);
     for (ci, c) in p.charts.iter().enumerate() {
         let cam = &p.cams[c.view];
@@ -238,7 +257,6 @@ pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, pres
         // The affine initialisation, for reports and comparisons (docs/INTERFACES.md).
         arrays::write_f32_2d(&dir.init(&cam.name, c.frame), &arrays::from_vec(h, w, init[ci].clone()))?;
     }
-    let images = view_images(scene, p)?;
     for f in 0..t {
         let mut pc = PointCloud::default();
         for v in 0..p.views.len() {

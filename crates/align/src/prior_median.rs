@@ -70,7 +70,7 @@ pub fn filter(prior: &[f32], rgb: &[f32], w: usize, h: usize, radius: usize, col
 /// The smallest value whose cumulative weight (values in ascending order) reaches half the
 /// total. Non-empty input of positive, finite values, whose bit patterns order as the values
 /// do: each item is sorted as one u64 (value bits, index), much cheaper than comparing floats.
-fn weighted_median(items: &[(f32, f64)], keys: &mut Vec<u64>) -> f32 {
+pub(crate) fn weighted_median(items: &[(f32, f64)], keys: &mut Vec<u64>) -> f32 {
     keys.clear();
     keys.extend(items.iter().enumerate().map(|(i, it)| ((it.0.to_bits() as u64) << 32) | i as u64));
     keys.sort_unstable();

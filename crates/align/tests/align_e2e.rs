@@ -12,6 +12,14 @@ fn scene(dir: &std::path::Path, seed: u64) -> uf_io::Scene {
     uf_io::Scene::open(dir).unwrap()
 }
 
+/// The tiny synth scene with one prior error family (`uf_synth::prior_errors`).
+fn scene_with_prior_error(dir: &std::path::Path, family: &str) -> uf_io::Scene {
+    let mut cfg = uf_synth::SynthConfig::preset("tiny").unwrap();
+    cfg.prior_errors = vec![family.into()];
+    uf_synth::generate(&cfg, dir, &|| {}).unwrap();
+    uf_io::Scene::open(dir).unwrap()
+}
+
 #[test]
 fn total_batch_gradient_matches_finite_differences() {
     let d = tempfile::tempdir().unwrap();
@@ -123,10 +131,7 @@ fn bad_reference_geometry_falls_back_or_fails_clearly() {
 #[test]
 fn the_colour_guided_median_moves_a_bled_prior_toward_the_truth() {
     let d = tempfile::tempdir().unwrap();
-    let mut cfg = uf_synth::SynthConfig::preset("tiny").unwrap();
-    cfg.prior_errors = vec!["bleed".into()];
-    uf_synth::generate(&cfg, d.path(), &|| {}).unwrap();
-    let s = uf_io::Scene::open(d.path()).unwrap();
+    let s = scene_with_prior_error(d.path(), "bleed");
     let init_abs_rel = |radius: usize| {
         let p = Problem::new(&s, &AlignConfig { prior_median_radius: radius, ..AlignConfig::preset("fast").unwrap() }).unwrap();
         let init: Vec<Vec<f32>> = p.charts.iter().map(|c| uf_align::outputs::to_scene_units(&p, &c.d0)).collect();
@@ -135,4 +140,29 @@ fn the_colour_guided_median_moves_a_bled_prior_toward_the_truth() {
     let (off, on) = (init_abs_rel(0), init_abs_rel(3));
     eprintln!("init AbsRel on a bled prior: {off:.4} unfiltered, {on:.4} filtered");
     assert!(on < off, "{on} >= {off}");
+}
+
+#[test]
+fn the_temporal_median_takes_a_moving_figures_per_frame_scale_out() {
+    // The `dynamic` family gives the moving parts a prior scale of their own each frame; the
+    // per-chart init keeps it. A fixed camera's pixel that keeps its colour between frames sees
+    // the same surface, so the median over frames pulls the per-frame scale back.
+    let d = tempfile::tempdir().unwrap();
+    let s = scene_with_prior_error(d.path(), "dynamic");
+    let p = Problem::new(&s, &AlignConfig::preset("fast").unwrap()).unwrap();
+    assert_eq!(p.cfg.temporal_median_frames, 3);
+    let init: Vec<Vec<f32>> = p.charts.iter().map(|c| uf_align::outputs::to_scene_units(&p, &c.d0)).collect();
+    let images = uf_align::outputs::view_images(&s, &p).unwrap();
+    let filtered = uf_align::outputs::temporal_median(&p, &images, &init);
+    let m = |d: &[Vec<f32>]| uf_align::outputs::gt_metrics(&s, &p, d).unwrap().unwrap();
+    let (before, after) = (m(&init), m(&filtered));
+    eprintln!(
+        "AbsRel moving parts {:.4} -> {:.4}, static {:.4} -> {:.4}",
+        before.abs_rel_dynamic, after.abs_rel_dynamic, before.abs_rel_static, after.abs_rel_static
+    );
+    assert!(after.abs_rel_dynamic < before.abs_rel_dynamic && after.abs_rel < before.abs_rel);
+    assert!(filtered.iter().flatten().all(|v| v.is_finite() && *v > 0.0));
+    // Off, it is the identity.
+    let off = Problem::new(&s, &AlignConfig { temporal_median_frames: 0, ..AlignConfig::preset("fast").unwrap() }).unwrap();
+    assert_eq!(uf_align::outputs::temporal_median(&off, &images, &init), init);
 }

@@ -1,0 +1,112 @@
+//! Colour-guided temporal weighted median of one view's depth maps (our change, not in the
+//! paper; `AlignConfig::temporal_median_frames`, 0 = off).
+//!
+//! The cameras of a scene are fixed, so a pixel whose colour stays the same from one frame to
+//! the next most likely sees the same surface, at the same depth. Stage 1's field holds what
+//! the prior got wrong in one frame only: a moving figure's scale of its own each frame, and
+//! the per-frame part of the init's error. Each pixel takes the weighted median of its depth
+//! over frames t - K .. t + K, weights exp(-|c_s - c_t|^2 / (2 s_c^2) - (s - t)^2 / (2 K^2)),
+//! the colours being that pixel's in frames s and t: where the colour changes (something moved
+//! in or out) the other frame has no say, and a median keeps a real change of depth sharp.
+//! Frames outside the sequence are not used (no replication). Pixels without a positive,
+//! finite depth are left as they are and take no part in the other frames' medians.
+
+use crate::prior_median::weighted_median;
+
+/// Filters `depths` (one per frame, `npx` pixels each) guided by `rgb` (per frame, 3
+/// interleaved channels per pixel, [0, 1]); `frames` (K) 0 returns them unchanged.
+pub fn filter(depths: &[Vec<f32>], rgb: &[&[f32]], frames: usize, colour_sigma: f64) -> Vec<Vec<f32>> {
+    assert_eq!(depths.len(), rgb.len());
+    let t_len = depths.len();
+    if frames == 0 || t_len < 2 {
+        return depths.to_vec();
+    }
+    let npx = depths[0].len();
+    assert!(depths.iter().all(|d| d.len() == npx) && rgb.iter().all(|c| c.len() == 3 * npx));
+    let inv_c = 1.0 / (2.0 * colour_sigma * colour_sigma);
+    let inv_t = 1.0 / (2.0 * (frames * frames) as f64);
+    let valid = |v: f32| v.is_finite() && v > 0.0;
+    let mut window: Vec<(f32, f64)> = Vec::with_capacity(2 * frames + 1);
+    let mut keys: Vec<u64> = Vec::with_capacity(2 * frames + 1);
+    let mut out = depths.to_vec();
+    for t in 0..t_len {
+        let (lo, hi) = (t.saturating_sub(frames), (t + frames).min(t_len - 1));
+        for p in 0..npx {
+            if !valid(depths[t][p]) {
+                continue;
+            }
+            let cp = &rgb[t][3 * p..3 * p + 3];
+            window.clear();
+            for s in lo..=hi {
+                let z = depths[s][p];
+                if !valid(z) {
+                    continue;
+                }
+                let cs = &rgb[s][3 * p..3 * p + 3];
+                let dc: f64 = (0..3).map(|k| (cs[k] as f64 - cp[k] as f64).powi(2)).sum();
+                let e = dc * inv_c + ((s as f64 - t as f64).powi(2)) * inv_t;
+                // As in `prior_median`: the frame itself weighs 1, so a weight under e^-46
+                // cannot move the half-weight point.
+                if e < 46.0 {
+                    window.push((z, (-e).exp()));
+                }
+            }
+            out[t][p] = weighted_median(&window, &mut keys);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_depth_that_jumps_in_one_frame_under_the_same_colour_is_restored() {
+        // 7 frames of 4 pixels, one colour throughout: frame 3 carries a 30 % scale error (a
+        // figure's per-frame prior scale). With K = 2 its window holds frames 1-5, four of
+        // them at the true depth: the weighted median is the true depth, whatever the weights.
+        let truth = [1.0f32, 2.0, 3.0, 4.0];
+        let mut d: Vec<Vec<f32>> = (0..7).map(|_| truth.to_vec()).collect();
+        d[3] = truth.iter().map(|z| 1.3 * z).collect();
+        let grey = vec![0.5f32; 12];
+        let rgb: Vec<&[f32]> = (0..7).map(|_| grey.as_slice()).collect();
+        let f = filter(&d, &rgb, 2, 0.05);
+        assert!(f.iter().all(|fr| fr == &truth), "{f:?}");
+        // K = 0 is the identity.
+        assert_eq!(filter(&d, &rgb, 0, 0.05), d);
+    }
+
+    #[test]
+    fn a_change_of_colour_keeps_a_real_change_of_depth() {
+        // One pixel: a wall (depth 4, blue) in frames 0-6, except frame 3, where a figure
+        // passes (depth 2, red). The colours differ by |dc|^2 = 1.13, so between the two the
+        // weight is exp(-1.13 / 0.005) ~ 0: frame 3 keeps the figure and the others the wall.
+        let z: Vec<Vec<f32>> = (0..7).map(|t| vec![if t == 3 { 2.0 } else { 4.0 }]).collect();
+        let (blue, red) = ([0.1f32, 0.3, 0.8], [0.9f32, 0.2, 0.1]);
+        let rgb: Vec<&[f32]> = (0..7).map(|t| if t == 3 { &red[..] } else { &blue[..] }).collect();
+        assert_eq!(filter(&z, &rgb, 3, 0.05), z);
+        // Without guidance (one colour) frame 3's window is six walls against one figure, and
+        // the figure is erased: the colour is what keeps it.
+        let one = [0.5f32; 3];
+        let grey: Vec<&[f32]> = (0..7).map(|_| &one[..]).collect();
+        assert_eq!(filter(&z, &grey, 3, 0.05)[3][0], 4.0);
+    }
+
+    #[test]
+    fn pixels_without_a_depth_stay_as_they_are_and_do_not_vote() {
+        let mut d: Vec<Vec<f32>> = (0..7).map(|_| vec![2.0f32, 3.0]).collect();
+        d[1][0] = 0.0;
+        d[2][0] = f32::NAN;
+        // A lone outlier: frame 4's window (2-6) holds it and three valid frames at 2.0
+        // (weights exp(-1/8), exp(-1/8), exp(-4/8): 2.37 of 3.37), so it is voted down.
+        d[4][0] = 50.0;
+        let grey = [0.5f32; 6];
+        let rgb: Vec<&[f32]> = (0..7).map(|_| &grey[..]).collect();
+        let f = filter(&d, &rgb, 2, 0.1);
+        assert_eq!(f[1][0], 0.0);
+        assert!(f[2][0].is_nan());
+        assert_eq!(f[4][0], 2.0);
+        assert!(f.iter().all(|fr| fr[1] == 3.0));
+    }
+}
