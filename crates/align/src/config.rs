@@ -114,6 +114,9 @@ pub struct AlignConfig {
     /// each view's depth what changes in one frame under an unchanged colour (a moving
     /// figure's per-frame prior scale, per-frame init error). The cameras are fixed.
     pub temporal_median_frames: usize,
+    /// Its spatial radius in pixels (the window is (2r+1)^2 pixels x 2K+1 frames), 0 = each
+    /// pixel with itself only.
+    pub temporal_median_radius: usize,
     /// Its colour scale s_c (RGB in [0, 1]).
     pub temporal_median_colour: f64,
     /// Match threshold |z_j(P) - D_j| < match_tol * E when building correspondences.
@@ -170,6 +173,7 @@ impl Default for AlignConfig {
             prior_median_radius: 0,
             prior_median_colour: 0.05,
             temporal_median_frames: 0,
+            temporal_median_radius: 0,
             temporal_median_colour: 0.05,
             match_tol: 0.05,
             max_matches: 4000,
@@ -318,6 +322,7 @@ impl AlignConfig {
             ("init_smooth", self.init_smooth, 8),
             ("prior_median_radius", self.prior_median_radius, 32),
             ("temporal_median_frames", self.temporal_median_frames, 64),
+            ("temporal_median_radius", self.temporal_median_radius, 16),
         ] {
             if v > max {
                 return Err(format!("{n} = {v} is more than the supported {max}"));
@@ -419,6 +424,8 @@ mod tests {
         }
         let c = AlignConfig { temporal_median_frames: 65, ..AlignConfig::default() };
         assert!(c.validate().unwrap_err().contains("temporal_median_frames"));
+        let c = AlignConfig { temporal_median_radius: 17, ..AlignConfig::default() };
+        assert!(c.validate().unwrap_err().contains("temporal_median_radius"));
     }
 
     #[test]

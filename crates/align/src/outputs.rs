@@ -184,9 +184,19 @@ pub fn temporal_median(p: &Problem, images: &[Vec<uf_io::RgbImage>], depths: &[V
     depths
         .par_chunks(p.frames)
         .zip(images.par_iter())
-        .flat_map_iter(|(seq, imgs)| {
+        .zip(p.cams.par_iter())
+        .flat_map_iter(|((seq, imgs), cam)| {
             let rgb: Vec<&[f32]> = imgs.iter().map(|i| i.data.as_slice()).collect();
-            crate::temporal_median::filter(seq, &rgb, p.cfg.temporal_median_frames, p.cfg.temporal_median_colour)
+            let c = &p.cfg;
+            crate::temporal_median::filter(
+                seq,
+                &rgb,
+                cam.width,
+                cam.height,
+                c.temporal_median_frames,
+                c.temporal_median_radius,
+                c.temporal_median_colour,
+            )
         })
         .collect()
 }

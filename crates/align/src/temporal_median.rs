@@ -8,50 +8,68 @@
 //! over frames t - K .. t + K, weights exp(-|c_s - c_t|^2 / (2 s_c^2) - (s - t)^2 / (2 K^2)),
 //! the colours being that pixel's in frames s and t: where the colour changes (something moved
 //! in or out) the other frame has no say, and a median keeps a real change of depth sharp.
-//! Frames outside the sequence are not used (no replication). Pixels without a positive,
-//! finite depth are left as they are and take no part in the other frames' medians.
+//! Frames outside the sequence are not used (no replication). With a spatial radius the
+//! window also holds the pixels around (`temporal_median_radius`): a figure that moves
+//! between frames keeps its own surface at a neighbouring pixel, which the colour finds.
+//! Pixels without a positive, finite depth are left as they are and take no part in the other
+//! frames' medians.
 
 use crate::prior_median::weighted_median;
 
-/// Filters `depths` (one per frame, `npx` pixels each) guided by `rgb` (per frame, 3
-/// interleaved channels per pixel, [0, 1]); `frames` (K) 0 returns them unchanged.
-pub fn filter(depths: &[Vec<f32>], rgb: &[&[f32]], frames: usize, colour_sigma: f64) -> Vec<Vec<f32>> {
+/// Filters `depths` (one per frame, `w` x `h` row-major) guided by `rgb` (per frame, 3
+/// interleaved channels per pixel, [0, 1]) over frames t - `frames` .. t + `frames` and, with
+/// `radius` > 0, the (2 `radius` + 1)^2 pixels around each (spatial weight
+/// exp(-|dx|^2 / (2 radius^2)), borders replicated, as in `prior_median`); `frames` 0 returns
+/// them unchanged.
+pub fn filter(depths: &[Vec<f32>], rgb: &[&[f32]], w: usize, h: usize, frames: usize, radius: usize, colour_sigma: f64) -> Vec<Vec<f32>> {
     assert_eq!(depths.len(), rgb.len());
     let t_len = depths.len();
     if frames == 0 || t_len < 2 {
         return depths.to_vec();
     }
-    let npx = depths[0].len();
-    assert!(depths.iter().all(|d| d.len() == npx) && rgb.iter().all(|c| c.len() == 3 * npx));
+    assert!(depths.iter().all(|d| d.len() == w * h) && rgb.iter().all(|c| c.len() == 3 * w * h));
     let inv_c = 1.0 / (2.0 * colour_sigma * colour_sigma);
     let inv_t = 1.0 / (2.0 * (frames * frames) as f64);
+    let r = radius as isize;
+    let inv_s = if radius > 0 { 1.0 / (2.0 * (radius * radius) as f64) } else { 0.0 };
     let valid = |v: f32| v.is_finite() && v > 0.0;
-    let mut window: Vec<(f32, f64)> = Vec::with_capacity(2 * frames + 1);
-    let mut keys: Vec<u64> = Vec::with_capacity(2 * frames + 1);
+    let cap = (2 * frames + 1) * (2 * radius + 1) * (2 * radius + 1);
+    let mut window: Vec<(f32, f64)> = Vec::with_capacity(cap);
+    let mut keys: Vec<u64> = Vec::with_capacity(cap);
     let mut out = depths.to_vec();
     for t in 0..t_len {
         let (lo, hi) = (t.saturating_sub(frames), (t + frames).min(t_len - 1));
-        for p in 0..npx {
-            if !valid(depths[t][p]) {
-                continue;
-            }
-            let cp = &rgb[t][3 * p..3 * p + 3];
-            window.clear();
-            for s in lo..=hi {
-                let z = depths[s][p];
-                if !valid(z) {
+        for y in 0..h {
+            for x in 0..w {
+                let p = y * w + x;
+                if !valid(depths[t][p]) {
                     continue;
                 }
-                let cs = &rgb[s][3 * p..3 * p + 3];
-                let dc: f64 = (0..3).map(|k| (cs[k] as f64 - cp[k] as f64).powi(2)).sum();
-                let e = dc * inv_c + ((s as f64 - t as f64).powi(2)) * inv_t;
-                // As in `prior_median`: the frame itself weighs 1, so a weight under e^-46
-                // cannot move the half-weight point.
-                if e < 46.0 {
-                    window.push((z, (-e).exp()));
+                let cp = &rgb[t][3 * p..3 * p + 3];
+                window.clear();
+                for s in lo..=hi {
+                    let et = (s as f64 - t as f64).powi(2) * inv_t;
+                    for dy in -r..=r {
+                        let yy = (y as isize + dy).clamp(0, h as isize - 1) as usize;
+                        for dx in -r..=r {
+                            let q = yy * w + (x as isize + dx).clamp(0, w as isize - 1) as usize;
+                            let z = depths[s][q];
+                            if !valid(z) {
+                                continue;
+                            }
+                            let cs = &rgb[s][3 * q..3 * q + 3];
+                            let dc: f64 = (0..3).map(|k| (cs[k] as f64 - cp[k] as f64).powi(2)).sum();
+                            let e = dc * inv_c + et + (dx * dx + dy * dy) as f64 * inv_s;
+                            // As in `prior_median`: the pixel itself weighs 1, so a weight under
+                            // e^-46 cannot move the half-weight point.
+                            if e < 46.0 {
+                                window.push((z, (-e).exp()));
+                            }
+                        }
+                    }
                 }
+                out[t][p] = weighted_median(&window, &mut keys);
             }
-            out[t][p] = weighted_median(&window, &mut keys);
         }
     }
     out
@@ -71,10 +89,10 @@ mod tests {
         d[3] = truth.iter().map(|z| 1.3 * z).collect();
         let grey = vec![0.5f32; 12];
         let rgb: Vec<&[f32]> = (0..7).map(|_| grey.as_slice()).collect();
-        let f = filter(&d, &rgb, 2, 0.05);
+        let f = filter(&d, &rgb, 4, 1, 2, 0, 0.05);
         assert!(f.iter().all(|fr| fr == &truth), "{f:?}");
         // K = 0 is the identity.
-        assert_eq!(filter(&d, &rgb, 0, 0.05), d);
+        assert_eq!(filter(&d, &rgb, 4, 1, 0, 0, 0.05), d);
     }
 
     #[test]
@@ -85,12 +103,25 @@ mod tests {
         let z: Vec<Vec<f32>> = (0..7).map(|t| vec![if t == 3 { 2.0 } else { 4.0 }]).collect();
         let (blue, red) = ([0.1f32, 0.3, 0.8], [0.9f32, 0.2, 0.1]);
         let rgb: Vec<&[f32]> = (0..7).map(|t| if t == 3 { &red[..] } else { &blue[..] }).collect();
-        assert_eq!(filter(&z, &rgb, 3, 0.05), z);
+        assert_eq!(filter(&z, &rgb, 1, 1, 3, 0, 0.05), z);
         // Without guidance (one colour) frame 3's window is six walls against one figure, and
         // the figure is erased: the colour is what keeps it.
         let one = [0.5f32; 3];
         let grey: Vec<&[f32]> = (0..7).map(|_| &one[..]).collect();
-        assert_eq!(filter(&z, &grey, 3, 0.05)[3][0], 4.0);
+        assert_eq!(filter(&z, &grey, 1, 1, 3, 0, 0.05)[3][0], 4.0);
+    }
+
+    #[test]
+    fn with_a_radius_the_neighbours_of_the_same_colour_vote_too() {
+        // 5 x 5 pixels, one colour, 3 frames: the centre pixel is 30 % off in every frame, so
+        // over time alone it stays off; with radius 1 its 3 x 3 x 3 window holds 24 true
+        // values against 3 wrong ones and the median is the truth.
+        let mut d: Vec<Vec<f32>> = (0..3).map(|_| vec![2.0f32; 25]).collect();
+        d.iter_mut().for_each(|f| f[12] = 2.6);
+        let grey = vec![0.5f32; 75];
+        let rgb: Vec<&[f32]> = (0..3).map(|_| grey.as_slice()).collect();
+        assert!(filter(&d, &rgb, 5, 5, 1, 0, 0.05).iter().all(|f| f[12] == 2.6));
+        assert!(filter(&d, &rgb, 5, 5, 1, 1, 0.05).iter().all(|f| f.iter().all(|&z| z == 2.0)));
     }
 
     #[test]
@@ -103,7 +134,7 @@ mod tests {
         d[4][0] = 50.0;
         let grey = [0.5f32; 6];
         let rgb: Vec<&[f32]> = (0..7).map(|_| &grey[..]).collect();
-        let f = filter(&d, &rgb, 2, 0.1);
+        let f = filter(&d, &rgb, 2, 1, 2, 0, 0.1);
         assert_eq!(f[1][0], 0.0);
         assert!(f[2][0].is_nan());
         assert_eq!(f[4][0], 2.0);
