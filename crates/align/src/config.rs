@@ -257,10 +257,11 @@ impl AlignConfig {
                 // mean, -3.8 % (docs/BENCHMARKS.md, session 32). r = 5 removes a 2-pixel bleed.
                 c.prior_median_radius = 5;
                 // What changes in one frame under an unchanged colour taken out of the aligned
-                // depth (ours): over the suite -1.3 / -2.1 / -3.4 % with 3 / 4 / 6 cameras,
+                // depth (ours): over the suite -1.9 / -4.4 / -4.8 % with 3 / 4 / 6 cameras,
                 // the `dynamic` family's moving figures most (docs/BENCHMARKS.md, session 33).
-                // K from {1, 2, 3, 5}, s_c from {0.05, 0.1, 0.2}.
+                // K from {1, 2, 3, 5}, s_c from {0.05, 0.1, 0.2}, radius from {0, 1, 2}.
                 c.temporal_median_frames = 3;
+                c.temporal_median_radius = 1;
             }
             "official" => {
                 c.iterations = 5000;
@@ -414,7 +415,8 @@ mod tests {
         }
         assert!(AlignConfig { prior_median_radius: 33, ..AlignConfig::default() }.validate().unwrap_err().contains("prior_median_radius"));
         // So is the temporal median of the aligned depth, likewise.
-        assert_eq!(AlignConfig::preset("fast").unwrap().temporal_median_frames, 3);
+        let fast = AlignConfig::preset("fast").unwrap();
+        assert_eq!((fast.temporal_median_frames, fast.temporal_median_radius), (3, 1));
         for p in PRESETS.iter().filter(|&&p| p != "fast") {
             assert_eq!(AlignConfig::preset(p).unwrap().temporal_median_frames, 0, "{p}");
         }
