@@ -259,7 +259,7 @@ impl AlignConfig {
                 // What changes in one frame under an unchanged colour taken out of the aligned
                 // depth (ours): over the suite -1.9 / -4.4 / -4.8 % with 3 / 4 / 6 cameras,
                 // the `dynamic` family's moving figures most (docs/BENCHMARKS.md, session 33).
-                // K from {1, 2, 3, 5}, s_c from {0.05, 0.1, 0.2}, radius from {0, 1, 2}.
+                // K from {1, 2, 3, 5} and s_c from {0.05, 0.1, 0.2} at r = 0, then r from {0, 1, 2}.
                 c.temporal_median_frames = 3;
                 c.temporal_median_radius = 1;
             }

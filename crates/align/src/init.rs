@@ -42,7 +42,7 @@ const RMA_MIN_R: f64 = 0.5;
 /// reference errors that move with the prior's disparity (points across depth edges), and
 /// b = r sqrt(s_yy / s_xx) undoes a flattening by r (docs/BENCHMARKS.md, sessions 26 and 29).
 /// Until session 33 samples under the floor kept b itself, a jump by 2x at r = 0.5 that moved
-/// whole charts when a filter shifted r by 0.01 (session 32).
+/// whole charts when a filter shifted r by 0.015 (session 32).
 fn wls(xs: &[f64], ys: &[f64], ws: &[f64], rma: bool) -> Option<(f64, f64, bool)> {
     let (mut sw, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for ((&x, &y), &w) in xs.iter().zip(ys).zip(ws) {
