@@ -166,3 +166,28 @@ fn the_temporal_median_takes_a_moving_figures_per_frame_scale_out() {
     let off = Problem::new(&s, &AlignConfig { temporal_median_frames: 0, ..AlignConfig::preset("fast").unwrap() }).unwrap();
     assert_eq!(uf_align::outputs::temporal_median(&off, &images, &init), init);
 }
+
+#[test]
+fn the_written_depth_is_the_temporal_median_of_the_fields_depth() {
+    // `write_outputs` applies the preset's temporal median to what the fields give: depth/
+    // holds `outputs::temporal_median` of `State::results`, not the raw maps.
+    let d = tempfile::tempdir().unwrap();
+    let s = scene_with_prior_error(d.path(), "dynamic");
+    let mut cfg = AlignConfig::preset("fast").unwrap();
+    cfg.iterations = 20;
+    let p = Problem::new(&s, &cfg).unwrap();
+    let mut st = State::new(&p);
+    st.run(&p, &mut |_, _| {}, &mut |_| {}).unwrap();
+    let raw: Vec<Vec<f32>> = st.results(&p).iter().map(|r| uf_align::outputs::to_scene_units(&p, &r.0)).collect();
+    let out = d.path().join("align");
+    uf_align::outputs::write_outputs(&s, &p, &st, &out, "fast", 0.0).unwrap();
+    let images = uf_align::outputs::view_images(&s, &p).unwrap();
+    let want = uf_align::outputs::temporal_median(&p, &images, &raw);
+    assert_ne!(want, raw, "the filter changed nothing on a dynamic scene");
+    let dir = uf_io::layout::AlignDir::new(&out);
+    for (ci, c) in p.charts.iter().enumerate() {
+        let cam = &p.cams[c.view];
+        let got = uf_io::arrays::read_f32_2d(&dir.depth(&cam.name, c.frame), Some((cam.height, cam.width))).unwrap();
+        assert_eq!(got.iter().copied().collect::<Vec<f32>>(), want[ci], "chart {ci}");
+    }
+}
