@@ -21,56 +21,99 @@ pub fn filter(prior: &[f32], rgb: &[f32], w: usize, h: usize, radius: usize, col
     if radius == 0 {
         return prior.to_vec();
     }
-    let r = radius as isize;
-    let inv_c = 1.0 / (2.0 * colour_sigma * colour_sigma);
-    let side = 2 * radius + 1;
-    // The spatial exponent per window offset.
-    let spatial: Vec<f64> = (0..side * side)
-        .map(|i| {
-            let (dx, dy) = ((i % side) as f64 - radius as f64, (i / side) as f64 - radius as f64);
-            (dx * dx + dy * dy) / (2.0 * (radius * radius) as f64)
-        })
-        .collect();
-    let valid = |v: f32| v.is_finite() && v > 0.0;
-    let colour = |i: usize| [rgb[3 * i] as f64, rgb[3 * i + 1] as f64, rgb[3 * i + 2] as f64];
-    let mut window: Vec<(f32, f64)> = Vec::with_capacity(side * side);
-    let mut keys: Vec<u64> = Vec::with_capacity(side * side);
+    let mut m = GuidedMedian::new(w, h, radius, colour_sigma, 1);
     let mut out = prior.to_vec();
-    for y in 0..h {
-        for x in 0..w {
-            let p = y * w + x;
-            if !valid(prior[p]) {
-                continue;
-            }
-            let cp = colour(p);
-            window.clear();
-            for dy in -r..=r {
-                let yy = (y as isize + dy).clamp(0, h as isize - 1) as usize;
-                for dx in -r..=r {
-                    let q = yy * w + (x as isize + dx).clamp(0, w as isize - 1) as usize;
-                    if !valid(prior[q]) {
-                        continue;
-                    }
-                    let cq = colour(q);
-                    let dc: f64 = (0..3).map(|k| (cq[k] - cp[k]).powi(2)).sum();
-                    let e = dc * inv_c + spatial[((dy + r) as usize) * side + (dx + r) as usize];
-                    // The centre pixel weighs 1, so a weight below e^-46 (1e-20) cannot move
-                    // the half-weight point: skipped, which also shortens the sort.
-                    if e < 46.0 {
-                        window.push((prior[q], (-e).exp()));
-                    }
-                }
-            }
-            out[p] = weighted_median(&window, &mut keys);
+    for p in 0..w * h {
+        if valid(prior[p]) {
+            out[p] = m.median(&[prior], &[rgb], 0, &[(0, 0.0)], p);
         }
     }
     out
 }
 
+/// A depth or prior value that takes part in a median: positive and finite.
+pub(crate) fn valid(v: f32) -> bool {
+    v.is_finite() && v > 0.0
+}
+
+/// The colour-guided weighted median of one pixel over a (2r+1)^2 window in one or more
+/// frames, shared by this filter and `temporal_median`. The weights are
+/// exp(-|c_q - c_p|^2 / (2 s_c^2) - |q - p|^2 / (2 r^2) - e_s), with e_s a per-frame exponent;
+/// borders replicated; values that are not `valid` do not vote.
+pub(crate) struct GuidedMedian {
+    w: usize,
+    h: usize,
+    r: isize,
+    side: usize,
+    inv_c: f64,
+    /// The spatial exponent per window offset.
+    spatial: Vec<f64>,
+    window: Vec<(f32, f64)>,
+    keys: Vec<u64>,
+}
+
+impl GuidedMedian {
+    /// `frames`: the most frames one median will read (sizes the buffers).
+    pub(crate) fn new(w: usize, h: usize, radius: usize, colour_sigma: f64, frames: usize) -> Self {
+        let side = 2 * radius + 1;
+        let spatial = (0..side * side)
+            .map(|i| {
+                let (dx, dy) = ((i % side) as f64 - radius as f64, (i / side) as f64 - radius as f64);
+                if radius == 0 {
+                    0.0
+                } else {
+                    (dx * dx + dy * dy) / (2.0 * (radius * radius) as f64)
+                }
+            })
+            .collect();
+        let n = side * side * frames;
+        GuidedMedian {
+            w,
+            h,
+            r: radius as isize,
+            side,
+            inv_c: 1.0 / (2.0 * colour_sigma * colour_sigma),
+            spatial,
+            window: Vec::with_capacity(n),
+            keys: Vec::with_capacity(n),
+        }
+    }
+
+    /// The median at pixel `p` of frame `t` (`values[t][p]` must be `valid`), over the frames
+    /// `(s, e_s)` of `frames`; `values` and `rgb` (3 interleaved channels, [0, 1]) per frame.
+    pub(crate) fn median(&mut self, values: &[&[f32]], rgb: &[&[f32]], t: usize, frames: &[(usize, f64)], p: usize) -> f32 {
+        let (w, h, r) = (self.w, self.h, self.r);
+        let (x, y) = (p % w, p / w);
+        let cp = &rgb[t][3 * p..3 * p + 3];
+        self.window.clear();
+        for &(s, es) in frames {
+            for dy in -r..=r {
+                let yy = (y as isize + dy).clamp(0, h as isize - 1) as usize;
+                for dx in -r..=r {
+                    let q = yy * w + (x as isize + dx).clamp(0, w as isize - 1) as usize;
+                    let z = values[s][q];
+                    if !valid(z) {
+                        continue;
+                    }
+                    let cq = &rgb[s][3 * q..3 * q + 3];
+                    let dc: f64 = (0..3).map(|k| (cq[k] as f64 - cp[k] as f64).powi(2)).sum();
+                    let e = dc * self.inv_c + es + self.spatial[((dy + r) as usize) * self.side + (dx + r) as usize];
+                    // The centre pixel weighs 1, so a weight below e^-46 (1e-20) cannot move
+                    // the half-weight point: skipped, which also shortens the sort.
+                    if e < 46.0 {
+                        self.window.push((z, (-e).exp()));
+                    }
+                }
+            }
+        }
+        weighted_median(&self.window, &mut self.keys)
+    }
+}
+
 /// The smallest value whose cumulative weight (values in ascending order) reaches half the
 /// total. Non-empty input of positive, finite values, whose bit patterns order as the values
 /// do: each item is sorted as one u64 (value bits, index), much cheaper than comparing floats.
-pub(crate) fn weighted_median(items: &[(f32, f64)], keys: &mut Vec<u64>) -> f32 {
+fn weighted_median(items: &[(f32, f64)], keys: &mut Vec<u64>) -> f32 {
     keys.clear();
     keys.extend(items.iter().enumerate().map(|(i, it)| ((it.0.to_bits() as u64) << 32) | i as u64));
     keys.sort_unstable();

@@ -14,7 +14,7 @@
 //! Pixels without a positive, finite depth are left as they are and take no part in the other
 //! frames' medians.
 
-use crate::prior_median::weighted_median;
+use crate::prior_median::{valid, GuidedMedian};
 
 /// Filters `depths` (one per frame, `w` x `h` row-major) guided by `rgb` (per frame, 3
 /// interleaved channels per pixel, [0, 1]) over frames t - `frames` .. t + `frames` and, with
@@ -28,47 +28,17 @@ pub fn filter(depths: &[Vec<f32>], rgb: &[&[f32]], w: usize, h: usize, frames: u
         return depths.to_vec();
     }
     assert!(depths.iter().all(|d| d.len() == w * h) && rgb.iter().all(|c| c.len() == 3 * w * h));
-    let inv_c = 1.0 / (2.0 * colour_sigma * colour_sigma);
     let inv_t = 1.0 / (2.0 * (frames * frames) as f64);
-    let r = radius as isize;
-    let inv_s = if radius > 0 { 1.0 / (2.0 * (radius * radius) as f64) } else { 0.0 };
-    let valid = |v: f32| v.is_finite() && v > 0.0;
-    let cap = (2 * frames + 1) * (2 * radius + 1) * (2 * radius + 1);
-    let mut window: Vec<(f32, f64)> = Vec::with_capacity(cap);
-    let mut keys: Vec<u64> = Vec::with_capacity(cap);
+    let values: Vec<&[f32]> = depths.iter().map(|d| d.as_slice()).collect();
+    let mut m = GuidedMedian::new(w, h, radius, colour_sigma, 2 * frames + 1);
     let mut out = depths.to_vec();
     for t in 0..t_len {
-        let (lo, hi) = (t.saturating_sub(frames), (t + frames).min(t_len - 1));
-        for y in 0..h {
-            for x in 0..w {
-                let p = y * w + x;
-                if !valid(depths[t][p]) {
-                    continue;
-                }
-                let cp = &rgb[t][3 * p..3 * p + 3];
-                window.clear();
-                for s in lo..=hi {
-                    let et = (s as f64 - t as f64).powi(2) * inv_t;
-                    for dy in -r..=r {
-                        let yy = (y as isize + dy).clamp(0, h as isize - 1) as usize;
-                        for dx in -r..=r {
-                            let q = yy * w + (x as isize + dx).clamp(0, w as isize - 1) as usize;
-                            let z = depths[s][q];
-                            if !valid(z) {
-                                continue;
-                            }
-                            let cs = &rgb[s][3 * q..3 * q + 3];
-                            let dc: f64 = (0..3).map(|k| (cs[k] as f64 - cp[k] as f64).powi(2)).sum();
-                            let e = dc * inv_c + et + (dx * dx + dy * dy) as f64 * inv_s;
-                            // As in `prior_median`: the pixel itself weighs 1, so a weight under
-                            // e^-46 cannot move the half-weight point.
-                            if e < 46.0 {
-                                window.push((z, (-e).exp()));
-                            }
-                        }
-                    }
-                }
-                out[t][p] = weighted_median(&window, &mut keys);
+        // Each frame's exponent (s - t)^2 / (2 K^2), frames outside the sequence left out.
+        let near: Vec<(usize, f64)> =
+            (t.saturating_sub(frames)..=(t + frames).min(t_len - 1)).map(|s| (s, (s as f64 - t as f64).powi(2) * inv_t)).collect();
+        for p in 0..w * h {
+            if valid(depths[t][p]) {
+                out[t][p] = m.median(&values, rgb, t, &near, p);
             }
         }
     }
