@@ -103,6 +103,11 @@ pub struct AlignConfig {
     /// squares (our change, `init::fit_affine`): with a triangulated reference the
     /// least-squares slope comes out flattened.
     pub init_rma: bool,
+    /// A per-view response exponent of the prior (our change, `init::response_exponent`; not
+    /// in the paper): the affine init fits the prior's value raised to p, one p per view for
+    /// all its frames, chosen from [1 - x, 1 + x] in steps of 0.05 by the reference's robust
+    /// residual; x = 0 is the paper's affine map of the prior itself.
+    pub init_exponent: f64,
     /// Colour-guided weighted median of the prior before the init (our change, not in the
     /// paper; `prior_median`): the window radius in pixels, 0 = off. Moves the prior's soft or
     /// bled depth edges to the image's colour edges.
@@ -170,6 +175,7 @@ impl Default for AlignConfig {
             init_smooth: 0,
             init_smooth_ridge: 1.0,
             init_rma: false,
+            init_exponent: 0.0,
             prior_median_radius: 0,
             prior_median_colour: 0.05,
             temporal_median_frames: 0,
@@ -359,6 +365,9 @@ impl AlignConfig {
                 return Err(format!("{n} must be finite and non-negative"));
             }
         }
+        if !(self.init_exponent >= 0.0 && self.init_exponent < 1.0) {
+            return Err(format!("init_exponent must be in [0, 1), got {}", self.init_exponent));
+        }
         for (n, v) in [("prior_median_colour", self.prior_median_colour), ("temporal_median_colour", self.temporal_median_colour)] {
             if !(v > 0.0 && v.is_finite()) {
                 return Err(format!("{n} must be a positive number, got {v}"));
@@ -428,6 +437,10 @@ mod tests {
         assert!(c.validate().unwrap_err().contains("temporal_median_frames"));
         let c = AlignConfig { temporal_median_radius: 17, ..AlignConfig::default() };
         assert!(c.validate().unwrap_err().contains("temporal_median_radius"));
+        for bad in [-0.1, 1.0, f64::NAN] {
+            let c = AlignConfig { init_exponent: bad, ..AlignConfig::default() };
+            assert!(c.validate().unwrap_err().contains("init_exponent"), "{bad}");
+        }
     }
 
     #[test]

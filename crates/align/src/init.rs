@@ -96,24 +96,45 @@ fn sanitise(mono: &[f32]) -> Option<Vec<f64>> {
     min_pos.is_finite().then(|| mono.iter().map(|&v| if v > 0.0 { v as f64 } else { 0.5 * min_pos }).collect())
 }
 
+/// The reference samples of one chart: (prior value, fit target, weight), the target being
+/// 1 / z_ref for a disparity prior and z_ref for a depth prior. None when the prior is nowhere
+/// positive.
+pub fn samples(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64]) -> Option<Samples> {
+    let m = sanitise(mono)?;
+    let mut s = Samples::default();
+    for i in 0..m.len() {
+        if dref[i] > MIN_DEPTH && wref[i] > 0.0 {
+            s.x.push(m[i]);
+            s.y.push(if kind == MonoKind::Disparity { 1.0 / dref[i] } else { dref[i] });
+            s.w.push(wref[i]);
+        }
+    }
+    Some(s)
+}
+
+/// What an affine fit sees of one chart (`samples`).
+#[derive(Clone, Debug, Default)]
+pub struct Samples {
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    pub w: Vec<f64>,
+}
+
 /// Fits the prior to the reference (weighted by `wref`; `dref` is 0 where there is none).
 /// None when fewer than 10 reference pixels or no positive fit exists. `rma`: the
 /// reduced-major-axis slope (`wls`; the `fast` preset's `init_rma`), else the paper's least
 /// squares.
 pub fn fit_affine(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64], rma: bool) -> Option<Affine> {
-    let m = sanitise(mono)?;
-    let (mut xs, mut ys, mut ws) = (Vec::new(), Vec::new(), Vec::new());
-    for i in 0..m.len() {
-        if dref[i] > MIN_DEPTH && wref[i] > 0.0 {
-            xs.push(m[i]);
-            ys.push(if kind == MonoKind::Disparity { 1.0 / dref[i] } else { dref[i] });
-            ws.push(wref[i]);
-        }
-    }
+    fit_samples(&samples(mono, kind, dref, wref)?, rma)
+}
+
+/// `fit_affine` on a chart's samples.
+pub fn fit_samples(s: &Samples, rma: bool) -> Option<Affine> {
+    let (xs, ys, ws) = (&s.x, &s.y, &s.w);
     if xs.len() < 10 {
         return None;
     }
-    let (mut a, mut b, mut scale_only) = wls(&xs, &ys, &ws, rma)?;
+    let (mut a, mut b, mut scale_only) = wls(xs, ys, ws, rma)?;
     // Trimmed refits: samples more than TRIM robust sigmas (1.4826 MAD) off the fit get weight
     // 0. Still the paper's weighted least squares, minus gross outliers: triangulated references
     // hold some wrong matches and one of them can swing the fit (measured on the default synth
@@ -121,20 +142,56 @@ pub fn fit_affine(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64], rma:
     // simulated reference).
     const TRIM: f64 = 2.5;
     for _ in 0..2 {
-        let res: Vec<f64> = xs.iter().zip(&ys).map(|(x, y)| (a + b * x - y).abs()).collect();
-        let mut sorted: Vec<f64> = res.iter().zip(&ws).filter(|(_, &w)| w > 0.0).map(|(r, _)| *r).collect();
+        let res: Vec<f64> = xs.iter().zip(ys).map(|(x, y)| (a + b * x - y).abs()).collect();
+        let mut sorted: Vec<f64> = res.iter().zip(ws).filter(|(_, &w)| w > 0.0).map(|(r, _)| *r).collect();
         sorted.sort_by(f64::total_cmp);
         let sigma = 1.4826 * sorted[sorted.len() / 2];
         let wt: Vec<f64> = ws.iter().zip(&res).map(|(&w, &r)| if r <= TRIM * sigma.max(1e-12) { w } else { 0.0 }).collect();
         if wt.iter().filter(|&&w| w > 0.0).count() < (xs.len() / 2).max(10) {
             break;
         }
-        match wls(&xs, &ys, &wt, rma) {
+        match wls(xs, ys, &wt, rma) {
             Some(f) => (a, b, scale_only) = f,
             None => break,
         }
     }
     Some(Affine { a, b, n: xs.len(), scale_only })
+}
+
+/// The relative residual scale of `response_exponent`'s robust loss: the init's Cauchy scale
+/// (`init_smooth`, `fit_init_cauchy`).
+const EXPONENT_CAUCHY: f64 = 0.03;
+
+/// The prior's value raised to `p` (positive values only; the rest stay for `sanitise`).
+pub fn power(mono: &[f32], p: f64) -> Vec<f32> {
+    mono.iter().map(|&v| if v > 0.0 { (v as f64).powf(p) as f32 } else { v }).collect()
+}
+
+/// One view's response exponent (`init_exponent`, ours): the p in [1 - range, 1 + range]
+/// (steps of 0.05) whose affine fits of x^p, one per frame, leave the smallest robust
+/// residual sum_i w_i log(1 + (r_i / 0.03)^2), r_i the relative residual of the fit target,
+/// over all the view's frames. A monocular prior's error is partly a nonlinear function of
+/// depth (a compressed far range): an affine map fitted to points at the depths two cameras
+/// see then extrapolates wrongly to the depths only one sees. Ties keep the p nearest 1.
+pub fn response_exponent(frames: &[Samples], rma: bool, range: f64) -> f64 {
+    let steps = (range / 0.05).round() as i64;
+    let cost = |p: f64| -> f64 {
+        let mut c = 0.0;
+        for s in frames {
+            let xp = Samples { x: s.x.iter().map(|&x| x.powf(p)).collect(), y: s.y.clone(), w: s.w.clone() };
+            let Some(f) = fit_samples(&xp, rma) else { continue };
+            for ((&x, &y), &w) in xp.x.iter().zip(&xp.y).zip(&xp.w) {
+                let r = (f.a + f.b * x - y) / y;
+                c += w * (r / EXPONENT_CAUCHY).powi(2).ln_1p();
+            }
+        }
+        c
+    };
+    // Candidates ordered by distance from 1, so that a tie keeps the smaller change.
+    let mut ps: Vec<f64> = (-steps..=steps).map(|k| 1.0 + 0.05 * k as f64).collect();
+    ps.sort_by(|a, b| (a - 1.0).abs().total_cmp(&(b - 1.0).abs()));
+    let costs: Vec<(f64, f64)> = ps.iter().map(|&p| (p, cost(p))).collect();
+    costs.iter().fold((1.0, f64::INFINITY), |best, &(p, c)| if c < best.1 { (p, c) } else { best }).0
 }
 
 /// Applies a fit: depth = 1 / (a + b disp) (or a + b depth), clamped to [MIN_DEPTH, max_depth].
@@ -237,6 +294,45 @@ mod tests {
         m2[5] = 0.0;
         let (d, _) = affine_init(&m2, MonoKind::Disparity, &z, &w, 100.0).unwrap();
         assert!(d[5].is_finite() && d[5] > d[4]);
+    }
+
+    #[test]
+    fn the_response_exponent_finds_a_power_law_prior_and_keeps_an_affine_one() {
+        // Three frames of one view, reference depths 1..4, each frame with its own scale and
+        // shift: prior = s (1 / z)^(1 / 1.2) + o, so x^1.2 is affine in 1 / z only up to the
+        // shift; with o = 0 it is exact, and p = 1.2 recovers the depths.
+        let z: Vec<f64> = (0..120).map(|i| 1.0 + i as f64 * 0.025).collect();
+        let w = vec![1.0; z.len()];
+        let frames = |gamma: f64| -> Vec<Samples> {
+            [0.7, 1.0, 1.6]
+                .iter()
+                .map(|&s| {
+                    let mono: Vec<f32> = z.iter().map(|z| (s * (1.0 / z).powf(gamma)) as f32).collect();
+                    samples(&mono, MonoKind::Disparity, &z, &w).unwrap()
+                })
+                .collect()
+        };
+        for rma in [false, true] {
+            let p = response_exponent(&frames(1.0 / 1.2), rma, 0.4);
+            assert!((p - 1.2).abs() < 1e-9, "power law: p = {p} (rma {rma})");
+            assert_eq!(response_exponent(&frames(1.0), rma, 0.4), 1.0, "affine prior (rma {rma})");
+            // An exponent outside the range ends at the range's edge, never beyond it.
+            assert!((response_exponent(&frames(1.0 / 1.3), rma, 0.2) - 1.2).abs() < 1e-9);
+        }
+        // Applied: the affine fit of the powered prior gives the reference depth back.
+        let mono: Vec<f32> = z.iter().map(|z| (2.0 * (1.0 / z).powf(1.0 / 1.2)) as f32).collect();
+        let mono_p = power(&mono, 1.2);
+        let fit = fit_affine(&mono_p, MonoKind::Disparity, &z, &w, false).unwrap();
+        let d = apply_affine(&mono_p, MonoKind::Disparity, &fit, 100.0);
+        assert!(d.iter().zip(&z).all(|(a, b)| (a - b).abs() < 1e-4 * b));
+        let d1 = apply_affine(&mono, MonoKind::Disparity, &fit_affine(&mono, MonoKind::Disparity, &z, &w, false).unwrap(), 100.0);
+        let err = |d: &[f64]| d.iter().zip(&z).map(|(a, b)| (a - b).abs() / b).fold(0.0, f64::max);
+        assert!(err(&d1) > 0.01, "the unpowered fit is visibly off: {}", err(&d1));
+        // No samples with spread (one depth): every candidate fails alike and p stays 1.
+        let flat = vec![Samples { x: vec![0.5; 20], y: vec![1.0; 20], w: vec![1.0; 20] }];
+        assert_eq!(response_exponent(&flat, false, 0.4), 1.0);
+        // Non-positive prior values are left for `sanitise`, never NaN.
+        assert_eq!(power(&[0.0, -1.0, 4.0], 0.5), vec![0.0, -1.0, 2.0]);
     }
 
     #[test]

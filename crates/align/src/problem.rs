@@ -3,7 +3,7 @@
 //! quantile coordinates of D0), and the cross-view correspondences of L_match.
 
 use crate::config::AlignConfig;
-use crate::init::{apply_affine, fit_affine, quantile_coord, quantiles, splat_points, Affine};
+use crate::init::{apply_affine, fit_affine, power, quantile_coord, quantiles, response_exponent, samples, splat_points, Affine};
 use crate::losses::matching::{build, Matches};
 use crate::losses::ViewGeom;
 use rayon::prelude::*;
@@ -51,14 +51,12 @@ pub struct Problem {
 /// Why no frame of a camera gave an affine fit, naming the file at fault: a prior that is
 /// nowhere positive, a reference with no usable pixel (or reference points that miss the
 /// camera), too few of them, or a prior whose trend runs against the reference.
-fn no_fit_error(scene: &Scene, cam: &Camera, pre: &[(Vec<f32>, Vec<f64>, Vec<f64>, Option<Affine>)]) -> Error {
+fn no_fit_error(scene: &Scene, cam: &Camera, pre: &[PreChart]) -> Error {
     let name = &cam.name;
     if pre.iter().all(|(mono, ..)| !mono.iter().any(|&v| v > 0.0)) {
         return Error::new(scene.layout.mono(name, 0), format!("camera '{name}': the monocular prior is nowhere positive in any frame"));
     }
-    let usable = |(_, d, w, _): &(Vec<f32>, Vec<f64>, Vec<f64>, Option<Affine>)| {
-        d.iter().zip(w).filter(|(&d, &w)| d > crate::init::MIN_DEPTH && w > 0.0).count()
-    };
+    let usable = |(_, d, w, _): &PreChart| d.iter().zip(w).filter(|(&d, &w)| d > crate::init::MIN_DEPTH && w > 0.0).count();
     let most = pre.iter().map(usable).max().unwrap_or(0);
     let refp = scene.layout.reference(name, 0);
     let (file, source) = if refp.exists() {
@@ -78,6 +76,29 @@ fn no_fit_error(scene: &Scene, cam: &Camera, pre: &[(Vec<f32>, Vec<f64>, Vec<f64
         _ => format!("camera '{name}': no positive affine fit of the prior to {source} in any frame (is mono_kind right?)"),
     };
     Error::new(file, msg)
+}
+
+/// One chart's prior (filtered), reference depth and weights, and affine fit.
+type PreChart = (Vec<f32>, Vec<f64>, Vec<f64>, Option<Affine>);
+
+/// `init_exponent`: per view, the prior's response exponent from all its frames' reference
+/// samples (`init::response_exponent`); each chart's prior is raised to it and refitted.
+/// Returns one note per view naming the exponent.
+fn response_exponents(pre: &mut [PreChart], cams: &[Camera], frames: usize, kind: uf_io::MonoKind, cfg: &AlignConfig) -> Vec<String> {
+    pre.par_chunks_mut(frames)
+        .zip(cams)
+        .map(|(charts, cam)| {
+            let s: Vec<_> = charts.iter().filter_map(|(mono, dref, wref, _)| samples(mono, kind, dref, wref)).collect();
+            let p = response_exponent(&s, cfg.init_rma, cfg.init_exponent);
+            if p != 1.0 {
+                for (mono, dref, wref, fit) in charts.iter_mut() {
+                    *mono = power(mono, p);
+                    *fit = fit_affine(mono, kind, dref, wref, cfg.init_rma);
+                }
+            }
+            format!("camera '{}': the prior's response exponent {p:.2} (init_exponent)", cam.name)
+        })
+        .collect()
 }
 
 impl Problem {
@@ -132,8 +153,11 @@ impl Problem {
                 Ok((mono, dref, wref, fit))
             })
             .collect();
-        let pre: Vec<_> = pre.into_iter().collect::<Result<_, _>>()?;
+        let mut pre: Vec<_> = pre.into_iter().collect::<Result<_, _>>()?;
         let mut notes = Vec::new();
+        if cfg.init_exponent > 0.0 {
+            notes.extend(response_exponents(&mut pre, &cams, frames, scene.mono_kind(), cfg));
+        }
         let mut charts = Vec::with_capacity(jobs.len());
         for (&(v, f), (mono, dref, wref, fit)) in jobs.iter().zip(&pre) {
             // Fallback: a frame without usable reference borrows the nearest frame's fit.
