@@ -8,6 +8,7 @@ use crate::optimize::State;
 use crate::problem::Problem;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
 use uf_io::{arrays, ply::PointCloud, Error, Scene};
 use uf_metrics::{
@@ -226,6 +227,10 @@ pub struct AlignMetrics {
     pub seconds: f64,
     pub seconds_per_iter: f64,
     pub notes: Vec<String>,
+    /// Per training camera: the exponent its prior was raised to before the affine fit
+    /// (`init_exponent`; absent when off, and in files written before session 34).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub init_exponents: BTreeMap<String, f64>,
     pub init: Option<GtMetrics>,
     pub aligned: Option<GtMetrics>,
     /// The direct alignment metrics without ground truth, for the affine init and the result.
@@ -295,6 +300,11 @@ pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, pres
         seconds,
         seconds_per_iter: seconds / state.iter.max(1) as f64,
         notes: p.notes.clone(),
+        init_exponents: if p.cfg.init_exponent > 0.0 {
+            p.cams.iter().zip(&p.exponents).map(|(c, &e)| (c.name.clone(), e)).collect()
+        } else {
+            BTreeMap::new()
+        },
         init: gi.clone(),
         aligned: ga.clone(),
         consistency_init: ci.clone(),

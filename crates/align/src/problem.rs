@@ -46,6 +46,8 @@ pub struct Problem {
     /// Per frame: correspondences between all ordered view pairs.
     pub matches: Vec<Vec<Matches>>,
     pub notes: Vec<String>,
+    /// Per view: the exponent its prior was raised to (`init_exponent`; 1 when off).
+    pub exponents: Vec<f64>,
 }
 
 /// Why no frame of a camera gave an affine fit, naming the file at fault: a prior that is
@@ -83,11 +85,10 @@ type PreChart = (Vec<f32>, Vec<f64>, Vec<f64>, Option<Affine>);
 
 /// `init_exponent`: per view, the prior's response exponent from all its frames' reference
 /// samples (`init::response_exponent`); each chart's prior is raised to it and refitted.
-/// Returns one note per view naming the exponent.
-fn response_exponents(pre: &mut [PreChart], cams: &[Camera], frames: usize, kind: uf_io::MonoKind, cfg: &AlignConfig) -> Vec<String> {
+/// Returns the exponent of each view.
+fn response_exponents(pre: &mut [PreChart], frames: usize, kind: uf_io::MonoKind, cfg: &AlignConfig) -> Vec<f64> {
     pre.par_chunks_mut(frames)
-        .zip(cams)
-        .map(|(charts, cam)| {
+        .map(|charts| {
             let s: Vec<_> = charts.iter().filter_map(|(mono, dref, wref, _)| samples(mono, kind, dref, wref)).collect();
             let p = response_exponent(&s, cfg.init_rma, cfg.init_exponent);
             if p != 1.0 {
@@ -96,7 +97,7 @@ fn response_exponents(pre: &mut [PreChart], cams: &[Camera], frames: usize, kind
                     *fit = fit_affine(mono, kind, dref, wref, cfg.init_rma);
                 }
             }
-            format!("camera '{}': the prior's response exponent {p:.2} (init_exponent)", cam.name)
+            p
         })
         .collect()
 }
@@ -155,9 +156,8 @@ impl Problem {
             .collect();
         let mut pre: Vec<_> = pre.into_iter().collect::<Result<_, _>>()?;
         let mut notes = Vec::new();
-        if cfg.init_exponent > 0.0 {
-            notes.extend(response_exponents(&mut pre, &cams, frames, scene.mono_kind(), cfg));
-        }
+        let exponents =
+            if cfg.init_exponent > 0.0 { response_exponents(&mut pre, frames, scene.mono_kind(), cfg) } else { vec![1.0; views.len()] };
         let mut charts = Vec::with_capacity(jobs.len());
         for (&(v, f), (mono, dref, wref, fit)) in jobs.iter().zip(&pre) {
             // Fallback: a frame without usable reference borrows the nearest frame's fit.
@@ -231,7 +231,7 @@ impl Problem {
                 ));
             }
         }
-        Ok(Problem { cfg: cfg.clone(), scene_views, cams, norm, views, frames, charts, uv, inv_rnorm, matches, notes })
+        Ok(Problem { cfg: cfg.clone(), scene_views, cams, norm, views, frames, charts, uv, inv_rnorm, matches, notes, exponents })
     }
 }
 

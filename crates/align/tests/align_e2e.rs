@@ -191,3 +191,41 @@ fn the_written_depth_is_the_temporal_median_of_the_fields_depth() {
         assert_eq!(got.iter().copied().collect::<Vec<f32>>(), want[ci], "chart {ci}");
     }
 }
+
+#[test]
+fn the_response_exponent_is_chosen_per_view_and_recorded() {
+    // `init_exponent`: one exponent per view on the grid 1 +- 0.05 k within the range, the
+    // charts refitted on the powered prior (finite, positive), and metrics.json naming each
+    // camera's exponent; off, every view keeps 1 and metrics.json has no entry.
+    let d = tempfile::tempdir().unwrap();
+    let s = scene(d.path(), 0);
+    let mut cfg = AlignConfig { init_exponent: 0.4, ..AlignConfig::preset("fast").unwrap() };
+    cfg.iterations = 2;
+    let p = Problem::new(&s, &cfg).unwrap();
+    assert_eq!(p.exponents.len(), p.cams.len());
+    for &e in &p.exponents {
+        let k = (e - 1.0) / 0.05;
+        assert!((0.6 - 1e-9..=1.4 + 1e-9).contains(&e) && (k - k.round()).abs() < 1e-9, "{e}");
+    }
+    assert!(p.charts.iter().all(|c| c.d0.iter().all(|z| z.is_finite() && *z > 0.0)));
+    let mut st = State::new(&p);
+    st.run(&p, &mut |_, _| {}, &mut |_| {}).unwrap();
+    let out = d.path().join("align");
+    uf_align::outputs::write_outputs(&s, &p, &st, &out, "fast", 0.0).unwrap();
+    let m: uf_align::outputs::AlignMetrics = serde_json::from_slice(&std::fs::read(out.join("metrics.json")).unwrap()).unwrap();
+    let want: Vec<(String, f64)> = p.cams.iter().map(|c| c.name.clone()).zip(p.exponents.iter().copied()).collect();
+    let mut got: Vec<(String, f64)> = m.init_exponents.into_iter().collect();
+    got.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut want_sorted = want.clone();
+    want_sorted.sort_by(|a, b| a.0.cmp(&b.0));
+    assert_eq!(got, want_sorted);
+    // Off: the prior as it is.
+    let off = Problem::new(&s, &AlignConfig { init_exponent: 0.0, ..cfg.clone() }).unwrap();
+    assert!(off.exponents.iter().all(|&e| e == 1.0));
+    let mut st = State::new(&off);
+    st.run(&off, &mut |_, _| {}, &mut |_| {}).unwrap();
+    let out = d.path().join("align_off");
+    uf_align::outputs::write_outputs(&s, &off, &st, &out, "fast", 0.0).unwrap();
+    let text = std::fs::read_to_string(out.join("metrics.json")).unwrap();
+    assert!(!text.contains("init_exponents"));
+}
