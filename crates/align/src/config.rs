@@ -106,7 +106,9 @@ pub struct AlignConfig {
     /// A per-view response exponent of the prior (our change, `init::response_exponent`; not
     /// in the paper): the affine init fits the prior's value raised to p, one p per view for
     /// all its frames, chosen from [1 - x, 1 + x] in steps of 0.05 by the reference's robust
-    /// residual; x = 0 is the paper's affine map of the prior itself.
+    /// residual; x = 0 is the paper's affine map of the prior itself. Off in every preset: it
+    /// gained on the suite's 3-camera scenes and lost more on a held-out seed
+    /// (docs/BENCHMARKS.md, session 34).
     pub init_exponent: f64,
     /// Colour-guided weighted median of the prior before the init (our change, not in the
     /// paper; `prior_median`): the window radius in pixels, 0 = off. Moves the prior's soft or
@@ -207,28 +209,14 @@ pub const PRESETS: [&str; 8] = ["paper", "fast", "official", "ablation-a", "abla
 /// better (docs/BENCHMARKS.md, session 29), and on the two 5-camera scenes measured.
 pub const RMA_MAX_CAMERAS: usize = 4;
 
-/// The `fast` preset takes the prior's response exponent (`init_exponent`, range
-/// [`FAST_INIT_EXPONENT`]) on scenes with at most this many training cameras: with 3, two
-/// thirds of each view only it sees and its depth is the prior's extrapolated from the points
-/// two cameras see, where the exponent measured better over the suite; with 4 it made the init
-/// worse on 4 of 5 scenes (docs/BENCHMARKS.md, session 34).
-pub const EXPONENT_MAX_CAMERAS: usize = 3;
-
-/// `init_exponent` of the `fast` preset where it is on: p in [0.6, 1.4].
-pub const FAST_INIT_EXPONENT: f64 = 0.4;
-
 impl AlignConfig {
-    /// `preset(name)` for a scene with `cameras` training cameras: the camera-count rules,
-    /// `fast` without `init_rma` above [`RMA_MAX_CAMERAS`] and with `init_exponent` up to
-    /// [`EXPONENT_MAX_CAMERAS`]. Overrides (`--config`, flags) go
+    /// `preset(name)` for a scene with `cameras` training cameras: the one camera-count rule,
+    /// `fast` without `init_rma` above [`RMA_MAX_CAMERAS`]. Overrides (`--config`, flags) go
     /// on top, so `init_rma = true` still takes it on any scene.
     pub fn preset_for(name: &str, cameras: usize) -> Option<AlignConfig> {
         let mut c = AlignConfig::preset(name)?;
         if name == "fast" && cameras > RMA_MAX_CAMERAS {
             c.init_rma = false;
-        }
-        if name == "fast" && cameras <= EXPONENT_MAX_CAMERAS {
-            c.init_exponent = FAST_INIT_EXPONENT;
         }
         Some(c)
     }
@@ -458,6 +446,19 @@ mod tests {
     }
 
     #[test]
+    fn every_preset_keeps_the_prior_as_it_is() {
+        // `init_exponent` measured worse on a held-out seed than it gained on the suite
+        // (docs/BENCHMARKS.md, session 34): off in every preset at every camera count, and a
+        // config turns it on.
+        for p in PRESETS {
+            for cams in [3, 4, 6] {
+                assert_eq!(AlignConfig::preset_for(p, cams).unwrap().init_exponent, 0.0, "{p} {cams}");
+            }
+        }
+        assert_eq!(AlignConfig::preset("fast").unwrap().with_toml("init_exponent = 0.4").unwrap().init_exponent, 0.4);
+    }
+
+    #[test]
     fn the_fast_preset_drops_the_reduced_major_axis_above_four_cameras_only() {
         let fast = AlignConfig::preset("fast").unwrap();
         assert!(fast.init_rma);
@@ -473,27 +474,6 @@ mod tests {
         }
         for p in PRESETS.iter().filter(|&&p| p != "fast") {
             assert_eq!(AlignConfig::preset_for(p, 6), AlignConfig::preset(p), "{p}");
-        }
-    }
-
-    #[test]
-    fn the_fast_preset_takes_the_response_exponent_with_three_cameras_only() {
-        assert_eq!(AlignConfig::preset("fast").unwrap().init_exponent, 0.0);
-        for cams in 1..=EXPONENT_MAX_CAMERAS {
-            let c = AlignConfig::preset_for("fast", cams).unwrap();
-            assert_eq!(c.init_exponent, FAST_INIT_EXPONENT, "{cams}");
-            // Nothing else moves, and an override turns it off.
-            assert_eq!(AlignConfig { init_exponent: 0.0, ..c.clone() }, AlignConfig::preset("fast").unwrap());
-            assert_eq!(c.with_toml("init_exponent = 0.0").unwrap().init_exponent, 0.0);
-        }
-        for cams in [EXPONENT_MAX_CAMERAS + 1, 6, 8] {
-            assert_eq!(AlignConfig::preset_for("fast", cams).unwrap().init_exponent, 0.0, "{cams}");
-        }
-        // The paper's, the public code's and the ablation rows' inits keep the prior as it is.
-        for p in PRESETS.iter().filter(|&&p| p != "fast") {
-            for cams in [3, 4] {
-                assert_eq!(AlignConfig::preset_for(p, cams).unwrap().init_exponent, 0.0, "{p}");
-            }
         }
     }
 }
