@@ -125,12 +125,12 @@ pub struct Samples {
 /// reduced-major-axis slope (`wls`; the `fast` preset's `init_rma`), else the paper's least
 /// squares.
 pub fn fit_affine(mono: &[f32], kind: MonoKind, dref: &[f64], wref: &[f64], rma: bool) -> Option<Affine> {
-    fit_samples(&samples(mono, kind, dref, wref)?, rma)
+    let s = samples(mono, kind, dref, wref)?;
+    fit_samples(&s.x, &s.y, &s.w, rma)
 }
 
-/// `fit_affine` on a chart's samples.
-pub fn fit_samples(s: &Samples, rma: bool) -> Option<Affine> {
-    let (xs, ys, ws) = (&s.x, &s.y, &s.w);
+/// `fit_affine` on a chart's samples (`Samples`' x, y, w).
+pub fn fit_samples(xs: &[f64], ys: &[f64], ws: &[f64], rma: bool) -> Option<Affine> {
     if xs.len() < 10 {
         return None;
     }
@@ -178,20 +178,20 @@ pub fn response_exponent(frames: &[Samples], rma: bool, range: f64) -> f64 {
     let cost = |p: f64| -> f64 {
         let mut c = 0.0;
         for s in frames {
-            let xp = Samples { x: s.x.iter().map(|&x| x.powf(p)).collect(), y: s.y.clone(), w: s.w.clone() };
-            let Some(f) = fit_samples(&xp, rma) else { continue };
-            for ((&x, &y), &w) in xp.x.iter().zip(&xp.y).zip(&xp.w) {
+            let xp: Vec<f64> = s.x.iter().map(|&x| x.powf(p)).collect();
+            let Some(f) = fit_samples(&xp, &s.y, &s.w, rma) else { continue };
+            for ((&x, &y), &w) in xp.iter().zip(&s.y).zip(&s.w) {
                 let r = (f.a + f.b * x - y) / y;
                 c += w * (r / EXPONENT_CAUCHY).powi(2).ln_1p();
             }
         }
         c
     };
-    // Candidates ordered by distance from 1, so that a tie keeps the smaller change.
+    // Candidates ordered by distance from 1: `min_by` keeps the first of equal costs, so a tie
+    // keeps the smaller change.
     let mut ps: Vec<f64> = (-steps..=steps).map(|k| 1.0 + 0.05 * k as f64).collect();
     ps.sort_by(|a, b| (a - 1.0).abs().total_cmp(&(b - 1.0).abs()));
-    let costs: Vec<(f64, f64)> = ps.iter().map(|&p| (p, cost(p))).collect();
-    costs.iter().fold((1.0, f64::INFINITY), |best, &(p, c)| if c < best.1 { (p, c) } else { best }).0
+    ps.into_iter().map(|p| (p, cost(p))).min_by(|a, b| a.1.total_cmp(&b.1)).map_or(1.0, |(p, _)| p)
 }
 
 /// Applies a fit: depth = 1 / (a + b disp) (or a + b depth), clamped to [MIN_DEPTH, max_depth].

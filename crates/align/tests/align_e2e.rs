@@ -213,12 +213,8 @@ fn the_response_exponent_is_chosen_per_view_and_recorded() {
     let out = d.path().join("align");
     uf_align::outputs::write_outputs(&s, &p, &st, &out, "fast", 0.0).unwrap();
     let m: uf_align::outputs::AlignMetrics = serde_json::from_slice(&std::fs::read(out.join("metrics.json")).unwrap()).unwrap();
-    let want: Vec<(String, f64)> = p.cams.iter().map(|c| c.name.clone()).zip(p.exponents.iter().copied()).collect();
-    let mut got: Vec<(String, f64)> = m.init_exponents.into_iter().collect();
-    got.sort_by(|a, b| a.0.cmp(&b.0));
-    let mut want_sorted = want.clone();
-    want_sorted.sort_by(|a, b| a.0.cmp(&b.0));
-    assert_eq!(got, want_sorted);
+    let want: std::collections::BTreeMap<String, f64> = p.cams.iter().map(|c| c.name.clone()).zip(p.exponents.iter().copied()).collect();
+    assert_eq!(m.init_exponents, want);
     // Off: the prior as it is.
     let off = Problem::new(&s, &AlignConfig { init_exponent: 0.0, ..cfg.clone() }).unwrap();
     assert!(off.exponents.iter().all(|&e| e == 1.0));
