@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 use uf_io::{arrays, ply::PointCloud, Error, Scene};
+use uf_metrics::coverage::CoverageShare;
 use uf_metrics::{
     abs_rel_delta, consistency, depth::covisible, flow_warped_error, order_violation_rate, reprojection_consistency, Consistency,
     DepthStats, View,
@@ -212,6 +213,16 @@ pub fn consistency_metrics(p: &Problem, images: &[Vec<uf_io::RgbImage>], depths:
     consistency(&cams, &d, &im, ORDER_TOL, CONSISTENCY_STRIDE)
 }
 
+/// Per camera, the shares of its pixels no other training camera sees by `depths` (scene
+/// units, chart order of `p`; `uf_metrics::coverage`).
+pub fn coverage_of(p: &Problem, depths: &[Vec<f32>]) -> BTreeMap<String, CoverageShare> {
+    let t = p.frames;
+    let cams: Vec<&uf_geom::Camera> = p.cams.iter().collect();
+    let d: Vec<Vec<&[f32]>> = (0..p.views.len()).map(|v| (0..t).map(|f| depths[v * t + f].as_slice()).collect()).collect();
+    let c = uf_metrics::coverage::coverage(&cams, &d, uf_metrics::coverage::SEEN_TOL);
+    p.cams.iter().zip(c).map(|(cam, c)| (cam.name.clone(), c.share())).collect()
+}
+
 /// Converts normalised depths to scene units as f32 (finite, positive).
 pub fn to_scene_units(p: &Problem, d: &[f64]) -> Vec<f32> {
     d.iter().map(|&z| (z / p.norm.scale).clamp(1e-6, 1e6) as f32).collect()
@@ -236,6 +247,11 @@ pub struct AlignMetrics {
     /// The direct alignment metrics without ground truth, for the affine init and the result.
     pub consistency_init: Consistency,
     pub consistency_aligned: Consistency,
+    /// Per training camera, by the aligned depth: the share of its pixels no other training
+    /// camera sees, and of those outside every other camera's image (`uf_metrics::coverage`;
+    /// absent in files written before session 35).
+    #[serde(default)]
+    pub coverage: BTreeMap<String, CoverageShare>,
     /// L_match's correspondences against ground truth (synth scenes; absent in files written
     /// before session 12).
     #[serde(default)]
@@ -250,6 +266,7 @@ pub struct Written {
     pub gt_aligned: Option<GtMetrics>,
     pub consistency_init: Consistency,
     pub consistency_aligned: Consistency,
+    pub coverage: BTreeMap<String, CoverageShare>,
     pub matches_gt: Option<uf_metrics::matches::MatchCheck>,
 }
 
@@ -293,6 +310,7 @@ pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, pres
     let ci = consistency_metrics(p, &images, &init);
     let ca = consistency_metrics(p, &images, &aligned);
     let mg = gt.as_ref().and_then(|g| crate::match_check::check(p, &g.depth));
+    let cov = coverage_of(p, &aligned);
     let m = AlignMetrics {
         preset: preset.to_string(),
         config: p.cfg.clone(),
@@ -309,10 +327,11 @@ pub fn write_outputs(scene: &Scene, p: &Problem, state: &State, out: &Path, pres
         aligned: ga.clone(),
         consistency_init: ci.clone(),
         consistency_aligned: ca.clone(),
+        coverage: cov.clone(),
         matches_gt: mg.clone(),
         final_loss: state.curve.last().cloned(),
         loss_curve: state.curve.clone(),
     };
     uf_io::atomic::write_json(&dir.metrics(), &m)?;
-    Ok(Written { gt_init: gi, gt_aligned: ga, consistency_init: ci, consistency_aligned: ca, matches_gt: mg })
+    Ok(Written { gt_init: gi, gt_aligned: ga, consistency_init: ci, consistency_aligned: ca, coverage: cov, matches_gt: mg })
 }

@@ -225,3 +225,37 @@ fn the_response_exponent_is_chosen_per_view_and_recorded() {
     let text = std::fs::read_to_string(out.join("metrics.json")).unwrap();
     assert!(!text.contains("init_exponents"));
 }
+
+#[test]
+fn coverage_names_every_camera_and_follows_ground_truth() {
+    // metrics.json's `coverage`: per training camera, the shares no other camera sees by the
+    // aligned depth, against the same measure on ground truth. Outside every other camera's
+    // image: a point moved by a few percent of its depth crosses a frustum edge only on a thin
+    // band of pixels (measured 0.012 here, AbsRel 0.044). Hidden behind another view's surface
+    // is decided by a 5 % margin, which two views' errors of ~4 % each cross on part of the
+    // covisible ~40 %: measured up to 0.073 here; the bound allows a quarter of them.
+    let d = tempfile::tempdir().unwrap();
+    let s = scene(d.path(), 0);
+    let mut cfg = AlignConfig::preset("fast").unwrap();
+    cfg.iterations = 20;
+    let p = Problem::new(&s, &cfg).unwrap();
+    let mut st = State::new(&p);
+    st.run(&p, &mut |_, _| {}, &mut |_| {}).unwrap();
+    let out = d.path().join("align");
+    uf_align::outputs::write_outputs(&s, &p, &st, &out, "fast", 0.0).unwrap();
+    let m: uf_align::outputs::AlignMetrics = serde_json::from_slice(&std::fs::read(out.join("metrics.json")).unwrap()).unwrap();
+    let names: Vec<&String> = m.coverage.keys().collect();
+    let mut want: Vec<&String> = p.cams.iter().map(|c| &c.name).collect();
+    want.sort();
+    assert_eq!(names, want);
+    let gt: Vec<Vec<f32>> =
+        p.charts.iter().map(|c| s.gt_depth(p.scene_views[c.view], c.frame).unwrap().unwrap().iter().copied().collect()).collect();
+    let by_gt = uf_align::outputs::coverage_of(&p, &gt);
+    for (cam, c) in &m.coverage {
+        assert!((0.0..=1.0).contains(&c.single_view_share) && c.outside_share <= c.single_view_share, "{cam}: {c:?}");
+        let g = by_gt[cam];
+        assert!(g.single_view_share > 0.05, "{cam}: the tiny scene's cameras each see something alone ({g:?})");
+        assert!((c.outside_share - g.outside_share).abs() < 0.02, "{cam}: {c:?} against ground truth {g:?}");
+        assert!((c.single_view_share - g.single_view_share).abs() < 0.1, "{cam}: {c:?} against ground truth {g:?}");
+    }
+}

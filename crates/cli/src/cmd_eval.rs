@@ -46,6 +46,13 @@ pub fn run(a: Args) -> Result<()> {
     } else if let (Some(sd), Some(al)) = (&a.scene, &a.aligned) {
         let m = uf_pipeline::eval::aligned(sd, al)?;
         println!("abs_rel={:.5} delta1={:.4} over {} pixels", m.abs_rel, m.delta1, m.pixels);
+        for (cam, s) in &m.coverage {
+            let g = &m.coverage_gt[cam];
+            println!(
+                "{cam}: seen by no other training camera {:.4} (ground truth {:.4}), outside every other camera's image {:.4} ({:.4})",
+                s.single_view_share, g.single_view_share, s.outside_share, g.outside_share
+            );
+        }
         serde_json::to_value(m)?
     } else if let (Some(sd), Some(rd)) = (&a.scene, &a.renders) {
         let bg = a.background.as_deref().map(crate::parse_background).transpose()?;

@@ -125,6 +125,18 @@ pub fn summary(o: &AlignOutcome, out: &Path) -> Vec<String> {
         100.0 * i.order_violation,
         100.0 * g.order_violation
     ));
+    if !o.metrics.coverage.is_empty() {
+        let per: Vec<String> = o
+            .metrics
+            .coverage
+            .iter()
+            .map(|(c, s)| format!("{c} {:.1}% ({:.1}% outside)", 100.0 * s.single_view_share, 100.0 * s.outside_share))
+            .collect();
+        lines.push(format!(
+            "seen by no other training camera, by the aligned depth (outside: off every other camera's image): {}",
+            per.join(", ")
+        ));
+    }
     if let (Some(i), Some(g)) = (&o.metrics.gt_init, &o.metrics.gt_aligned) {
         lines.push(format!(
             "AbsRel {:.4} -> {:.4}, delta<1.25 {:.3} -> {:.3}, order violations {:.2}% -> {:.2}%, reprojection {:.2} -> {:.2} px, flicker {:.4} -> {:.4}",

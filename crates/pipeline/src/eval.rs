@@ -4,9 +4,11 @@
 
 use anyhow::{bail, Result};
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::Path;
 use uf_io::layout::{AlignDir, RenderDir};
 use uf_io::{RgbImage, Scene};
+use uf_metrics::coverage::CoverageShare;
 
 #[derive(Clone, Debug, Serialize)]
 pub struct ImagePair {
@@ -44,6 +46,10 @@ pub struct AlignedDepth {
     #[serde(skip)]
     pub pixels: usize,
     pub per_view: Vec<ViewDepth>,
+    /// Per training camera, the shares of its pixels no other training camera sees
+    /// (`uf_metrics::coverage`), by the aligned depth and by ground truth.
+    pub coverage: BTreeMap<String, CoverageShare>,
+    pub coverage_gt: BTreeMap<String, CoverageShare>,
 }
 
 /// AbsRel and delta < 1.25 of an alignment output against the scene's ground-truth depth.
@@ -51,7 +57,9 @@ pub fn aligned(scene_dir: &Path, align: &Path) -> Result<AlignedDepth> {
     let scene = Scene::open(scene_dir)?;
     let dir = AlignDir::new(align);
     let (mut per_view, mut all_p, mut all_g) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut maps_p, mut maps_g) = (Vec::new(), Vec::new());
     for c in scene.train_indices() {
+        let (mut mp, mut mg) = (Vec::new(), Vec::new());
         for f in 0..scene.frames() {
             let cam = &scene.cameras[c];
             let p = uf_io::arrays::read_f32_2d(&dir.depth(&cam.name, f), Some((cam.height, cam.width)))?;
@@ -59,12 +67,23 @@ pub fn aligned(scene_dir: &Path, align: &Path) -> Result<AlignedDepth> {
             let (p, g): (Vec<f32>, Vec<f32>) = (p.iter().copied().collect(), g.iter().copied().collect());
             let st = uf_metrics::abs_rel_delta(&p, &g);
             per_view.push(ViewDepth { camera: cam.name.clone(), frame: f, abs_rel: st.abs_rel, delta1: st.delta1 });
-            all_p.extend(p);
-            all_g.extend(g);
+            all_p.extend_from_slice(&p);
+            all_g.extend_from_slice(&g);
+            mp.push(p);
+            mg.push(g);
         }
+        maps_p.push(mp);
+        maps_g.push(mg);
     }
     let st = uf_metrics::abs_rel_delta(&all_p, &all_g);
-    Ok(AlignedDepth { abs_rel: st.abs_rel, delta1: st.delta1, pixels: st.pixels, per_view })
+    let cams: Vec<&uf_geom::Camera> = scene.train_indices().into_iter().map(|c| &scene.cameras[c]).collect();
+    let shares = |maps: &[Vec<Vec<f32>>]| -> BTreeMap<String, CoverageShare> {
+        let d: Vec<Vec<&[f32]>> = maps.iter().map(|v| v.iter().map(|m| m.as_slice()).collect()).collect();
+        let c = uf_metrics::coverage::coverage(&cams, &d, uf_metrics::coverage::SEEN_TOL);
+        cams.iter().zip(c).map(|(cam, c)| (cam.name.clone(), c.share())).collect()
+    };
+    let (coverage, coverage_gt) = (shares(&maps_p), shares(&maps_g));
+    Ok(AlignedDepth { abs_rel: st.abs_rel, delta1: st.delta1, pixels: st.pixels, per_view, coverage, coverage_gt })
 }
 
 #[derive(Clone, Debug, Serialize)]
