@@ -56,7 +56,9 @@ pub struct AlignedDepth {
 pub fn aligned(scene_dir: &Path, align: &Path) -> Result<AlignedDepth> {
     let scene = Scene::open(scene_dir)?;
     let dir = AlignDir::new(align);
-    let (mut per_view, mut all_p, mut all_g) = (Vec::new(), Vec::new(), Vec::new());
+    // Totals from each chart's sums (AbsRel and delta are means over pixels), so that the
+    // maps are held once, for the coverage.
+    let (mut per_view, mut sum_rel, mut sum_delta, mut pixels) = (Vec::new(), 0.0, 0.0, 0usize);
     let (mut maps_p, mut maps_g) = (Vec::new(), Vec::new());
     for c in scene.train_indices() {
         let (mut mp, mut mg) = (Vec::new(), Vec::new());
@@ -67,15 +69,15 @@ pub fn aligned(scene_dir: &Path, align: &Path) -> Result<AlignedDepth> {
             let (p, g): (Vec<f32>, Vec<f32>) = (p.iter().copied().collect(), g.iter().copied().collect());
             let st = uf_metrics::abs_rel_delta(&p, &g);
             per_view.push(ViewDepth { camera: cam.name.clone(), frame: f, abs_rel: st.abs_rel, delta1: st.delta1 });
-            all_p.extend_from_slice(&p);
-            all_g.extend_from_slice(&g);
+            (sum_rel, sum_delta, pixels) =
+                (sum_rel + st.abs_rel * st.pixels as f64, sum_delta + st.delta1 * st.pixels as f64, pixels + st.pixels);
             mp.push(p);
             mg.push(g);
         }
         maps_p.push(mp);
         maps_g.push(mg);
     }
-    let st = uf_metrics::abs_rel_delta(&all_p, &all_g);
+    let n = pixels.max(1) as f64;
     let cams: Vec<&uf_geom::Camera> = scene.train_indices().into_iter().map(|c| &scene.cameras[c]).collect();
     let shares = |maps: &[Vec<Vec<f32>>]| -> BTreeMap<String, CoverageShare> {
         let d: Vec<Vec<&[f32]>> = maps.iter().map(|v| v.iter().map(|m| m.as_slice()).collect()).collect();
@@ -83,7 +85,7 @@ pub fn aligned(scene_dir: &Path, align: &Path) -> Result<AlignedDepth> {
         cams.iter().zip(c).map(|(cam, c)| (cam.name.clone(), c.share())).collect()
     };
     let (coverage, coverage_gt) = (shares(&maps_p), shares(&maps_g));
-    Ok(AlignedDepth { abs_rel: st.abs_rel, delta1: st.delta1, pixels: st.pixels, per_view, coverage, coverage_gt })
+    Ok(AlignedDepth { abs_rel: sum_rel / n, delta1: sum_delta / n, pixels, per_view, coverage, coverage_gt })
 }
 
 #[derive(Clone, Debug, Serialize)]
