@@ -1,7 +1,8 @@
 //! Which pixels of each view another training camera sees, by the views' own depth maps (no
 //! ground truth): where none does, nothing across views checks the depth, and an aligned
-//! depth there is the prior's shape at its chart's fit (docs/BENCHMARKS.md, session 34: with
-//! three cameras 63-65 % of each view, holding most of the error).
+//! depth there rests on the prior and the reference alone (docs/BENCHMARKS.md, session 34:
+//! with three cameras and a triangulated reference, 63-65 % of each view, holding most of the
+//! error).
 
 use crate::depth::View;
 use rayon::prelude::*;
