@@ -213,7 +213,7 @@ pub fn consistency_metrics(p: &Problem, images: &[Vec<uf_io::RgbImage>], depths:
     consistency(&cams, &d, &im, ORDER_TOL, CONSISTENCY_STRIDE)
 }
 
-/// Per camera, the shares of its pixels no other training camera sees by `depths` (scene
+/// Per camera, the shares of its pixels no other training camera confirms by `depths` (scene
 /// units, chart order of `p`; `uf_metrics::coverage`).
 pub fn coverage_of(p: &Problem, depths: &[Vec<f32>]) -> BTreeMap<String, CoverageShare> {
     let t = p.frames;
@@ -248,7 +248,7 @@ pub struct AlignMetrics {
     pub consistency_init: Consistency,
     pub consistency_aligned: Consistency,
     /// Per training camera, by the aligned depth: the share of its pixels no other training
-    /// camera sees, and of those outside every other camera's image (`uf_metrics::coverage`;
+    /// camera confirms (sees at a depth within 5 %), and of those outside every other camera's image (`uf_metrics::coverage`;
     /// absent in files written before session 35).
     #[serde(default)]
     pub coverage: BTreeMap<String, CoverageShare>,

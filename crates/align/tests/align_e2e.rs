@@ -228,12 +228,12 @@ fn the_response_exponent_is_chosen_per_view_and_recorded() {
 
 #[test]
 fn coverage_names_every_camera_and_follows_ground_truth() {
-    // metrics.json's `coverage`: per training camera, the shares no other camera sees by the
-    // aligned depth, against the same measure on ground truth. Outside every other camera's
-    // image: a point moved by a few percent of its depth crosses a frustum edge only on a thin
-    // band of pixels (measured 0.012 here, AbsRel 0.044). Hidden behind another view's surface
-    // is decided by a 5 % margin, which two views' errors of ~4 % each cross on part of the
-    // covisible ~40 %: measured up to 0.073 here; the bound allows a quarter of them.
+    // metrics.json's `coverage`: per training camera, the shares no other camera confirms by
+    // the aligned depth, against the same measure on ground truth. Outside every other
+    // camera's image: a point moved by a few percent of its depth crosses a frustum edge only
+    // on a thin band of pixels (measured 0.012 here, AbsRel 0.044). Confirmation asks the two
+    // views' depths to agree within 5 %, which two views' errors of ~4 % each miss on part of
+    // the covisible ~45 %: measured up to 0.072 here; the bound allows a quarter of them.
     let d = tempfile::tempdir().unwrap();
     let s = scene(d.path(), 0);
     let mut cfg = AlignConfig::preset("fast").unwrap();

@@ -49,7 +49,7 @@ pub fn run(a: Args) -> Result<()> {
         for (cam, s) in &m.coverage {
             let g = &m.coverage_gt[cam];
             println!(
-                "{cam}: seen by no other training camera {:.4} (ground truth {:.4}), outside every other camera's image {:.4} ({:.4})",
+                "{cam}: confirmed by no other training camera {:.4} (ground truth {:.4}), outside every other camera's image {:.4} ({:.4})",
                 s.single_view_share, g.single_view_share, s.outside_share, g.outside_share
             );
         }

@@ -1,5 +1,6 @@
-//! Which pixels of each view another training camera sees, by the views' own depth maps (no
-//! ground truth): where none does, nothing across views checks the depth, and an aligned
+//! Which pixels of each view another training camera confirms, by the views' own depth maps
+//! (no ground truth): it sees the point at the depth its own map holds there, within a
+//! tolerance. Where no camera sees it, nothing across views checks the depth, and an aligned
 //! depth there rests on the prior and the reference alone (docs/BENCHMARKS.md, session 34:
 //! with three cameras and a triangulated reference, 63-65 % of each view, holding most of the
 //! error).
@@ -10,8 +11,8 @@ use serde::{Deserialize, Serialize};
 use uf_geom::sampling::Bilinear;
 use uf_geom::Camera;
 
-/// A point within this fraction behind another view's surface counts as seen by it: the
-/// aligned depth's cross-view disagreement on covisible surfaces is a few percent
+/// A point within this fraction of another view's surface counts as seen by it: the aligned
+/// depth's cross-view disagreement on covisible surfaces is a few percent
 /// (`Consistency::cross_view_abs_rel`), so a tighter test would call seen surfaces hidden.
 pub const SEEN_TOL: f64 = 0.05;
 
@@ -20,15 +21,15 @@ pub const SEEN_TOL: f64 = 0.05;
 pub struct ViewCoverage {
     /// Pixels with a positive, finite depth.
     pub pixels: usize,
-    /// Of those, pixels whose point no other camera sees: outside its image, or behind its
-    /// surface by more than the tolerance.
+    /// Of those, pixels whose point no other camera confirms: outside its image, or off its
+    /// surface by more than the tolerance (behind it: hidden; in front: the views disagree).
     pub single_view: usize,
     /// Of those, pixels whose point lies outside every other camera's image (behind it or off
     /// its sides), whatever the depth maps say.
     pub outside: usize,
 }
 
-/// The shares `metrics.json` records per camera.
+/// The shares `metrics.json` records per camera: unconfirmed (`single_view`) and outside.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CoverageShare {
     pub single_view_share: f64,
@@ -70,20 +71,22 @@ pub fn view_coverage(views: &[View], k: usize, tol: f64) -> ViewCoverage {
                 continue;
             }
             inside = true;
-            // b's surface there: the nearest of the four taps around the landing point (as
-            // the order-violation rate), or the pixel itself on the image's outer half-pixel.
-            let surface = match Bilinear::at(uv.x, uv.y, b.cam.width, b.cam.height) {
-                Some(t) => t.idx.iter().map(|&q| b.depth[q] as f64).filter(|&d| d > 0.0).fold(f64::INFINITY, f64::min),
-                None => {
-                    let q = (uv.y as usize).min(b.cam.height - 1) * b.cam.width + (uv.x as usize).min(b.cam.width - 1);
-                    if b.depth[q] > 0.0 {
-                        b.depth[q] as f64
-                    } else {
-                        f64::INFINITY
-                    }
+            // b's surface there: the range of the four taps around the landing point (the
+            // pixel itself on the image's outer half-pixel). A point in that range, widened by
+            // the tolerance, is on b's surface: across a depth edge or a slope steeper than the
+            // grid resolves it could lie between the samples. In front of it by more, the two
+            // views contradict each other; behind it, b sees something else. Neither confirms.
+            let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+            let mut take = |d: f32| {
+                if d > 0.0 && d.is_finite() {
+                    (lo, hi) = (lo.min(d as f64), hi.max(d as f64));
                 }
             };
-            if surface.is_finite() && zb <= surface * (1.0 + tol) {
+            match Bilinear::at(uv.x, uv.y, b.cam.width, b.cam.height) {
+                Some(t) => t.idx.iter().for_each(|&q| take(b.depth[q])),
+                None => take(b.depth[(uv.y as usize).min(b.cam.height - 1) * b.cam.width + (uv.x as usize).min(b.cam.width - 1)]),
+            }
+            if lo.is_finite() && zb >= lo * (1.0 - tol) && zb <= hi * (1.0 + tol) {
                 seen = true;
                 break;
             }
@@ -145,10 +148,11 @@ mod tests {
     }
 
     #[test]
-    fn a_point_behind_the_other_views_surface_is_hidden_but_inside() {
+    fn a_point_off_the_other_views_surface_is_unconfirmed_but_inside() {
         // b's columns 20..=30 hold a nearer surface (depth 1.5). a's column c lands at
         // x = c - 10.25 in b's pixel-centre coordinates; its four taps are columns c - 11 and
-        // c - 10, which touch 20..=30 for c in 30..=41: 12 more columns hidden, none outside.
+        // c - 10, all inside 20..=30 for c in 31..=40: 10 more columns hidden, none outside
+        // (where the taps straddle the band's edge, the plane behind is within their range).
         let (a0, _) = pair(1.0);
         let (a, b) = pair(10.25 * 3.0 / a0.fx);
         let plane = vec![3.0f32; 48 * 32];
@@ -159,11 +163,17 @@ mod tests {
         let d: Vec<Vec<&[f32]>> = vec![vec![&plane], vec![&near]];
         let c = coverage(&[&a, &b], &d, SEEN_TOL);
         assert_eq!(c[0].outside, 10 * 32);
-        assert_eq!(c[0].single_view, (10 + 12) * 32, "{c:?}");
+        assert_eq!(c[0].single_view, (10 + 10) * 32, "{c:?}");
         // A surface 4 % nearer than the point is within the tolerance: seen.
         near.iter_mut().filter(|z| **z == 1.5).for_each(|z| *z = 3.0 / 1.04);
         let d: Vec<Vec<&[f32]>> = vec![vec![&plane], vec![&near]];
         assert_eq!(coverage(&[&a, &b], &d, SEEN_TOL)[0].single_view, 10 * 32);
+        // A farther surface there (depth 6): a's points lie in front of what b sees, the two
+        // views disagree, and the same 10 columns are unconfirmed.
+        near.iter_mut().filter(|z| **z < 3.0).for_each(|z| *z = 6.0);
+        let d: Vec<Vec<&[f32]>> = vec![vec![&plane], vec![&near]];
+        let c = coverage(&[&a, &b], &d, SEEN_TOL);
+        assert_eq!((c[0].single_view, c[0].outside), ((10 + 10) * 32, 10 * 32), "{c:?}");
     }
 
     #[test]

@@ -133,7 +133,7 @@ pub fn summary(o: &AlignOutcome, out: &Path) -> Vec<String> {
             .map(|(c, s)| format!("{c} {:.1}% ({:.1}% outside)", 100.0 * s.single_view_share, 100.0 * s.outside_share))
             .collect();
         lines.push(format!(
-            "seen by no other training camera, by the aligned depth (outside: off every other camera's image): {}",
+            "confirmed by no other training camera (no second view within 5 % of the aligned depth; outside: off every other camera's image): {}",
             per.join(", ")
         ));
     }

@@ -46,7 +46,7 @@ pub struct AlignedDepth {
     #[serde(skip)]
     pub pixels: usize,
     pub per_view: Vec<ViewDepth>,
-    /// Per training camera, the shares of its pixels no other training camera sees
+    /// Per training camera, the shares of its pixels no other training camera confirms
     /// (`uf_metrics::coverage`), by the aligned depth and by ground truth.
     pub coverage: BTreeMap<String, CoverageShare>,
     pub coverage_gt: BTreeMap<String, CoverageShare>,

@@ -216,7 +216,7 @@ fn stage1_tables(h: &mut String, m: &AlignMetrics) {
     h.push_str("</table>");
     if !m.coverage.is_empty() {
         // Where nothing across views checks the depth (uf_metrics::coverage).
-        h.push_str("<p>Seen by no other training camera, by the aligned depth (there nothing across views checks the depth: it rests on the prior and the reference alone):</p><table><tr><th>camera</th><th>seen by no other camera</th><th>outside every other camera's image</th></tr>");
+        h.push_str("<p>Confirmed by no other training camera (no second view sees the aligned depth within 5 %: outside its image, hidden, or disagreeing; where it is not seen at all, nothing across views checks the depth and it rests on the prior and the reference alone):</p><table><tr><th>camera</th><th>confirmed by no other camera</th><th>outside every other camera's image</th></tr>");
         for (cam, c) in &m.coverage {
             let _ =
                 write!(h, "<tr><th>{}</th><td>{:.1}%</td><td>{:.1}%</td></tr>", cam, 100.0 * c.single_view_share, 100.0 * c.outside_share);
