@@ -11,9 +11,9 @@ use serde::{Deserialize, Serialize};
 use uf_geom::sampling::Bilinear;
 use uf_geom::Camera;
 
-/// A point within this fraction of another view's surface counts as seen by it: the aligned
+/// A point within this fraction of another view's surface is confirmed by it: the aligned
 /// depth's cross-view disagreement on covisible surfaces is a few percent
-/// (`Consistency::cross_view_abs_rel`), so a tighter test would call seen surfaces hidden.
+/// (`Consistency::cross_view_abs_rel`), so a tighter test would leave seen surfaces unconfirmed.
 pub const SEEN_TOL: f64 = 0.05;
 
 /// Pixel counts of one view over its frames.
