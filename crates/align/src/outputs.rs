@@ -219,8 +219,7 @@ pub fn coverage_of(p: &Problem, depths: &[Vec<f32>]) -> BTreeMap<String, Coverag
     let t = p.frames;
     let cams: Vec<&uf_geom::Camera> = p.cams.iter().collect();
     let d: Vec<Vec<&[f32]>> = (0..p.views.len()).map(|v| (0..t).map(|f| depths[v * t + f].as_slice()).collect()).collect();
-    let c = uf_metrics::coverage::coverage(&cams, &d, uf_metrics::coverage::SEEN_TOL);
-    p.cams.iter().zip(c).map(|(cam, c)| (cam.name.clone(), c.share())).collect()
+    uf_metrics::coverage::shares(&cams, &d)
 }
 
 /// Converts normalised depths to scene units as f32 (finite, positive).

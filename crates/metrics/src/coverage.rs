@@ -8,6 +8,7 @@
 use crate::depth::View;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use uf_geom::sampling::Bilinear;
 use uf_geom::Camera;
 
@@ -111,6 +112,12 @@ pub fn coverage(cams: &[&Camera], depth: &[Vec<&[f32]>], tol: f64) -> Vec<ViewCo
         })
         .collect();
     (0..nv).map(|v| per[v * frames..(v + 1) * frames].iter().fold(ViewCoverage::default(), |s, &c| s + c)).collect()
+}
+
+/// `coverage` at [`SEEN_TOL`] as the shares per camera name, as metrics.json and `eval`
+/// record them.
+pub fn shares(cams: &[&Camera], depth: &[Vec<&[f32]>]) -> BTreeMap<String, CoverageShare> {
+    cams.iter().zip(coverage(cams, depth, SEEN_TOL)).map(|(cam, c)| (cam.name.clone(), c.share())).collect()
 }
 
 #[cfg(test)]

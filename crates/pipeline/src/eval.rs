@@ -81,8 +81,7 @@ pub fn aligned(scene_dir: &Path, align: &Path) -> Result<AlignedDepth> {
     let cams: Vec<&uf_geom::Camera> = scene.train_indices().into_iter().map(|c| &scene.cameras[c]).collect();
     let shares = |maps: &[Vec<Vec<f32>>]| -> BTreeMap<String, CoverageShare> {
         let d: Vec<Vec<&[f32]>> = maps.iter().map(|v| v.iter().map(|m| m.as_slice()).collect()).collect();
-        let c = uf_metrics::coverage::coverage(&cams, &d, uf_metrics::coverage::SEEN_TOL);
-        cams.iter().zip(c).map(|(cam, c)| (cam.name.clone(), c.share())).collect()
+        uf_metrics::coverage::shares(&cams, &d)
     };
     let (coverage, coverage_gt) = (shares(&maps_p), shares(&maps_g));
     Ok(AlignedDepth { abs_rel: sum_rel / n, delta1: sum_delta / n, pixels, per_view, coverage, coverage_gt })
